@@ -1,0 +1,9 @@
+//! `alc`: the Active Load Cell test engine and operator tools.
+//!
+//! The engine measures synchronously, identifies the influence of the cancellation shaker and
+//! adapts it until the housing no longer moves at the test frequency (thesis §4.5, DESIGN §5).
+//! Everything it knows of a rig comes through the `alc_plant::Plant` trait and the profiles.
+
+pub mod adaptive;
+pub mod measure;
+pub mod plot;
