@@ -1,0 +1,911 @@
+//! Rig, bearing and error-model profiles: TOML in, validated configuration out.
+//!
+//! Validation has two stages (STYLE 15): a raw serde struct with `deny_unknown_fields` and
+//! unit-suffixed keys, then `validate`, whose messages name the file, the key, the value and the
+//! reason. A mistyped gain must stop the rig, not be ignored. This module knows nothing of the
+//! dynamics; it only says what the rig is (thesis Appendix A, Table 2, DESIGN §3).
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+/// A profile that cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum ProfileError {
+    #[error("{path}: cannot read: {source}")]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{path}: {message}")]
+    Parse { path: PathBuf, message: String },
+    #[error("{path}: key '{key}': {reason}")]
+    Invalid {
+        path: PathBuf,
+        key: String,
+        reason: String,
+    },
+}
+
+impl ProfileError {
+    pub(crate) fn invalid(path: &Path, key: &str, reason: impl fmt::Display) -> Self {
+        ProfileError::Invalid {
+            path: path.to_path_buf(),
+            key: key.to_string(),
+            reason: reason.to_string(),
+        }
+    }
+}
+
+/// Reads and parses a TOML profile into its raw form.
+pub fn read_toml<T: for<'de> Deserialize<'de>>(path: &Path) -> Result<T, ProfileError> {
+    let text = std::fs::read_to_string(path).map_err(|source| ProfileError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    parse_toml(&text, path)
+}
+
+/// Parses TOML text; `path` names the source in messages.
+pub fn parse_toml<T: for<'de> Deserialize<'de>>(
+    text: &str,
+    path: &Path,
+) -> Result<T, ProfileError> {
+    toml::from_str(text).map_err(|e| ProfileError::Parse {
+        path: path.to_path_buf(),
+        message: e.to_string().trim_end().replace('\n', " | "),
+    })
+}
+
+/// A small checker that names the file and the key in every message.
+pub(crate) struct Check<'a> {
+    pub path: &'a Path,
+}
+
+impl Check<'_> {
+    pub fn finite(&self, key: &str, v: f64) -> Result<f64, ProfileError> {
+        if v.is_finite() {
+            Ok(v)
+        } else {
+            Err(ProfileError::invalid(
+                self.path,
+                key,
+                format!("'{v}' is not a finite number"),
+            ))
+        }
+    }
+
+    pub fn positive(&self, key: &str, v: f64) -> Result<f64, ProfileError> {
+        self.finite(key, v)?;
+        if v > 0.0 {
+            Ok(v)
+        } else {
+            Err(ProfileError::invalid(
+                self.path,
+                key,
+                format!("'{v}' must be greater than zero"),
+            ))
+        }
+    }
+
+    pub fn non_negative(&self, key: &str, v: f64) -> Result<f64, ProfileError> {
+        self.finite(key, v)?;
+        if v >= 0.0 {
+            Ok(v)
+        } else {
+            Err(ProfileError::invalid(
+                self.path,
+                key,
+                format!("'{v}' must not be negative"),
+            ))
+        }
+    }
+
+    pub fn all_finite<const N: usize>(
+        &self,
+        key: &str,
+        v: [f64; N],
+    ) -> Result<[f64; N], ProfileError> {
+        for (i, x) in v.iter().enumerate() {
+            self.finite(&format!("{key}[{i}]"), *x)?;
+        }
+        Ok(v)
+    }
+
+    pub fn all_non_negative<const N: usize>(
+        &self,
+        key: &str,
+        v: [f64; N],
+    ) -> Result<[f64; N], ProfileError> {
+        for (i, x) in v.iter().enumerate() {
+            self.non_negative(&format!("{key}[{i}]"), *x)?;
+        }
+        Ok(v)
+    }
+
+    pub fn all_positive<const N: usize>(
+        &self,
+        key: &str,
+        v: [f64; N],
+    ) -> Result<[f64; N], ProfileError> {
+        for (i, x) in v.iter().enumerate() {
+            self.positive(&format!("{key}[{i}]"), *x)?;
+        }
+        Ok(v)
+    }
+
+    /// A `[low, high]` range with `low <= high`.
+    pub fn range(&self, key: &str, v: [f64; 2]) -> Result<Range, ProfileError> {
+        let v = self.all_finite(key, v)?;
+        if v[0] > v[1] {
+            return Err(ProfileError::invalid(
+                self.path,
+                key,
+                format!(
+                    "range '[{}, {}]' has its low end above its high end",
+                    v[0], v[1]
+                ),
+            ));
+        }
+        Ok(Range {
+            low: v[0],
+            high: v[1],
+        })
+    }
+
+    pub fn within(&self, key: &str, v: f64, low: f64, high: f64) -> Result<f64, ProfileError> {
+        self.finite(key, v)?;
+        if (low..=high).contains(&v) {
+            Ok(v)
+        } else {
+            Err(ProfileError::invalid(
+                self.path,
+                key,
+                format!("'{v}' is outside the allowed range [{low}, {high}]"),
+            ))
+        }
+    }
+}
+
+/// A closed interval from which an error source is drawn uniformly.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Range {
+    pub low: f64,
+    pub high: f64,
+}
+
+// ---------------------------------------------------------------------------------------------
+// Rig profile
+// ---------------------------------------------------------------------------------------------
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRig {
+    name: String,
+    sample_rate_hz: f64,
+    gravity_m_s2: f64,
+    rotor: RawRotor,
+    housing: RawHousing,
+    points: RawPoints,
+    shakers: RawShakers,
+    magnets: RawMagnets,
+    control: RawControl,
+    touchdown: RawTouchdown,
+    sensors: RawSensors,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRotor {
+    mass_kg: f64,
+    inertia_kg_m2: [f64; 3],
+    inertia_products_kg_m2: [f64; 3],
+    rail_stiffness_n_m: [f64; 3],
+    rail_stiffness_n_m_rad: [f64; 3],
+    rail_damping_n_s_m: [f64; 3],
+    rail_damping_n_m_s_rad: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawHousing {
+    mass_kg: f64,
+    inertia_kg_m2: [f64; 3],
+    inertia_products_kg_m2: [f64; 3],
+    flexure_stiffness_n_m: [f64; 3],
+    flexure_stiffness_n_m_rad: [f64; 3],
+    flexure_damping_n_s_m: [f64; 3],
+    flexure_damping_n_m_s_rad: [f64; 3],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawPoints {
+    bearing_on_rotor_m: [f64; 3],
+    bearing_on_housing_m: [f64; 3],
+    gap_sensors_m: [[f64; 3]; 4],
+    actuators_m: [[f64; 3]; 4],
+    rel_disp_targets_m: [[f64; 3]; 2],
+    rel_disp_probes_m: [[f64; 3]; 2],
+    excitation_shaker_m: [f64; 3],
+    cancellation_shaker_m: [f64; 3],
+    accelerometers_m: Vec<[f64; 3]>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawShakers {
+    force_limit_n: f64,
+    ramp_s: f64,
+    design_preload_n: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMagnets {
+    enabled: bool,
+    nominal_gap_m: f64,
+    turns: f64,
+    pole_area_m2: f64,
+    fringing: f64,
+    saturation_t: f64,
+    saturation_sharpness: f64,
+    bias_ratio: f64,
+    table_csv: Option<String>,
+    table_gap_min_m: f64,
+    table_gap_max_m: f64,
+    table_gap_points: usize,
+    table_current_points: usize,
+    current_limit_a: f64,
+    amplifier_bandwidth_rad_s: f64,
+    amplifier_slew_a_s: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawControl {
+    kp_a_m: f64,
+    ki_a_m_s: f64,
+    kd_a_s_m: f64,
+    derivative_filter_rad_s: f64,
+    notch_width: f64,
+    notch_depth: NotchDepthRaw,
+    stability_margin_1_s: f64,
+    levitate_ramp_s: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(untagged)]
+enum NotchDepthRaw {
+    Fixed(f64),
+    Mode(String),
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTouchdown {
+    enabled: bool,
+    clearance_m: f64,
+    stiffness_n_m: f64,
+    damping_n_s_m: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSensors {
+    accel_range_m_s2: f64,
+}
+
+/// How deep the notch at the test frequency is.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NotchDepth {
+    /// The deepest notch from [`NOTCH_LADDER`] that keeps the stability margin.
+    Auto,
+    /// This depth (gain at the test frequency, 0 < depth ≤ 1); refused if it destabilizes.
+    Fixed(f64),
+}
+
+/// Depths tried by [`NotchDepth::Auto`], deepest last. 1 means no notch.
+pub const NOTCH_LADDER: [f64; 9] = [1.0, 0.7, 0.5, 0.3, 0.2, 0.1, 0.05, 0.02, 0.01];
+
+/// A rigid body's inertia and supports.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Body {
+    /// Mass, in kilograms.
+    pub mass_kg: f64,
+    /// Inertia about the CG, in kg m²: rows/columns α, β, γ (eq. 4.5).
+    pub inertia_kg_m2: [[f64; 3]; 3],
+    /// Support stiffness to ground in x, y, z (N/m) and α, β, γ (N m/rad).
+    pub support_stiffness: [f64; 6],
+    /// Support damping to ground in x, y, z (N s/m) and α, β, γ (N m s/rad).
+    pub support_damping: [f64; 6],
+}
+
+/// The rig: bodies, geometry, shakers, magnets, control and sensors.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RigConfig {
+    pub name: String,
+    /// Where the profile came from (for messages).
+    pub source: PathBuf,
+    /// Sample and control rate, in hertz.
+    pub sample_rate_hz: f64,
+    /// Gravity, in m/s² (acting along −z).
+    pub gravity_m_s2: f64,
+    pub rotor: Body,
+    pub housing: Body,
+    /// Bearing attachment point on the rotor, from the rotor CG, in metres.
+    pub bearing_on_rotor_m: [f64; 3],
+    /// Bearing attachment point on the housing, from the housing CG, in metres.
+    pub bearing_on_housing_m: [f64; 3],
+    /// Gap sensor points A–D on the housing, in metres.
+    pub gap_sensors_m: [[f64; 3]; 4],
+    /// Actuator pair points A–D on the housing (nominal), in metres.
+    pub actuators_m: [[f64; 3]; 4],
+    /// Relative displacement targets on the rotor, in metres.
+    pub rel_disp_targets_m: [[f64; 3]; 2],
+    /// Relative displacement probes on the housing, in metres.
+    pub rel_disp_probes_m: [[f64; 3]; 2],
+    /// Excitation shaker on the rotor, in metres.
+    pub excitation_shaker_m: [f64; 3],
+    /// Cancellation shaker on the housing, in metres.
+    pub cancellation_shaker_m: [f64; 3],
+    /// Accelerometers on the housing (1 to 4), in metres.
+    pub accelerometers_m: Vec<[f64; 3]>,
+    /// Force rating of each shaker (|static| + dynamic amplitude), in newtons.
+    pub shaker_force_limit_n: f64,
+    /// Time over which shaker command changes are ramped, in seconds.
+    pub shaker_ramp_s: f64,
+    /// Static preload the bias currents are designed for, in newtons.
+    pub design_preload_n: f64,
+    pub magnets: MagnetConfig,
+    pub control: ControlConfig,
+    pub touchdown: TouchdownConfig,
+    /// Accelerometer range (readings are clipped and flagged beyond it), in m/s².
+    pub accel_range_m_s2: f64,
+}
+
+/// The magnet pairs and their amplifiers.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MagnetConfig {
+    /// Whether the magnets exist (false gives a rig held by its flexures only, for tests).
+    pub enabled: bool,
+    /// Nominal air gap of each actuator, in metres.
+    pub nominal_gap_m: f64,
+    pub turns: f64,
+    pub pole_area_m2: f64,
+    pub fringing: f64,
+    pub saturation_t: f64,
+    pub saturation_sharpness: f64,
+    /// Bottom bias current over top bias current.
+    pub bias_ratio: f64,
+    /// A force table to load instead of generating one from the circuit model.
+    pub table_csv: Option<PathBuf>,
+    pub table_gap_min_m: f64,
+    pub table_gap_max_m: f64,
+    pub table_gap_points: usize,
+    pub table_current_points: usize,
+    /// Amplifier current limit per coil, in amperes (coil currents are clamped to [0, limit]).
+    pub current_limit_a: f64,
+    /// Amplifier small-signal bandwidth, in rad/s.
+    pub amplifier_bandwidth_rad_s: f64,
+    /// Amplifier slew limit, in A/s.
+    pub amplifier_slew_a_s: f64,
+}
+
+/// The levitation controller of each pair.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ControlConfig {
+    pub kp_a_m: f64,
+    pub ki_a_m_s: f64,
+    pub kd_a_s_m: f64,
+    /// Corner of the derivative's first-order filter, in rad/s.
+    pub derivative_filter_rad_s: f64,
+    /// Notch width ζ of eq. 4.19.
+    pub notch_width: f64,
+    pub notch_depth: NotchDepth,
+    /// Every closed-loop pole must decay at least this fast, in 1/s.
+    pub stability_margin_1_s: f64,
+    /// Time over which the gap reference ramps from touchdown to nominal when levitating, in s.
+    pub levitate_ramp_s: f64,
+}
+
+/// The touchdown bars.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TouchdownConfig {
+    pub enabled: bool,
+    /// Air gap (lower or upper) at which the housing touches a bar, in metres.
+    pub clearance_m: f64,
+    /// Contact stiffness per actuator corner, in N/m.
+    pub stiffness_n_m: f64,
+    /// Contact damping per actuator corner, in N s/m.
+    pub damping_n_s_m: f64,
+}
+
+fn body(
+    c: &Check,
+    prefix: &str,
+    mass_kg: f64,
+    inertia: [f64; 3],
+    products: [f64; 3],
+    supports: [[f64; 3]; 4],
+    names: [&str; 4],
+) -> Result<Body, ProfileError> {
+    let [stiff_t, stiff_r, damp_t, damp_r] = supports;
+    let mass_kg = c.positive(&format!("{prefix}.mass_kg"), mass_kg)?;
+    let i = c.all_positive(&format!("{prefix}.inertia_kg_m2"), inertia)?;
+    let p = c.all_finite(&format!("{prefix}.inertia_products_kg_m2"), products)?;
+    let inertia_kg_m2 = [[i[0], p[0], p[1]], [p[0], i[1], p[2]], [p[1], p[2], i[2]]];
+    let m = nalgebra::Matrix3::from_fn(|r, k| inertia_kg_m2[r][k]);
+    if m.cholesky().is_none() {
+        return Err(ProfileError::invalid(
+            c.path,
+            &format!("{prefix}.inertia_products_kg_m2"),
+            "the inertia tensor is not positive definite",
+        ));
+    }
+    let ks = c.all_non_negative(&format!("{prefix}.{}", names[0]), stiff_t)?;
+    let kr = c.all_non_negative(&format!("{prefix}.{}", names[1]), stiff_r)?;
+    let cs = c.all_non_negative(&format!("{prefix}.{}", names[2]), damp_t)?;
+    let cr = c.all_non_negative(&format!("{prefix}.{}", names[3]), damp_r)?;
+    Ok(Body {
+        mass_kg,
+        inertia_kg_m2,
+        support_stiffness: [ks[0], ks[1], ks[2], kr[0], kr[1], kr[2]],
+        support_damping: [cs[0], cs[1], cs[2], cr[0], cr[1], cr[2]],
+    })
+}
+
+impl RigConfig {
+    /// Loads and validates a rig profile.
+    pub fn load(path: &Path) -> Result<Self, ProfileError> {
+        let raw: RawRig = read_toml(path)?;
+        Self::validate(raw, path)
+    }
+
+    /// Parses and validates rig profile text; `path` names it in messages and anchors relative
+    /// paths inside it.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, ProfileError> {
+        let raw: RawRig = parse_toml(text, path)?;
+        Self::validate(raw, path)
+    }
+
+    fn validate(raw: RawRig, path: &Path) -> Result<Self, ProfileError> {
+        let c = Check { path };
+        let sample_rate_hz = c.within("sample_rate_hz", raw.sample_rate_hz, 1000.0, 100_000.0)?;
+        let gravity_m_s2 = c.non_negative("gravity_m_s2", raw.gravity_m_s2)?;
+        let r = raw.rotor;
+        let rotor = body(
+            &c,
+            "rotor",
+            r.mass_kg,
+            r.inertia_kg_m2,
+            r.inertia_products_kg_m2,
+            [
+                r.rail_stiffness_n_m,
+                r.rail_stiffness_n_m_rad,
+                r.rail_damping_n_s_m,
+                r.rail_damping_n_m_s_rad,
+            ],
+            [
+                "rail_stiffness_n_m",
+                "rail_stiffness_n_m_rad",
+                "rail_damping_n_s_m",
+                "rail_damping_n_m_s_rad",
+            ],
+        )?;
+        let h = raw.housing;
+        let housing = body(
+            &c,
+            "housing",
+            h.mass_kg,
+            h.inertia_kg_m2,
+            h.inertia_products_kg_m2,
+            [
+                h.flexure_stiffness_n_m,
+                h.flexure_stiffness_n_m_rad,
+                h.flexure_damping_n_s_m,
+                h.flexure_damping_n_m_s_rad,
+            ],
+            [
+                "flexure_stiffness_n_m",
+                "flexure_stiffness_n_m_rad",
+                "flexure_damping_n_s_m",
+                "flexure_damping_n_m_s_rad",
+            ],
+        )?;
+        let p = raw.points;
+        let pt = |key: &str, v: [f64; 3]| c.all_finite(&format!("points.{key}"), v);
+        let pts4 = |key: &str, v: [[f64; 3]; 4]| -> Result<[[f64; 3]; 4], ProfileError> {
+            for (i, x) in v.iter().enumerate() {
+                c.all_finite(&format!("points.{key}[{i}]"), *x)?;
+            }
+            Ok(v)
+        };
+        let pts2 = |key: &str, v: [[f64; 3]; 2]| -> Result<[[f64; 3]; 2], ProfileError> {
+            for (i, x) in v.iter().enumerate() {
+                c.all_finite(&format!("points.{key}[{i}]"), *x)?;
+            }
+            Ok(v)
+        };
+        if p.accelerometers_m.is_empty() || p.accelerometers_m.len() > alc_plant::MAX_ACCELEROMETERS
+        {
+            return Err(ProfileError::invalid(
+                path,
+                "points.accelerometers_m",
+                format!(
+                    "'{}' accelerometers given; the rig needs 1 to {}",
+                    p.accelerometers_m.len(),
+                    alc_plant::MAX_ACCELEROMETERS
+                ),
+            ));
+        }
+        for (i, a) in p.accelerometers_m.iter().enumerate() {
+            c.all_finite(&format!("points.accelerometers_m[{i}]"), *a)?;
+        }
+        let s = raw.shakers;
+        let m = raw.magnets;
+        let nominal_gap_m = c.positive("magnets.nominal_gap_m", m.nominal_gap_m)?;
+        let table_csv = m.table_csv.map(|t| {
+            let t = PathBuf::from(t);
+            if t.is_relative() {
+                path.parent().unwrap_or(Path::new(".")).join(t)
+            } else {
+                t
+            }
+        });
+        let magnets = MagnetConfig {
+            enabled: m.enabled,
+            nominal_gap_m,
+            turns: c.positive("magnets.turns", m.turns)?,
+            pole_area_m2: c.positive("magnets.pole_area_m2", m.pole_area_m2)?,
+            fringing: c.within("magnets.fringing", m.fringing, 0.1, 1.0)?,
+            saturation_t: c.positive("magnets.saturation_t", m.saturation_t)?,
+            saturation_sharpness: c.within(
+                "magnets.saturation_sharpness",
+                m.saturation_sharpness,
+                1.0,
+                50.0,
+            )?,
+            bias_ratio: c.within("magnets.bias_ratio", m.bias_ratio, 0.0, 0.99)?,
+            table_csv,
+            table_gap_min_m: c.positive("magnets.table_gap_min_m", m.table_gap_min_m)?,
+            table_gap_max_m: c.positive("magnets.table_gap_max_m", m.table_gap_max_m)?,
+            table_gap_points: m.table_gap_points,
+            table_current_points: m.table_current_points,
+            current_limit_a: c.positive("magnets.current_limit_a", m.current_limit_a)?,
+            amplifier_bandwidth_rad_s: c.positive(
+                "magnets.amplifier_bandwidth_rad_s",
+                m.amplifier_bandwidth_rad_s,
+            )?,
+            amplifier_slew_a_s: c.positive("magnets.amplifier_slew_a_s", m.amplifier_slew_a_s)?,
+        };
+        for (key, n) in [
+            ("magnets.table_gap_points", magnets.table_gap_points),
+            ("magnets.table_current_points", magnets.table_current_points),
+        ] {
+            if !(2..=4096).contains(&n) {
+                return Err(ProfileError::invalid(
+                    path,
+                    key,
+                    format!("'{n}' points; allowed 2 to 4096"),
+                ));
+            }
+        }
+        if magnets.table_gap_min_m >= magnets.table_gap_max_m {
+            return Err(ProfileError::invalid(
+                path,
+                "magnets.table_gap_max_m",
+                format!(
+                    "'{}' must be above magnets.table_gap_min_m '{}'",
+                    magnets.table_gap_max_m, magnets.table_gap_min_m
+                ),
+            ));
+        }
+        let k = raw.control;
+        let notch_depth = match k.notch_depth {
+            NotchDepthRaw::Mode(m) if m == "auto" => NotchDepth::Auto,
+            NotchDepthRaw::Mode(m) => {
+                return Err(ProfileError::invalid(
+                    path,
+                    "control.notch_depth",
+                    format!("'{m}' is neither \"auto\" nor a number in (0, 1]"),
+                ));
+            }
+            NotchDepthRaw::Fixed(d) => {
+                c.finite("control.notch_depth", d)?;
+                if !(d > 0.0 && d <= 1.0) {
+                    return Err(ProfileError::invalid(
+                        path,
+                        "control.notch_depth",
+                        format!("'{d}' must be in (0, 1] (1 = no notch)"),
+                    ));
+                }
+                NotchDepth::Fixed(d)
+            }
+        };
+        let control = ControlConfig {
+            kp_a_m: c.positive("control.kp_a_m", k.kp_a_m)?,
+            ki_a_m_s: c.non_negative("control.ki_a_m_s", k.ki_a_m_s)?,
+            kd_a_s_m: c.non_negative("control.kd_a_s_m", k.kd_a_s_m)?,
+            derivative_filter_rad_s: c
+                .positive("control.derivative_filter_rad_s", k.derivative_filter_rad_s)?,
+            notch_width: c.within("control.notch_width", k.notch_width, 0.01, 2.0)?,
+            notch_depth,
+            stability_margin_1_s: c
+                .non_negative("control.stability_margin_1_s", k.stability_margin_1_s)?,
+            levitate_ramp_s: c.positive("control.levitate_ramp_s", k.levitate_ramp_s)?,
+        };
+        let t = raw.touchdown;
+        let touchdown = TouchdownConfig {
+            enabled: t.enabled,
+            clearance_m: c.positive("touchdown.clearance_m", t.clearance_m)?,
+            stiffness_n_m: c.positive("touchdown.stiffness_n_m", t.stiffness_n_m)?,
+            damping_n_s_m: c.non_negative("touchdown.damping_n_s_m", t.damping_n_s_m)?,
+        };
+        if touchdown.clearance_m >= nominal_gap_m {
+            return Err(ProfileError::invalid(
+                path,
+                "touchdown.clearance_m",
+                format!(
+                    "'{}' must be below the nominal gap '{}' or the housing could never float",
+                    touchdown.clearance_m, nominal_gap_m
+                ),
+            ));
+        }
+        let nyquist = std::f64::consts::PI * sample_rate_hz;
+        if magnets.amplifier_bandwidth_rad_s > nyquist || control.derivative_filter_rad_s > nyquist
+        {
+            return Err(ProfileError::invalid(
+                path,
+                "control.derivative_filter_rad_s",
+                format!("filters must stay below the Nyquist frequency '{nyquist:.0} rad/s'"),
+            ));
+        }
+        Ok(RigConfig {
+            name: raw.name,
+            source: path.to_path_buf(),
+            sample_rate_hz,
+            gravity_m_s2,
+            rotor,
+            housing,
+            bearing_on_rotor_m: pt("bearing_on_rotor_m", p.bearing_on_rotor_m)?,
+            bearing_on_housing_m: pt("bearing_on_housing_m", p.bearing_on_housing_m)?,
+            gap_sensors_m: pts4("gap_sensors_m", p.gap_sensors_m)?,
+            actuators_m: pts4("actuators_m", p.actuators_m)?,
+            rel_disp_targets_m: pts2("rel_disp_targets_m", p.rel_disp_targets_m)?,
+            rel_disp_probes_m: pts2("rel_disp_probes_m", p.rel_disp_probes_m)?,
+            excitation_shaker_m: pt("excitation_shaker_m", p.excitation_shaker_m)?,
+            cancellation_shaker_m: pt("cancellation_shaker_m", p.cancellation_shaker_m)?,
+            accelerometers_m: p.accelerometers_m,
+            shaker_force_limit_n: c.positive("shakers.force_limit_n", s.force_limit_n)?,
+            shaker_ramp_s: c.non_negative("shakers.ramp_s", s.ramp_s)?,
+            design_preload_n: c.non_negative("shakers.design_preload_n", s.design_preload_n)?,
+            magnets,
+            control,
+            touchdown,
+            accel_range_m_s2: c
+                .positive("sensors.accel_range_m_s2", raw.sensors.accel_range_m_s2)?,
+        })
+    }
+
+    /// Sample period, in seconds.
+    pub fn dt_s(&self) -> f64 {
+        1.0 / self.sample_rate_hz
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Bearing profile
+// ---------------------------------------------------------------------------------------------
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBearing {
+    name: String,
+    stiffness_n_m: [[f64; 3]; 3],
+    rotational_stiffness_n_m_rad: [f64; 3],
+    damping_n_s_m: [[f64; 3]; 3],
+    rotational_damping_n_m_s_rad: [f64; 3],
+}
+
+/// The test bearing: 6×6 stiffness and damping between the two attachment points (eq. 4.10,
+/// Appendix E.3). Cross-coupled terms may be non-symmetric, as a fluid film's are.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BearingConfig {
+    pub name: String,
+    /// Translational stiffness, in N/m (rows: force x, y, z; columns: deflection x, y, z).
+    pub stiffness_n_m: [[f64; 3]; 3],
+    /// Rotational stiffness about α, β, γ, in N m/rad.
+    pub rotational_stiffness_n_m_rad: [f64; 3],
+    /// Translational damping, in N s/m.
+    pub damping_n_s_m: [[f64; 3]; 3],
+    /// Rotational damping, in N m s/rad.
+    pub rotational_damping_n_m_s_rad: [f64; 3],
+}
+
+impl BearingConfig {
+    /// Loads and validates a bearing profile.
+    pub fn load(path: &Path) -> Result<Self, ProfileError> {
+        let raw: RawBearing = read_toml(path)?;
+        Self::validate(raw, path)
+    }
+
+    /// Parses and validates bearing profile text.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, ProfileError> {
+        let raw: RawBearing = parse_toml(text, path)?;
+        Self::validate(raw, path)
+    }
+
+    fn validate(raw: RawBearing, path: &Path) -> Result<Self, ProfileError> {
+        let c = Check { path };
+        for (name, m) in [
+            ("stiffness_n_m", raw.stiffness_n_m),
+            ("damping_n_s_m", raw.damping_n_s_m),
+        ] {
+            for (i, row) in m.iter().enumerate() {
+                c.all_finite(&format!("{name}[{i}]"), *row)?;
+                c.non_negative(&format!("{name}[{i}][{i}]"), row[i])?;
+            }
+        }
+        c.positive("stiffness_n_m[2][2]", raw.stiffness_n_m[2][2])?;
+        Ok(BearingConfig {
+            name: raw.name,
+            stiffness_n_m: raw.stiffness_n_m,
+            rotational_stiffness_n_m_rad: c.all_non_negative(
+                "rotational_stiffness_n_m_rad",
+                raw.rotational_stiffness_n_m_rad,
+            )?,
+            damping_n_s_m: raw.damping_n_s_m,
+            rotational_damping_n_m_s_rad: c.all_non_negative(
+                "rotational_damping_n_m_s_rad",
+                raw.rotational_damping_n_m_s_rad,
+            )?,
+        })
+    }
+
+    /// z stiffness, in N/m.
+    pub fn kzz_n_m(&self) -> f64 {
+        self.stiffness_n_m[2][2]
+    }
+
+    /// z damping, in N s/m.
+    pub fn czz_n_s_m(&self) -> f64 {
+        self.damping_n_s_m[2][2]
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// Error model profile (thesis Table 2)
+// ---------------------------------------------------------------------------------------------
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawErrors {
+    name: String,
+    gap_sensor: RawGapErrors,
+    actuator: RawActuatorErrors,
+    accelerometer: RawAccelErrors,
+    rel_disp: RawRelDispErrors,
+    shaker: RawShakerErrors,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawGapErrors {
+    gain: [f64; 2],
+    offset_m: [f64; 2],
+    tilt_deg: [f64; 2],
+    noise_rms_m: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawActuatorErrors {
+    offset_m: [f64; 2],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAccelErrors {
+    gain: [f64; 2],
+    phase_lag_deg: [f64; 2],
+    noise_rms_m_s2: f64,
+    crosstalk: [f64; 2],
+    tilt_deg: [f64; 2],
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawRelDispErrors {
+    gain: [f64; 2],
+    noise_rms_m: f64,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawShakerErrors {
+    force_gain: [f64; 2],
+}
+
+/// The ranges each error source is drawn from, uniformly (thesis Table 2). Gains are factors
+/// (1 = ideal); the realization stores them as deviations.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ErrorModel {
+    pub name: String,
+    pub gap_gain: Range,
+    pub gap_offset_m: Range,
+    pub gap_tilt_deg: Range,
+    pub gap_noise_rms_m: f64,
+    pub actuator_offset_m: Range,
+    pub accel_gain: Range,
+    pub accel_phase_lag_deg: Range,
+    pub accel_noise_rms_m_s2: f64,
+    pub accel_crosstalk: Range,
+    pub accel_tilt_deg: Range,
+    pub rel_disp_gain: Range,
+    pub rel_disp_noise_rms_m: f64,
+    pub shaker_force_gain: Range,
+}
+
+impl ErrorModel {
+    /// Loads and validates an error model profile.
+    pub fn load(path: &Path) -> Result<Self, ProfileError> {
+        let raw: RawErrors = read_toml(path)?;
+        Self::validate(raw, path)
+    }
+
+    /// Parses and validates error model text.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, ProfileError> {
+        let raw: RawErrors = parse_toml(text, path)?;
+        Self::validate(raw, path)
+    }
+
+    fn validate(raw: RawErrors, path: &Path) -> Result<Self, ProfileError> {
+        let c = Check { path };
+        let gain = |key: &str, v: [f64; 2]| -> Result<Range, ProfileError> {
+            let r = c.range(key, v)?;
+            if r.low <= 0.0 {
+                return Err(ProfileError::invalid(
+                    path,
+                    key,
+                    format!("gain '{}' must be positive", r.low),
+                ));
+            }
+            Ok(r)
+        };
+        let phase = c.range(
+            "accelerometer.phase_lag_deg",
+            raw.accelerometer.phase_lag_deg,
+        )?;
+        if phase.low < 0.0 || phase.high >= 90.0 {
+            return Err(ProfileError::invalid(
+                path,
+                "accelerometer.phase_lag_deg",
+                "a phase lag must be in [0, 90) degrees",
+            ));
+        }
+        Ok(ErrorModel {
+            name: raw.name,
+            gap_gain: gain("gap_sensor.gain", raw.gap_sensor.gain)?,
+            gap_offset_m: c.range("gap_sensor.offset_m", raw.gap_sensor.offset_m)?,
+            gap_tilt_deg: c.range("gap_sensor.tilt_deg", raw.gap_sensor.tilt_deg)?,
+            gap_noise_rms_m: c
+                .non_negative("gap_sensor.noise_rms_m", raw.gap_sensor.noise_rms_m)?,
+            actuator_offset_m: c.range("actuator.offset_m", raw.actuator.offset_m)?,
+            accel_gain: gain("accelerometer.gain", raw.accelerometer.gain)?,
+            accel_phase_lag_deg: phase,
+            accel_noise_rms_m_s2: c.non_negative(
+                "accelerometer.noise_rms_m_s2",
+                raw.accelerometer.noise_rms_m_s2,
+            )?,
+            accel_crosstalk: c.range("accelerometer.crosstalk", raw.accelerometer.crosstalk)?,
+            accel_tilt_deg: c.range("accelerometer.tilt_deg", raw.accelerometer.tilt_deg)?,
+            rel_disp_gain: gain("rel_disp.gain", raw.rel_disp.gain)?,
+            rel_disp_noise_rms_m: c
+                .non_negative("rel_disp.noise_rms_m", raw.rel_disp.noise_rms_m)?,
+            shaker_force_gain: gain("shaker.force_gain", raw.shaker.force_gain)?,
+        })
+    }
+}
