@@ -1,0 +1,509 @@
+//! The linear part of the rig: two 6-DOF rigid bodies, rails, flexures and the bearing, and its
+//! exact discretization (thesis §4.2, eq. 4.3–4.18; DESIGN §3 "Numerical method").
+//!
+//! Coordinates: `q = [u_r; u_h]`, each `u = [x, y, z, α, β, γ]` the small displacement of the
+//! body's CG from the nominal position (gaps at nominal, bearing unloaded); the state is
+//! `x = [q; q̇]` (24). Gravity, the preload, the magnets and the contact enter as inputs held over
+//! each step; the two shakers' sinusoids enter exactly through the per-step response to
+//! `cos ωτ` and `sin ωτ`, so a change of test frequency needs new input columns only.
+//!
+//! Not here: magnets, controllers and sensors (they are inputs and outputs of this model).
+
+use nalgebra::{DMatrix, DVector, Matrix3x6, Matrix6, SMatrix};
+
+use crate::profile::{BearingConfig, Body, RigConfig};
+
+/// Number of mechanical degrees of freedom (two bodies × 6).
+pub const DOF: usize = 12;
+/// Number of states of the linear part.
+pub const STATES: usize = 24;
+/// Number of inputs of the discrete model, see [`Input`].
+pub const INPUTS: usize = 9;
+
+/// Input columns of the discrete model. Held inputs are constant over a step; the sinusoidal
+/// columns multiply `p = a cos ωt_k + b sin ωt_k` (cos column) and `q = b cos ωt_k − a sin ωt_k`
+/// (sin column) for a shaker force `a cos ωt + b sin ωt`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(usize)]
+pub enum Input {
+    /// Gravity on both bodies (multiplier 1).
+    Gravity = 0,
+    /// Static preload of the excitation shaker, in newtons (pushing the rotor down).
+    Preload = 1,
+    /// Generalized z force on the housing, in newtons.
+    HousingZ = 2,
+    /// Generalized moment about x on the housing, in N m.
+    HousingAlpha = 3,
+    /// Generalized moment about y on the housing, in N m.
+    HousingBeta = 4,
+    ExcitationCos = 5,
+    ExcitationSin = 6,
+    CancellationCos = 7,
+    CancellationSin = 8,
+}
+
+/// The point transform of eq. 4.15: a point at body offset `r` moves by `Q(r) u`.
+pub fn q_matrix(r: [f64; 3]) -> Matrix3x6<f64> {
+    let [x, y, z] = r;
+    Matrix3x6::new(
+        1.0, 0.0, 0.0, 0.0, z, -y, //
+        0.0, 1.0, 0.0, -z, 0.0, x, //
+        0.0, 0.0, 1.0, y, -x, 0.0,
+    )
+}
+
+/// `Q(r)` stacked over the rotations: the 6-vector of a point's translation and rotation.
+pub fn t_matrix(r: [f64; 3]) -> Matrix6<f64> {
+    let mut t = Matrix6::zeros();
+    t.fixed_view_mut::<3, 6>(0, 0).copy_from(&q_matrix(r));
+    t[(3, 3)] = 1.0;
+    t[(4, 4)] = 1.0;
+    t[(5, 5)] = 1.0;
+    t
+}
+
+/// The z row of `Q(r)`: how a z force at `r` acts on the body, and how the point's z moves.
+pub fn z_row(r: [f64; 3]) -> [f64; 6] {
+    [0.0, 0.0, 1.0, r[1], -r[0], 0.0]
+}
+
+/// Mass, stiffness and damping of the 12-DOF system and its input directions.
+#[derive(Debug, Clone)]
+pub struct Mechanics {
+    pub mass: DMatrix<f64>,
+    pub stiffness: DMatrix<f64>,
+    pub damping: DMatrix<f64>,
+    /// Bearing deflection map: `u_b = G q` (6 × 12), eq. 4.10 with DESIGN §3's `u_b`.
+    pub bearing_map: DMatrix<f64>,
+    /// Bearing 6×6 stiffness and damping.
+    pub bearing_k: Matrix6<f64>,
+    pub bearing_c: Matrix6<f64>,
+    /// Generalized force per unit of each input (12 × [`INPUTS`]); the sinusoidal columns hold
+    /// the shaker's direction.
+    pub input_dirs: DMatrix<f64>,
+}
+
+fn body_mass(b: &Body) -> Matrix6<f64> {
+    let mut m = Matrix6::zeros();
+    for i in 0..3 {
+        m[(i, i)] = b.mass_kg;
+        for j in 0..3 {
+            m[(3 + i, 3 + j)] = b.inertia_kg_m2[i][j];
+        }
+    }
+    m
+}
+
+impl Mechanics {
+    /// Assembles the model from the rig and the bearing.
+    pub fn new(rig: &RigConfig, bearing: &BearingConfig) -> Self {
+        let mut mass = DMatrix::zeros(DOF, DOF);
+        let mut stiffness = DMatrix::zeros(DOF, DOF);
+        let mut damping = DMatrix::zeros(DOF, DOF);
+        for (offset, body) in [(0, &rig.rotor), (6, &rig.housing)] {
+            mass.view_mut((offset, offset), (6, 6))
+                .copy_from(&body_mass(body));
+            for i in 0..6 {
+                stiffness[(offset + i, offset + i)] = body.support_stiffness[i];
+                damping[(offset + i, offset + i)] = body.support_damping[i];
+            }
+        }
+        let mut bearing_k = Matrix6::zeros();
+        let mut bearing_c = Matrix6::zeros();
+        for i in 0..3 {
+            for j in 0..3 {
+                bearing_k[(i, j)] = bearing.stiffness_n_m[i][j];
+                bearing_c[(i, j)] = bearing.damping_n_s_m[i][j];
+            }
+            bearing_k[(3 + i, 3 + i)] = bearing.rotational_stiffness_n_m_rad[i];
+            bearing_c[(3 + i, 3 + i)] = bearing.rotational_damping_n_m_s_rad[i];
+        }
+        // u_b = T(r_bh) u_h − T(r_br) u_r; the force on the housing is −(K_b u_b + C_b u̇_b),
+        // the opposite on the rotor, so the generalized force is −Gᵀ K_b G q − Gᵀ C_b G q̇.
+        let mut g = DMatrix::zeros(6, DOF);
+        g.view_mut((0, 0), (6, 6))
+            .copy_from(&(-t_matrix(rig.bearing_on_rotor_m)));
+        g.view_mut((0, 6), (6, 6))
+            .copy_from(&t_matrix(rig.bearing_on_housing_m));
+        let kb = DMatrix::from_fn(6, 6, |i, j| bearing_k[(i, j)]);
+        let cb = DMatrix::from_fn(6, 6, |i, j| bearing_c[(i, j)]);
+        stiffness += g.transpose() * &kb * &g;
+        damping += g.transpose() * &cb * &g;
+
+        let mut input_dirs = DMatrix::zeros(DOF, INPUTS);
+        let gr = rig.gravity_m_s2;
+        input_dirs[(2, Input::Gravity as usize)] = -rig.rotor.mass_kg * gr;
+        input_dirs[(8, Input::Gravity as usize)] = -rig.housing.mass_kg * gr;
+        let ex = z_row(rig.excitation_shaker_m);
+        let can = z_row(rig.cancellation_shaker_m);
+        for i in 0..6 {
+            // The excitation shaker pushes the rotor down.
+            input_dirs[(i, Input::Preload as usize)] = -ex[i];
+            input_dirs[(i, Input::ExcitationCos as usize)] = -ex[i];
+            input_dirs[(i, Input::ExcitationSin as usize)] = -ex[i];
+            // The cancellation shaker pushes the housing up.
+            input_dirs[(6 + i, Input::CancellationCos as usize)] = can[i];
+            input_dirs[(6 + i, Input::CancellationSin as usize)] = can[i];
+        }
+        input_dirs[(8, Input::HousingZ as usize)] = 1.0;
+        input_dirs[(9, Input::HousingAlpha as usize)] = 1.0;
+        input_dirs[(10, Input::HousingBeta as usize)] = 1.0;
+        Mechanics {
+            mass,
+            stiffness,
+            damping,
+            bearing_map: g,
+            bearing_k,
+            bearing_c,
+            input_dirs,
+        }
+    }
+
+    /// Continuous-time `ẋ = A x + B u` (24 × 24 and 24 × [`INPUTS`]).
+    pub fn continuous(&self) -> (DMatrix<f64>, DMatrix<f64>) {
+        let minv = self
+            .mass
+            .clone()
+            .try_inverse()
+            .unwrap_or_else(|| DMatrix::zeros(DOF, DOF));
+        let mut a = DMatrix::zeros(STATES, STATES);
+        a.view_mut((0, DOF), (DOF, DOF)).fill_with_identity();
+        a.view_mut((DOF, 0), (DOF, DOF))
+            .copy_from(&(-&minv * &self.stiffness));
+        a.view_mut((DOF, DOF), (DOF, DOF))
+            .copy_from(&(-&minv * &self.damping));
+        let mut b = DMatrix::zeros(STATES, INPUTS);
+        b.view_mut((DOF, 0), (DOF, INPUTS))
+            .copy_from(&(&minv * &self.input_dirs));
+        (a, b)
+    }
+
+    /// The z force the bearing exerts on the housing, as a row over the state.
+    pub fn bearing_force_row(&self) -> DVector<f64> {
+        let kz = self.bearing_k.row(2);
+        let cz = self.bearing_c.row(2);
+        let kb = DMatrix::from_fn(1, 6, |_, j| kz[j]);
+        let cb = DMatrix::from_fn(1, 6, |_, j| cz[j]);
+        let pos = -(kb * &self.bearing_map);
+        let vel = -(cb * &self.bearing_map);
+        let mut row = DVector::zeros(STATES);
+        for j in 0..DOF {
+            row[j] = pos[(0, j)];
+            row[DOF + j] = vel[(0, j)];
+        }
+        row
+    }
+}
+
+/// Exact zero-order-hold discretization of `(A, B)` over `dt_s`, with the sinusoidal input
+/// columns integrated against `cos ωτ` and `sin ωτ` exactly.
+///
+/// Returns `(Φ, Γ)` with `Γ` of [`INPUTS`] columns, so that one step is `x ← Φ x + Γ u`.
+pub fn discretize(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    freq_rad_s: f64,
+    dt_s: f64,
+) -> (DMatrix<f64>, DMatrix<f64>) {
+    let n = a.nrows();
+    let held = [
+        Input::Gravity,
+        Input::Preload,
+        Input::HousingZ,
+        Input::HousingAlpha,
+        Input::HousingBeta,
+    ];
+    // Augmented generator: [x, held inputs (constant), oscillator c, s for each shaker].
+    let size = n + held.len() + 4;
+    let mut m = DMatrix::zeros(size, size);
+    m.view_mut((0, 0), (n, n)).copy_from(a);
+    for (k, input) in held.iter().enumerate() {
+        m.view_mut((0, n + k), (n, 1))
+            .copy_from(&b.column(*input as usize));
+    }
+    let osc = n + held.len();
+    for (s, cos_col) in [(0, Input::ExcitationCos), (1, Input::CancellationCos)] {
+        let c_idx = osc + 2 * s;
+        let s_idx = c_idx + 1;
+        // ẋ = A x + b c, ċ = −ω s, ṡ = ω c: with (c, s)(0) = (1, 0) the input is cos ωτ, with
+        // (0, 1) it is −sin ωτ.
+        m.view_mut((0, c_idx), (n, 1))
+            .copy_from(&b.column(cos_col as usize));
+        m[(c_idx, s_idx)] = -freq_rad_s;
+        m[(s_idx, c_idx)] = freq_rad_s;
+    }
+    let e = (m * dt_s).exp();
+    let phi = e.view((0, 0), (n, n)).into_owned();
+    let mut gam = DMatrix::zeros(n, INPUTS);
+    for (k, input) in held.iter().enumerate() {
+        gam.set_column(*input as usize, &e.view((0, n + k), (n, 1)).column(0));
+    }
+    for (s, cos_col, sin_col) in [
+        (0, Input::ExcitationCos, Input::ExcitationSin),
+        (1, Input::CancellationCos, Input::CancellationSin),
+    ] {
+        let c_idx = osc + 2 * s;
+        gam.set_column(cos_col as usize, &e.view((0, c_idx), (n, 1)).column(0));
+        gam.set_column(
+            sin_col as usize,
+            &(-e.view((0, c_idx + 1), (n, 1)).column(0)),
+        );
+    }
+    (phi, gam)
+}
+
+/// A stepper of the discrete linear part: `x ← Φ x + Γ u`.
+pub trait Stepper: Clone + Send {
+    /// Builds the stepper from the continuous model at a test frequency.
+    fn new(a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) -> Self;
+    /// Recomputes the sinusoidal input columns for a new test frequency (Φ is unchanged).
+    fn set_frequency(&mut self, a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64);
+    /// State `i` in physical order (see the module doc).
+    fn get(&self, i: usize) -> f64;
+    /// Sets the whole state, in physical order.
+    fn set_state(&mut self, x: &[f64; STATES]);
+    /// Advances one step.
+    fn step(&mut self, u: &[f64; INPUTS]);
+}
+
+/// The reference stepper: dense Φ and Γ in nalgebra's operator form. It is the test oracle for
+/// [`BlockStepper`].
+#[derive(Debug, Clone)]
+pub struct DenseStepper {
+    phi: SMatrix<f64, STATES, STATES>,
+    gam: SMatrix<f64, STATES, INPUTS>,
+    x: SMatrix<f64, STATES, 1>,
+}
+
+impl Stepper for DenseStepper {
+    fn new(a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) -> Self {
+        let (phi, gam) = discretize(a, b, freq_rad_s, dt_s);
+        DenseStepper {
+            phi: SMatrix::from_fn(|i, j| phi[(i, j)]),
+            gam: SMatrix::from_fn(|i, j| gam[(i, j)]),
+            x: SMatrix::zeros(),
+        }
+    }
+
+    fn set_frequency(&mut self, a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) {
+        let x = self.x;
+        *self = Self::new(a, b, freq_rad_s, dt_s);
+        self.x = x;
+    }
+
+    fn get(&self, i: usize) -> f64 {
+        self.x[i]
+    }
+
+    fn set_state(&mut self, x: &[f64; STATES]) {
+        self.x = SMatrix::from_column_slice(x);
+    }
+
+    fn step(&mut self, u: &[f64; INPUTS]) {
+        let u = SMatrix::<f64, INPUTS, 1>::from_column_slice(u);
+        self.x = self.phi * self.x + self.gam * u;
+    }
+}
+
+/// One decoupled block of the fast stepper.
+#[derive(Debug, Clone)]
+struct Block {
+    /// Offset of the block in the permuted state.
+    offset: usize,
+    size: usize,
+    /// Φ of the block, row-major.
+    phi: Vec<f64>,
+    /// Inputs that reach the block.
+    inputs: Vec<usize>,
+    /// Γ of the block for those inputs, row-major (size × inputs.len()).
+    gam: Vec<f64>,
+}
+
+/// The fast stepper: the state is permuted into the decoupled subsystems of `A` (for the nominal
+/// rig: z, x–β, y–α and γ), each discretized exactly on its own, and each step multiplies only
+/// within blocks and only by the inputs that reach them. With cross-coupled bearing terms the
+/// blocks merge and it degrades gracefully to the dense cost.
+#[derive(Debug, Clone)]
+pub struct BlockStepper {
+    /// `perm[i]` = position of physical state `i` in the permuted state.
+    perm: [usize; STATES],
+    blocks: Vec<Block>,
+    x: [f64; STATES],
+    next: [f64; STATES],
+}
+
+/// Connected components of the coupling graph of `a` (and of the inputs' targets, which do not
+/// couple states). Each component is a sorted list of state indices.
+fn components(a: &DMatrix<f64>) -> Vec<Vec<usize>> {
+    let n = a.nrows();
+    let mut parent: Vec<usize> = (0..n).collect();
+    fn find(p: &mut [usize], mut i: usize) -> usize {
+        while p[i] != i {
+            p[i] = p[p[i]];
+            i = p[i];
+        }
+        i
+    }
+    for i in 0..n {
+        for j in 0..n {
+            if a[(i, j)] != 0.0 {
+                let (ri, rj) = (find(&mut parent, i), find(&mut parent, j));
+                if ri != rj {
+                    parent[ri] = rj;
+                }
+            }
+        }
+    }
+    let mut groups: Vec<Vec<usize>> = Vec::new();
+    let mut root_of_group: Vec<usize> = Vec::new();
+    for i in 0..n {
+        let r = find(&mut parent, i);
+        match root_of_group.iter().position(|&g| g == r) {
+            Some(k) => groups[k].push(i),
+            None => {
+                root_of_group.push(r);
+                groups.push(vec![i]);
+            }
+        }
+    }
+    groups
+}
+
+impl BlockStepper {
+    fn build(a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) -> Self {
+        let groups = components(a);
+        let mut perm = [0usize; STATES];
+        let mut blocks = Vec::with_capacity(groups.len());
+        let mut offset = 0;
+        for g in &groups {
+            let size = g.len();
+            let sub_a = DMatrix::from_fn(size, size, |i, j| a[(g[i], g[j])]);
+            let sub_b = DMatrix::from_fn(size, INPUTS, |i, j| b[(g[i], j)]);
+            let (phi, gam) = discretize(&sub_a, &sub_b, freq_rad_s, dt_s);
+            let inputs: Vec<usize> = (0..INPUTS)
+                .filter(|&j| gam.column(j).iter().any(|v| *v != 0.0))
+                .collect();
+            let mut gam_rows = Vec::with_capacity(size * inputs.len());
+            for i in 0..size {
+                for &j in &inputs {
+                    gam_rows.push(gam[(i, j)]);
+                }
+            }
+            let mut phi_rows = Vec::with_capacity(size * size);
+            for i in 0..size {
+                for j in 0..size {
+                    phi_rows.push(phi[(i, j)]);
+                }
+            }
+            for (k, &s) in g.iter().enumerate() {
+                perm[s] = offset + k;
+            }
+            blocks.push(Block {
+                offset,
+                size,
+                phi: phi_rows,
+                inputs,
+                gam: gam_rows,
+            });
+            offset += size;
+        }
+        BlockStepper {
+            perm,
+            blocks,
+            x: [0.0; STATES],
+            next: [0.0; STATES],
+        }
+    }
+
+    /// Sizes of the decoupled blocks (for benchmarks and tests).
+    pub fn block_sizes(&self) -> Vec<usize> {
+        self.blocks.iter().map(|b| b.size).collect()
+    }
+}
+
+impl Stepper for BlockStepper {
+    fn new(a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) -> Self {
+        Self::build(a, b, freq_rad_s, dt_s)
+    }
+
+    fn set_frequency(&mut self, a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) {
+        let x = self.x;
+        *self = Self::build(a, b, freq_rad_s, dt_s);
+        self.x = x;
+    }
+
+    #[inline]
+    fn get(&self, i: usize) -> f64 {
+        self.x[self.perm[i]]
+    }
+
+    fn set_state(&mut self, x: &[f64; STATES]) {
+        for (i, v) in x.iter().enumerate() {
+            self.x[self.perm[i]] = *v;
+        }
+    }
+
+    #[inline]
+    fn step(&mut self, u: &[f64; INPUTS]) {
+        for blk in &self.blocks {
+            let xs = &self.x[blk.offset..blk.offset + blk.size];
+            let ni = blk.inputs.len();
+            for i in 0..blk.size {
+                let row = &blk.phi[i * blk.size..(i + 1) * blk.size];
+                let mut acc = 0.0;
+                for (p, x) in row.iter().zip(xs) {
+                    acc += p * x;
+                }
+                let grow = &blk.gam[i * ni..(i + 1) * ni];
+                for (g, &j) in grow.iter().zip(&blk.inputs) {
+                    acc += g * u[j];
+                }
+                self.next[blk.offset + i] = acc;
+            }
+        }
+        std::mem::swap(&mut self.x, &mut self.next);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn q_matrix_moves_a_point_by_translation_plus_rotation_cross_r() {
+        let r = [0.1, -0.2, 0.3];
+        let u = nalgebra::Vector6::new(1e-3, 2e-3, 3e-3, 1e-2, -2e-2, 3e-2);
+        let d = q_matrix(r) * u;
+        let t = nalgebra::Vector3::new(u[0], u[1], u[2]);
+        let th = nalgebra::Vector3::new(u[3], u[4], u[5]);
+        let rr = nalgebra::Vector3::new(r[0], r[1], r[2]);
+        let expect = t + th.cross(&rr);
+        assert!((d - expect).norm() < 1e-15);
+    }
+
+    #[test]
+    fn discretization_matches_a_closed_form_oscillator() {
+        // One mass on a spring: x'' = −ω0² x + f/m, forced by cos ωt; compare one step with the
+        // closed-form ZOH and forced solutions.
+        let (m, k): (f64, f64) = (2.0, 800.0);
+        let w0 = (k / m).sqrt();
+        let a = DMatrix::from_row_slice(2, 2, &[0.0, 1.0, -k / m, 0.0]);
+        let mut b = DMatrix::zeros(2, INPUTS);
+        b[(1, Input::HousingZ as usize)] = 1.0 / m;
+        b[(1, Input::CancellationCos as usize)] = 1.0 / m;
+        b[(1, Input::CancellationSin as usize)] = 1.0 / m;
+        let (w, h) = (7.0, 0.01);
+        let (phi, gam) = discretize(&a, &b, w, h);
+        let (c, s) = ((w0 * h).cos(), (w0 * h).sin());
+        assert!((phi[(0, 0)] - c).abs() < 1e-14);
+        assert!((phi[(0, 1)] - s / w0).abs() < 1e-14);
+        // ZOH of a constant force: x(h) = (1 − cos ω0h)/k.
+        assert!((gam[(0, Input::HousingZ as usize)] - (1.0 - c) / k).abs() < 1e-16);
+        // Response to cos ωτ from rest: x(h) = (cos ωh − cos ω0h) / (m (ω0² − ω²)).
+        let xc = ((w * h).cos() - c) / (m * (w0 * w0 - w * w));
+        assert!((gam[(0, Input::CancellationCos as usize)] - xc).abs() < 1e-15);
+        // Response to sin ωτ from rest: x(h) = (sin ωh − (ω/ω0) sin ω0h) / (m (ω0² − ω²)).
+        let xs = ((w * h).sin() - w / w0 * s) / (m * (w0 * w0 - w * w));
+        assert!((gam[(0, Input::CancellationSin as usize)] - xs).abs() < 1e-15);
+    }
+}

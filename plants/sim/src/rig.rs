@@ -1,0 +1,1003 @@
+//! The simulated rig as a [`Plant`]: the linear part advanced exactly, the magnets, controllers,
+//! contact and sensors evaluated once per 100 µs sample and held over the step (DESIGN §3).
+//!
+//! [`RigModel`] is everything fixed by the profiles (it is shared between the runs of a
+//! campaign); [`SimRig`] is one running rig. The step loop allocates nothing.
+
+use std::collections::HashMap;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use alc_plant::{
+    Ack, BLOCK_LEN, Command, CommandKind, ErrorValues, Plant, PlantError, PlantInfo, PlantKind,
+    PlantLimits, SampleBlock, ShakerSettings, StatusFlags,
+};
+use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rand_distr::{Distribution, StandardNormal};
+
+use crate::control::{Amplifier, Notch, PairControllers, Pid};
+use crate::magnet::{ForceTable, MagnetCircuit};
+use crate::model::{BlockStepper, INPUTS, Input, Mechanics, STATES, Stepper, z_row};
+use crate::profile::{BearingConfig, ErrorModel, NotchDepth, ProfileError, RigConfig};
+use crate::sensors::{accelerometer_row, gap_sensor, point_row};
+use crate::stability::{self, NotchChoice};
+
+/// Why a rig cannot be built or a setting cannot be used.
+#[derive(Debug, thiserror::Error)]
+pub enum SimError {
+    #[error(transparent)]
+    Profile(#[from] ProfileError),
+    #[error("{0}")]
+    Unstable(String),
+    #[error("no static equilibrium: {0}")]
+    NoEquilibrium(String),
+}
+
+/// A sparse row over the state.
+#[derive(Debug, Clone, Default)]
+struct SparseRow {
+    idx: Vec<usize>,
+    coef: Vec<f64>,
+}
+
+impl SparseRow {
+    fn from_dense(v: impl Iterator<Item = f64>) -> Self {
+        let mut r = SparseRow::default();
+        for (i, c) in v.enumerate() {
+            if c != 0.0 {
+                r.idx.push(i);
+                r.coef.push(c);
+            }
+        }
+        r
+    }
+}
+
+/// Everything about the rig that the profiles fix.
+#[derive(Debug)]
+pub struct RigModel {
+    pub rig: RigConfig,
+    pub bearing: BearingConfig,
+    pub errors: Option<ErrorModel>,
+    pub mech: Mechanics,
+    /// Continuous `A` and `B`.
+    pub a: DMatrix<f64>,
+    pub b: DMatrix<f64>,
+    pub table: ForceTable,
+    /// Bias currents of the top and bottom coils, in amperes.
+    pub bias_top_a: f64,
+    pub bias_bottom_a: f64,
+    /// Unit twist vector of the gap readings (see `control`).
+    pub twist: [f64; 4],
+    housing_accel_rows: Vec<SparseRow>,
+    housing_accel_inputs: [[f64; INPUTS]; 6],
+    bearing_row: SparseRow,
+    notch_cache: Mutex<HashMap<u64, NotchChoice>>,
+}
+
+/// The unit vector orthogonal to the three rigid-body patterns of the four gap readings.
+fn twist_vector(sensors: &[[f64; 3]; 4]) -> [f64; 4] {
+    let cols: Vec<[f64; 4]> = (0..3)
+        .map(|c| {
+            let mut v = [0.0; 4];
+            for (i, s) in sensors.iter().enumerate() {
+                v[i] = [1.0, s[1], -s[0]][c];
+            }
+            v
+        })
+        .collect();
+    let dot = |a: &[f64; 4], b: &[f64; 4]| a.iter().zip(b).map(|(x, y)| x * y).sum::<f64>();
+    let mut basis: Vec<[f64; 4]> = Vec::new();
+    for c in cols.iter().chain(
+        [
+            [1.0, 0.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0, 0.0],
+            [0.0, 0.0, 1.0, 0.0],
+            [0.0, 0.0, 0.0, 1.0],
+        ]
+        .iter(),
+    ) {
+        let mut v = *c;
+        for b in &basis {
+            let d = dot(&v, b);
+            for k in 0..4 {
+                v[k] -= d * b[k];
+            }
+        }
+        let n = dot(&v, &v).sqrt();
+        if n > 1e-9 {
+            basis.push(v.map(|x| x / n));
+        }
+        if basis.len() == 4 {
+            break;
+        }
+    }
+    // The fourth vector is orthogonal to the three rigid patterns when they are independent.
+    basis.get(3).copied().unwrap_or([0.5, -0.5, 0.5, -0.5])
+}
+
+impl RigModel {
+    /// Builds the model; `errors` is the error model used by seeded realizations.
+    pub fn new(
+        rig: RigConfig,
+        bearing: BearingConfig,
+        errors: Option<ErrorModel>,
+    ) -> Result<Self, SimError> {
+        let mech = Mechanics::new(&rig, &bearing);
+        let (a, b) = mech.continuous();
+        let m = &rig.magnets;
+        let table = match &m.table_csv {
+            Some(p) => ForceTable::from_csv_file(p).map_err(|e| {
+                ProfileError::invalid(&rig.source, "magnets.table_csv", e.to_string())
+            })?,
+            None => ForceTable::generate(
+                &MagnetCircuit {
+                    turns: m.turns,
+                    pole_area_m2: m.pole_area_m2,
+                    fringing: m.fringing,
+                    saturation_t: m.saturation_t,
+                    saturation_sharpness: m.saturation_sharpness,
+                },
+                m.table_gap_min_m,
+                m.table_gap_max_m,
+                m.table_gap_points,
+                m.current_limit_a,
+                m.table_current_points,
+            )
+            .map_err(|e| ProfileError::invalid(&rig.source, "magnets", e.to_string()))?,
+        };
+        let clr = rig.touchdown.clearance_m;
+        let (gmin, gmax) = (0.5 * clr, 2.0 * m.nominal_gap_m - 0.5 * clr);
+        if m.enabled {
+            table.covers(gmin, gmax, m.current_limit_a).map_err(|reason| {
+                ProfileError::invalid(
+                    &rig.source,
+                    "magnets.table_gap_min_m",
+                    format!(
+                        "the force table is too small for the operating range (gaps {gmin:.2e} to {gmax:.2e} m, currents 0 to {} A): {reason}",
+                        m.current_limit_a
+                    ),
+                )
+            })?;
+        }
+        // Top bias: the four pairs carry both bodies' weight and the design preload at the
+        // nominal gap, with the bottom bias a fixed fraction of the top.
+        let load_n =
+            (rig.rotor.mass_kg + rig.housing.mass_kg) * rig.gravity_m_s2 + rig.design_preload_n;
+        let per_pair = load_n / 4.0;
+        let g0 = m.nominal_gap_m;
+        let net = |it: f64| table.force_n(g0, it).0 - table.force_n(g0, m.bias_ratio * it).0;
+        let (bias_top_a, bias_bottom_a) = if m.enabled {
+            if net(m.current_limit_a) < per_pair {
+                return Err(ProfileError::invalid(
+                    &rig.source,
+                    "magnets.current_limit_a",
+                    format!(
+                        "the magnets cannot carry the static load '{load_n:.1} N' at the nominal gap within '{} A'",
+                        m.current_limit_a
+                    ),
+                )
+                .into());
+            }
+            let (mut lo, mut hi) = (0.0, m.current_limit_a);
+            for _ in 0..200 {
+                let mid = 0.5 * (lo + hi);
+                if net(mid) < per_pair {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            let top = 0.5 * (lo + hi);
+            (top, m.bias_ratio * top)
+        } else {
+            (0.0, 0.0)
+        };
+        let housing_accel_rows = (0..6)
+            .map(|j| SparseRow::from_dense(a.row(18 + j).iter().copied()))
+            .collect();
+        let mut housing_accel_inputs = [[0.0; INPUTS]; 6];
+        for (j, row) in housing_accel_inputs.iter_mut().enumerate() {
+            for (k, v) in row.iter_mut().enumerate() {
+                // The sin columns carry the same direction as the cos columns; the force value
+                // at a sample goes through the cos column alone.
+                let sin_col =
+                    k == Input::ExcitationSin as usize || k == Input::CancellationSin as usize;
+                *v = if sin_col { 0.0 } else { b[(18 + j, k)] };
+            }
+        }
+        let bearing_row = SparseRow::from_dense(mech.bearing_force_row().iter().copied());
+        let twist = twist_vector(&rig.gap_sensors_m);
+        Ok(RigModel {
+            rig,
+            bearing,
+            errors,
+            mech,
+            a,
+            b,
+            table,
+            bias_top_a,
+            bias_bottom_a,
+            twist,
+            housing_accel_rows,
+            housing_accel_inputs,
+            bearing_row,
+            notch_cache: Mutex::new(HashMap::new()),
+        })
+    }
+
+    /// The notch used at `freq_rad_s`: the profile's fixed depth if it keeps the margin, else the
+    /// deepest of the ladder that does. Cached per frequency.
+    pub fn notch_for(&self, freq_rad_s: f64) -> Result<NotchChoice, SimError> {
+        let key = freq_rad_s.to_bits();
+        if let Ok(cache) = self.notch_cache.lock()
+            && let Some(c) = cache.get(&key)
+        {
+            return Ok(*c);
+        }
+        let choice = stability::choose_notch(self, freq_rad_s)?;
+        if let Ok(mut cache) = self.notch_cache.lock() {
+            cache.insert(key, choice);
+        }
+        Ok(choice)
+    }
+
+    /// A fresh set of pair controllers with a notch of `depth` at `freq_rad_s`.
+    pub fn controllers(&self, freq_rad_s: f64, depth: f64) -> PairControllers {
+        let c = &self.rig.control;
+        let m = &self.rig.magnets;
+        let dt = self.rig.dt_s();
+        let pid = Pid::new(
+            c.kp_a_m,
+            c.ki_a_m_s,
+            c.kd_a_s_m,
+            c.derivative_filter_rad_s,
+            dt,
+        );
+        let notch = Notch::new(freq_rad_s, c.notch_width, depth, dt);
+        let amp = Amplifier::new(m.amplifier_bandwidth_rad_s, m.amplifier_slew_a_s, dt);
+        PairControllers {
+            pid: [pid.clone(), pid.clone(), pid.clone(), pid],
+            notch: [notch.clone(), notch.clone(), notch.clone(), notch],
+            amp: [amp.clone(), amp.clone(), amp.clone(), amp],
+            twist: self.twist,
+        }
+    }
+
+    /// The plant's limits as the seam reports them.
+    pub fn limits(&self) -> PlantLimits {
+        PlantLimits {
+            shaker_force_n: self.rig.shaker_force_limit_n,
+            coil_current_a: self.rig.magnets.current_limit_a,
+            nominal_gap_m: self.rig.magnets.nominal_gap_m,
+            touchdown_gap_m: self.rig.touchdown.clearance_m,
+            accel_range_m_s2: self.rig.accel_range_m_s2,
+            housing_mass_kg: self.rig.housing.mass_kg,
+        }
+    }
+}
+
+/// A linear ramp of one shaker quantity.
+#[derive(Debug, Clone, Copy, Default)]
+struct Ramp {
+    from: f64,
+    to: f64,
+    start: u64,
+    len: u64,
+}
+
+impl Ramp {
+    #[inline]
+    fn value(&self, k: u64) -> f64 {
+        if k >= self.start + self.len || self.len == 0 {
+            self.to
+        } else if k <= self.start {
+            self.from
+        } else {
+            self.from + (self.to - self.from) * ((k - self.start) as f64 / self.len as f64)
+        }
+    }
+
+    fn retarget(&mut self, to: f64, k: u64, len: u64) {
+        self.from = self.value(k);
+        self.to = to;
+        self.start = k;
+        self.len = len;
+    }
+}
+
+/// Shaker quantities that ramp: excitation (cos, sin, static), cancellation (cos, sin).
+const EXC_A: usize = 0;
+const EXC_B: usize = 1;
+const EXC_STATIC: usize = 2;
+const CAN_A: usize = 3;
+const CAN_B: usize = 4;
+
+/// Size of the accelerometer delay line, in samples.
+const DELAY_LEN: usize = 1024;
+
+/// Quantities derived from an error realization.
+#[derive(Debug, Clone)]
+struct Derived {
+    /// z rows of the (shifted) actuator points: gap and force both use the true point.
+    act_rows: [[f64; 6]; 4],
+    /// z rows of the nominal actuator corners, where the touchdown bars are.
+    bar_rows: [[f64; 6]; 4],
+    gap_rows: [[f64; 6]; 4],
+    gap_consts: [f64; 4],
+    accel_rows: Vec<[f64; 6]>,
+    /// Accelerometer 0's delay, in samples.
+    accel_delay: f64,
+    rel_rows: [([f64; 6], [f64; 6]); 2],
+}
+
+/// What the rig does when it is started.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Start {
+    /// Levitating at the static equilibrium with the design preload applied.
+    Levitating,
+    /// Resting on the touchdown bars, magnets off, no shaker force.
+    Landed,
+}
+
+/// One running simulated rig.
+#[derive(Debug, Clone)]
+pub struct SimRig<S: Stepper = BlockStepper> {
+    model: Arc<RigModel>,
+    info: PlantInfo,
+    start: Start,
+    stepper: S,
+    ctrl: PairControllers,
+    errors: ErrorValues,
+    derived: Derived,
+    rng: ChaCha8Rng,
+    k: u64,
+    seq: u64,
+    freq_rad_s: f64,
+    notch: NotchChoice,
+    osc_step: (f64, f64),
+    ramps: [Ramp; 5],
+    settings: ShakerSettings,
+    levitating: bool,
+    gap_ref: Ramp,
+    last_command_id: u64,
+    delay: Box<[f64; DELAY_LEN]>,
+}
+
+fn dot6(a: &[f64; 6], b: &[f64; 6]) -> f64 {
+    a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
+}
+
+impl<S: Stepper> SimRig<S> {
+    /// A rig named `name`, started as `start`.
+    pub fn new(model: Arc<RigModel>, name: &str, start: Start) -> Result<Self, SimError> {
+        let dt = model.rig.dt_s();
+        let stepper = S::new(&model.a, &model.b, 0.0, dt);
+        let info = PlantInfo {
+            name: name.to_string(),
+            kind: PlantKind::Sim,
+            sample_rate_hz: model.rig.sample_rate_hz,
+            accelerometers: model.rig.accelerometers_m.len(),
+            has_truth: true,
+            limits: model.limits(),
+        };
+        let ctrl = model.controllers(0.0, 1.0);
+        let errors = ErrorValues::default();
+        let derived = Self::derive(&model, &errors, 0.0);
+        let mut rig = SimRig {
+            info,
+            start,
+            stepper,
+            ctrl,
+            rng: ChaCha8Rng::seed_from_u64(errors.noise_seed),
+            errors,
+            derived,
+            k: 0,
+            seq: 0,
+            freq_rad_s: 0.0,
+            notch: NotchChoice::none(),
+            osc_step: (1.0, 0.0),
+            ramps: [Ramp::default(); 5],
+            settings: ShakerSettings::default(),
+            levitating: false,
+            gap_ref: Ramp::default(),
+            last_command_id: 0,
+            delay: Box::new([0.0; DELAY_LEN]),
+            model,
+        };
+        rig.reset_state()?;
+        Ok(rig)
+    }
+
+    /// The shared model.
+    pub fn model(&self) -> &Arc<RigModel> {
+        &self.model
+    }
+
+    /// Index of the next sample.
+    pub fn sample_index(&self) -> u64 {
+        self.k
+    }
+
+    /// The notch in use.
+    pub fn notch(&self) -> NotchChoice {
+        self.notch
+    }
+
+    /// The error values in effect.
+    pub fn errors(&self) -> &ErrorValues {
+        &self.errors
+    }
+
+    /// Physical state `i` (see `model`).
+    pub fn state(&self, i: usize) -> f64 {
+        self.stepper.get(i)
+    }
+
+    /// Integral terms of the four pair controllers, in amperes.
+    pub fn integrals_a(&self) -> [f64; 4] {
+        std::array::from_fn(|i| self.ctrl.pid[i].integral_a)
+    }
+
+    fn derive(model: &RigModel, e: &ErrorValues, freq_rad_s: f64) -> Derived {
+        let rig = &model.rig;
+        let g0 = rig.magnets.nominal_gap_m;
+        let mut gap_rows = [[0.0; 6]; 4];
+        let mut gap_consts = [0.0; 4];
+        for i in 0..4 {
+            let (row, c) = gap_sensor(rig.gap_sensors_m[i], g0, e, i);
+            gap_rows[i] = row;
+            gap_consts[i] = c;
+        }
+        let act_rows = std::array::from_fn(|i| {
+            let p = rig.actuators_m[i];
+            z_row([
+                p[0] + e.actuator_offset_x_m[i],
+                p[1] + e.actuator_offset_y_m[i],
+                p[2],
+            ])
+        });
+        let bar_rows = std::array::from_fn(|i| z_row(rig.actuators_m[i]));
+        let accel_rows = rig
+            .accelerometers_m
+            .iter()
+            .enumerate()
+            .map(|(i, r)| {
+                if i == 0 {
+                    accelerometer_row(*r, e)
+                } else {
+                    accelerometer_row(*r, &ErrorValues::default())
+                }
+            })
+            .collect();
+        let accel_delay = if freq_rad_s > 0.0 {
+            let tau = e.accel_phase_lag_deg.to_radians() / freq_rad_s;
+            (tau * rig.sample_rate_hz).min((DELAY_LEN - 4) as f64)
+        } else {
+            0.0
+        };
+        let z = [0.0, 0.0, 1.0];
+        let rel_rows = std::array::from_fn(|j| {
+            (
+                point_row(rig.rel_disp_targets_m[j], z),
+                point_row(rig.rel_disp_probes_m[j], z),
+            )
+        });
+        Derived {
+            act_rows,
+            bar_rows,
+            gap_rows,
+            gap_consts,
+            accel_rows,
+            accel_delay,
+            rel_rows,
+        }
+    }
+
+    /// Restarts at sample 0 in the start state, keeping the error values and frequency.
+    fn reset_state(&mut self) -> Result<(), SimError> {
+        self.k = 0;
+        self.seq = 0;
+        self.delay.fill(0.0);
+        self.rng = ChaCha8Rng::seed_from_u64(self.errors.noise_seed);
+        let preload = match self.start {
+            Start::Levitating => self.model.rig.design_preload_n,
+            Start::Landed => 0.0,
+        };
+        self.settings = ShakerSettings {
+            freq_rad_s: self.freq_rad_s,
+            static_n: preload,
+            ..ShakerSettings::default()
+        };
+        self.ramps = [Ramp::default(); 5];
+        self.ramps[EXC_STATIC] = Ramp {
+            from: preload,
+            to: preload,
+            start: 0,
+            len: 0,
+        };
+        self.levitating = self.start == Start::Levitating && self.model.rig.magnets.enabled;
+        let g0 = self.model.rig.magnets.nominal_gap_m;
+        self.gap_ref = Ramp {
+            from: g0,
+            to: g0,
+            start: 0,
+            len: 0,
+        };
+        let (x, integrals, errors) = crate::equilibrium::solve(self, preload)?;
+        self.stepper.set_state(&x);
+        self.ctrl = self.model.controllers(self.freq_rad_s, self.notch.depth);
+        if self.levitating {
+            self.ctrl.set_steady(errors, integrals);
+        }
+        Ok(())
+    }
+
+    /// The readings of the four gap sensors for a housing displacement (no noise).
+    pub(crate) fn gap_readings(&self, hq: &[f64; 6]) -> [f64; 4] {
+        std::array::from_fn(|i| self.derived.gap_consts[i] + dot6(&self.derived.gap_rows[i], hq))
+    }
+
+    /// Whether the rig is levitating (controllers on).
+    pub fn levitating(&self) -> bool {
+        self.levitating
+    }
+
+    /// Net upward force of each pair for housing displacement `hq` and control currents `ic`,
+    /// with the clamp flags.
+    #[inline]
+    pub(crate) fn magnet_forces(
+        &self,
+        hq: &[f64; 6],
+        ic: &[f64; 4],
+        on: bool,
+    ) -> ([f64; 4], [f64; 8], bool, bool) {
+        let m = &self.model;
+        let g0 = m.rig.magnets.nominal_gap_m;
+        let imax = m.rig.magnets.current_limit_a;
+        let mut f = [0.0; 4];
+        let mut cur = [0.0; 8];
+        let mut sat = false;
+        let mut clamped = false;
+        if !(on && m.rig.magnets.enabled) {
+            return (f, cur, sat, clamped);
+        }
+        for i in 0..4 {
+            let z = dot6(&self.derived.act_rows[i], hq);
+            let top_cmd = m.bias_top_a + ic[i];
+            let bot_cmd = m.bias_bottom_a - ic[i];
+            let top = top_cmd.clamp(0.0, imax);
+            let bot = bot_cmd.clamp(0.0, imax);
+            sat |= top != top_cmd || bot != bot_cmd;
+            let (ft, ct) = m.table.force_n(g0 - z, top);
+            let (fb, cb) = m.table.force_n(g0 + z, bot);
+            clamped |= ct | cb;
+            f[i] = ft - fb;
+            cur[2 * i] = top;
+            cur[2 * i + 1] = bot;
+        }
+        (f, cur, sat, clamped)
+    }
+
+    /// Upward contact force of the bars at each corner, and whether any bar touches.
+    #[inline]
+    pub(crate) fn contact_forces(&self, hq: &[f64; 6], hv: &[f64; 6]) -> ([f64; 4], bool) {
+        let t = &self.model.rig.touchdown;
+        let mut f = [0.0; 4];
+        let mut touch = false;
+        if !t.enabled {
+            return (f, touch);
+        }
+        let g0 = self.model.rig.magnets.nominal_gap_m;
+        for (fi, row) in f.iter_mut().zip(&self.derived.bar_rows) {
+            let z = dot6(row, hq);
+            let zd = dot6(row, hv);
+            let bottom_pen = t.clearance_m - (g0 + z);
+            if bottom_pen > 0.0 {
+                touch = true;
+                *fi += (t.stiffness_n_m * bottom_pen - t.damping_n_s_m * zd).max(0.0);
+            }
+            let top_pen = t.clearance_m - (g0 - z);
+            if top_pen > 0.0 {
+                touch = true;
+                *fi -= (t.stiffness_n_m * top_pen + t.damping_n_s_m * zd).max(0.0);
+            }
+        }
+        (f, touch)
+    }
+
+    /// Generalized housing inputs (z, α, β) of the magnet and contact forces.
+    #[inline]
+    pub(crate) fn generalized(&self, fm: &[f64; 4], fc: &[f64; 4]) -> [f64; 3] {
+        let mut g = [0.0; 3];
+        for i in 0..4 {
+            let a = &self.derived.act_rows[i];
+            let b = &self.derived.bar_rows[i];
+            g[0] += fm[i] + fc[i];
+            g[1] += fm[i] * a[3] + fc[i] * b[3];
+            g[2] += fm[i] * a[4] + fc[i] * b[4];
+        }
+        g
+    }
+
+    fn set_frequency(&mut self, freq_rad_s: f64) -> Result<(), SimError> {
+        let notch = if freq_rad_s > 0.0 && self.model.rig.magnets.enabled {
+            self.model.notch_for(freq_rad_s)?
+        } else {
+            NotchChoice::none()
+        };
+        let dt = self.model.rig.dt_s();
+        self.stepper
+            .set_frequency(&self.model.a, &self.model.b, freq_rad_s, dt);
+        self.freq_rad_s = freq_rad_s;
+        self.notch = notch;
+        self.osc_step = ((freq_rad_s * dt).cos(), (freq_rad_s * dt).sin());
+        let c = &self.model.rig.control;
+        for n in &mut self.ctrl.notch {
+            // Keep the notch's output continuous: start the new filter in the steady state of
+            // its current input.
+            let mut fresh = Notch::new(freq_rad_s, c.notch_width, notch.depth, dt);
+            fresh.set_steady(0.0);
+            *n = fresh;
+        }
+        for i in 0..4 {
+            let u = self.ctrl.amp[i].output_a;
+            self.ctrl.notch[i].set_steady(u);
+        }
+        self.derived = Self::derive(&self.model, &self.errors, freq_rad_s);
+        self.settings.freq_rad_s = freq_rad_s;
+        Ok(())
+    }
+
+    fn set_errors(&mut self, e: ErrorValues) {
+        self.errors = e;
+        self.rng = ChaCha8Rng::seed_from_u64(e.noise_seed);
+        self.derived = Self::derive(&self.model, &self.errors, self.freq_rad_s);
+    }
+
+    fn ramp_len(&self) -> u64 {
+        (self.model.rig.shaker_ramp_s * self.model.rig.sample_rate_hz).round() as u64
+    }
+
+    fn apply(&mut self, kind: CommandKind) -> Result<(), String> {
+        let limit = self.model.rig.shaker_force_limit_n;
+        let k = self.k;
+        let len = self.ramp_len();
+        match kind {
+            CommandKind::Levitate { on } => {
+                if !self.model.rig.magnets.enabled {
+                    return Err("this rig has no magnets".into());
+                }
+                if on && !self.levitating {
+                    let hq = self.housing_q();
+                    let now = self.gap_readings(&hq);
+                    let mean = now.iter().sum::<f64>() / 4.0;
+                    let g0 = self.model.rig.magnets.nominal_gap_m;
+                    let n = (self.model.rig.control.levitate_ramp_s * self.model.rig.sample_rate_hz)
+                        as u64;
+                    self.gap_ref = Ramp {
+                        from: mean,
+                        to: g0,
+                        start: k,
+                        len: n,
+                    };
+                    self.ctrl.reset();
+                    let e = std::array::from_fn(|i| mean - now[i]);
+                    self.ctrl.set_steady(e, [0.0; 4]);
+                }
+                if !on {
+                    self.ctrl.reset();
+                }
+                self.levitating = on;
+            }
+            CommandKind::SetFrequency { freq_rad_s } => {
+                let nyquist = std::f64::consts::PI * self.model.rig.sample_rate_hz;
+                if !(freq_rad_s.is_finite() && freq_rad_s > 0.0 && freq_rad_s < nyquist / 2.0) {
+                    return Err(format!(
+                        "test frequency '{freq_rad_s}' rad/s must be in (0, {:.0})",
+                        nyquist / 2.0
+                    ));
+                }
+                self.set_frequency(freq_rad_s).map_err(|e| e.to_string())?;
+            }
+            CommandKind::Excitation {
+                amplitude_n,
+                phase_deg,
+                static_n,
+            } => {
+                if !(amplitude_n.is_finite()
+                    && amplitude_n >= 0.0
+                    && phase_deg.is_finite()
+                    && static_n.is_finite())
+                {
+                    return Err(
+                        "excitation values must be finite and the amplitude not negative".into(),
+                    );
+                }
+                if amplitude_n + static_n.abs() > limit {
+                    return Err(format!(
+                        "excitation '{amplitude_n} N' + static '{static_n} N' exceeds the shaker limit '{limit} N'"
+                    ));
+                }
+                let ph = phase_deg.to_radians();
+                self.ramps[EXC_A].retarget(amplitude_n * ph.cos(), k, len);
+                self.ramps[EXC_B].retarget(-amplitude_n * ph.sin(), k, len);
+                self.ramps[EXC_STATIC].retarget(static_n, k, len);
+                self.settings.excitation_amplitude_n = amplitude_n;
+                self.settings.excitation_phase_deg = phase_deg;
+                self.settings.static_n = static_n;
+            }
+            CommandKind::Cancellation {
+                amplitude_n,
+                phase_deg,
+            } => {
+                if !(amplitude_n.is_finite() && amplitude_n >= 0.0 && phase_deg.is_finite()) {
+                    return Err(
+                        "cancellation values must be finite and the amplitude not negative".into(),
+                    );
+                }
+                if amplitude_n > limit {
+                    return Err(format!(
+                        "cancellation '{amplitude_n:.1} N' exceeds the shaker limit '{limit} N'"
+                    ));
+                }
+                let ph = phase_deg.to_radians();
+                self.ramps[CAN_A].retarget(amplitude_n * ph.cos(), k, len);
+                self.ramps[CAN_B].retarget(-amplitude_n * ph.sin(), k, len);
+                self.settings.cancellation_amplitude_n = amplitude_n;
+                self.settings.cancellation_phase_deg = phase_deg;
+            }
+            CommandKind::AllStop => {
+                for r in &mut self.ramps {
+                    r.retarget(0.0, k, len);
+                }
+                self.settings = ShakerSettings {
+                    freq_rad_s: self.freq_rad_s,
+                    ..ShakerSettings::default()
+                };
+            }
+            CommandKind::Heartbeat => {}
+            CommandKind::ErrorSeed { seed } => match &self.model.errors {
+                Some(m) => {
+                    let e = m.sample(seed);
+                    self.set_errors(e);
+                }
+                None => return Err("this rig has no error model to draw from".into()),
+            },
+            CommandKind::ErrorValues { values } => self.set_errors(values),
+            CommandKind::Reset => {
+                self.reset_state().map_err(|e| e.to_string())?;
+            }
+        }
+        Ok(())
+    }
+
+    fn housing_q(&self) -> [f64; 6] {
+        std::array::from_fn(|i| self.stepper.get(6 + i))
+    }
+
+    /// Computes one block of samples.
+    pub fn run_block(&mut self, out: &mut SampleBlock) {
+        let m = Arc::clone(&self.model);
+        let rig = &m.rig;
+        let dt = rig.dt_s();
+        let mut flags = StatusFlags::default();
+        flags.set(StatusFlags::TRUTH_VALID);
+        let first = self.k;
+        // Re-anchor the oscillator exactly at each block; rotate within it.
+        let th = (self.freq_rad_s * (first as f64 * dt)).rem_euclid(std::f64::consts::TAU);
+        let (mut c, mut s) = (th.cos(), th.sin());
+        let (cs, ss) = self.osc_step;
+        let n_acc = self.derived.accel_rows.len();
+        let range = rig.accel_range_m_s2;
+        let exc_gain = 1.0 + self.errors.shaker_force_gain[0];
+        let can_gain = 1.0 + self.errors.shaker_force_gain[1];
+        for n in 0..BLOCK_LEN {
+            let k = self.k;
+            let hq: [f64; 6] = std::array::from_fn(|i| self.stepper.get(6 + i));
+            let hv: [f64; 6] = std::array::from_fn(|i| self.stepper.get(18 + i));
+            let rq: [f64; 6] = std::array::from_fn(|i| self.stepper.get(i));
+            // Gap sensors and the controllers.
+            let mut gaps = self.gap_readings(&hq);
+            if self.errors.gap_noise_rms_m > 0.0 {
+                for g in &mut gaps {
+                    let z: f64 = StandardNormal.sample(&mut self.rng);
+                    *g += self.errors.gap_noise_rms_m * z;
+                }
+            }
+            let ic = if self.levitating {
+                let r = self.gap_ref.value(k);
+                let e = std::array::from_fn(|i| r - gaps[i]);
+                let (ic, slewed) = self.ctrl.step(e);
+                if slewed {
+                    flags.set(StatusFlags::CURRENT_SATURATED);
+                }
+                flags.set(StatusFlags::LEVITATING);
+                ic
+            } else {
+                [0.0; 4]
+            };
+            let (fm, cur, sat, clamped) = self.magnet_forces(&hq, &ic, self.levitating);
+            if sat {
+                flags.set(StatusFlags::CURRENT_SATURATED);
+            }
+            if clamped {
+                flags.set(StatusFlags::TABLE_CLAMPED);
+            }
+            let (fc, touch) = self.contact_forces(&hq, &hv);
+            if touch {
+                flags.set(StatusFlags::TOUCHDOWN);
+            }
+            let g = self.generalized(&fm, &fc);
+            // Shakers (ramped quadrature amplitudes).
+            let ea = self.ramps[EXC_A].value(k);
+            let eb = self.ramps[EXC_B].value(k);
+            let est = self.ramps[EXC_STATIC].value(k);
+            let ca = self.ramps[CAN_A].value(k);
+            let cb = self.ramps[CAN_B].value(k);
+            let exc_now = ea * c + eb * s;
+            let can_now = ca * c + cb * s;
+            let u = [
+                1.0,
+                exc_gain * est,
+                g[0],
+                g[1],
+                g[2],
+                exc_gain * exc_now,
+                exc_gain * (eb * c - ea * s),
+                can_gain * can_now,
+                can_gain * (cb * c - ca * s),
+            ];
+            // Housing acceleration at this sample.
+            let mut acc = [0.0; 6];
+            for (j, a) in acc.iter_mut().enumerate() {
+                let row = &m.housing_accel_rows[j];
+                let mut v = 0.0;
+                for (i, cf) in row.idx.iter().zip(&row.coef) {
+                    v += cf * self.stepper.get(*i);
+                }
+                let bi = &m.housing_accel_inputs[j];
+                for q in 0..INPUTS {
+                    v += bi[q] * u[q];
+                }
+                *a = v;
+            }
+            // Accelerometers.
+            for (a, row) in self.derived.accel_rows.iter().enumerate() {
+                let mut reading = dot6(row, &acc);
+                if a == 0 {
+                    self.delay[(k as usize) % DELAY_LEN] = reading;
+                    reading = self.delayed(k);
+                }
+                if self.errors.accel_noise_rms_m_s2 > 0.0 {
+                    let z: f64 = StandardNormal.sample(&mut self.rng);
+                    reading += self.errors.accel_noise_rms_m_s2 * z;
+                }
+                if reading.abs() > range {
+                    flags.set(StatusFlags::ACCEL_CLIPPED);
+                    reading = reading.clamp(-range, range);
+                }
+                out.accel_m_s2[a][n] = reading;
+            }
+            for a in n_acc..alc_plant::MAX_ACCELEROMETERS {
+                out.accel_m_s2[a][n] = f64::NAN;
+            }
+            for (ch, g) in out.gap_m.iter_mut().zip(gaps) {
+                ch[n] = g;
+            }
+            for (ch, i) in out.coil_current_a.iter_mut().zip(cur) {
+                ch[n] = i;
+            }
+            for j in 0..2 {
+                let (t, p) = &self.derived.rel_rows[j];
+                let mut rel = (1.0 + self.errors.rel_disp_gain[j]) * (dot6(t, &rq) - dot6(p, &hq));
+                if self.errors.rel_disp_noise_rms_m > 0.0 {
+                    let z: f64 = StandardNormal.sample(&mut self.rng);
+                    rel += self.errors.rel_disp_noise_rms_m * z;
+                }
+                out.rel_disp_m[j][n] = rel;
+            }
+            out.shaker_force_n[alc_plant::EXCITATION][n] = est + exc_now;
+            out.shaker_force_n[alc_plant::CANCELLATION][n] = can_now;
+            let mut fb = 0.0;
+            for (i, cf) in m.bearing_row.idx.iter().zip(&m.bearing_row.coef) {
+                fb += cf * self.stepper.get(*i);
+            }
+            out.truth_bearing_force_n[n] = fb;
+            out.truth_housing_accel_m_s2[n] = acc[2];
+            self.stepper.step(&u);
+            self.k += 1;
+            let c2 = c * cs - s * ss;
+            s = s * cs + c * ss;
+            c = c2;
+        }
+        out.header = alc_plant::BlockHeader {
+            protocol_version: alc_plant::PROTOCOL_VERSION,
+            flags,
+            seq: self.seq,
+            first_sample: first,
+            sample_rate_hz: rig.sample_rate_hz,
+            last_command_id: self.last_command_id,
+            settings: self.settings,
+        };
+        self.seq += 1;
+    }
+
+    /// Accelerometer 0's reading delayed by its phase lag (cubic Lagrange interpolation).
+    #[inline]
+    fn delayed(&self, k: u64) -> f64 {
+        let d = self.derived.accel_delay;
+        if d <= 0.0 {
+            return self.delay[(k as usize) % DELAY_LEN];
+        }
+        let t = k as f64 - d;
+        if t < 1.0 {
+            return 0.0;
+        }
+        let i1 = t.floor() as u64;
+        let f = t - i1 as f64;
+        let at = |j: u64| self.delay[(j as usize) % DELAY_LEN];
+        let (p0, p1, p2, p3) = (at(i1 - 1), at(i1), at(i1 + 1), at((i1 + 2).min(k)));
+        // Lagrange through nodes −1, 0, 1, 2 at offset f.
+        let w0 = -f * (f - 1.0) * (f - 2.0) / 6.0;
+        let w1 = (f + 1.0) * (f - 1.0) * (f - 2.0) / 2.0;
+        let w2 = -(f + 1.0) * f * (f - 2.0) / 2.0;
+        let w3 = (f + 1.0) * f * (f - 1.0) / 6.0;
+        w0 * p0 + w1 * p1 + w2 * p2 + w3 * p3
+    }
+}
+
+impl<S: Stepper> Plant for SimRig<S> {
+    fn describe(&self) -> &PlantInfo {
+        &self.info
+    }
+
+    fn command(&mut self, command: Command) -> Result<Ack, PlantError> {
+        let k = self.k;
+        Ok(match self.apply(command.kind) {
+            Ok(()) => {
+                self.last_command_id = command.id;
+                Ack::accepted(command.id, k)
+            }
+            Err(reason) => Ack::refused(command.id, k, &reason),
+        })
+    }
+
+    fn next_block(&mut self, out: &mut SampleBlock, _timeout: Duration) -> Result<(), PlantError> {
+        self.run_block(out);
+        Ok(())
+    }
+}
+
+/// Builds a model from profile paths (the usual entry point of tools).
+pub fn load_model(
+    rig: &std::path::Path,
+    bearing: &std::path::Path,
+    errors: Option<&std::path::Path>,
+) -> Result<Arc<RigModel>, SimError> {
+    let rig = RigConfig::load(rig)?;
+    let bearing = BearingConfig::load(bearing)?;
+    let errors = errors.map(ErrorModel::load).transpose()?;
+    Ok(Arc::new(RigModel::new(rig, bearing, errors)?))
+}
+
+/// The state vector of a body's displacement, for callers building states.
+pub fn state_from(q: &DVector<f64>) -> [f64; STATES] {
+    let mut x = [0.0; STATES];
+    for (i, v) in q.iter().take(STATES).enumerate() {
+        x[i] = *v;
+    }
+    x
+}
+
+impl NotchDepth {
+    /// The fixed depth, if any.
+    pub fn fixed(self) -> Option<f64> {
+        match self {
+            NotchDepth::Fixed(d) => Some(d),
+            NotchDepth::Auto => None,
+        }
+    }
+}

@@ -1,0 +1,206 @@
+//! Levitation stability: the eigenvalues of the linearized discrete-time closed loop with the
+//! notch in place, and the choice of notch depth (DESIGN §3 warning; thesis §4.4.3).
+//!
+//! The plant part is the exact discretization of the mechanics; the magnets are linearized at
+//! the nominal gap and the bias currents from the force table (current gain and negative
+//! stiffness per pair); the controller matrices are read off the implementation itself by
+//! probing [`PairControllers::step_linear`], so the analysis cannot drift from the code that runs.
+
+use nalgebra::{Complex, DMatrix};
+
+use crate::control::{CONTROLLER_STATES, PairControllers};
+use crate::model::{INPUTS, Input, discretize, z_row};
+use crate::profile::{NOTCH_LADDER, NotchDepth};
+use crate::rig::{RigModel, SimError};
+use crate::sensors::gap_sensor;
+
+/// The notch chosen for a test frequency and the closed loop it gives.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NotchChoice {
+    /// Gain of the notch at the test frequency (1 = none).
+    pub depth: f64,
+    /// Decay rate of the slowest closed-loop pole, in 1/s.
+    pub slowest_decay_1_s: f64,
+    /// Frequency of that pole, in rad/s.
+    pub slowest_freq_rad_s: f64,
+    /// Decay rate of the slowest pole within ±50 % of the test frequency, in 1/s.
+    pub near_decay_1_s: f64,
+}
+
+impl NotchChoice {
+    pub fn none() -> Self {
+        NotchChoice {
+            depth: 1.0,
+            slowest_decay_1_s: f64::NAN,
+            slowest_freq_rad_s: f64::NAN,
+            near_decay_1_s: f64::NAN,
+        }
+    }
+}
+
+/// A closed-loop pole in continuous-time terms.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pole {
+    pub decay_1_s: f64,
+    pub freq_rad_s: f64,
+}
+
+/// The closed-loop poles at `freq_rad_s` with a notch of `depth`.
+pub fn closed_loop_poles(model: &RigModel, freq_rad_s: f64, depth: f64) -> Vec<Pole> {
+    let rig = &model.rig;
+    let dt = rig.dt_s();
+    let (phi, gam) = discretize(&model.a, &model.b, 0.0, dt);
+    let n = phi.nrows();
+    // Magnet linearization per pair at the nominal gap and bias currents.
+    let g0 = rig.magnets.nominal_gap_m;
+    let (dfg_t, dfi_t) = model.table.slopes(g0, model.bias_top_a);
+    let (dfg_b, dfi_b) = model.table.slopes(g0, model.bias_bottom_a);
+    let k_i = dfi_t + dfi_b; // N/A: top current up, bottom current down
+    let k_z = -dfg_t - dfg_b; // N/m: z up closes the top gap and opens the bottom one
+    let ideal = alc_plant::ErrorValues::default();
+    // Rows over the state: actuator z (4) and gap readings (4).
+    let mut c_act = DMatrix::zeros(4, n);
+    let mut c_gap = DMatrix::zeros(4, n);
+    let mut p = DMatrix::zeros(n, 4); // Γ of the generalized inputs times the pair's z row
+    for i in 0..4 {
+        let row = z_row(rig.actuators_m[i]);
+        let (srow, _) = gap_sensor(rig.gap_sensors_m[i], g0, &ideal, i);
+        for j in 0..6 {
+            c_act[(i, 6 + j)] = row[j];
+            c_gap[(i, 6 + j)] = srow[j];
+        }
+        for r in 0..n {
+            p[(r, i)] = gam[(r, Input::HousingZ as usize)] * row[2]
+                + gam[(r, Input::HousingAlpha as usize)] * row[3]
+                + gam[(r, Input::HousingBeta as usize)] * row[4];
+        }
+    }
+    // Controller (input: gap error = −reading deviation; output: control current).
+    let proto = model.controllers(freq_rad_s, depth);
+    let probe = |state: &[f64; CONTROLLER_STATES], e: [f64; 4]| {
+        let mut c: PairControllers = proto.clone();
+        c.set_state(state);
+        let out = c.step_linear(e);
+        (c.state(), out)
+    };
+    let nc = CONTROLLER_STATES;
+    let mut ac = DMatrix::zeros(nc, nc);
+    let mut cc = DMatrix::zeros(4, nc);
+    let mut bc = DMatrix::zeros(nc, 4);
+    let mut dc = DMatrix::zeros(4, 4);
+    for j in 0..nc {
+        let mut s = [0.0; CONTROLLER_STATES];
+        s[j] = 1.0;
+        let (s1, out) = probe(&s, [0.0; 4]);
+        for i in 0..nc {
+            ac[(i, j)] = s1[i];
+        }
+        for i in 0..4 {
+            cc[(i, j)] = out[i];
+        }
+    }
+    for j in 0..4 {
+        let mut e = [0.0; 4];
+        e[j] = 1.0;
+        let (s1, out) = probe(&[0.0; CONTROLLER_STATES], e);
+        for i in 0..nc {
+            bc[(i, j)] = s1[i];
+        }
+        for i in 0..4 {
+            dc[(i, j)] = out[i];
+        }
+    }
+    // Restrict the controller to the rigid-body channels: its twist channel (the + − + −
+    // pattern of the four loops) is driven by nothing (rigid motion reads no twist, and its
+    // integrator input has the twist removed) and drives nothing (twist forces make no net force
+    // or moment), so it only adds the integrator's pole at z = 1, which is not an instability.
+    let basis = crate::control::rigid_basis(model.twist);
+    let nr = 18;
+    let mut t = DMatrix::zeros(nc, nr);
+    for ch in 0..3 {
+        for st in 0..6 {
+            for pair in 0..4 {
+                t[(6 * pair + st, 6 * ch + st)] = basis[(pair, ch)];
+            }
+        }
+    }
+    let ac = t.transpose() * &ac * &t;
+    let bc = t.transpose() * &bc;
+    let cc = &cc * &t;
+    let nc = nr;
+    // e = −C_gap x; i = C_c ξ + D_c e; f = k_i i + k_z C_act x; x' = Φ x + P f.
+    let c_e = -&c_gap;
+    let top_left = &phi + &p * (&c_act * k_z + (&dc * &c_e) * k_i);
+    let top_right = &p * &cc * k_i;
+    let bottom_left = &bc * &c_e;
+    let mut m = DMatrix::zeros(n + nc, n + nc);
+    m.view_mut((0, 0), (n, n)).copy_from(&top_left);
+    m.view_mut((0, n), (n, nc)).copy_from(&top_right);
+    m.view_mut((n, 0), (nc, n)).copy_from(&bottom_left);
+    m.view_mut((n, n), (nc, nc)).copy_from(&ac);
+    let eig: Vec<Complex<f64>> = m.complex_eigenvalues().iter().copied().collect();
+    let _ = INPUTS;
+    eig.into_iter()
+        .filter(|z| z.norm() > 1e-12)
+        .map(|z| Pole {
+            decay_1_s: -z.norm().ln() / dt,
+            freq_rad_s: z.arg().abs() / dt,
+        })
+        .collect()
+}
+
+fn summarize(poles: &[Pole], freq_rad_s: f64, depth: f64) -> NotchChoice {
+    let slowest = poles
+        .iter()
+        .copied()
+        .min_by(|a, b| a.decay_1_s.total_cmp(&b.decay_1_s))
+        .unwrap_or(Pole {
+            decay_1_s: f64::NAN,
+            freq_rad_s: f64::NAN,
+        });
+    let near = poles
+        .iter()
+        .filter(|p| (p.freq_rad_s - freq_rad_s).abs() <= 0.5 * freq_rad_s)
+        .map(|p| p.decay_1_s)
+        .fold(f64::INFINITY, f64::min);
+    NotchChoice {
+        depth,
+        slowest_decay_1_s: slowest.decay_1_s,
+        slowest_freq_rad_s: slowest.freq_rad_s,
+        near_decay_1_s: near,
+    }
+}
+
+/// The notch for `freq_rad_s` (see [`RigModel::notch_for`]).
+pub fn choose_notch(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoice, SimError> {
+    let margin = model.rig.control.stability_margin_1_s;
+    let candidates: Vec<f64> = match model.rig.control.notch_depth {
+        NotchDepth::Fixed(d) => vec![d],
+        NotchDepth::Auto => NOTCH_LADDER.to_vec(),
+    };
+    let mut best: Option<NotchChoice> = None;
+    let mut last = None;
+    for d in candidates {
+        let choice = summarize(&closed_loop_poles(model, freq_rad_s, d), freq_rad_s, d);
+        last = Some(choice);
+        if choice.slowest_decay_1_s >= margin {
+            best = Some(choice);
+        } else if model.rig.control.notch_depth == NotchDepth::Auto {
+            break;
+        }
+    }
+    best.ok_or_else(|| {
+        let detail = last
+            .map(|c| {
+                format!(
+                    "with notch depth '{}' the slowest closed-loop pole decays at '{:.3} 1/s' (at {:.0} rad/s), below the margin '{margin} 1/s'",
+                    c.depth, c.slowest_decay_1_s, c.slowest_freq_rad_s
+                )
+            })
+            .unwrap_or_default();
+        SimError::Unstable(format!(
+            "{}: key 'control.notch_depth': the levitation loop is not stable enough at {freq_rad_s} rad/s: {detail}",
+            model.rig.source.display()
+        ))
+    })
+}
