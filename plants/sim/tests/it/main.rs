@@ -1,0 +1,6 @@
+//! Integration tests of the simulated rig (one binary, STYLE 18).
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod common;
+mod physics;
