@@ -1,0 +1,752 @@
+//! Synchronous measurement: the least-squares fit of `a cos ωt + b sin ωt + c` to sampled
+//! channels at one known test frequency (DESIGN §5, thesis §4.5.2 step 2, where it yields the
+//! synchronous Fourier coefficients `x` of eq. 4.20).
+//!
+//! A [`SyncBank`] holds the running sums of the normal equations for several channels that share
+//! one time basis: `cos ωt` and `sin ωt` are computed once per sample and fed to every channel.
+//! The bank keeps no time series, so its memory does not grow with the number of samples. The fit
+//! reports a [`Phasor`] `X = a − j b`, so that a signal `A cos(ωt + φ)` gives `|X| = A` and
+//! `arg X = φ`, together with the offset `c` and the noise floor taken from the fit residual.
+//!
+//! Time is the absolute sample index: `t = n / sample_rate_hz` with `t = 0` at the plant's sample
+//! 0, which is the phase reference of every phasor in the project. The angle `ω n / fs` is formed
+//! in double-double arithmetic and reduced modulo 2π before the sine and cosine are taken, so a
+//! fit a day into a run is as exact as one at the start.
+//!
+//! This module is deliberately not a spectrum analyser, a filter or a windowing scheme: it knows
+//! one frequency per bank, nothing of plants, blocks or profiles, and it does no I/O. The choice of
+//! how many samples to fit is [`SyncWindow`]'s, and the caller decides when to read the fit.
+
+use nalgebra::{Matrix3, Vector3};
+use std::f64::consts::TAU;
+use thiserror::Error;
+
+/// A complex phasor of the `cos ωt` reference: `A cos(ωt + φ)` is `A e^{jφ}`.
+pub type Phasor = nalgebra::Complex<f64>;
+
+/// The low part of 2π: `TAU + TAU_LO` equals 2π to about 1e-32.
+const TAU_LO: f64 = 2.449_293_598_294_706_4e-16;
+
+/// The smallest ratio of the smallest to the largest eigenvalue of the normal matrix that is still
+/// accepted as a well-posed fit.
+const MIN_RECIPROCAL_CONDITION: f64 = 1e-10;
+
+/// The number of unknowns of the fit (`a`, `b` and `c`).
+const UNKNOWNS: u64 = 3;
+
+/// Returns the amplitude `|X|` of a phasor, in the unit of the channel it came from.
+pub fn amplitude(phasor: Phasor) -> f64 {
+    phasor.norm()
+}
+
+/// Returns the phase `arg X` of a phasor, in degrees in (−180, 180].
+pub fn phase_deg(phasor: Phasor) -> f64 {
+    phasor.arg().to_degrees()
+}
+
+/// Builds the phasor of `amplitude cos(ωt + phase)` from an amplitude and a phase in degrees.
+pub fn phasor_from_polar_deg(amplitude: f64, phase_deg: f64) -> Phasor {
+    Phasor::from_polar(amplitude, phase_deg.to_radians())
+}
+
+/// What can go wrong when setting up or reading a synchronous measurement.
+#[derive(Debug, Clone, PartialEq, Error)]
+pub enum MeasureError {
+    /// The test frequency is not positive and finite, or is at or above the Nyquist frequency.
+    #[error(
+        "test frequency '{freq_rad_s} rad/s' must be positive and below the Nyquist frequency '{nyquist_rad_s} rad/s'"
+    )]
+    InvalidFrequency {
+        /// The frequency asked for, in rad/s.
+        freq_rad_s: f64,
+        /// The Nyquist frequency π·fs, in rad/s.
+        nyquist_rad_s: f64,
+    },
+    /// The sample rate is not positive and finite.
+    #[error("sample rate '{sample_rate_hz} Hz' must be positive and finite")]
+    InvalidSampleRate {
+        /// The sample rate asked for, in Hz.
+        sample_rate_hz: f64,
+    },
+    /// The window settings cannot give a window.
+    #[error("window setting '{key}' is '{value}', {reason}")]
+    InvalidWindow {
+        /// The name of the setting.
+        key: &'static str,
+        /// The value of the setting.
+        value: f64,
+        /// What the setting must be.
+        reason: &'static str,
+    },
+    /// A block holds a different number of channels than the bank.
+    #[error("block has '{got}' channels, the bank has '{expected}'")]
+    ChannelCount {
+        /// The number of channels of the bank.
+        expected: usize,
+        /// The number of channels in the block.
+        got: usize,
+    },
+    /// The channels of a block have different lengths.
+    #[error("channel '{channel}' of the block has '{got}' samples, channel 0 has '{expected}'")]
+    BlockLength {
+        /// The channel whose length differs.
+        channel: usize,
+        /// The length of channel 0.
+        expected: usize,
+        /// The length of the channel.
+        got: usize,
+    },
+    /// A sample is NaN or infinite; the block was not accumulated.
+    #[error("sample '{sample_index}' of channel '{channel}' is not finite")]
+    NonFiniteSample {
+        /// The channel of the sample.
+        channel: usize,
+        /// The absolute index of the sample.
+        sample_index: u64,
+    },
+    /// The channel index is out of range.
+    #[error("channel '{channel}' does not exist, the bank has '{channels}' channels")]
+    NoSuchChannel {
+        /// The channel asked for.
+        channel: usize,
+        /// The number of channels of the bank.
+        channels: usize,
+    },
+    /// Too few samples have been accumulated for a fit with a residual.
+    #[error("'{samples}' samples accumulated, the fit needs at least '{needed}'")]
+    TooFewSamples {
+        /// The number of samples accumulated.
+        samples: u64,
+        /// The number of samples needed.
+        needed: u64,
+    },
+    /// The samples do not separate `cos ωt`, `sin ωt` and the offset, e.g. far less than a period.
+    #[error("the samples cover too little of a period to separate cosine, sine and offset")]
+    IllConditioned,
+}
+
+/// How long a synchronous measurement lasts: whole periods, at least `min_periods` of them and at
+/// least `min_seconds` long.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SyncWindow {
+    /// The fewest whole periods of the test frequency in a window.
+    pub min_periods: u32,
+    /// The shortest window, in seconds.
+    pub min_seconds: f64,
+}
+
+impl Default for SyncWindow {
+    /// Ten periods and 0.1 s, as in DESIGN §5.
+    fn default() -> Self {
+        Self {
+            min_periods: 10,
+            min_seconds: 0.1,
+        }
+    }
+}
+
+/// The length of a measurement window.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WindowLength {
+    /// The number of whole periods of the test frequency the window spans.
+    pub periods: u64,
+    /// The number of samples that span those periods, rounded to the nearest sample.
+    pub samples: u64,
+}
+
+impl SyncWindow {
+    /// Returns the window for a test frequency in rad/s and a sample rate in Hz: `k =
+    /// max(min_periods, ceil(min_seconds·ω/2π))` periods and `N = round(k·fs·2π/ω)` samples.
+    pub fn length(
+        &self,
+        freq_rad_s: f64,
+        sample_rate_hz: f64,
+    ) -> Result<WindowLength, MeasureError> {
+        check_basis(freq_rad_s, sample_rate_hz)?;
+        if self.min_periods == 0 {
+            return Err(MeasureError::InvalidWindow {
+                key: "min_periods",
+                value: 0.0,
+                reason: "must be at least 1",
+            });
+        }
+        if !(self.min_seconds.is_finite() && self.min_seconds >= 0.0) {
+            return Err(MeasureError::InvalidWindow {
+                key: "min_seconds",
+                value: self.min_seconds,
+                reason: "must be finite and not negative",
+            });
+        }
+        let periods_for_time = (self.min_seconds * freq_rad_s / TAU).ceil();
+        let periods = periods_for_time.max(f64::from(self.min_periods));
+        let samples = (periods * sample_rate_hz * TAU / freq_rad_s).round();
+        // Both values are finite and positive here, and the casts saturate for absurd ones.
+        Ok(WindowLength {
+            periods: periods as u64,
+            samples: samples as u64,
+        })
+    }
+}
+
+/// Checks a test frequency and a sample rate.
+fn check_basis(freq_rad_s: f64, sample_rate_hz: f64) -> Result<(), MeasureError> {
+    if !(sample_rate_hz.is_finite() && sample_rate_hz > 0.0) {
+        return Err(MeasureError::InvalidSampleRate { sample_rate_hz });
+    }
+    let nyquist_rad_s = std::f64::consts::PI * sample_rate_hz;
+    if !(freq_rad_s.is_finite() && freq_rad_s > 0.0 && freq_rad_s < nyquist_rad_s) {
+        return Err(MeasureError::InvalidFrequency {
+            freq_rad_s,
+            nyquist_rad_s,
+        });
+    }
+    Ok(())
+}
+
+/// The result of a synchronous fit on one channel. Amplitudes are in the unit of the channel.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SyncFit {
+    /// The phasor `X = a − j b` of the fitted sinusoid.
+    pub phasor: Phasor,
+    /// The fitted offset `c`.
+    pub offset: f64,
+    /// The residual standard deviation `sqrt(RSS / (N − 3))`.
+    pub residual_std: f64,
+    /// The phasor noise floor `residual_std · sqrt(2 / N)`: the standard deviation of `a` or `b`.
+    pub phasor_noise_floor: f64,
+    /// The number of samples `N` in the fit.
+    pub samples: u64,
+}
+
+/// A sum with Neumaier compensation, so that long runs of small terms keep full precision.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct CompensatedSum {
+    sum: f64,
+    compensation: f64,
+}
+
+impl CompensatedSum {
+    fn add(&mut self, value: f64) {
+        let total = self.sum + value;
+        if self.sum.abs() >= value.abs() {
+            self.compensation += (self.sum - total) + value;
+        } else {
+            self.compensation += (value - total) + self.sum;
+        }
+        self.sum = total;
+    }
+
+    fn value(&self) -> f64 {
+        self.sum + self.compensation
+    }
+}
+
+/// The running sums of one channel, of the centred value `y − y_ref`.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct ChannelSums {
+    /// The first value seen, subtracted from every value to avoid cancellation.
+    reference: Option<f64>,
+    y_cos: CompensatedSum,
+    y_sin: CompensatedSum,
+    y: CompensatedSum,
+    y_y: CompensatedSum,
+}
+
+/// The running sums of the shared basis `cos ωt`, `sin ωt`, 1.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct BasisSums {
+    count: u64,
+    cos_cos: CompensatedSum,
+    sin_sin: CompensatedSum,
+    cos_sin: CompensatedSum,
+    cos: CompensatedSum,
+    sin: CompensatedSum,
+}
+
+/// A synchronous least-squares fit on several channels that share one time basis.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SyncBank {
+    freq_rad_s: f64,
+    sample_rate_hz: f64,
+    /// The high part of the angle step `ω / fs`, in rad per sample.
+    step_hi_rad: f64,
+    /// The low part of the angle step, so that `step_hi_rad + step_lo_rad` is `ω / fs` to ~1e-32.
+    step_lo_rad: f64,
+    basis: BasisSums,
+    channels: Vec<ChannelSums>,
+}
+
+impl SyncBank {
+    /// Creates an empty bank of `channels` channels at a test frequency in rad/s, sampled at a
+    /// rate in Hz.
+    pub fn try_new(
+        freq_rad_s: f64,
+        sample_rate_hz: f64,
+        channels: usize,
+    ) -> Result<Self, MeasureError> {
+        check_basis(freq_rad_s, sample_rate_hz)?;
+        let step_hi_rad = freq_rad_s / sample_rate_hz;
+        // The remainder of a correctly rounded quotient is exact under a fused multiply-add.
+        let step_lo_rad = (-step_hi_rad).mul_add(sample_rate_hz, freq_rad_s) / sample_rate_hz;
+        Ok(Self {
+            freq_rad_s,
+            sample_rate_hz,
+            step_hi_rad,
+            step_lo_rad,
+            basis: BasisSums::default(),
+            channels: vec![ChannelSums::default(); channels],
+        })
+    }
+
+    /// Returns the test frequency, in rad/s.
+    pub fn freq_rad_s(&self) -> f64 {
+        self.freq_rad_s
+    }
+
+    /// Returns the sample rate, in Hz.
+    pub fn sample_rate_hz(&self) -> f64 {
+        self.sample_rate_hz
+    }
+
+    /// Returns the number of channels.
+    pub fn channels(&self) -> usize {
+        self.channels.len()
+    }
+
+    /// Returns the number of samples accumulated per channel.
+    pub fn samples(&self) -> u64 {
+        self.basis.count
+    }
+
+    /// Forgets every sample, keeping the frequency, the sample rate and the channel count.
+    pub fn reset(&mut self) {
+        self.basis = BasisSums::default();
+        self.channels.fill(ChannelSums::default());
+    }
+
+    /// Returns the angle `ω n / fs` of absolute sample `n`, reduced to about [−π, π], in radians.
+    ///
+    /// The product is formed in double-double arithmetic and reduced with a two-part 2π, so the
+    /// error stays near 1e-16 rad for any index below 2^53.
+    pub fn angle_rad(&self, sample_index: u64) -> f64 {
+        // Every index below 2^53 converts exactly.
+        let n = sample_index as f64;
+        let product = n * self.step_hi_rad;
+        let tail = n.mul_add(self.step_hi_rad, -product) + n * self.step_lo_rad;
+        let turns = (product / TAU).round();
+        (-turns).mul_add(TAU, product) - turns * TAU_LO + tail
+    }
+
+    /// Accumulates one sample of every channel, taken at absolute sample index `sample_index`.
+    pub fn feed_sample(&mut self, sample_index: u64, values: &[f64]) -> Result<(), MeasureError> {
+        if values.len() != self.channels.len() {
+            return Err(MeasureError::ChannelCount {
+                expected: self.channels.len(),
+                got: values.len(),
+            });
+        }
+        if let Some(channel) = values.iter().position(|value| !value.is_finite()) {
+            return Err(MeasureError::NonFiniteSample {
+                channel,
+                sample_index,
+            });
+        }
+        let (sin, cos) = self.angle_rad(sample_index).sin_cos();
+        self.add_basis(cos, sin);
+        for (sums, &value) in self.channels.iter_mut().zip(values) {
+            add_channel(sums, value, cos, sin);
+        }
+        Ok(())
+    }
+
+    /// Accumulates a block: `channels[k][i]` is channel `k` at absolute sample index
+    /// `first_sample + i`. The block is checked first and not accumulated at all if it is bad.
+    pub fn feed_block(
+        &mut self,
+        first_sample: u64,
+        channels: &[&[f64]],
+    ) -> Result<(), MeasureError> {
+        if channels.len() != self.channels.len() {
+            return Err(MeasureError::ChannelCount {
+                expected: self.channels.len(),
+                got: channels.len(),
+            });
+        }
+        let len = channels.first().map_or(0, |channel| channel.len());
+        for (channel, samples) in channels.iter().enumerate() {
+            if samples.len() != len {
+                return Err(MeasureError::BlockLength {
+                    channel,
+                    expected: len,
+                    got: samples.len(),
+                });
+            }
+            if let Some(i) = samples.iter().position(|value| !value.is_finite()) {
+                return Err(MeasureError::NonFiniteSample {
+                    channel,
+                    sample_index: first_sample + i as u64,
+                });
+            }
+        }
+        for i in 0..len {
+            let (sin, cos) = self.angle_rad(first_sample + i as u64).sin_cos();
+            self.add_basis(cos, sin);
+            for (sums, samples) in self.channels.iter_mut().zip(channels) {
+                add_channel(sums, samples[i], cos, sin);
+            }
+        }
+        Ok(())
+    }
+
+    /// Fits channel `channel` from the samples accumulated so far.
+    pub fn fit(&self, channel: usize) -> Result<SyncFit, MeasureError> {
+        let sums = self
+            .channels
+            .get(channel)
+            .ok_or(MeasureError::NoSuchChannel {
+                channel,
+                channels: self.channels.len(),
+            })?;
+        let solver = self.solver()?;
+        Ok(solver.fit(sums))
+    }
+
+    /// Fits every channel from the samples accumulated so far, in channel order.
+    pub fn fit_all(&self) -> Result<Vec<SyncFit>, MeasureError> {
+        let solver = self.solver()?;
+        Ok(self.channels.iter().map(|sums| solver.fit(sums)).collect())
+    }
+
+    fn add_basis(&mut self, cos: f64, sin: f64) {
+        let basis = &mut self.basis;
+        basis.count += 1;
+        basis.cos_cos.add(cos * cos);
+        basis.sin_sin.add(sin * sin);
+        basis.cos_sin.add(cos * sin);
+        basis.cos.add(cos);
+        basis.sin.add(sin);
+    }
+
+    /// Factors the shared normal matrix once for all channels.
+    fn solver(&self) -> Result<Solver, MeasureError> {
+        let basis = &self.basis;
+        let needed = UNKNOWNS + 1;
+        if basis.count < needed {
+            return Err(MeasureError::TooFewSamples {
+                samples: basis.count,
+                needed,
+            });
+        }
+        let count = basis.count as f64;
+        let (cc, ss, cs) = (
+            basis.cos_cos.value(),
+            basis.sin_sin.value(),
+            basis.cos_sin.value(),
+        );
+        let (c, s) = (basis.cos.value(), basis.sin.value());
+        let normal = Matrix3::new(cc, cs, c, cs, ss, s, c, s, count);
+        // The scaled matrix has eigenvalues near 1/2, 1/2 and 1 over whole periods.
+        let eigen = (normal / count).symmetric_eigenvalues();
+        let (low, high) = (eigen.min(), eigen.max());
+        // A NaN anywhere must also refuse the fit, hence the positive comparison.
+        let well_posed = low > MIN_RECIPROCAL_CONDITION * high;
+        if !well_posed {
+            return Err(MeasureError::IllConditioned);
+        }
+        let cholesky = normal.cholesky().ok_or(MeasureError::IllConditioned)?;
+        Ok(Solver {
+            cholesky,
+            count: basis.count,
+        })
+    }
+}
+
+/// Adds one centred sample to a channel's sums.
+fn add_channel(sums: &mut ChannelSums, value: f64, cos: f64, sin: f64) {
+    let reference = *sums.reference.get_or_insert(value);
+    let centred = value - reference;
+    sums.y_cos.add(centred * cos);
+    sums.y_sin.add(centred * sin);
+    sums.y.add(centred);
+    sums.y_y.add(centred * centred);
+}
+
+/// The factored normal equations of a bank.
+struct Solver {
+    cholesky: nalgebra::Cholesky<f64, nalgebra::U3>,
+    count: u64,
+}
+
+impl Solver {
+    fn fit(&self, sums: &ChannelSums) -> SyncFit {
+        let rhs = Vector3::new(sums.y_cos.value(), sums.y_sin.value(), sums.y.value());
+        let coefficients = self.cholesky.solve(&rhs);
+        let (a, b, c) = (coefficients[0], coefficients[1], coefficients[2]);
+        // For the least-squares solution, RSS = yᵀy − βᵀXᵀy; rounding may make it slightly negative.
+        let rss = (sums.y_y.value() - coefficients.dot(&rhs)).max(0.0);
+        let count = self.count as f64;
+        let residual_std = (rss / (count - UNKNOWNS as f64)).sqrt();
+        SyncFit {
+            phasor: Phasor::new(a, -b),
+            offset: c + sums.reference.unwrap_or(0.0),
+            residual_std,
+            phasor_noise_floor: residual_std * (2.0 / count).sqrt(),
+            samples: self.count,
+        }
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+    use rand::RngExt;
+    use rand::SeedableRng;
+    use rand_chacha::ChaCha8Rng;
+    use rand_distr::Normal;
+
+    const FS_HZ: f64 = 10_000.0;
+    const OMEGA_RAD_S: f64 = 650.0;
+    const START: u64 = 1_234_567;
+
+    /// The angle 650·n/10000 = 13n/200 rad, reduced to [0, 2π) independently of `angle_rad`:
+    /// the whole radians come from integer division of the exact rational, and only they are
+    /// reduced, with a two-part 2π.
+    fn reference_angle_rad(n: u64) -> f64 {
+        let numerator = 13 * n;
+        let whole = (numerator / 200) as f64;
+        let fraction = (numerator % 200) as f64 / 200.0;
+        let turns = (whole / TAU).floor();
+        let reduced = (-turns).mul_add(TAU, whole) - turns * TAU_LO;
+        reduced + fraction
+    }
+
+    fn window_samples() -> u64 {
+        match SyncWindow::default().length(OMEGA_RAD_S, FS_HZ) {
+            Ok(window) => window.samples,
+            Err(err) => panic!("window: {err}"),
+        }
+    }
+
+    #[test]
+    fn angle_matches_the_exact_rational_at_large_indices() {
+        let bank = SyncBank::try_new(OMEGA_RAD_S, FS_HZ, 1).unwrap();
+        for n in [0, 1, 199, START, 987_654_321, 86_400 * 10_000, 1 << 40] {
+            let got = bank.angle_rad(n);
+            let want = reference_angle_rad(n);
+            let diff = (got - want).rem_euclid(TAU);
+            let diff = diff.min(TAU - diff);
+            assert!(diff < 1e-14, "n = {n}: angle off by {diff:e} rad");
+        }
+    }
+
+    #[test]
+    fn fit_is_exact_on_a_pure_sinusoid_at_an_absolute_start() {
+        let samples = window_samples();
+        // 10000·2π/650 ≈ 96.66 samples per period: not an integer.
+        assert!((FS_HZ * TAU / OMEGA_RAD_S).fract() > 0.1);
+        for &(amplitude_v, phase, offset_v) in &[
+            (1.0, 0.0, 0.0),
+            (2.5, 37.0, 0.3),
+            (1e-3, -120.0, 5.0),
+            (400.0, 179.0, -20.0),
+            (0.7, -90.0, 1.0),
+        ] {
+            let mut bank = SyncBank::try_new(OMEGA_RAD_S, FS_HZ, 1).unwrap();
+            let phase_rad = f64::to_radians(phase);
+            let block: Vec<f64> = (START..START + samples)
+                .map(|n| amplitude_v * (reference_angle_rad(n) + phase_rad).cos() + offset_v)
+                .collect();
+            bank.feed_block(START, &[&block]).unwrap();
+            let fit = bank.fit(0).unwrap();
+            let want = phasor_from_polar_deg(amplitude_v, phase);
+            let err = (fit.phasor - want).norm() / amplitude_v;
+            assert!(err < 1e-12, "phase {phase}: relative phasor error {err:e}");
+            assert!((amplitude(fit.phasor) - amplitude_v).abs() < 1e-12 * amplitude_v);
+            let phase_err = (phase_deg(fit.phasor) - phase + 180.0).rem_euclid(360.0) - 180.0;
+            assert!(phase_err.abs() < 1e-9, "phase error {phase_err:e} deg");
+            assert!((fit.offset - offset_v).abs() < 1e-12 * amplitude_v.max(offset_v.abs()));
+            assert!(
+                fit.residual_std < 1e-6 * amplitude_v,
+                "residual {:e}",
+                fit.residual_std
+            );
+            assert_eq!(fit.samples, samples);
+        }
+    }
+
+    #[test]
+    fn sample_zero_is_the_phase_reference() {
+        // The same cosine started at two indices must give the same phasor: time is absolute.
+        let samples = window_samples();
+        let phasor_from = |start: u64| {
+            let mut bank = SyncBank::try_new(OMEGA_RAD_S, FS_HZ, 1).unwrap();
+            let block: Vec<f64> = (start..start + samples)
+                .map(|n| (reference_angle_rad(n) + 0.5).cos())
+                .collect();
+            bank.feed_block(start, &[&block]).unwrap();
+            bank.fit(0).unwrap().phasor
+        };
+        let early = phasor_from(0);
+        let late = phasor_from(START);
+        assert!((early - Phasor::from_polar(1.0, 0.5)).norm() < 1e-12);
+        assert!((late - early).norm() < 1e-12);
+    }
+
+    #[test]
+    fn noise_floor_matches_theory_on_white_noise() {
+        let samples = window_samples();
+        let sigma_v = 0.1;
+        let normal = Normal::new(0.0, sigma_v).unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(0x05ee_da1c);
+        let theory = sigma_v * (2.0 / samples as f64).sqrt();
+        let runs = 400;
+        let mut a_values = Vec::with_capacity(runs);
+        for run in 0..runs {
+            let mut bank = SyncBank::try_new(OMEGA_RAD_S, FS_HZ, 1).unwrap();
+            let first = START + run as u64 * samples;
+            for n in first..first + samples {
+                let signal = 2.0 * (reference_angle_rad(n) + 1.0).cos() + 0.5;
+                bank.feed_sample(n, &[signal + rng.sample(normal)]).unwrap();
+            }
+            let fit = bank.fit(0).unwrap();
+            let ratio = fit.phasor_noise_floor / theory;
+            assert!(
+                (ratio - 1.0).abs() < 0.1,
+                "run {run}: floor/theory = {ratio}"
+            );
+            a_values.push(fit.phasor.re - 2.0 * f64::cos(1.0));
+        }
+        // The floor must also be the actual scatter of the coefficient `a` over many runs.
+        let mean = a_values.iter().sum::<f64>() / runs as f64;
+        let var = a_values.iter().map(|a| (a - mean).powi(2)).sum::<f64>() / (runs - 1) as f64;
+        let ratio = var.sqrt() / theory;
+        assert!((ratio - 1.0).abs() < 0.15, "scatter/theory = {ratio}");
+        assert!(mean.abs() < 4.0 * theory / (runs as f64).sqrt());
+    }
+
+    #[test]
+    fn block_feed_equals_sample_feed_on_several_channels() {
+        let samples = 1000_u64;
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let noise = Normal::new(0.0, 0.2).unwrap();
+        let channels: Vec<Vec<f64>> = (0..3)
+            .map(|k| {
+                (START..START + samples)
+                    .map(|n| {
+                        (k as f64 + 1.0) * (reference_angle_rad(n) + k as f64).sin()
+                            + rng.sample(noise)
+                    })
+                    .collect()
+            })
+            .collect();
+        let mut by_block = SyncBank::try_new(OMEGA_RAD_S, FS_HZ, 3).unwrap();
+        // Feed in uneven blocks, as a transport would deliver them.
+        let mut first = 0_usize;
+        for len in [1_usize, 99, 100, 300, 500] {
+            let slices: Vec<&[f64]> = channels.iter().map(|c| &c[first..first + len]).collect();
+            by_block.feed_block(START + first as u64, &slices).unwrap();
+            first += len;
+        }
+        assert_eq!(first as u64, samples);
+        let mut by_sample = SyncBank::try_new(OMEGA_RAD_S, FS_HZ, 3).unwrap();
+        for i in 0..samples as usize {
+            let values: Vec<f64> = channels.iter().map(|c| c[i]).collect();
+            by_sample.feed_sample(START + i as u64, &values).unwrap();
+        }
+        assert_eq!(by_block, by_sample);
+        let fits = by_block.fit_all().unwrap();
+        assert_eq!(fits, by_sample.fit_all().unwrap());
+        assert_eq!(fits.len(), 3);
+        // Each channel keeps its own phasor: the amplitudes are about 1, 2 and 3.
+        for (k, fit) in fits.iter().enumerate() {
+            assert!((amplitude(fit.phasor) - (k as f64 + 1.0)).abs() < 0.05);
+        }
+    }
+
+    #[test]
+    fn window_spans_whole_periods_within_one_sample() {
+        for &(freq_rad_s, fs_hz) in &[
+            (650.0, 10_000.0),
+            (2.0 * std::f64::consts::PI * 10.0, 10_000.0),
+            (2.0 * std::f64::consts::PI * 1234.5, 10_000.0),
+            (3.3, 5_000.0),
+            (20_000.0, 48_000.0),
+        ] {
+            let window = SyncWindow::default();
+            let length = window.length(freq_rad_s, fs_hz).unwrap();
+            let exact_samples = length.periods as f64 * fs_hz * TAU / freq_rad_s;
+            assert!((length.samples as f64 - exact_samples).abs() <= 0.5);
+            assert!(length.periods >= 10);
+            let duration_s = length.periods as f64 * TAU / freq_rad_s;
+            assert!(
+                duration_s >= 0.1 - 1e-12,
+                "{duration_s} s at {freq_rad_s} rad/s"
+            );
+            // One period fewer would be too short or fewer than the minimum.
+            let shorter_s = (length.periods - 1) as f64 * TAU / freq_rad_s;
+            assert!(length.periods == 10 || shorter_s < 0.1);
+        }
+        let custom = SyncWindow {
+            min_periods: 3,
+            min_seconds: 0.0,
+        };
+        assert_eq!(custom.length(650.0, 10_000.0).unwrap().periods, 3);
+        assert_eq!(custom.length(650.0, 10_000.0).unwrap().samples, 290);
+    }
+
+    #[test]
+    fn bad_input_is_refused_and_leaves_the_bank_unchanged() {
+        assert!(matches!(
+            SyncBank::try_new(40_000.0, 10_000.0, 1),
+            Err(MeasureError::InvalidFrequency { .. })
+        ));
+        assert!(matches!(
+            SyncBank::try_new(650.0, 0.0, 1),
+            Err(MeasureError::InvalidSampleRate { .. })
+        ));
+        let zero = SyncWindow {
+            min_periods: 0,
+            min_seconds: 0.1,
+        };
+        assert!(zero.length(650.0, 10_000.0).is_err());
+        let mut bank = SyncBank::try_new(650.0, 10_000.0, 2).unwrap();
+        assert!(matches!(
+            bank.fit(0),
+            Err(MeasureError::TooFewSamples { .. })
+        ));
+        assert!(matches!(
+            bank.feed_block(0, &[&[1.0, 2.0], &[1.0]]),
+            Err(MeasureError::BlockLength { channel: 1, .. })
+        ));
+        let err = bank
+            .feed_block(10, &[&[1.0, 2.0], &[1.0, f64::NAN]])
+            .unwrap_err();
+        assert_eq!(
+            err,
+            MeasureError::NonFiniteSample {
+                channel: 1,
+                sample_index: 11
+            }
+        );
+        assert_eq!(bank.samples(), 0);
+        assert!(matches!(
+            bank.feed_sample(0, &[1.0]),
+            Err(MeasureError::ChannelCount { .. })
+        ));
+        assert!(matches!(
+            bank.fit(2),
+            Err(MeasureError::NoSuchChannel { .. })
+        ));
+        bank.feed_block(0, &[&[0.0, 1.0, 2.0, 3.0], &[0.0; 4]])
+            .unwrap();
+        assert_eq!(bank.samples(), 4);
+        assert!(bank.fit(0).is_ok());
+        bank.reset();
+        assert_eq!(bank.samples(), 0);
+        // Four samples within a fifteen-thousandth of a period cannot separate cosine from offset.
+        let mut slow = SyncBank::try_new(1.0, 10_000.0, 1).unwrap();
+        slow.feed_block(0, &[&[0.0, 1.0, 2.0, 3.0]]).unwrap();
+        assert_eq!(slow.fit(0), Err(MeasureError::IllConditioned));
+    }
+}
