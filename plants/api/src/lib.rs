@@ -264,10 +264,12 @@ pub enum CommandKind {
     /// Keep the control lease alive.
     Heartbeat,
     /// Simulation only: draw an error realization from the plant's error model with this seed.
+    /// A new realization is a different rig: the plant restarts at sample 0 from its static
+    /// equilibrium.
     ErrorSeed { seed: u64 },
-    /// Simulation only: use these error values.
+    /// Simulation only: use these error values (restarting as for `ErrorSeed`).
     ErrorValues { values: ErrorValues },
-    /// Simulation only: restart from the static equilibrium at sample 0, ideal sensors.
+    /// Simulation only: restart from the static equilibrium at sample 0, keeping the error values.
     Reset,
 }
 

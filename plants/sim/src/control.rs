@@ -6,12 +6,12 @@
 //! [`Amplifier::step`] applies and [`Amplifier::step_linear`] skips, so the stability analysis
 //! can read the exact discrete-time matrices off the implementation.
 //!
-//! One deliberate departure from four fully independent loops: the integrators act on the gap
-//! error with its twist component removed. Four sensors over-determine the three levitated
-//! degrees of freedom (z, α, β); sensor gain, offset and tilt errors leave a twist residual
-//! (+ − + − over the corners) that no rigid-body motion can remove, and four independent
-//! integrators would wind it up until the coils saturate. Proportional and derivative action
-//! stay per pair.
+//! One deliberate departure from four fully independent loops: each loop acts on the gap error
+//! with its twist component removed. Four sensors over-determine the three levitated degrees of
+//! freedom (z, α, β); sensor gain, offset and tilt errors leave a twist residual (+ − + − over the
+//! corners) that no rigid-body motion can remove. Four independent integrators would wind it up
+//! until the coils saturate, and four proportional terms would hold amperes of twist current that
+//! make no net force or moment. The loops stay per pair in every other respect.
 
 use nalgebra::{DMatrix, DVector};
 
@@ -237,11 +237,11 @@ impl PairControllers {
     /// acted.
     #[inline]
     pub fn step(&mut self, error_m: [f64; 4]) -> ([f64; 4], bool) {
-        let e_int = remove_component(error_m, self.twist);
+        let e = remove_component(error_m, self.twist);
         let mut out = [0.0; 4];
         let mut slewed = false;
         for i in 0..4 {
-            let u = self.pid[i].step(error_m[i], e_int[i]);
+            let u = self.pid[i].step(e[i], e[i]);
             let n = self.notch[i].step(u);
             let (y, s) = self.amp[i].step(n);
             out[i] = y;
@@ -252,10 +252,10 @@ impl PairControllers {
 
     /// The linear part of [`Self::step`].
     pub fn step_linear(&mut self, error_m: [f64; 4]) -> [f64; 4] {
-        let e_int = remove_component(error_m, self.twist);
+        let e = remove_component(error_m, self.twist);
         let mut out = [0.0; 4];
         for i in 0..4 {
-            let u = self.pid[i].step(error_m[i], e_int[i]);
+            let u = self.pid[i].step(e[i], e[i]);
             let n = self.notch[i].step(u);
             out[i] = self.amp[i].step_linear(n);
         }
@@ -264,6 +264,7 @@ impl PairControllers {
 
     /// Sets every element to the steady state for constant errors and integrals.
     pub fn set_steady(&mut self, error_m: [f64; 4], integral_a: [f64; 4]) {
+        let error_m = remove_component(error_m, self.twist);
         for i in 0..4 {
             self.pid[i].set_steady(error_m[i], integral_a[i]);
             let u = self.pid[i].kp_a_m * error_m[i] + integral_a[i];

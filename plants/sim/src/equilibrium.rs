@@ -65,7 +65,8 @@ pub(crate) fn solve<S: Stepper>(rig: &SimRig<S>, preload_n: f64) -> Result<Stati
         let hq: [f64; 6] = std::array::from_fn(|i| q[6 + i]);
         let gaps = rig.gap_readings(&hq);
         let e: [f64; 4] = std::array::from_fn(|i| g0 - gaps[i]);
-        let ic: [f64; 4] = std::array::from_fn(|i| kp * e[i] + integ[i]);
+        let ep = crate::control::remove_component(e, model.twist);
+        let ic: [f64; 4] = std::array::from_fn(|i| kp * ep[i] + integ[i]);
         let (fm, _, _, _) = rig.magnet_forces(&hq, &ic, true);
         let g = rig.generalized(&fm, &[0.0; 4]);
         let mut r = DVector::zeros(n);

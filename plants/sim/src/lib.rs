@@ -12,6 +12,7 @@
 //! [`equilibrium`] (static start) · [`stability`] (closed-loop poles, notch choice) ·
 //! [`rig`] (the running rig).
 
+pub mod bench;
 pub mod control;
 pub mod equilibrium;
 pub mod magnet;

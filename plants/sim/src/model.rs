@@ -260,6 +260,10 @@ pub trait Stepper: Clone + Send {
     fn set_frequency(&mut self, a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64);
     /// State `i` in physical order (see the module doc).
     fn get(&self, i: usize) -> f64;
+    /// Where physical state `i` sits in [`Stepper::raw`].
+    fn index(&self, i: usize) -> usize;
+    /// The state in the stepper's own order.
+    fn raw(&self) -> &[f64; STATES];
     /// Sets the whole state, in physical order.
     fn set_state(&mut self, x: &[f64; STATES]);
     /// Advances one step.
@@ -295,6 +299,14 @@ impl Stepper for DenseStepper {
         self.x[i]
     }
 
+    fn index(&self, i: usize) -> usize {
+        i
+    }
+
+    fn raw(&self) -> &[f64; STATES] {
+        self.x.as_slice().try_into().unwrap_or(&[0.0; STATES])
+    }
+
     fn set_state(&mut self, x: &[f64; STATES]) {
         self.x = SMatrix::from_column_slice(x);
     }
@@ -305,18 +317,131 @@ impl Stepper for DenseStepper {
     }
 }
 
-/// One decoupled block of the fast stepper.
+/// One decoupled block of the fast stepper, of compile-time size `N` so that its column-major
+/// multiply unrolls and vectorizes without reordering any sum.
 #[derive(Debug, Clone)]
-struct Block {
+struct Fixed<const N: usize> {
     /// Offset of the block in the permuted state.
     offset: usize,
+    /// Columns of Φ of the block.
+    phi: [[f64; N]; N],
+    /// Inputs that reach the block, with their columns of Γ.
+    gam: Vec<(usize, [f64; N])>,
+}
+
+impl<const N: usize> Fixed<N> {
+    fn new(offset: usize, phi: &DMatrix<f64>, gam: &DMatrix<f64>) -> Self {
+        let cols = std::array::from_fn(|j| std::array::from_fn(|i| phi[(i, j)]));
+        let gam = (0..INPUTS)
+            .filter(|&q| gam.column(q).iter().any(|v| *v != 0.0))
+            .map(|q| (q, std::array::from_fn(|i| gam[(i, q)])))
+            .collect();
+        Fixed {
+            offset,
+            phi: cols,
+            gam,
+        }
+    }
+
+    #[inline(always)]
+    fn step(&self, x: &[f64; STATES], u: &[f64; INPUTS], out: &mut [f64; STATES]) {
+        let (Some(xs), Some(ys)) = (
+            x.get(self.offset..self.offset + N),
+            out.get_mut(self.offset..self.offset + N),
+        ) else {
+            return;
+        };
+        let mut y = [0.0; N];
+        for (col, xj) in self.phi.iter().zip(xs) {
+            for (yi, p) in y.iter_mut().zip(col) {
+                *yi += p * xj;
+            }
+        }
+        for (q, col) in &self.gam {
+            let uq = u[*q];
+            for (yi, g) in y.iter_mut().zip(col) {
+                *yi += g * uq;
+            }
+        }
+        ys.copy_from_slice(&y);
+    }
+}
+
+/// A block of any size (cross-coupled bearings merge blocks), row-major.
+#[derive(Debug, Clone)]
+struct Block {
+    offset: usize,
     size: usize,
-    /// Φ of the block, row-major.
     phi: Vec<f64>,
-    /// Inputs that reach the block.
     inputs: Vec<usize>,
-    /// Γ of the block for those inputs, row-major (size × inputs.len()).
     gam: Vec<f64>,
+}
+
+impl Block {
+    fn new(offset: usize, phi: &DMatrix<f64>, gam: &DMatrix<f64>) -> Self {
+        let size = phi.nrows();
+        let inputs: Vec<usize> = (0..INPUTS)
+            .filter(|&j| gam.column(j).iter().any(|v| *v != 0.0))
+            .collect();
+        let mut gam_rows = Vec::with_capacity(size * inputs.len());
+        let mut phi_rows = Vec::with_capacity(size * size);
+        for i in 0..size {
+            for &j in &inputs {
+                gam_rows.push(gam[(i, j)]);
+            }
+            for j in 0..size {
+                phi_rows.push(phi[(i, j)]);
+            }
+        }
+        Block {
+            offset,
+            size,
+            phi: phi_rows,
+            inputs,
+            gam: gam_rows,
+        }
+    }
+
+    fn step(&self, x: &[f64; STATES], u: &[f64; INPUTS], out: &mut [f64; STATES]) {
+        let xs = &x[self.offset..self.offset + self.size];
+        let ni = self.inputs.len();
+        for i in 0..self.size {
+            let row = &self.phi[i * self.size..(i + 1) * self.size];
+            let mut acc = 0.0;
+            for (p, x) in row.iter().zip(xs) {
+                acc += p * x;
+            }
+            let grow = &self.gam[i * ni..(i + 1) * ni];
+            for (g, &j) in grow.iter().zip(&self.inputs) {
+                acc += g * u[j];
+            }
+            out[self.offset + i] = acc;
+        }
+    }
+}
+
+/// The kernel of one block. The fixed-size variants hold their matrices inline on purpose: the
+/// step loop should not chase pointers.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone)]
+enum Kernel {
+    K2(Fixed<2>),
+    K4(Fixed<4>),
+    K6(Fixed<6>),
+    K8(Fixed<8>),
+    Any(Block),
+}
+
+impl Kernel {
+    fn size(&self) -> usize {
+        match self {
+            Kernel::K2(_) => 2,
+            Kernel::K4(_) => 4,
+            Kernel::K6(_) => 6,
+            Kernel::K8(_) => 8,
+            Kernel::Any(b) => b.size,
+        }
+    }
 }
 
 /// The fast stepper: the state is permuted into the decoupled subsystems of `A` (for the nominal
@@ -327,9 +452,10 @@ struct Block {
 pub struct BlockStepper {
     /// `perm[i]` = position of physical state `i` in the permuted state.
     perm: [usize; STATES],
-    blocks: Vec<Block>,
-    x: [f64; STATES],
-    next: [f64; STATES],
+    blocks: Vec<Kernel>,
+    /// Two state buffers; `cur` says which holds the state.
+    x: [[f64; STATES]; 2],
+    cur: usize,
 }
 
 /// Connected components of the coupling graph of `a` (and of the inputs' targets, which do not
@@ -380,44 +506,29 @@ impl BlockStepper {
             let sub_a = DMatrix::from_fn(size, size, |i, j| a[(g[i], g[j])]);
             let sub_b = DMatrix::from_fn(size, INPUTS, |i, j| b[(g[i], j)]);
             let (phi, gam) = discretize(&sub_a, &sub_b, freq_rad_s, dt_s);
-            let inputs: Vec<usize> = (0..INPUTS)
-                .filter(|&j| gam.column(j).iter().any(|v| *v != 0.0))
-                .collect();
-            let mut gam_rows = Vec::with_capacity(size * inputs.len());
-            for i in 0..size {
-                for &j in &inputs {
-                    gam_rows.push(gam[(i, j)]);
-                }
+            for (k, &st) in g.iter().enumerate() {
+                perm[st] = offset + k;
             }
-            let mut phi_rows = Vec::with_capacity(size * size);
-            for i in 0..size {
-                for j in 0..size {
-                    phi_rows.push(phi[(i, j)]);
-                }
-            }
-            for (k, &s) in g.iter().enumerate() {
-                perm[s] = offset + k;
-            }
-            blocks.push(Block {
-                offset,
-                size,
-                phi: phi_rows,
-                inputs,
-                gam: gam_rows,
+            blocks.push(match size {
+                2 => Kernel::K2(Fixed::new(offset, &phi, &gam)),
+                4 => Kernel::K4(Fixed::new(offset, &phi, &gam)),
+                6 => Kernel::K6(Fixed::new(offset, &phi, &gam)),
+                8 => Kernel::K8(Fixed::new(offset, &phi, &gam)),
+                _ => Kernel::Any(Block::new(offset, &phi, &gam)),
             });
             offset += size;
         }
         BlockStepper {
             perm,
             blocks,
-            x: [0.0; STATES],
-            next: [0.0; STATES],
+            x: [[0.0; STATES]; 2],
+            cur: 0,
         }
     }
 
     /// Sizes of the decoupled blocks (for benchmarks and tests).
     pub fn block_sizes(&self) -> Vec<usize> {
-        self.blocks.iter().map(|b| b.size).collect()
+        self.blocks.iter().map(Kernel::size).collect()
     }
 }
 
@@ -427,41 +538,45 @@ impl Stepper for BlockStepper {
     }
 
     fn set_frequency(&mut self, a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) {
-        let x = self.x;
+        let x = *self.raw();
         *self = Self::build(a, b, freq_rad_s, dt_s);
-        self.x = x;
+        self.x[0] = x;
     }
 
     #[inline]
     fn get(&self, i: usize) -> f64 {
-        self.x[self.perm[i]]
+        self.x[self.cur][self.perm[i]]
+    }
+
+    fn index(&self, i: usize) -> usize {
+        self.perm[i]
+    }
+
+    #[inline]
+    fn raw(&self) -> &[f64; STATES] {
+        &self.x[self.cur]
     }
 
     fn set_state(&mut self, x: &[f64; STATES]) {
         for (i, v) in x.iter().enumerate() {
-            self.x[self.perm[i]] = *v;
+            self.x[self.cur][self.perm[i]] = *v;
         }
     }
 
     #[inline]
     fn step(&mut self, u: &[f64; INPUTS]) {
-        for blk in &self.blocks {
-            let xs = &self.x[blk.offset..blk.offset + blk.size];
-            let ni = blk.inputs.len();
-            for i in 0..blk.size {
-                let row = &blk.phi[i * blk.size..(i + 1) * blk.size];
-                let mut acc = 0.0;
-                for (p, x) in row.iter().zip(xs) {
-                    acc += p * x;
-                }
-                let grow = &blk.gam[i * ni..(i + 1) * ni];
-                for (g, &j) in grow.iter().zip(&blk.inputs) {
-                    acc += g * u[j];
-                }
-                self.next[blk.offset + i] = acc;
+        let [a, b] = &mut self.x;
+        let (from, to) = if self.cur == 0 { (&*a, b) } else { (&*b, a) };
+        for k in &self.blocks {
+            match k {
+                Kernel::K2(f) => f.step(from, u, to),
+                Kernel::K4(f) => f.step(from, u, to),
+                Kernel::K6(f) => f.step(from, u, to),
+                Kernel::K8(f) => f.step(from, u, to),
+                Kernel::Any(b) => b.step(from, u, to),
             }
         }
-        std::mem::swap(&mut self.x, &mut self.next);
+        self.cur ^= 1;
     }
 }
 

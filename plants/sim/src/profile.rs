@@ -273,6 +273,7 @@ struct RawControl {
     notch_width: f64,
     notch_depth: NotchDepthRaw,
     stability_margin_1_s: f64,
+    notch_pole_margin_1_s: f64,
     levitate_ramp_s: f64,
 }
 
@@ -407,6 +408,9 @@ pub struct ControlConfig {
     pub notch_depth: NotchDepth,
     /// Every closed-loop pole must decay at least this fast, in 1/s.
     pub stability_margin_1_s: f64,
+    /// Poles within ±50 % of the test frequency must decay at least this fast (or as fast as
+    /// without the notch, if that is slower), in 1/s: they ring into every measurement.
+    pub notch_pole_margin_1_s: f64,
     /// Time over which the gap reference ramps from touchdown to nominal when levitating, in s.
     pub levitate_ramp_s: f64,
 }
@@ -635,6 +639,8 @@ impl RigConfig {
             notch_depth,
             stability_margin_1_s: c
                 .non_negative("control.stability_margin_1_s", k.stability_margin_1_s)?,
+            notch_pole_margin_1_s: c
+                .non_negative("control.notch_pole_margin_1_s", k.notch_pole_margin_1_s)?,
             levitate_ramp_s: c.positive("control.levitate_ramp_s", k.levitate_ramp_s)?,
         };
         let t = raw.touchdown;

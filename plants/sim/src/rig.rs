@@ -35,26 +35,6 @@ pub enum SimError {
     NoEquilibrium(String),
 }
 
-/// A sparse row over the state.
-#[derive(Debug, Clone, Default)]
-struct SparseRow {
-    idx: Vec<usize>,
-    coef: Vec<f64>,
-}
-
-impl SparseRow {
-    fn from_dense(v: impl Iterator<Item = f64>) -> Self {
-        let mut r = SparseRow::default();
-        for (i, c) in v.enumerate() {
-            if c != 0.0 {
-                r.idx.push(i);
-                r.coef.push(c);
-            }
-        }
-        r
-    }
-}
-
 /// Everything about the rig that the profiles fix.
 #[derive(Debug)]
 pub struct RigModel {
@@ -71,9 +51,11 @@ pub struct RigModel {
     pub bias_bottom_a: f64,
     /// Unit twist vector of the gap readings (see `control`).
     pub twist: [f64; 4],
-    housing_accel_rows: Vec<SparseRow>,
+    /// Rows of `A` and of `B` (sin columns zeroed) giving the housing's 6 accelerations.
+    housing_accel_rows: [[f64; STATES]; 6],
     housing_accel_inputs: [[f64; INPUTS]; 6],
-    bearing_row: SparseRow,
+    /// The bearing's z force on the housing, over the state.
+    bearing_row: [f64; STATES],
     notch_cache: Mutex<HashMap<u64, NotchChoice>>,
 }
 
@@ -195,9 +177,7 @@ impl RigModel {
         } else {
             (0.0, 0.0)
         };
-        let housing_accel_rows = (0..6)
-            .map(|j| SparseRow::from_dense(a.row(18 + j).iter().copied()))
-            .collect();
+        let housing_accel_rows = std::array::from_fn(|j| std::array::from_fn(|i| a[(18 + j, i)]));
         let mut housing_accel_inputs = [[0.0; INPUTS]; 6];
         for (j, row) in housing_accel_inputs.iter_mut().enumerate() {
             for (k, v) in row.iter_mut().enumerate() {
@@ -208,7 +188,8 @@ impl RigModel {
                 *v = if sin_col { 0.0 } else { b[(18 + j, k)] };
             }
         }
-        let bearing_row = SparseRow::from_dense(mech.bearing_force_row().iter().copied());
+        let bf = mech.bearing_force_row();
+        let bearing_row = std::array::from_fn(|i| bf[i]);
         let twist = twist_vector(&rig.gap_sensors_m);
         Ok(RigModel {
             rig,
@@ -331,6 +312,22 @@ struct Derived {
     /// Accelerometer 0's delay, in samples.
     accel_delay: f64,
     rel_rows: [([f64; 6], [f64; 6]); 2],
+    /// Output rows in the stepper's own state order, and their input coefficients: the
+    /// accelerometers' ideal readings, then the housing CG's z acceleration, then the bearing
+    /// force.
+    out_rows: Vec<([f64; STATES], [f64; INPUTS])>,
+}
+
+/// `a · b` with four partial sums (a fixed order, so results are reproducible).
+#[inline(always)]
+fn dot_state(a: &[f64; STATES], b: &[f64; STATES]) -> f64 {
+    let mut s = [0.0; 4];
+    for (ca, cb) in a.chunks_exact(4).zip(b.chunks_exact(4)) {
+        for k in 0..4 {
+            s[k] += ca[k] * cb[k];
+        }
+    }
+    (s[0] + s[1]) + (s[2] + s[3])
 }
 
 /// What the rig does when it is started.
@@ -366,6 +363,13 @@ pub struct SimRig<S: Stepper = BlockStepper> {
     delay: Box<[f64; DELAY_LEN]>,
 }
 
+/// The z motion of a point from its z row `[0, 0, 1, y, −x, 0]` (see `model::z_row`).
+#[inline(always)]
+fn z_of(row: &[f64; 6], u: &[f64; 6]) -> f64 {
+    u[2] + row[3] * u[3] + row[4] * u[4]
+}
+
+#[inline(always)]
 fn dot6(a: &[f64; 6], b: &[f64; 6]) -> f64 {
     a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
 }
@@ -385,7 +389,7 @@ impl<S: Stepper> SimRig<S> {
         };
         let ctrl = model.controllers(0.0, 1.0);
         let errors = ErrorValues::default();
-        let derived = Self::derive(&model, &errors, 0.0);
+        let derived = Self::derive(&model, &errors, 0.0, &stepper);
         let mut rig = SimRig {
             info,
             start,
@@ -441,7 +445,7 @@ impl<S: Stepper> SimRig<S> {
         std::array::from_fn(|i| self.ctrl.pid[i].integral_a)
     }
 
-    fn derive(model: &RigModel, e: &ErrorValues, freq_rad_s: f64) -> Derived {
+    fn derive(model: &RigModel, e: &ErrorValues, freq_rad_s: f64, stepper: &S) -> Derived {
         let rig = &model.rig;
         let g0 = rig.magnets.nominal_gap_m;
         let mut gap_rows = [[0.0; 6]; 4];
@@ -460,7 +464,7 @@ impl<S: Stepper> SimRig<S> {
             ])
         });
         let bar_rows = std::array::from_fn(|i| z_row(rig.actuators_m[i]));
-        let accel_rows = rig
+        let accel_rows: Vec<[f64; 6]> = rig
             .accelerometers_m
             .iter()
             .enumerate()
@@ -485,6 +489,32 @@ impl<S: Stepper> SimRig<S> {
                 point_row(rig.rel_disp_probes_m[j], z),
             )
         });
+        // Combine each reading's row over the housing's accelerations into one row over the
+        // state, permuted into the stepper's order.
+        let permute = |phys: &[f64; STATES]| -> [f64; STATES] {
+            let mut out = [0.0; STATES];
+            for (i, v) in phys.iter().enumerate() {
+                out[stepper.index(i)] = *v;
+            }
+            out
+        };
+        let combine = |row: &[f64; 6]| -> ([f64; STATES], [f64; INPUTS]) {
+            let mut xr = [0.0; STATES];
+            let mut ur = [0.0; INPUTS];
+            for (j, c) in row.iter().enumerate() {
+                for (x, a) in xr.iter_mut().zip(&model.housing_accel_rows[j]) {
+                    *x += c * a;
+                }
+                for (u, b) in ur.iter_mut().zip(&model.housing_accel_inputs[j]) {
+                    *u += c * b;
+                }
+            }
+            (permute(&xr), ur)
+        };
+        let mut out_rows: Vec<([f64; STATES], [f64; INPUTS])> =
+            accel_rows.iter().map(combine).collect();
+        out_rows.push(combine(&[0.0, 0.0, 1.0, 0.0, 0.0, 0.0]));
+        out_rows.push((permute(&model.bearing_row), [0.0; INPUTS]));
         Derived {
             act_rows,
             bar_rows,
@@ -493,6 +523,7 @@ impl<S: Stepper> SimRig<S> {
             accel_rows,
             accel_delay,
             rel_rows,
+            out_rows,
         }
     }
 
@@ -565,7 +596,7 @@ impl<S: Stepper> SimRig<S> {
             return (f, cur, sat, clamped);
         }
         for i in 0..4 {
-            let z = dot6(&self.derived.act_rows[i], hq);
+            let z = z_of(&self.derived.act_rows[i], hq);
             let top_cmd = m.bias_top_a + ic[i];
             let bot_cmd = m.bias_bottom_a - ic[i];
             let top = top_cmd.clamp(0.0, imax);
@@ -592,8 +623,8 @@ impl<S: Stepper> SimRig<S> {
         }
         let g0 = self.model.rig.magnets.nominal_gap_m;
         for (fi, row) in f.iter_mut().zip(&self.derived.bar_rows) {
-            let z = dot6(row, hq);
-            let zd = dot6(row, hv);
+            let z = z_of(row, hq);
+            let zd = z_of(row, hv);
             let bottom_pen = t.clearance_m - (g0 + z);
             if bottom_pen > 0.0 {
                 touch = true;
@@ -646,15 +677,17 @@ impl<S: Stepper> SimRig<S> {
             let u = self.ctrl.amp[i].output_a;
             self.ctrl.notch[i].set_steady(u);
         }
-        self.derived = Self::derive(&self.model, &self.errors, freq_rad_s);
+        self.derived = Self::derive(&self.model, &self.errors, freq_rad_s, &self.stepper);
         self.settings.freq_rad_s = freq_rad_s;
         Ok(())
     }
 
-    fn set_errors(&mut self, e: ErrorValues) {
+    /// A new error realization is a different rig: it restarts at sample 0 from its own static
+    /// equilibrium (the sensors' offsets move where the controllers hold the housing).
+    fn set_errors(&mut self, e: ErrorValues) -> Result<(), String> {
         self.errors = e;
-        self.rng = ChaCha8Rng::seed_from_u64(e.noise_seed);
-        self.derived = Self::derive(&self.model, &self.errors, self.freq_rad_s);
+        self.derived = Self::derive(&self.model, &self.errors, self.freq_rad_s, &self.stepper);
+        self.reset_state().map_err(|e| e.to_string())
     }
 
     fn ramp_len(&self) -> u64 {
@@ -762,11 +795,11 @@ impl<S: Stepper> SimRig<S> {
             CommandKind::ErrorSeed { seed } => match &self.model.errors {
                 Some(m) => {
                     let e = m.sample(seed);
-                    self.set_errors(e);
+                    self.set_errors(e)?;
                 }
                 None => return Err("this rig has no error model to draw from".into()),
             },
-            CommandKind::ErrorValues { values } => self.set_errors(values),
+            CommandKind::ErrorValues { values } => self.set_errors(values)?,
             CommandKind::Reset => {
                 self.reset_state().map_err(|e| e.to_string())?;
             }
@@ -850,23 +883,20 @@ impl<S: Stepper> SimRig<S> {
                 can_gain * can_now,
                 can_gain * (cb * c - ca * s),
             ];
-            // Housing acceleration at this sample.
-            let mut acc = [0.0; 6];
-            for (j, a) in acc.iter_mut().enumerate() {
-                let row = &m.housing_accel_rows[j];
-                let mut v = 0.0;
-                for (i, cf) in row.idx.iter().zip(&row.coef) {
-                    v += cf * self.stepper.get(*i);
+            // Readings that depend on this sample's accelerations: one row each.
+            let x = self.stepper.raw();
+            let rows = &self.derived.out_rows;
+            let out_at = |r: &([f64; STATES], [f64; INPUTS])| {
+                let mut v = dot_state(&r.0, x);
+                for (c, uq) in r.1.iter().zip(&u) {
+                    v += c * uq;
                 }
-                let bi = &m.housing_accel_inputs[j];
-                for q in 0..INPUTS {
-                    v += bi[q] * u[q];
-                }
-                *a = v;
-            }
-            // Accelerometers.
-            for (a, row) in self.derived.accel_rows.iter().enumerate() {
-                let mut reading = dot6(row, &acc);
+                v
+            };
+            let truth_accel = out_at(&rows[n_acc]);
+            let truth_force = dot_state(&rows[n_acc + 1].0, x);
+            for (a, row) in rows.iter().take(n_acc).enumerate() {
+                let mut reading = out_at(row);
                 if a == 0 {
                     self.delay[(k as usize) % DELAY_LEN] = reading;
                     reading = self.delayed(k);
@@ -892,7 +922,7 @@ impl<S: Stepper> SimRig<S> {
             }
             for j in 0..2 {
                 let (t, p) = &self.derived.rel_rows[j];
-                let mut rel = (1.0 + self.errors.rel_disp_gain[j]) * (dot6(t, &rq) - dot6(p, &hq));
+                let mut rel = (1.0 + self.errors.rel_disp_gain[j]) * (z_of(t, &rq) - z_of(p, &hq));
                 if self.errors.rel_disp_noise_rms_m > 0.0 {
                     let z: f64 = StandardNormal.sample(&mut self.rng);
                     rel += self.errors.rel_disp_noise_rms_m * z;
@@ -901,12 +931,8 @@ impl<S: Stepper> SimRig<S> {
             }
             out.shaker_force_n[alc_plant::EXCITATION][n] = est + exc_now;
             out.shaker_force_n[alc_plant::CANCELLATION][n] = can_now;
-            let mut fb = 0.0;
-            for (i, cf) in m.bearing_row.idx.iter().zip(&m.bearing_row.coef) {
-                fb += cf * self.stepper.get(*i);
-            }
-            out.truth_bearing_force_n[n] = fb;
-            out.truth_housing_accel_m_s2[n] = acc[2];
+            out.truth_bearing_force_n[n] = truth_force;
+            out.truth_housing_accel_m_s2[n] = truth_accel;
             self.stepper.step(&u);
             self.k += 1;
             let c2 = c * cs - s * ss;
@@ -955,13 +981,14 @@ impl<S: Stepper> Plant for SimRig<S> {
     }
 
     fn command(&mut self, command: Command) -> Result<Ack, PlantError> {
-        let k = self.k;
+        // A reset or a new error realization restarts the sample count, so the sample at which a
+        // command takes effect is read after it is applied.
         Ok(match self.apply(command.kind) {
             Ok(()) => {
                 self.last_command_id = command.id;
-                Ack::accepted(command.id, k)
+                Ack::accepted(command.id, self.k)
             }
-            Err(reason) => Ack::refused(command.id, k, &reason),
+            Err(reason) => Ack::refused(command.id, self.k, &reason),
         })
     }
 

@@ -174,6 +174,14 @@ fn summarize(poles: &[Pole], freq_rad_s: f64, depth: f64) -> NotchChoice {
 /// The notch for `freq_rad_s` (see [`RigModel::notch_for`]).
 pub fn choose_notch(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoice, SimError> {
     let margin = model.rig.control.stability_margin_1_s;
+    // Poles near ω ring into the synchronous measurement: the notch must not make them slower
+    // than the near margin, or than they are without a notch.
+    let bare = summarize(&closed_loop_poles(model, freq_rad_s, 1.0), freq_rad_s, 1.0);
+    let near_margin = model
+        .rig
+        .control
+        .notch_pole_margin_1_s
+        .min(bare.near_decay_1_s);
     let candidates: Vec<f64> = match model.rig.control.notch_depth {
         NotchDepth::Fixed(d) => vec![d],
         NotchDepth::Auto => NOTCH_LADDER.to_vec(),
@@ -183,7 +191,9 @@ pub fn choose_notch(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoice, Si
     for d in candidates {
         let choice = summarize(&closed_loop_poles(model, freq_rad_s, d), freq_rad_s, d);
         last = Some(choice);
-        if choice.slowest_decay_1_s >= margin {
+        if choice.slowest_decay_1_s >= margin
+            && (choice.depth >= 1.0 || choice.near_decay_1_s >= near_margin)
+        {
             best = Some(choice);
         } else if model.rig.control.notch_depth == NotchDepth::Auto {
             break;
@@ -193,8 +203,8 @@ pub fn choose_notch(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoice, Si
         let detail = last
             .map(|c| {
                 format!(
-                    "with notch depth '{}' the slowest closed-loop pole decays at '{:.3} 1/s' (at {:.0} rad/s), below the margin '{margin} 1/s'",
-                    c.depth, c.slowest_decay_1_s, c.slowest_freq_rad_s
+                    "with notch depth '{}' the slowest closed-loop pole decays at '{:.3} 1/s' (at {:.0} rad/s) and the slowest near the test frequency at '{:.3} 1/s'; the margins are '{margin} 1/s' and '{near_margin:.3} 1/s'",
+                    c.depth, c.slowest_decay_1_s, c.slowest_freq_rad_s, c.near_decay_1_s
                 )
             })
             .unwrap_or_default();

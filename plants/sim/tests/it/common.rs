@@ -42,13 +42,13 @@ use nalgebra::{Complex, Matrix3};
 use std::time::Duration;
 
 /// Sends a command and requires that it is accepted.
-pub fn send(r: &mut impl Plant, id: u64, kind: CommandKind) {
+pub fn send(r: &mut (impl Plant + ?Sized), id: u64, kind: CommandKind) {
     let ack = r.command(Command { id, kind }).expect("command");
     assert!(ack.accepted, "{kind:?} refused: {}", ack.reason());
 }
 
 /// Runs `seconds` of blocks, discarding them.
-pub fn run(r: &mut impl Plant, seconds: f64) -> SampleBlock {
+pub fn run(r: &mut (impl Plant + ?Sized), seconds: f64) -> SampleBlock {
     let mut b = SampleBlock::empty();
     let n = (seconds * 100.0).round() as usize;
     for _ in 0..n {
