@@ -601,6 +601,18 @@ impl AdaptiveController {
         Ok(self.begin_adaptation(influence.clone(), u0, x0.clone()))
     }
 
+    /// What the pending `Step::Apply` is for: a test force (`Identify` and its number, from 1 to
+    /// 2m) or an adaptive iteration (`Adapt` and its number); `None` when nothing is pending.
+    pub fn pending(&self) -> Option<(StageKind, u32)> {
+        match &self.phase {
+            Phase::Identifying { responses, .. } => {
+                Some((StageKind::Identify, responses.len() as u32 + 1))
+            }
+            Phase::Adapting(a) => Some((StageKind::Adapt, a.iteration + 1)),
+            Phase::Idle | Phase::Done(_) => None,
+        }
+    }
+
     /// Feeds the acceleration `x` measured at the cancellation last asked for, with the noise floor
     /// of `|x|` in m/s², and returns what to do next.
     pub fn measured(

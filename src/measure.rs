@@ -216,6 +216,13 @@ pub struct SyncFit {
     pub phasor_noise_floor: f64,
     /// The number of samples `N` in the fit.
     pub samples: u64,
+    /// The white-noise level from the second differences of the samples, `sqrt(Σ(Δ²y)² / 6(N−2))`.
+    /// Unlike the residual, it is blind to smooth deterministic content (a transient ringing near
+    /// the test frequency is suppressed by `(ω Δt)²`), so it measures the sensor's noise. It
+    /// assumes the samples were fed in order without gaps.
+    pub sensor_noise_std: f64,
+    /// `sensor_noise_std · sqrt(2 / N)`: the standard deviation of `a` or `b` due to that noise.
+    pub sensor_noise_floor: f64,
 }
 
 /// A sum with Neumaier compensation, so that long runs of small terms keep full precision.
@@ -250,6 +257,12 @@ struct ChannelSums {
     y_sin: CompensatedSum,
     y: CompensatedSum,
     y_y: CompensatedSum,
+    /// The last two centred values, for the second difference.
+    previous: [f64; 2],
+    /// Values seen.
+    seen: u64,
+    /// Sum of squared second differences `(y_k − 2 y_{k−1} + y_{k−2})²`.
+    second_difference_sq: CompensatedSum,
 }
 
 /// The running sums of the shared basis `cos ωt`, `sin ωt`, 1.
@@ -408,13 +421,24 @@ impl SyncBank {
                 channels: self.channels.len(),
             })?;
         let solver = self.solver()?;
-        Ok(solver.fit(sums))
+        Ok(solver.fit(sums, self.second_difference_gain()))
+    }
+
+    /// `(2 − 2 cos ωΔt)²`: how a sinusoid at ω shows in squared second differences.
+    fn second_difference_gain(&self) -> f64 {
+        let g = 2.0 - 2.0 * (self.freq_rad_s / self.sample_rate_hz).cos();
+        g * g
     }
 
     /// Fits every channel from the samples accumulated so far, in channel order.
     pub fn fit_all(&self) -> Result<Vec<SyncFit>, MeasureError> {
         let solver = self.solver()?;
-        Ok(self.channels.iter().map(|sums| solver.fit(sums)).collect())
+        let gain = self.second_difference_gain();
+        Ok(self
+            .channels
+            .iter()
+            .map(|sums| solver.fit(sums, gain))
+            .collect())
     }
 
     fn add_basis(&mut self, cos: f64, sin: f64) {
@@ -469,6 +493,12 @@ fn add_channel(sums: &mut ChannelSums, value: f64, cos: f64, sin: f64) {
     sums.y_sin.add(centred * sin);
     sums.y.add(centred);
     sums.y_y.add(centred * centred);
+    if sums.seen >= 2 {
+        let d2 = centred - 2.0 * sums.previous[1] + sums.previous[0];
+        sums.second_difference_sq.add(d2 * d2);
+    }
+    sums.previous = [sums.previous[1], centred];
+    sums.seen += 1;
 }
 
 /// The factored normal equations of a bank.
@@ -478,7 +508,7 @@ struct Solver {
 }
 
 impl Solver {
-    fn fit(&self, sums: &ChannelSums) -> SyncFit {
+    fn fit(&self, sums: &ChannelSums, second_difference_gain: f64) -> SyncFit {
         let rhs = Vector3::new(sums.y_cos.value(), sums.y_sin.value(), sums.y.value());
         let coefficients = self.cholesky.solve(&rhs);
         let (a, b, c) = (coefficients[0], coefficients[1], coefficients[2]);
@@ -486,12 +516,22 @@ impl Solver {
         let rss = (sums.y_y.value() - coefficients.dot(&rhs)).max(0.0);
         let count = self.count as f64;
         let residual_std = (rss / (count - UNKNOWNS as f64)).sqrt();
+        let sensor_noise_std = if sums.seen > 2 {
+            // The fitted sinusoid's own second differences are known: take them out.
+            let terms = (sums.seen - 2) as f64;
+            let synchronous = second_difference_gain * 0.5 * (a * a + b * b) * terms;
+            ((sums.second_difference_sq.value() - synchronous).max(0.0) / (6.0 * terms)).sqrt()
+        } else {
+            0.0
+        };
         SyncFit {
             phasor: Phasor::new(a, -b),
             offset: c + sums.reference.unwrap_or(0.0),
             residual_std,
             phasor_noise_floor: residual_std * (2.0 / count).sqrt(),
             samples: self.count,
+            sensor_noise_std,
+            sensor_noise_floor: sensor_noise_std * (2.0 / count).sqrt(),
         }
     }
 }
@@ -748,5 +788,31 @@ mod tests {
         let mut slow = SyncBank::try_new(1.0, 10_000.0, 1).unwrap();
         slow.feed_block(0, &[&[0.0, 1.0, 2.0, 3.0]]).unwrap();
         assert_eq!(slow.fit(0), Err(MeasureError::IllConditioned));
+    }
+
+    #[test]
+    fn the_second_difference_noise_sees_white_noise_and_not_a_ringing_transient() {
+        let sigma = 0.005;
+        let mut rng = ChaCha8Rng::seed_from_u64(42);
+        let normal = Normal::new(0.0, sigma).unwrap();
+        let mut bank = SyncBank::try_new(OMEGA_RAD_S, FS_HZ, 2).unwrap();
+        for n in 0..20_000u64 {
+            let t = n as f64 / FS_HZ;
+            // A synchronous signal plus a decaying ring at 580 rad/s.
+            let ring = 0.3 * (-2.0 * t).exp() * (580.0 * t).cos();
+            let clean = 2.0 * (OMEGA_RAD_S * t + 0.3).cos() + ring;
+            let noisy = clean + rng.sample(normal);
+            bank.feed_sample(n, &[clean, noisy]).unwrap();
+        }
+        let clean = bank.fit(0).unwrap();
+        let noisy = bank.fit(1).unwrap();
+        // The residual sees the ring; the second differences hardly do.
+        assert!(clean.residual_std > 0.05, "{}", clean.residual_std);
+        assert!(clean.sensor_noise_std < 1e-3, "{}", clean.sensor_noise_std);
+        assert!(
+            (noisy.sensor_noise_std / sigma - 1.0).abs() < 0.1,
+            "{}",
+            noisy.sensor_noise_std
+        );
     }
 }

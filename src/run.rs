@@ -1,0 +1,296 @@
+//! One identification, driven headless: the thin adapter between a `Plant` and the pure
+//! [`Sequence`] (issue 3, `alc run`). The same loop drives the in-process simulation, a plant
+//! process over shared memory and the hardware bridge.
+//!
+//! This adapter reads the wall clock only to report `wall_s`; the engine does not.
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use alc_plant::{Command, CommandKind, Plant, PlantError, SampleBlock};
+use alc_sim::{RigModel, SimRig, Start};
+
+use crate::adaptive::{AdaptiveConfig, OutcomeClass, StageKind};
+use crate::measure::{Phasor, SyncWindow};
+use crate::record::{
+    Coefficients, Excitation, ForceError, PolarDisplacement, PolarForce, ResultClass, RunRecord,
+    RunSpec, StageName, StageRecord, wrap_deg,
+};
+use crate::sequence::{
+    Action, Mode, Sequence, SequenceConfig, SequenceReport, SettleConfig, TestPoint,
+};
+
+/// Why a run could not be carried out (a failed identification is a result, not an error).
+#[derive(Debug, thiserror::Error)]
+pub enum EngineError {
+    #[error(transparent)]
+    Plant(#[from] PlantError),
+    #[error("{0}")]
+    Setup(String),
+    #[error("the run did not finish within {0:.0} s of plant time")]
+    TooLong(f64),
+}
+
+/// The engine's settings for a test (what a test plan profile holds).
+#[derive(Debug, Clone, PartialEq)]
+pub struct TestPlan {
+    pub window: SyncWindow,
+    pub settle: SettleConfig,
+    /// Relaxation α of the control law.
+    pub alpha: f64,
+    pub max_iterations: u32,
+    pub max_attempts: u32,
+    /// Accelerometers used (the first n of the plant's).
+    pub accelerometers: usize,
+    /// Plant time after which a run is abandoned, in seconds.
+    pub max_plant_s: f64,
+    /// How long to wait for a block, in milliseconds.
+    pub block_timeout_ms: u64,
+}
+
+impl Default for TestPlan {
+    fn default() -> Self {
+        TestPlan {
+            window: SyncWindow::default(),
+            settle: SettleConfig::default(),
+            alpha: 1.0,
+            max_iterations: 7,
+            max_attempts: 2,
+            accelerometers: 1,
+            max_plant_s: 600.0,
+            block_timeout_ms: 1000,
+        }
+    }
+}
+
+impl TestPlan {
+    /// The sequence configuration for a test point on a plant with these limits.
+    pub fn sequence_config(
+        &self,
+        point: TestPoint,
+        housing_mass_kg: f64,
+        shaker_limit_n: f64,
+        mode: Mode,
+    ) -> SequenceConfig {
+        let mut adaptive = AdaptiveConfig::new(self.accelerometers, 1, housing_mass_kg);
+        adaptive.alpha = self.alpha;
+        adaptive.max_iterations = self.max_iterations;
+        adaptive.max_attempts = self.max_attempts;
+        adaptive.shaker_limit_n = shaker_limit_n;
+        SequenceConfig {
+            point,
+            window: self.window,
+            settle: self.settle,
+            adaptive,
+            mode,
+        }
+    }
+}
+
+/// Sends commands in order; a refusal ends the sequence (and sends its all-stop).
+fn send_all(
+    plant: &mut dyn Plant,
+    seq: &mut Sequence,
+    next_id: &mut u64,
+    cmds: Vec<CommandKind>,
+) -> Result<(), EngineError> {
+    let mut queue = std::collections::VecDeque::from(cmds);
+    while let Some(kind) = queue.pop_front() {
+        *next_id += 1;
+        let ack = plant.command(Command { id: *next_id, kind })?;
+        if ack.accepted {
+            seq.commands_effective(ack.effective_sample);
+        } else {
+            queue.clear();
+            queue.extend(seq.refused(ack.reason()));
+        }
+    }
+    Ok(())
+}
+
+/// Runs a sequence in auto mode to its end on any plant and returns its report.
+pub fn drive(
+    plant: &mut dyn Plant,
+    seq: &mut Sequence,
+    plan: &TestPlan,
+    next_id: &mut u64,
+) -> Result<SequenceReport, EngineError> {
+    let timeout = Duration::from_millis(plan.block_timeout_ms);
+    let rate = plant.describe().sample_rate_hz;
+    let mut block = SampleBlock::empty();
+    let cmds = seq.action(Action::Start);
+    send_all(plant, seq, next_id, cmds)?;
+    let mut start: Option<u64> = None;
+    while !seq.finished() {
+        plant.next_block(&mut block, timeout)?;
+        block.validate()?;
+        let first = *start.get_or_insert(block.header.first_sample);
+        let cmds = seq.block(&block);
+        send_all(plant, seq, next_id, cmds)?;
+        let elapsed_s = (block.header.first_sample - first) as f64 / rate;
+        if !seq.finished() && elapsed_s > plan.max_plant_s {
+            let _ = plant.command(Command {
+                id: *next_id + 1,
+                kind: CommandKind::AllStop,
+            });
+            return Err(EngineError::TooLong(plan.max_plant_s));
+        }
+    }
+    seq.report()
+        .cloned()
+        .ok_or_else(|| EngineError::Setup("the sequence finished without a report".into()))
+}
+
+fn polar(p: Phasor) -> PolarForce {
+    PolarForce {
+        amplitude_n: p.norm(),
+        phase_deg: p.arg().to_degrees(),
+    }
+}
+
+/// Builds the run record from a sequence report.
+pub fn record(
+    bearing: &str,
+    report: &SequenceReport,
+    seq: &Sequence,
+    housing_mass_kg: f64,
+    sample_rate_hz: f64,
+    wall_s: f64,
+    error_seed: Option<u64>,
+) -> RunRecord {
+    let p = report.point;
+    let nan = Phasor::new(f64::NAN, f64::NAN);
+    let last = report.last.as_ref();
+    let identified = last.map_or(nan, |m| -m.cancellation);
+    let truth = last.map(|m| m.truth_force).filter(|t| t.re.is_finite());
+    let residual = last.map_or(f64::NAN, |m| {
+        m.accel.iter().map(|a| a.norm_sqr()).sum::<f64>().sqrt()
+    });
+    let rel = last.map_or(nan, |m| m.rel_disp);
+    let kc = identified / rel;
+    let error = truth.map(|t| ForceError {
+        amplitude_pct: (identified.norm() - t.norm()) / t.norm() * 100.0,
+        phase_deg: wrap_deg((identified.arg() - t.arg()).to_degrees()),
+    });
+    let stages = seq
+        .controller()
+        .history()
+        .iter()
+        .map(|s| StageRecord {
+            stage: match (s.kind, s.step) {
+                (StageKind::Identify, 0) => StageName::Uncontrolled,
+                (StageKind::Identify, _) => StageName::Identify,
+                (StageKind::Adapt, _) => StageName::Adapt,
+            },
+            u: [
+                s.u.get(0).copied().unwrap_or(0.0),
+                s.u.get(1).copied().unwrap_or(0.0),
+            ],
+            x: [
+                s.x.get(0).copied().unwrap_or(0.0),
+                s.x.get(1).copied().unwrap_or(0.0),
+            ],
+        })
+        .collect();
+    let outcome = report.outcome.as_ref();
+    RunRecord {
+        bearing: bearing.to_string(),
+        freq_rad_s: p.freq_rad_s,
+        excitation: Excitation {
+            amplitude_n: p.excitation_n,
+            phase_deg: p.excitation_phase_deg,
+            static_n: p.static_n,
+        },
+        result: match report.class {
+            OutcomeClass::Strong => ResultClass::Strong,
+            OutcomeClass::Weak => ResultClass::Weak,
+            OutcomeClass::Failure => ResultClass::Failure,
+        },
+        reason: report.reason.clone(),
+        attempts: outcome.map_or(0, |o| o.attempts),
+        iterations: outcome.map_or(0, |o| o.iterations),
+        identified_force: polar(identified),
+        true_force: truth.map(polar),
+        error,
+        residual_accel_m_s2: residual,
+        residual_force_fraction: housing_mass_kg * residual / identified.norm(),
+        relative_displacement: PolarDisplacement {
+            amplitude_m: rel.norm(),
+            phase_deg: rel.arg().to_degrees(),
+        },
+        coefficients: Coefficients {
+            stiffness_n_m: kc.re,
+            damping_n_s_m: kc.im / p.freq_rad_s,
+        },
+        simulated_s: report.end_sample as f64 / sample_rate_hz,
+        wall_s,
+        error_seed,
+        stages,
+    }
+}
+
+/// Runs one identification on a fresh in-process simulated rig.
+pub fn run_identification(
+    model: &Arc<RigModel>,
+    spec: &RunSpec,
+    plan: &TestPlan,
+) -> Result<RunRecord, EngineError> {
+    let t0 = Instant::now();
+    let mut rig: SimRig = SimRig::new(Arc::clone(model), "in-process", Start::Levitating)
+        .map_err(|e| EngineError::Setup(e.to_string()))?;
+    let mut next_id = 0;
+    if let Some(seed) = spec.error_seed {
+        next_id += 1;
+        let ack = rig.command(Command {
+            id: next_id,
+            kind: CommandKind::ErrorSeed { seed },
+        })?;
+        if !ack.accepted {
+            return Err(EngineError::Setup(format!(
+                "errors refused: {}",
+                ack.reason()
+            )));
+        }
+    }
+    run_on_plant(&mut rig, spec, plan, &mut next_id, t0)
+}
+
+/// Runs one identification on any plant.
+pub fn run_on_plant(
+    plant: &mut dyn Plant,
+    spec: &RunSpec,
+    plan: &TestPlan,
+    next_id: &mut u64,
+    t0: Instant,
+) -> Result<RunRecord, EngineError> {
+    let info = plant.describe().clone();
+    let point = TestPoint {
+        freq_rad_s: spec.freq_rad_s,
+        excitation_n: spec.excitation_n,
+        excitation_phase_deg: spec.excitation_phase_deg,
+        static_n: spec.static_n,
+    };
+    let cfg = plan.sequence_config(
+        point,
+        info.limits.housing_mass_kg,
+        info.limits.shaker_force_n,
+        Mode::Auto,
+    );
+    let mut seq = Sequence::new(cfg, &info).map_err(|e| EngineError::Setup(e.to_string()))?;
+    let report = drive(plant, &mut seq, plan, next_id)?;
+    // Leave the rig safe: shakers ramp to zero, levitation continues.
+    *next_id += 1;
+    plant.command(Command {
+        id: *next_id,
+        kind: CommandKind::AllStop,
+    })?;
+    Ok(record(
+        &spec.bearing,
+        &report,
+        &seq,
+        info.limits.housing_mass_kg,
+        info.sample_rate_hz,
+        t0.elapsed().as_secs_f64(),
+        spec.error_seed,
+    ))
+}

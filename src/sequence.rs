@@ -1,0 +1,695 @@
+//! The test sequence: a pure state machine fed with sample blocks and operator actions, returning
+//! commands (thesis §4.5.2 and §5.1.3; DESIGN §5).
+//!
+//! ```text
+//! Idle ─start─▶ Settle ─▶ Uncontrolled ─▶ Identify 1..2m ─▶ Adapt 1..k ─▶ Report
+//!   ▲                 (manual mode: each arrow waits for `Next`)          │
+//!   └──── set test point ◀── Report / Aborted ◀── abort (all-stop) ◀──────┘
+//! ```
+//!
+//! Every stage ends with a measurement: consecutive windows of whole periods are fitted
+//! synchronously (see `measure`), and the stage's measurement is the first window that agrees
+//! with the one before it within the settle tolerance. So the wait after each change is as long
+//! as the transient needs and no longer. The same machine runs headless (`alc run`), in
+//! campaigns and under the console. It never reads the wall clock: time is the sample index of
+//! the blocks it is fed. It knows nothing of terminals or transports.
+
+use alc_plant::{CANCELLATION, CommandKind, EXCITATION, PlantInfo, SampleBlock, StatusFlags};
+use nalgebra::{Complex, DVector};
+
+use crate::adaptive::{
+    AdaptiveConfig, AdaptiveController, Outcome, OutcomeClass, StageKind, Step, phasors_to_real,
+    real_to_phasors,
+};
+use crate::measure::{MeasureError, Phasor, SyncBank, SyncWindow};
+
+/// The operating point of a test.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TestPoint {
+    /// Test frequency, in rad/s.
+    pub freq_rad_s: f64,
+    /// Excitation amplitude, in newtons.
+    pub excitation_n: f64,
+    /// Excitation phase of `cos(ω t)`, in degrees.
+    pub excitation_phase_deg: f64,
+    /// Static preload, in newtons.
+    pub static_n: f64,
+}
+
+/// Whether the sequence waits for the operator between stages.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Mode {
+    /// Stop after every stage until `Next`.
+    Manual,
+    /// Run through.
+    Auto,
+}
+
+/// How a stage decides that the transient after a change has decayed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SettleConfig {
+    /// Two consecutive windows agree when their phasors differ by at most this fraction of the
+    /// scale of the change (the larger of this and the previous stage's |x|).
+    pub tolerance: f64,
+    /// … or by at most this many noise floors of the difference.
+    pub noise_factor: f64,
+    /// Windows after which a stage that has not settled fails.
+    pub max_windows: u32,
+}
+
+impl Default for SettleConfig {
+    fn default() -> Self {
+        SettleConfig {
+            tolerance: 1e-4,
+            noise_factor: 3.0,
+            max_windows: 200,
+        }
+    }
+}
+
+/// Everything the sequence needs to know.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SequenceConfig {
+    pub point: TestPoint,
+    pub window: SyncWindow,
+    pub settle: SettleConfig,
+    pub adaptive: AdaptiveConfig,
+    pub mode: Mode,
+}
+
+/// A stage of the sequence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Stage {
+    Idle,
+    /// Levitating and waiting for the excitation's transient to decay.
+    Settle,
+    Uncontrolled,
+    /// Test force `step` of `of`.
+    Identify {
+        step: u32,
+        of: u32,
+    },
+    /// Adaptive iteration `iteration`.
+    Adapt {
+        iteration: u32,
+    },
+    Report,
+    Aborted,
+}
+
+impl Stage {
+    /// A short name for logs and screens.
+    pub fn label(&self) -> String {
+        match self {
+            Stage::Idle => "idle".into(),
+            Stage::Settle => "settle".into(),
+            Stage::Uncontrolled => "uncontrolled".into(),
+            Stage::Identify { step, of } => format!("identify {step}/{of}"),
+            Stage::Adapt { iteration } => format!("adapt {iteration}"),
+            Stage::Report => "report".into(),
+            Stage::Aborted => "aborted".into(),
+        }
+    }
+}
+
+/// What the operator (or a script) can do.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Action {
+    /// Levitate, set the test point and begin.
+    Start,
+    /// Go on to the next stage (manual mode).
+    Next,
+    /// All-stop: ramp the shakers to zero and end the run.
+    Abort,
+    /// Identify the influence again from the current cancellation.
+    Reidentify,
+    /// Change the test point (between runs).
+    SetTestPoint(TestPoint),
+    SetMode(Mode),
+}
+
+/// The phasors of one settled window.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Measurement {
+    /// Accelerometer phasors, in m/s².
+    pub accel: Vec<Phasor>,
+    /// Noise floor of |accel| from the sensors' white noise (root sum of squares over
+    /// components; see `SyncFit::sensor_noise_floor`), in m/s².
+    pub accel_noise_m_s2: f64,
+    /// Cancellation force phasor as its channel reports it, in newtons.
+    pub cancellation: Phasor,
+    /// Excitation force phasor, in newtons.
+    pub excitation: Phasor,
+    /// Mean relative displacement phasor, in metres.
+    pub rel_disp: Phasor,
+    /// True bearing force phasor (NaN where the plant has no truth), in newtons.
+    pub truth_force: Phasor,
+    /// Index of the window's first sample.
+    pub first_sample: u64,
+    /// Samples in the window.
+    pub samples: u64,
+}
+
+/// The result of a finished sequence.
+#[derive(Debug, Clone, PartialEq)]
+pub struct SequenceReport {
+    pub point: TestPoint,
+    pub class: OutcomeClass,
+    pub reason: Option<String>,
+    pub outcome: Option<Outcome>,
+    /// The uncontrolled measurement.
+    pub uncontrolled: Option<Measurement>,
+    /// The last measurement (at the final cancellation).
+    pub last: Option<Measurement>,
+    /// Every stage's measurement, in order.
+    pub stages: Vec<(Stage, Measurement)>,
+    /// Index of the plant sample at which the run ended.
+    pub end_sample: u64,
+    /// Index of the plant sample at which it started.
+    pub start_sample: u64,
+}
+
+/// Why the sequence stopped early.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum SequenceError {
+    #[error("the plant refused a command: {0}")]
+    Refused(String),
+    #[error("{0}")]
+    Measure(String),
+}
+
+impl From<MeasureError> for SequenceError {
+    fn from(e: MeasureError) -> Self {
+        SequenceError::Measure(e.to_string())
+    }
+}
+
+/// Channels fed to the window fit: accelerometers, then these.
+const CH_CANCEL: usize = 0;
+const CH_EXC: usize = 1;
+const CH_REL: usize = 2;
+const CH_TRUTH: usize = 3;
+const EXTRA: usize = 4;
+
+/// The state machine.
+#[derive(Debug, Clone)]
+pub struct Sequence {
+    cfg: SequenceConfig,
+    sample_rate_hz: f64,
+    has_truth: bool,
+    accelerometers: usize,
+    stage: Stage,
+    /// Manual mode: the stage is done and waits for `Next`.
+    holding: bool,
+    ctrl: AdaptiveController,
+    /// Blocks before this sample belong to the time before the last change.
+    measure_from: u64,
+    window_len: u64,
+    bank: Option<SyncBank>,
+    window_start: u64,
+    prev_window: Option<Measurement>,
+    windows_in_stage: u32,
+    /// Scale of the change that started this stage (|x| before it), in m/s².
+    change_scale_m_s2: f64,
+    /// The cancellation being applied, stacked real phasors.
+    applied_u: DVector<f64>,
+    pending_step: Option<Step>,
+    report: Option<SequenceReport>,
+    stages: Vec<(Stage, Measurement)>,
+    uncontrolled: Option<Measurement>,
+    start_sample: u64,
+    last_sample: u64,
+}
+
+fn phasor_to_polar(p: Phasor) -> (f64, f64) {
+    (p.norm(), p.arg().to_degrees())
+}
+
+impl Sequence {
+    /// A sequence for the plant described by `info`.
+    pub fn new(cfg: SequenceConfig, info: &PlantInfo) -> Result<Self, SequenceError> {
+        let ctrl = AdaptiveController::try_new(cfg.adaptive.clone())
+            .map_err(|e| SequenceError::Measure(e.to_string()))?;
+        let n = cfg.adaptive.sensors;
+        if n == 0 || n > info.accelerometers {
+            return Err(SequenceError::Measure(format!(
+                "the test uses '{n}' accelerometers; the plant has {}",
+                info.accelerometers
+            )));
+        }
+        let window_len = cfg
+            .window
+            .length(cfg.point.freq_rad_s, info.sample_rate_hz)?
+            .samples;
+        Ok(Sequence {
+            sample_rate_hz: info.sample_rate_hz,
+            has_truth: info.has_truth,
+            accelerometers: n,
+            stage: Stage::Idle,
+            holding: false,
+            ctrl,
+            measure_from: 0,
+            window_len,
+            bank: None,
+            window_start: 0,
+            prev_window: None,
+            windows_in_stage: 0,
+            change_scale_m_s2: 0.0,
+            applied_u: DVector::zeros(2 * cfg.adaptive.shakers),
+            pending_step: None,
+            report: None,
+            stages: Vec::new(),
+            uncontrolled: None,
+            start_sample: 0,
+            last_sample: 0,
+            cfg,
+        })
+    }
+
+    pub fn stage(&self) -> Stage {
+        self.stage
+    }
+
+    /// Whether the sequence waits for `Next` (manual mode).
+    pub fn holding(&self) -> bool {
+        self.holding
+    }
+
+    pub fn mode(&self) -> Mode {
+        self.cfg.mode
+    }
+
+    pub fn point(&self) -> TestPoint {
+        self.cfg.point
+    }
+
+    pub fn config(&self) -> &SequenceConfig {
+        &self.cfg
+    }
+
+    /// The report, once the sequence has finished.
+    pub fn report(&self) -> Option<&SequenceReport> {
+        self.report.as_ref()
+    }
+
+    /// Every stage measured so far.
+    pub fn stages(&self) -> &[(Stage, Measurement)] {
+        &self.stages
+    }
+
+    /// The adaptive controller (for its influence matrix and history).
+    pub fn controller(&self) -> &AdaptiveController {
+        &self.ctrl
+    }
+
+    /// Whether the sequence has finished (report or aborted).
+    pub fn finished(&self) -> bool {
+        matches!(self.stage, Stage::Report | Stage::Aborted)
+    }
+
+    /// Handles an operator action and returns the commands to send.
+    pub fn action(&mut self, action: Action) -> Vec<CommandKind> {
+        match action {
+            Action::Abort => {
+                if !self.finished() {
+                    self.finish(
+                        OutcomeClass::Failure,
+                        Some("aborted by the operator".into()),
+                        None,
+                    );
+                    self.stage = Stage::Aborted;
+                }
+                self.holding = false;
+                vec![CommandKind::AllStop]
+            }
+            Action::SetMode(mode) => {
+                self.cfg.mode = mode;
+                if mode == Mode::Auto && self.holding {
+                    return self.action(Action::Next);
+                }
+                vec![]
+            }
+            Action::SetTestPoint(point) => {
+                if matches!(self.stage, Stage::Idle | Stage::Report | Stage::Aborted) {
+                    match self
+                        .cfg
+                        .window
+                        .length(point.freq_rad_s, self.sample_rate_hz)
+                    {
+                        Ok(w) => {
+                            self.cfg.point = point;
+                            self.window_len = w.samples;
+                            self.stage = Stage::Idle;
+                            self.report = None;
+                        }
+                        Err(_) => return vec![],
+                    }
+                }
+                vec![]
+            }
+            Action::Start => {
+                if !matches!(self.stage, Stage::Idle | Stage::Report | Stage::Aborted) {
+                    return vec![];
+                }
+                self.ctrl.reset();
+                self.stages.clear();
+                self.uncontrolled = None;
+                self.report = None;
+                self.holding = false;
+                self.applied_u = DVector::zeros(2 * self.cfg.adaptive.shakers);
+                self.start_sample = self.last_sample;
+                self.begin_stage(Stage::Settle, f64::INFINITY);
+                let p = self.cfg.point;
+                vec![
+                    CommandKind::Levitate { on: true },
+                    CommandKind::SetFrequency {
+                        freq_rad_s: p.freq_rad_s,
+                    },
+                    CommandKind::Excitation {
+                        amplitude_n: p.excitation_n,
+                        phase_deg: p.excitation_phase_deg,
+                        static_n: p.static_n,
+                    },
+                    CommandKind::Cancellation {
+                        amplitude_n: 0.0,
+                        phase_deg: 0.0,
+                    },
+                ]
+            }
+            Action::Next => {
+                if !self.holding {
+                    return vec![];
+                }
+                self.holding = false;
+                self.advance()
+            }
+            Action::Reidentify => {
+                if !matches!(self.stage, Stage::Adapt { .. } | Stage::Report)
+                    || self.stages.is_empty()
+                {
+                    return vec![];
+                }
+                match self.ctrl.reidentify() {
+                    Ok(step) => {
+                        self.report = None;
+                        self.holding = false;
+                        self.pending_step = Some(step);
+                        self.advance()
+                    }
+                    Err(_) => vec![],
+                }
+            }
+        }
+    }
+
+    /// Tells the sequence that the commands it returned take effect at `effective_sample`:
+    /// blocks before it are not measured.
+    pub fn commands_effective(&mut self, effective_sample: u64) {
+        self.measure_from = self.measure_from.max(effective_sample);
+    }
+
+    /// Tells the sequence that the plant refused a command: the run ends as a failure.
+    pub fn refused(&mut self, reason: &str) -> Vec<CommandKind> {
+        if self.finished() {
+            return vec![];
+        }
+        self.finish(
+            OutcomeClass::Failure,
+            Some(format!("the plant refused a command: {reason}")),
+            None,
+        );
+        self.stage = Stage::Aborted;
+        vec![CommandKind::AllStop]
+    }
+
+    /// Feeds one block and returns the commands to send.
+    pub fn block(&mut self, b: &SampleBlock) -> Vec<CommandKind> {
+        let first = b.header.first_sample;
+        self.last_sample = first + alc_plant::BLOCK_LEN as u64;
+        if self.holding || matches!(self.stage, Stage::Idle | Stage::Report | Stage::Aborted) {
+            return vec![];
+        }
+        if self.stage == Stage::Settle
+            && (!b.header.flags.has(StatusFlags::LEVITATING)
+                || b.header.flags.has(StatusFlags::TOUCHDOWN))
+        {
+            // Not floating yet: nothing to measure.
+            self.measure_from = self.measure_from.max(self.last_sample);
+            self.bank = None;
+            self.prev_window = None;
+            return vec![];
+        }
+        let len = alc_plant::BLOCK_LEN as u64;
+        let mut offset = 0u64;
+        if first + len <= self.measure_from {
+            return vec![];
+        }
+        if first < self.measure_from {
+            offset = self.measure_from - first;
+        }
+        let mut out = Vec::new();
+        while offset < len {
+            let start = first + offset;
+            if self.bank.is_none() {
+                match SyncBank::try_new(
+                    self.cfg.point.freq_rad_s,
+                    self.sample_rate_hz,
+                    self.accelerometers + EXTRA,
+                ) {
+                    Ok(bank) => self.bank = Some(bank),
+                    Err(e) => return self.fail_measure(e.into()),
+                }
+                self.window_start = start;
+            }
+            let have = self.bank.as_ref().map_or(0, |b| b.samples());
+            let take = (self.window_len - have).min(len - offset);
+            let (o, t) = (offset as usize, (offset + take) as usize);
+            let rel: Vec<f64> = (o..t)
+                .map(|i| 0.5 * (b.rel_disp_m[0][i] + b.rel_disp_m[1][i]))
+                .collect();
+            let zeros = vec![0.0; t - o];
+            let truth: &[f64] = if self.has_truth {
+                &b.truth_bearing_force_n[o..t]
+            } else {
+                &zeros
+            };
+            let mut chans: Vec<&[f64]> = (0..self.accelerometers)
+                .map(|a| &b.accel_m_s2[a][o..t])
+                .collect();
+            chans.push(&b.shaker_force_n[CANCELLATION][o..t]);
+            chans.push(&b.shaker_force_n[EXCITATION][o..t]);
+            chans.push(&rel);
+            chans.push(truth);
+            if let Some(bank) = self.bank.as_mut()
+                && let Err(e) = bank.feed_block(start, &chans)
+            {
+                return self.fail_measure(e.into());
+            }
+            offset += take;
+            if have + take == self.window_len {
+                match self.close_window() {
+                    Ok(cmds) => out.extend(cmds),
+                    Err(e) => return self.fail_measure(e),
+                }
+                if self.holding || self.finished() || !out.is_empty() {
+                    break;
+                }
+            }
+        }
+        out
+    }
+
+    fn fail_measure(&mut self, e: SequenceError) -> Vec<CommandKind> {
+        self.finish(OutcomeClass::Failure, Some(e.to_string()), None);
+        self.stage = Stage::Aborted;
+        vec![CommandKind::AllStop]
+    }
+
+    fn begin_stage(&mut self, stage: Stage, change_scale_m_s2: f64) {
+        self.stage = stage;
+        self.windows_in_stage = 0;
+        self.change_scale_m_s2 = change_scale_m_s2;
+        self.bank = None;
+    }
+
+    /// A change was commanded: measurements restart after it.
+    fn changed(&mut self) {
+        self.measure_from = self.measure_from.max(self.last_sample);
+        self.prev_window = None;
+        self.bank = None;
+    }
+
+    fn close_window(&mut self) -> Result<Vec<CommandKind>, SequenceError> {
+        let Some(bank) = self.bank.take() else {
+            return Ok(vec![]);
+        };
+        let fits = bank.fit_all()?;
+        let n = self.accelerometers;
+        let accel: Vec<Phasor> = fits[..n].iter().map(|f| f.phasor).collect();
+        let noise = fits[..n]
+            .iter()
+            .map(|f| 2.0 * f.sensor_noise_floor * f.sensor_noise_floor)
+            .sum::<f64>()
+            .sqrt();
+        let truth = if self.has_truth {
+            fits[n + CH_TRUTH].phasor
+        } else {
+            Complex::new(f64::NAN, f64::NAN)
+        };
+        let m = Measurement {
+            accel,
+            accel_noise_m_s2: noise,
+            cancellation: fits[n + CH_CANCEL].phasor,
+            excitation: fits[n + CH_EXC].phasor,
+            rel_disp: fits[n + CH_REL].phasor,
+            truth_force: truth,
+            first_sample: self.window_start,
+            samples: fits[0].samples,
+        };
+        self.windows_in_stage += 1;
+        let settled = match &self.prev_window {
+            Some(prev) => {
+                let diff: f64 = m
+                    .accel
+                    .iter()
+                    .zip(&prev.accel)
+                    .map(|(a, b)| (a - b).norm_sqr())
+                    .sum::<f64>()
+                    .sqrt();
+                let size: f64 = m.accel.iter().map(|a| a.norm_sqr()).sum::<f64>().sqrt();
+                let scale = size.max(if self.change_scale_m_s2.is_finite() {
+                    self.change_scale_m_s2
+                } else {
+                    size
+                });
+                let floor = self.cfg.settle.noise_factor
+                    * std::f64::consts::SQRT_2
+                    * m.accel_noise_m_s2.max(prev.accel_noise_m_s2);
+                diff <= self.cfg.settle.tolerance * scale + floor
+            }
+            None => false,
+        };
+        self.prev_window = Some(m.clone());
+        if !settled {
+            if self.windows_in_stage >= self.cfg.settle.max_windows {
+                let secs =
+                    self.windows_in_stage as f64 * self.window_len as f64 / self.sample_rate_hz;
+                self.finish(
+                    OutcomeClass::Failure,
+                    Some(format!(
+                        "the response did not settle within {secs:.1} s at stage {}",
+                        self.stage.label()
+                    )),
+                    None,
+                );
+                self.stage = Stage::Aborted;
+                return Ok(vec![CommandKind::AllStop]);
+            }
+            return Ok(vec![]);
+        }
+        self.stage_measured(m)
+    }
+
+    /// The current stage has its measurement.
+    fn stage_measured(&mut self, m: Measurement) -> Result<Vec<CommandKind>, SequenceError> {
+        let stage = self.stage;
+        match stage {
+            Stage::Settle => {
+                self.pending_step = None;
+            }
+            Stage::Uncontrolled => {
+                self.stages.push((stage, m.clone()));
+                self.uncontrolled = Some(m.clone());
+                let x0 = phasors_to_real(&m.accel);
+                let step = self
+                    .ctrl
+                    .start(&x0, m.accel_noise_m_s2)
+                    .map_err(|e| SequenceError::Measure(e.to_string()))?;
+                self.pending_step = Some(step);
+            }
+            Stage::Identify { .. } | Stage::Adapt { .. } => {
+                self.stages.push((stage, m.clone()));
+                let x = phasors_to_real(&m.accel);
+                let step = self
+                    .ctrl
+                    .measured(&x, m.accel_noise_m_s2)
+                    .map_err(|e| SequenceError::Measure(e.to_string()))?;
+                self.pending_step = Some(step);
+            }
+            Stage::Idle | Stage::Report | Stage::Aborted => return Ok(vec![]),
+        }
+        if let Some(Step::Done(outcome)) = &self.pending_step {
+            // The run is over: report at once, whatever the mode.
+            let outcome = outcome.clone();
+            self.pending_step = None;
+            self.finish(outcome.class, outcome.reason.clone(), Some(outcome));
+            self.stage = Stage::Report;
+            return Ok(vec![]);
+        }
+        if self.cfg.mode == Mode::Manual {
+            self.holding = true;
+            return Ok(vec![]);
+        }
+        Ok(self.advance())
+    }
+
+    /// Moves to the next stage and returns its commands.
+    fn advance(&mut self) -> Vec<CommandKind> {
+        if self.stage == Stage::Settle {
+            // No change: the settled window carries over as the comparison for Uncontrolled.
+            let prev = self.prev_window.clone();
+            self.begin_stage(Stage::Uncontrolled, f64::INFINITY);
+            self.prev_window = prev;
+            return vec![];
+        }
+        let Some(step) = self.pending_step.take() else {
+            return vec![];
+        };
+        match step {
+            Step::Done(outcome) => {
+                self.finish(outcome.class, outcome.reason.clone(), Some(outcome));
+                self.stage = Stage::Report;
+                vec![]
+            }
+            Step::Apply(u) => {
+                let scale = self
+                    .stages
+                    .last()
+                    .map(|(_, m)| m.accel.iter().map(|a| a.norm_sqr()).sum::<f64>().sqrt())
+                    .unwrap_or(f64::INFINITY);
+                let next = match self.ctrl.pending() {
+                    Some((StageKind::Identify, k)) => Stage::Identify {
+                        step: k,
+                        of: 2 * self.cfg.adaptive.shakers as u32,
+                    },
+                    Some((StageKind::Adapt, k)) => Stage::Adapt { iteration: k },
+                    None => Stage::Adapt { iteration: 0 },
+                };
+                self.begin_stage(next, scale);
+                self.changed();
+                self.applied_u = u.clone();
+                let phasors = real_to_phasors(&u);
+                let (amp, ph) = phasor_to_polar(phasors.first().copied().unwrap_or_default());
+                vec![CommandKind::Cancellation {
+                    amplitude_n: amp,
+                    phase_deg: ph,
+                }]
+            }
+        }
+    }
+
+    fn finish(&mut self, class: OutcomeClass, reason: Option<String>, outcome: Option<Outcome>) {
+        self.holding = false;
+        self.report = Some(SequenceReport {
+            point: self.cfg.point,
+            class,
+            reason,
+            outcome,
+            uncontrolled: self.uncontrolled.clone(),
+            last: self.stages.last().map(|(_, m)| m.clone()),
+            stages: self.stages.clone(),
+            end_sample: self.last_sample,
+            start_sample: self.start_sample,
+        });
+    }
+}

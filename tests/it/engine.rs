@@ -1,0 +1,166 @@
+//! The test engine end to end on the in-process simulated rig (issue 3).
+
+use alc::record::{ResultClass, RunRecord, RunSpec};
+use alc::run::{TestPlan, run_identification};
+use alc_plant::{Command, CommandKind, Plant, SampleBlock};
+use nalgebra::Complex;
+use std::time::Duration;
+
+use crate::common::*;
+
+fn spec(bearing: &str, w: f64, amp: f64, seed: Option<u64>) -> RunSpec {
+    RunSpec {
+        bearing: bearing.into(),
+        freq_rad_s: w,
+        excitation_n: amp,
+        excitation_phase_deg: 0.0,
+        static_n: 175.0,
+        error_seed: seed,
+    }
+}
+
+/// H(ω) = (k + jωc) / (k + jωc − m_r ω²): the bearing force per excitation on a still housing.
+fn held_gain(k: f64, c: f64, m: f64, w: f64) -> Complex<f64> {
+    let num = Complex::new(k, w * c);
+    num / (num - m * w * w)
+}
+
+#[test]
+fn ideal_identification_is_exact_at_every_thesis_point() {
+    for bearing in ["soft", "stiff"] {
+        let m = model(bearing, false);
+        let (k, c, mr) = (
+            m.bearing.kzz_n_m(),
+            m.bearing.czz_n_s_m(),
+            m.rig.rotor.mass_kg,
+        );
+        let limit = m.rig.shaker_force_limit_n;
+        for w in THESIS_FREQS {
+            for amp in [50.0, 350.0] {
+                let r = run_identification(&m, &spec(bearing, w, amp, None), &TestPlan::default())
+                    .unwrap();
+                let closed = -amp * held_gain(k, c, mr, w);
+                let case = format!("{bearing} {w} rad/s {amp} N");
+                if closed.norm() > limit {
+                    assert_eq!(r.result, ResultClass::Failure, "{case}");
+                    let reason = r.reason.clone().unwrap_or_default();
+                    assert!(reason.contains("shaker limit"), "{case}: {reason}");
+                    continue;
+                }
+                assert_eq!(r.result, ResultClass::Strong, "{case}: {:?}", r.reason);
+                let e = r.error.unwrap();
+                assert!(
+                    e.amplitude_pct.abs() < 1e-4,
+                    "{case}: amplitude error {} %",
+                    e.amplitude_pct
+                );
+                assert!(
+                    e.phase_deg.abs() < 1e-4,
+                    "{case}: phase error {} deg",
+                    e.phase_deg
+                );
+                let t = r.true_force.unwrap();
+                let truth = Complex::from_polar(t.amplitude_n, t.phase_deg.to_radians());
+                assert!(
+                    (truth - closed).norm() < 1e-6 * closed.norm(),
+                    "{case}: truth {truth} vs closed form {closed}"
+                );
+                let ks = (r.coefficients.stiffness_n_m - k) / k;
+                let cs = (r.coefficients.damping_n_s_m - c) / c;
+                assert!(ks.abs() < 1e-6, "{case}: stiffness error {ks:e}");
+                assert!(cs.abs() < 1e-2, "{case}: damping error {cs:e}");
+            }
+        }
+    }
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    let n = v.len();
+    if n % 2 == 1 {
+        v[n / 2]
+    } else {
+        0.5 * (v[n / 2 - 1] + v[n / 2])
+    }
+}
+
+#[test]
+fn table2_errors_keep_the_median_error_within_the_thesis_target() {
+    let m = model("soft", true);
+    let runs: Vec<RunRecord> = (0..20)
+        .map(|seed| {
+            run_identification(
+                &m,
+                &spec("soft", 650.0, 350.0, Some(1000 + seed)),
+                &TestPlan::default(),
+            )
+            .unwrap()
+        })
+        .collect();
+    let ok: Vec<&RunRecord> = runs
+        .iter()
+        .filter(|r| r.result != ResultClass::Failure)
+        .collect();
+    for r in &runs {
+        assert!(
+            r.error.is_some() || r.result == ResultClass::Failure,
+            "{r:?}"
+        );
+    }
+    let amp = median(
+        ok.iter()
+            .map(|r| r.error.unwrap().amplitude_pct.abs())
+            .collect(),
+    );
+    let ph = median(
+        ok.iter()
+            .map(|r| r.error.unwrap().phase_deg.abs())
+            .collect(),
+    );
+    println!(
+        "median |amplitude error| {amp:.4} %, |phase error| {ph:.4} deg, {} of 20 not failed",
+        ok.len()
+    );
+    assert!(ok.len() >= 18, "{} failures", 20 - ok.len());
+    assert!(amp < 1.0 && ph < 1.0, "medians {amp} % {ph} deg");
+}
+
+#[test]
+fn the_same_seed_gives_the_same_record() {
+    let m = model("stiff", true);
+    let s = spec("stiff", 1280.0, 350.0, Some(7));
+    let mut a = run_identification(&m, &s, &TestPlan::default()).unwrap();
+    let mut b = run_identification(&m, &s, &TestPlan::default()).unwrap();
+    a.wall_s = 0.0;
+    b.wall_s = 0.0;
+    assert_eq!(
+        serde_json::to_string(&a).unwrap(),
+        serde_json::to_string(&b).unwrap()
+    );
+}
+
+#[test]
+fn a_refused_excitation_is_a_failure_with_the_reason() {
+    let m = model("soft", false);
+    let r =
+        run_identification(&m, &spec("soft", 650.0, 1000.0, None), &TestPlan::default()).unwrap();
+    assert_eq!(r.result, ResultClass::Failure);
+    assert!(r.reason.unwrap().contains("shaker limit"));
+}
+
+#[test]
+fn the_plant_refuses_a_frequency_outside_its_range() {
+    let m = model("soft", false);
+    let mut rig: alc_sim::SimRig =
+        alc_sim::SimRig::new(m, "t", alc_sim::Start::Levitating).unwrap();
+    let ack = rig
+        .command(Command {
+            id: 1,
+            kind: CommandKind::SetFrequency { freq_rad_s: -3.0 },
+        })
+        .unwrap();
+    assert!(!ack.accepted && ack.reason().contains("test frequency"));
+    let mut b = SampleBlock::empty();
+    rig.next_block(&mut b, Duration::ZERO).unwrap();
+    assert_eq!(b.header.last_command_id, 0);
+}
