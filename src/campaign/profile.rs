@@ -1,0 +1,319 @@
+//! Campaign profiles: TOML in, a validated [`CampaignProfile`] out (STYLE 15).
+//!
+//! A raw serde struct with `deny_unknown_fields` and unit-suffixed keys is checked by small
+//! functions whose messages name the file, the key, the bad value and the allowed range. Paths
+//! inside a profile are relative to the profile file. The profile's text is kept verbatim: a
+//! campaign directory stores it as `campaign.toml`, and a resumed or merged campaign compares it.
+
+use std::path::{Path, PathBuf};
+
+use serde::Deserialize;
+
+use super::CampaignError;
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCampaign {
+    name: String,
+    seed: u64,
+    rig: String,
+    errors: Option<String>,
+    runs_per_cell: u32,
+    static_n: f64,
+    excitation_phase_deg: f64,
+    freqs_rad_s: Vec<f64>,
+    bearings: Vec<RawBearing>,
+    loads: RawLoads,
+    compensation: Option<RawCompensation>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawBearing {
+    name: String,
+    profile: String,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLoads {
+    compensated: bool,
+    fixed_amplitudes_n: Vec<f64>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawCompensation {
+    target_m: f64,
+    tolerance_pct: f64,
+    probe_n: f64,
+}
+
+/// One bearing of a campaign.
+#[derive(Debug, Clone, PartialEq)]
+pub struct BearingEntry {
+    /// Name used in run keys, file names and reports (letters, digits, `-` and `_`).
+    pub name: String,
+    /// The bearing profile, resolved against the campaign profile's folder.
+    pub profile: PathBuf,
+}
+
+/// A load case of a campaign (thesis §5.1.2).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Load {
+    /// The excitation of the bearing's force-frequency table (thesis §4.6.1).
+    Compensated,
+    /// A fixed excitation amplitude at every frequency, in newtons.
+    Fixed { amplitude_n: f64 },
+}
+
+impl Load {
+    /// The label in run keys, CSVs and reports: `compensated`, or the amplitude in newtons as
+    /// Rust's shortest display writes it (`350`, `50`, `12.5`).
+    pub fn label(&self) -> String {
+        match self {
+            Load::Compensated => "compensated".into(),
+            Load::Fixed { amplitude_n } => format!("{amplitude_n}"),
+        }
+    }
+}
+
+/// The compensation settings of a campaign.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CompensationSettings {
+    /// Target relative displacement amplitude, in metres.
+    pub target_m: f64,
+    /// Accepted deviation from the target, as a fraction.
+    pub tolerance_frac: f64,
+    /// Amplitude of the first probe, in newtons.
+    pub probe_n: f64,
+}
+
+/// A validated campaign profile.
+#[derive(Debug, Clone, PartialEq)]
+pub struct CampaignProfile {
+    pub name: String,
+    /// Where the profile came from.
+    pub source: PathBuf,
+    /// The profile's text, verbatim.
+    pub text: String,
+    /// Campaign seed; each run's seed derives from it and the run's coordinates.
+    pub seed: u64,
+    /// The rig profile.
+    pub rig: PathBuf,
+    /// The error model profile; `None` runs with ideal sensors.
+    pub errors: Option<PathBuf>,
+    /// Monte Carlo runs per cell.
+    pub runs_per_cell: u32,
+    /// Static preload of the excitation shaker, in newtons.
+    pub static_n: f64,
+    /// Excitation phase of `cos ωt`, in degrees.
+    pub excitation_phase_deg: f64,
+    /// Test frequencies, in rad/s, in the order of the global enumeration.
+    pub freqs_rad_s: Vec<f64>,
+    pub bearings: Vec<BearingEntry>,
+    /// Load cases, compensated first, then the fixed amplitudes in the order given.
+    pub loads: Vec<Load>,
+    /// Present when a load is compensated.
+    pub compensation: Option<CompensationSettings>,
+}
+
+fn invalid(path: &Path, key: &str, reason: impl Into<String>) -> CampaignError {
+    CampaignError::Profile {
+        path: path.to_path_buf(),
+        key: key.to_string(),
+        reason: reason.into(),
+    }
+}
+
+fn resolve(base: &Path, p: &str) -> PathBuf {
+    let p = PathBuf::from(p);
+    if p.is_relative() {
+        base.parent().unwrap_or(Path::new(".")).join(p)
+    } else {
+        p
+    }
+}
+
+fn positive(path: &Path, key: &str, v: f64) -> Result<f64, CampaignError> {
+    if v.is_finite() && v > 0.0 {
+        Ok(v)
+    } else {
+        Err(invalid(
+            path,
+            key,
+            format!("'{v}' must be a finite number greater than zero"),
+        ))
+    }
+}
+
+fn valid_name(name: &str) -> bool {
+    !name.is_empty()
+        && name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || c == '-' || c == '_')
+}
+
+impl CampaignProfile {
+    /// Loads and validates a campaign profile.
+    pub fn load(path: &Path) -> Result<Self, CampaignError> {
+        let text = std::fs::read_to_string(path).map_err(|source| CampaignError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_toml_str(&text, path)
+    }
+
+    /// Parses and validates profile text; `path` names it in messages and anchors its paths.
+    pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, CampaignError> {
+        let raw: RawCampaign = toml::from_str(text).map_err(|e| CampaignError::Parse {
+            path: path.to_path_buf(),
+            message: e.to_string().trim_end().replace('\n', " | "),
+        })?;
+        if !valid_name(&raw.name) {
+            return Err(invalid(
+                path,
+                "name",
+                format!(
+                    "'{}' must be letters, digits, '-' or '_' (it names files)",
+                    raw.name
+                ),
+            ));
+        }
+        if !(1..=1_000_000).contains(&raw.runs_per_cell) {
+            return Err(invalid(
+                path,
+                "runs_per_cell",
+                format!(
+                    "'{}' is outside the allowed range [1, 1000000]",
+                    raw.runs_per_cell
+                ),
+            ));
+        }
+        if !(raw.static_n.is_finite() && raw.static_n >= 0.0) {
+            return Err(invalid(
+                path,
+                "static_n",
+                format!("'{}' must be a finite number, not negative", raw.static_n),
+            ));
+        }
+        if !(raw.excitation_phase_deg.is_finite() && raw.excitation_phase_deg.abs() <= 360.0) {
+            return Err(invalid(
+                path,
+                "excitation_phase_deg",
+                format!(
+                    "'{}' is outside the allowed range [-360, 360]",
+                    raw.excitation_phase_deg
+                ),
+            ));
+        }
+        if raw.freqs_rad_s.is_empty() {
+            return Err(invalid(
+                path,
+                "freqs_rad_s",
+                "at least one frequency is needed",
+            ));
+        }
+        for (i, f) in raw.freqs_rad_s.iter().enumerate() {
+            let key = format!("freqs_rad_s[{i}]");
+            positive(path, &key, *f)?;
+            if raw.freqs_rad_s[..i].contains(f) {
+                return Err(invalid(path, &key, format!("'{f}' is given twice")));
+            }
+        }
+        if raw.bearings.is_empty() {
+            return Err(invalid(path, "bearings", "at least one bearing is needed"));
+        }
+        let mut bearings = Vec::new();
+        for (i, b) in raw.bearings.iter().enumerate() {
+            if !valid_name(&b.name) {
+                return Err(invalid(
+                    path,
+                    &format!("bearings[{i}].name"),
+                    format!("'{}' must be letters, digits, '-' or '_'", b.name),
+                ));
+            }
+            if bearings.iter().any(|e: &BearingEntry| e.name == b.name) {
+                return Err(invalid(
+                    path,
+                    &format!("bearings[{i}].name"),
+                    format!("'{}' is given twice", b.name),
+                ));
+            }
+            bearings.push(BearingEntry {
+                name: b.name.clone(),
+                profile: resolve(path, &b.profile),
+            });
+        }
+        let mut loads = Vec::new();
+        if raw.loads.compensated {
+            loads.push(Load::Compensated);
+        }
+        for (i, a) in raw.loads.fixed_amplitudes_n.iter().enumerate() {
+            let key = format!("loads.fixed_amplitudes_n[{i}]");
+            positive(path, &key, *a)?;
+            if raw.loads.fixed_amplitudes_n[..i].contains(a) {
+                return Err(invalid(path, &key, format!("'{a}' is given twice")));
+            }
+            loads.push(Load::Fixed { amplitude_n: *a });
+        }
+        if loads.is_empty() {
+            return Err(invalid(
+                path,
+                "loads",
+                "no load case: set compensated = true or give fixed_amplitudes_n",
+            ));
+        }
+        let compensation = match (raw.loads.compensated, raw.compensation) {
+            (true, None) => {
+                return Err(invalid(
+                    path,
+                    "compensation",
+                    "a compensated load needs a [compensation] table",
+                ));
+            }
+            (_, Some(c)) => {
+                let target_m = positive(path, "compensation.target_m", c.target_m)?;
+                if !(c.tolerance_pct.is_finite() && c.tolerance_pct > 0.0 && c.tolerance_pct < 50.0)
+                {
+                    return Err(invalid(
+                        path,
+                        "compensation.tolerance_pct",
+                        format!("'{}' is outside the allowed range (0, 50)", c.tolerance_pct),
+                    ));
+                }
+                Some(CompensationSettings {
+                    target_m,
+                    tolerance_frac: c.tolerance_pct / 100.0,
+                    probe_n: positive(path, "compensation.probe_n", c.probe_n)?,
+                })
+            }
+            (false, None) => None,
+        };
+        Ok(CampaignProfile {
+            name: raw.name,
+            source: path.to_path_buf(),
+            text: text.to_string(),
+            seed: raw.seed,
+            rig: resolve(path, &raw.rig),
+            errors: raw.errors.as_deref().map(|e| resolve(path, e)),
+            runs_per_cell: raw.runs_per_cell,
+            static_n: raw.static_n,
+            excitation_phase_deg: raw.excitation_phase_deg,
+            freqs_rad_s: raw.freqs_rad_s,
+            bearings,
+            loads,
+            compensation,
+        })
+    }
+
+    /// Number of cells (bearing × load × frequency).
+    pub fn cells(&self) -> usize {
+        self.bearings.len() * self.loads.len() * self.freqs_rad_s.len()
+    }
+
+    /// Number of runs of the whole campaign.
+    pub fn total_runs(&self) -> usize {
+        self.cells() * self.runs_per_cell as usize
+    }
+}

@@ -1,0 +1,507 @@
+//! Force-frequency compensation (thesis §4.6.1): at each test frequency, the excitation amplitude
+//! that gives a target rotor–housing relative displacement amplitude (the thesis's 0.005 mm,
+//! within 1 %), found by bisection on the simulated rig.
+//!
+//! A measurement starts a fresh [`SimRig`] levitating at its static equilibrium, with ideal
+//! sensors and no cancellation, sets the test frequency and the excitation through the
+//! [`Plant`] trait, and fits the mean of the two relative displacement sensors with a
+//! [`SyncBank`] over windows of whole periods ([`SyncWindow`]). The transient is taken as
+//! decayed when two successive windows agree to [`SettleOptions::agree_rel`] (relative phasor
+//! difference); the later window is the measurement.
+//!
+//! The rig is linear at these amplitudes, so the first guess `A1 = target / |X(A0)| · A0` from a
+//! probe at `A0` is usually already within the tolerance; a bisection in log amplitude between a
+//! bracket refines it otherwise. The amplitude never exceeds the shaker rating less the static
+//! preload; a frequency whose target cannot be reached within it is reported with
+//! `reached = false` at the largest allowed amplitude.
+//!
+//! The table is saved as CSV with the header `freq_rad_s,excitation_n,rel_disp_m` (floats in
+//! round-trip precision) and loaded back by [`CompensationTable::from_csv_str`].
+//!
+//! This module is not the identification engine (no cancellation is applied) and does not read
+//! the wall clock; it knows nothing of campaigns beyond the table they use.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::time::Duration;
+
+use alc_plant::{Command, CommandKind, Plant, SampleBlock};
+use alc_sim::{RigModel, SimRig, Start};
+use rayon::prelude::*;
+
+use crate::measure::{MeasureError, SyncBank, SyncWindow};
+
+/// Why a compensation cannot be made or a table cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum CompensateError {
+    #[error("compensation: cannot start the simulated rig: {0}")]
+    Sim(#[from] alc_sim::SimError),
+    #[error("compensation at '{freq_rad_s}' rad/s: the rig refused '{command}': {reason}")]
+    Refused {
+        freq_rad_s: f64,
+        command: String,
+        reason: String,
+    },
+    #[error("compensation at '{freq_rad_s}' rad/s: {source}")]
+    Measure {
+        freq_rad_s: f64,
+        #[source]
+        source: MeasureError,
+    },
+    #[error(
+        "compensation at '{freq_rad_s}' rad/s: the relative displacement did not settle within '{max_settle_s}' s"
+    )]
+    NotSettled { freq_rad_s: f64, max_settle_s: f64 },
+    #[error("compensation: option {key} '{value}': {reason}")]
+    Option {
+        key: &'static str,
+        value: f64,
+        reason: &'static str,
+    },
+    #[error("{}: cannot read or write: {source}", path.display())]
+    Io {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("{}, line {line}: {reason}", path.display())]
+    Csv {
+        path: PathBuf,
+        line: usize,
+        reason: String,
+    },
+}
+
+/// When a measurement counts as settled.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SettleOptions {
+    /// Two successive window phasors agree when `|X_k − X_{k−1}| ≤ agree_rel · |X_k|`.
+    pub agree_rel: f64,
+    /// Simulated time after which a measurement that has not settled fails, in seconds.
+    pub max_settle_s: f64,
+    /// The measurement window (whole periods).
+    pub window: SyncWindow,
+}
+
+impl Default for SettleOptions {
+    /// Agreement to 1e-4, at most 20 s, the default window (10 periods and 0.1 s).
+    fn default() -> Self {
+        Self {
+            agree_rel: 1e-4,
+            max_settle_s: 20.0,
+            window: SyncWindow::default(),
+        }
+    }
+}
+
+/// Options of [`compensate`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CompensateOptions {
+    /// Target relative displacement amplitude, in metres (thesis: 5e-6 m).
+    pub target_m: f64,
+    /// Accepted relative deviation from the target, as a fraction (thesis: 0.01).
+    pub tolerance_frac: f64,
+    /// Static preload of the excitation shaker, in newtons.
+    pub static_n: f64,
+    /// Amplitude of the first probe, in newtons (limited to the shaker's rating).
+    pub probe_n: f64,
+    /// Most measurements per frequency after the probe.
+    pub max_iterations: usize,
+    /// When a measurement counts as settled.
+    pub settle: SettleOptions,
+}
+
+impl Default for CompensateOptions {
+    /// 5e-6 m within 1 %, 175 N static, a 100 N probe, at most 30 refinements.
+    fn default() -> Self {
+        Self {
+            target_m: 5e-6,
+            tolerance_frac: 0.01,
+            static_n: 175.0,
+            probe_n: 100.0,
+            max_iterations: 30,
+            settle: SettleOptions::default(),
+        }
+    }
+}
+
+/// One row of the force-frequency table.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct CompensationPoint {
+    /// Test frequency, in rad/s.
+    pub freq_rad_s: f64,
+    /// Excitation amplitude, in newtons.
+    pub excitation_n: f64,
+    /// The relative displacement amplitude it gives, in metres.
+    pub rel_disp_m: f64,
+}
+
+impl CompensationPoint {
+    /// Whether the point is within `tolerance_frac` of `target_m`.
+    pub fn reached(&self, target_m: f64, tolerance_frac: f64) -> bool {
+        ((self.rel_disp_m - target_m) / target_m).abs() <= tolerance_frac
+    }
+}
+
+/// The force-frequency table of one bearing (thesis Figure 4.14b, Tables 6 and 8).
+#[derive(Debug, Clone, PartialEq, Default)]
+pub struct CompensationTable {
+    pub points: Vec<CompensationPoint>,
+}
+
+/// The CSV header of a compensation table.
+pub const COMPENSATION_HEADER: &str = "freq_rad_s,excitation_n,rel_disp_m";
+
+impl CompensationTable {
+    /// The excitation amplitude at exactly `freq_rad_s`, if the table has that frequency.
+    pub fn excitation_at(&self, freq_rad_s: f64) -> Option<f64> {
+        self.points
+            .iter()
+            .find(|p| p.freq_rad_s == freq_rad_s)
+            .map(|p| p.excitation_n)
+    }
+
+    /// The table as CSV, floats in round-trip precision.
+    pub fn to_csv_string(&self) -> String {
+        let mut s = String::from(COMPENSATION_HEADER);
+        s.push('\n');
+        for p in &self.points {
+            s.push_str(&format!(
+                "{:?},{:?},{:?}\n",
+                p.freq_rad_s, p.excitation_n, p.rel_disp_m
+            ));
+        }
+        s
+    }
+
+    /// Parses a table; `path` names it in messages.
+    pub fn from_csv_str(text: &str, path: &Path) -> Result<Self, CompensateError> {
+        let err = |line: usize, reason: String| CompensateError::Csv {
+            path: path.to_path_buf(),
+            line,
+            reason,
+        };
+        let mut lines = text.lines().enumerate();
+        match lines.next() {
+            Some((_, h)) if h.trim() == COMPENSATION_HEADER => {}
+            Some((_, h)) => {
+                return Err(err(
+                    1,
+                    format!("header '{h}' is not '{COMPENSATION_HEADER}'"),
+                ));
+            }
+            None => return Err(err(1, "the file is empty".into())),
+        }
+        let mut points = Vec::new();
+        for (i, line) in lines {
+            if line.trim().is_empty() {
+                continue;
+            }
+            let cells: Vec<&str> = line.split(',').map(str::trim).collect();
+            if cells.len() != 3 {
+                return Err(err(i + 1, format!("'{line}' has not 3 columns")));
+            }
+            let mut v = [0.0; 3];
+            for (k, (c, name)) in cells
+                .iter()
+                .zip(["freq_rad_s", "excitation_n", "rel_disp_m"])
+                .enumerate()
+            {
+                v[k] = c
+                    .parse::<f64>()
+                    .ok()
+                    .filter(|x| x.is_finite() && *x >= 0.0)
+                    .ok_or_else(|| {
+                        err(
+                            i + 1,
+                            format!("{name} '{c}' is not a finite non-negative number"),
+                        )
+                    })?;
+            }
+            points.push(CompensationPoint {
+                freq_rad_s: v[0],
+                excitation_n: v[1],
+                rel_disp_m: v[2],
+            });
+        }
+        Ok(Self { points })
+    }
+
+    /// Loads a table from a file.
+    pub fn load(path: &Path) -> Result<Self, CompensateError> {
+        let text = std::fs::read_to_string(path).map_err(|source| CompensateError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_csv_str(&text, path)
+    }
+
+    /// Saves the table to a file.
+    pub fn save(&self, path: &Path) -> Result<(), CompensateError> {
+        std::fs::write(path, self.to_csv_string()).map_err(|source| CompensateError::Io {
+            path: path.to_path_buf(),
+            source,
+        })
+    }
+}
+
+/// A settled measurement of the relative displacement.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RelDispMeasurement {
+    /// Amplitude of the mean of the two relative displacement sensors, in metres.
+    pub amplitude_m: f64,
+    /// Its phase of `cos ωt`, in degrees.
+    pub phase_deg: f64,
+    /// Simulated time until the measurement was settled, in seconds.
+    pub simulated_s: f64,
+}
+
+fn send(
+    rig: &mut SimRig,
+    id: &mut u64,
+    kind: CommandKind,
+    freq_rad_s: f64,
+) -> Result<(), CompensateError> {
+    *id += 1;
+    let ack = rig
+        .command(Command { id: *id, kind })
+        .map_err(|e| CompensateError::Refused {
+            freq_rad_s,
+            command: format!("{kind:?}"),
+            reason: e.to_string(),
+        })?;
+    if ack.accepted {
+        Ok(())
+    } else {
+        Err(CompensateError::Refused {
+            freq_rad_s,
+            command: format!("{kind:?}"),
+            reason: ack.reason().to_string(),
+        })
+    }
+}
+
+/// Measures the settled relative displacement at `excitation_n` on a fresh rig with ideal sensors
+/// and no cancellation.
+pub fn measure_rel_disp(
+    model: &Arc<RigModel>,
+    freq_rad_s: f64,
+    excitation_n: f64,
+    static_n: f64,
+    settle: &SettleOptions,
+) -> Result<RelDispMeasurement, CompensateError> {
+    let mut rig: SimRig = SimRig::new(Arc::clone(model), "compensation", Start::Levitating)?;
+    let mut id = 0;
+    send(
+        &mut rig,
+        &mut id,
+        CommandKind::SetFrequency { freq_rad_s },
+        freq_rad_s,
+    )?;
+    send(
+        &mut rig,
+        &mut id,
+        CommandKind::Excitation {
+            amplitude_n: excitation_n,
+            phase_deg: 0.0,
+            static_n,
+        },
+        freq_rad_s,
+    )?;
+    let rate = model.rig.sample_rate_hz;
+    let measure = |source| CompensateError::Measure { freq_rad_s, source };
+    let window = settle.window.length(freq_rad_s, rate).map_err(measure)?;
+    let mut bank = SyncBank::try_new(freq_rad_s, rate, 1).map_err(measure)?;
+    let max_samples = (settle.max_settle_s * rate).ceil() as u64;
+    let mut block = SampleBlock::empty();
+    let mut previous: Option<crate::measure::Phasor> = None;
+    loop {
+        rig.next_block(&mut block, Duration::ZERO)
+            .map_err(|e| CompensateError::Refused {
+                freq_rad_s,
+                command: "next_block".into(),
+                reason: e.to_string(),
+            })?;
+        let first = block.header.first_sample;
+        for i in 0..alc_plant::BLOCK_LEN {
+            let mean = 0.5 * (block.rel_disp_m[0][i] + block.rel_disp_m[1][i]);
+            bank.feed_sample(first + i as u64, &[mean])
+                .map_err(measure)?;
+            if bank.samples() == window.samples {
+                let x = bank.fit(0).map_err(measure)?.phasor;
+                bank.reset();
+                if let Some(p) = previous
+                    && (x - p).norm() <= settle.agree_rel * x.norm()
+                {
+                    return Ok(RelDispMeasurement {
+                        amplitude_m: x.norm(),
+                        phase_deg: x.arg().to_degrees(),
+                        simulated_s: (first + i as u64 + 1) as f64 / rate,
+                    });
+                }
+                previous = Some(x);
+            }
+        }
+        if rig.sample_index() >= max_samples {
+            return Err(CompensateError::NotSettled {
+                freq_rad_s,
+                max_settle_s: settle.max_settle_s,
+            });
+        }
+    }
+}
+
+/// Finds the compensated excitation at one frequency.
+pub fn compensate_one(
+    model: &Arc<RigModel>,
+    freq_rad_s: f64,
+    opts: &CompensateOptions,
+) -> Result<CompensationPoint, CompensateError> {
+    let limit = model.rig.shaker_force_limit_n - opts.static_n.abs();
+    if limit.is_nan() || limit <= 0.0 {
+        return Err(CompensateError::Option {
+            key: "static_n",
+            value: opts.static_n,
+            reason: "leaves no dynamic force within the shaker rating",
+        });
+    }
+    let target = opts.target_m;
+    let measure = |a: f64| -> Result<f64, CompensateError> {
+        Ok(measure_rel_disp(model, freq_rad_s, a, opts.static_n, &opts.settle)?.amplitude_m)
+    };
+    let within = |x: f64| ((x - target) / target).abs() <= opts.tolerance_frac;
+    let point = |a: f64, x: f64| CompensationPoint {
+        freq_rad_s,
+        excitation_n: a,
+        rel_disp_m: x,
+    };
+    let a0 = opts.probe_n.min(limit);
+    let x0 = measure(a0)?;
+    if within(x0) {
+        return Ok(point(a0, x0));
+    }
+    // The bracket [lo, hi] in amplitude, with x(lo) < target < x(hi) once both ends are known.
+    // Each end is (amplitude in N, relative displacement in m).
+    type End = Option<(f64, f64)>;
+    let (mut lo, mut hi): (End, End) = if x0 < target {
+        (Some((a0, x0)), None)
+    } else {
+        (None, Some((a0, x0)))
+    };
+    // The linear guess first; then bisection in log amplitude once bracketed.
+    let mut guess = if x0 > 0.0 {
+        (target / x0 * a0).min(limit)
+    } else {
+        limit
+    };
+    let mut best = (a0, x0);
+    for _ in 0..opts.max_iterations {
+        let x = measure(guess)?;
+        if ((x - target) / target).abs() < ((best.1 - target) / target).abs() {
+            best = (guess, x);
+        }
+        if within(x) {
+            return Ok(point(guess, x));
+        }
+        if x < target {
+            lo = Some((guess, x));
+            if guess >= limit {
+                // The target is beyond the shaker's rating: report the largest amplitude.
+                return Ok(point(guess, x));
+            }
+        } else {
+            hi = Some((guess, x));
+        }
+        guess = match (lo, hi) {
+            (Some((a, _)), Some((b, _))) => (0.5 * (a.ln() + b.ln())).exp(),
+            (Some((a, xa)), None) => (target / xa * a * 1.05).min(limit),
+            (None, Some((b, xb))) => target / xb * b * 0.95,
+            (None, None) => guess,
+        };
+    }
+    Ok(point(best.0, best.1))
+}
+
+/// The force-frequency table at `freqs_rad_s` (thesis §4.6.1), frequencies computed in parallel
+/// on the current rayon pool and returned in the order given.
+pub fn compensate(
+    model: &Arc<RigModel>,
+    freqs_rad_s: &[f64],
+    opts: &CompensateOptions,
+) -> Result<CompensationTable, CompensateError> {
+    for (key, value, ok) in [
+        (
+            "target_m",
+            opts.target_m,
+            opts.target_m.is_finite() && opts.target_m > 0.0,
+        ),
+        (
+            "tolerance_frac",
+            opts.tolerance_frac,
+            opts.tolerance_frac > 0.0 && opts.tolerance_frac < 0.5,
+        ),
+        (
+            "probe_n",
+            opts.probe_n,
+            opts.probe_n.is_finite() && opts.probe_n > 0.0,
+        ),
+    ] {
+        if !ok {
+            return Err(CompensateError::Option {
+                key,
+                value,
+                reason: "is out of range (target and probe positive, tolerance in (0, 0.5))",
+            });
+        }
+    }
+    let points = freqs_rad_s
+        .par_iter()
+        .map(|f| compensate_one(model, *f, opts))
+        .collect::<Result<Vec<_>, _>>()?;
+    Ok(CompensationTable { points })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn table_round_trips_through_csv_bit_for_bit() {
+        let t = CompensationTable {
+            points: vec![
+                CompensationPoint {
+                    freq_rad_s: 120.0,
+                    excitation_n: 68.612_345_678_9,
+                    rel_disp_m: 5.000_1e-6,
+                },
+                CompensationPoint {
+                    freq_rad_s: 2750.0,
+                    excitation_n: 1.0 / 3.0,
+                    rel_disp_m: 4.99e-6,
+                },
+            ],
+        };
+        let text = t.to_csv_string();
+        assert!(text.starts_with("freq_rad_s,excitation_n,rel_disp_m\n"));
+        let back = CompensationTable::from_csv_str(&text, Path::new("c.csv")).unwrap();
+        assert_eq!(back, t);
+        assert_eq!(back.excitation_at(2750.0), Some(1.0 / 3.0));
+        assert!(t.points[0].reached(5e-6, 0.01));
+    }
+
+    #[test]
+    fn a_bad_table_is_refused_with_file_line_and_value() {
+        let e = CompensationTable::from_csv_str(
+            "freq_rad_s,excitation_n,rel_disp_m\n120,abc,5e-6\n",
+            Path::new("dir/compensation-soft.csv"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("compensation-soft.csv, line 2"), "{e}");
+        assert!(e.contains("excitation_n 'abc'"), "{e}");
+        let e = CompensationTable::from_csv_str("f,a\n", Path::new("x.csv"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("header 'f,a'"), "{e}");
+    }
+}

@@ -1,0 +1,7 @@
+//! Integration tests of the `alc` package (one binary, STYLE 18).
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+mod campaign;
+mod common;
+mod engine;
