@@ -1,0 +1,66 @@
+//! `alc-bridge`: the rig's real-time controller, reached over UDP, served as a plant (DESIGN §9).
+//!
+//! On the real rig the 10 kHz magnetic loop and the DAQ run on a real-time controller. This crate
+//! speaks the small, versioned binary protocol of `PROTOCOL.md` to it:
+//!
+//! - [`frame`]: the frame codec, `encode` and `decode` of every message type, with length, magic,
+//!   version and CRC-32C checks; it never panics on any input;
+//! - [`UdpPlant`]: the bridge's side, an `alc_plant::Plant` over the protocol (kind: hardware):
+//!   it connects with HELLO, reassembles block fragments, flags gaps with `GAP_BEFORE` (never
+//!   interpolating), retransmits commands until they are acknowledged, keeps the controller's
+//!   watchdog fed with heartbeats from a thread of its own, refuses bad frames and versions,
+//!   detects a controller restart and reports a silent controller as lost;
+//! - [`ControllerEmulator`]: the controller's side over any plant (in-process simulation, or a
+//!   mock in tests), paced or lockstep, with its watchdog and injected faults (loss, reordering,
+//!   delay, corruption, restart), so that the whole chain runs on loopback.
+//!
+//! This crate knows nothing of iceoryx2 or physics: the `alc-bridge` binary serves a [`UdpPlant`]
+//! through `alc_plant::ipc`, and the emulator computes nothing itself.
+
+pub mod client;
+mod crc;
+pub mod emulator;
+pub mod frame;
+
+pub use client::{UdpConfig, UdpPlant, UdpStats};
+pub use crc::crc32c;
+pub use emulator::{
+    ControllerEmulator, EmulatorConfig, EmulatorHandle, EmulatorStats, FaultConfig, Pace,
+    RESTART_COMMAND_ID, WATCHDOG_COMMAND_ID,
+};
+
+use alc_plant::PlantError;
+
+/// Errors of setting up and running either side of the protocol.
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    #[error("{what}: {source}")]
+    Io {
+        what: String,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("invalid configuration: {0}")]
+    Config(String),
+    #[error("the emulator has stopped: {0}")]
+    Stopped(String),
+    #[error(transparent)]
+    Plant(#[from] PlantError),
+}
+
+impl From<BridgeError> for PlantError {
+    fn from(e: BridgeError) -> Self {
+        match e {
+            BridgeError::Plant(e) => e,
+            e => PlantError::Other(e.to_string()),
+        }
+    }
+}
+
+/// Wraps an I/O error with what was being done.
+fn io_error(what: &str) -> impl FnOnce(std::io::Error) -> BridgeError + '_ {
+    move |source| BridgeError::Io {
+        what: what.to_string(),
+        source,
+    }
+}
