@@ -5,5 +5,13 @@
 //! Everything it knows of a rig comes through the `alc_plant::Plant` trait and the profiles.
 
 pub mod adaptive;
+pub mod campaign;
+pub mod compensate;
+pub mod design;
 pub mod measure;
 pub mod plot;
+pub mod record;
+pub mod report;
+pub mod run;
+pub mod sequence;
+pub mod stats;
