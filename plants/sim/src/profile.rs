@@ -915,3 +915,38 @@ impl ErrorModel {
         })
     }
 }
+
+/// The directory of the shipped profiles: `$ALC_PROFILES`, else `./profiles`, else a `profiles`
+/// folder beside an ancestor of the running executable (a cargo build tree), else the source
+/// tree this crate was built from.
+pub fn profiles_dir() -> PathBuf {
+    let has = |d: &Path| d.join("rig").join("alctr-2017.toml").is_file();
+    if let Some(d) = std::env::var_os("ALC_PROFILES").map(PathBuf::from) {
+        return d;
+    }
+    let cwd = PathBuf::from("profiles");
+    if has(&cwd) {
+        return cwd;
+    }
+    if let Ok(exe) = std::env::current_exe() {
+        for dir in exe.ancestors().skip(1) {
+            let d = dir.join("profiles");
+            if has(&d) {
+                return d;
+            }
+        }
+    }
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../profiles")
+}
+
+/// A profile given by name (`soft`, looked up in `profiles/<kind>/soft.toml`) or by path.
+pub fn resolve(kind: &str, name_or_path: &str) -> PathBuf {
+    let p = PathBuf::from(name_or_path);
+    if p.extension().is_some() || p.components().count() > 1 {
+        p
+    } else {
+        profiles_dir()
+            .join(kind)
+            .join(format!("{name_or_path}.toml"))
+    }
+}

@@ -77,12 +77,16 @@ pub fn point_row(r: [f64; 3], axis: [f64; 3]) -> [f64; 6] {
     row
 }
 
-/// A gap sensor of pair `i`: reading = (1 + gain)(g0 + axis · d) + offset, where d is the sensor
-/// point's displacement. Returns the row acting on the housing's 6-vector and the constant.
+/// A gap sensor of pair `i`. It faces the flat underside of the housing's flange, so it reads
+/// the normal gap at its spot along its own axis: `reading = (1 + gain)(g0 + z)/cos(tilt) +
+/// offset`, with `z` the flange's z motion at the sensor and `cos(tilt) = cos α cos β`. Sliding
+/// the flange in its own plane does not change the gap, so a tilt is a small gain error and lets
+/// no lateral motion in (a point-target model would wrongly couple the lateral modes into the
+/// levitation). Returns the row acting on the housing's 6-vector and the constant.
 pub fn gap_sensor(r: [f64; 3], nominal_gap_m: f64, e: &ErrorValues, i: usize) -> ([f64; 6], f64) {
     let axis = tilted_axis(e.gap_tilt_alpha_rad[i], e.gap_tilt_beta_rad[i]);
-    let g = 1.0 + e.gap_gain[i];
-    let mut row = point_row(r, axis);
+    let g = (1.0 + e.gap_gain[i]) / axis[2];
+    let mut row = point_row(r, [0.0, 0.0, 1.0]);
     for v in &mut row {
         *v *= g;
     }

@@ -45,8 +45,19 @@ pub struct Pole {
     pub freq_rad_s: f64,
 }
 
-/// The closed-loop poles at `freq_rad_s` with a notch of `depth`.
+/// The closed-loop poles at `freq_rad_s` with a notch of `depth`, for ideal sensors.
 pub fn closed_loop_poles(model: &RigModel, freq_rad_s: f64, depth: f64) -> Vec<Pole> {
+    closed_loop_poles_with(model, freq_rad_s, depth, &alc_plant::ErrorValues::default())
+}
+
+/// The closed-loop poles with the sensor and actuator errors `errors` (gap sensor gains,
+/// offsets' effect on nothing linear, tilts; actuator locations).
+pub fn closed_loop_poles_with(
+    model: &RigModel,
+    freq_rad_s: f64,
+    depth: f64,
+    errors: &alc_plant::ErrorValues,
+) -> Vec<Pole> {
     let rig = &model.rig;
     let dt = rig.dt_s();
     let (phi, gam) = discretize(&model.a, &model.b, 0.0, dt);
@@ -57,14 +68,18 @@ pub fn closed_loop_poles(model: &RigModel, freq_rad_s: f64, depth: f64) -> Vec<P
     let (dfg_b, dfi_b) = model.table.slopes(g0, model.bias_bottom_a);
     let k_i = dfi_t + dfi_b; // N/A: top current up, bottom current down
     let k_z = -dfg_t - dfg_b; // N/m: z up closes the top gap and opens the bottom one
-    let ideal = alc_plant::ErrorValues::default();
     // Rows over the state: actuator z (4) and gap readings (4).
     let mut c_act = DMatrix::zeros(4, n);
     let mut c_gap = DMatrix::zeros(4, n);
     let mut p = DMatrix::zeros(n, 4); // Γ of the generalized inputs times the pair's z row
     for i in 0..4 {
-        let row = z_row(rig.actuators_m[i]);
-        let (srow, _) = gap_sensor(rig.gap_sensors_m[i], g0, &ideal, i);
+        let a = rig.actuators_m[i];
+        let row = z_row([
+            a[0] + errors.actuator_offset_x_m[i],
+            a[1] + errors.actuator_offset_y_m[i],
+            a[2],
+        ]);
+        let (srow, _) = gap_sensor(rig.gap_sensors_m[i], g0, errors, i);
         for j in 0..6 {
             c_act[(i, 6 + j)] = row[j];
             c_gap[(i, 6 + j)] = srow[j];
