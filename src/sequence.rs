@@ -55,6 +55,9 @@ pub struct SettleConfig {
     pub noise_factor: f64,
     /// Windows after which a stage that has not settled fails.
     pub max_windows: u32,
+    /// Plant time allowed for the housing to lift off and float after `Start`, in seconds. A
+    /// touchdown after it, or at any later stage, ends the run as a failure.
+    pub lift_off_s: f64,
 }
 
 impl Default for SettleConfig {
@@ -63,6 +66,7 @@ impl Default for SettleConfig {
             tolerance: 1e-4,
             noise_factor: 3.0,
             max_windows: 200,
+            lift_off_s: 3.0,
         }
     }
 }
@@ -429,11 +433,26 @@ impl Sequence {
         if self.holding || matches!(self.stage, Stage::Idle | Stage::Report | Stage::Aborted) {
             return vec![];
         }
-        if self.stage == Stage::Settle
-            && (!b.header.flags.has(StatusFlags::LEVITATING)
-                || b.header.flags.has(StatusFlags::TOUCHDOWN))
-        {
-            // Not floating yet: nothing to measure.
+        let floating = b.header.flags.has(StatusFlags::LEVITATING)
+            && !b.header.flags.has(StatusFlags::TOUCHDOWN);
+        if !floating {
+            let since_start_s =
+                first.saturating_sub(self.start_sample) as f64 / self.sample_rate_hz;
+            if self.stage != Stage::Settle || since_start_s > self.cfg.settle.lift_off_s {
+                let what = if b.header.flags.has(StatusFlags::LEVITATING) {
+                    "the housing touched down"
+                } else {
+                    "levitation is off"
+                };
+                let reason = format!(
+                    "{what} at stage {} ({since_start_s:.2} s after the start)",
+                    self.stage.label()
+                );
+                self.finish(OutcomeClass::Failure, Some(reason), None);
+                self.stage = Stage::Aborted;
+                return vec![CommandKind::AllStop];
+            }
+            // Still lifting off: nothing to measure.
             self.measure_from = self.measure_from.max(self.last_sample);
             self.bank = None;
             self.prev_window = None;

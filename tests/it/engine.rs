@@ -121,7 +121,7 @@ fn table2_errors_keep_the_median_error_within_the_thesis_target() {
         "median |amplitude error| {amp:.4} %, |phase error| {ph:.4} deg, {} of 20 not failed",
         ok.len()
     );
-    assert!(ok.len() >= 18, "{} failures", 20 - ok.len());
+    assert_eq!(ok.len(), 20, "{} failures", 20 - ok.len());
     assert!(amp < 1.0 && ph < 1.0, "medians {amp} % {ph} deg");
 }
 
