@@ -1,0 +1,106 @@
+//! `alc-sim`: the simulated rig as a plant process.
+//!
+//! It serves the rig over shared memory (`alc_plant::ipc`) under the name given, paced at real
+//! time, N× real time or in lockstep with the commanding console (`--pace max`); or, with
+//! `--controller-udp`, it plays the rig's real-time controller over the bridge protocol, so the
+//! whole hardware chain runs on loopback.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::sync::atomic::AtomicBool;
+
+use anyhow::{Context, Result, bail};
+use clap::Parser;
+
+use alc_sim::profile::resolve;
+use alc_sim::{SimRig, Start};
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "alc-sim",
+    version,
+    about = "Serve the simulated Active Load Cell rig as a plant"
+)]
+struct Args {
+    /// Plant name (letters, digits, '-', '_', '.').
+    #[arg(long)]
+    name: String,
+    /// Rig profile (a name in profiles/rig or a path).
+    #[arg(long, default_value = "alctr-2017")]
+    rig: String,
+    /// Bearing: soft, stiff or a profile path.
+    #[arg(long, default_value = "soft")]
+    bearing: String,
+    /// Error model for seeded realizations (a name in profiles/errors or a path).
+    #[arg(long, default_value = "thesis-table2")]
+    errors: String,
+    /// realtime, a factor N (N times real time) or max (lockstep with the commanding console).
+    #[arg(long, default_value = "realtime")]
+    pace: String,
+    /// Start levitating at the static equilibrium, or landed on the touchdown bars.
+    #[arg(long, default_value = "landed", value_parser = ["levitating", "landed"])]
+    start: String,
+    /// Play the rig controller's side of the UDP bridge protocol on this address instead.
+    #[arg(long, value_name = "ADDR:PORT")]
+    controller_udp: Option<String>,
+}
+
+fn main() {
+    if let Err(e) = run() {
+        eprintln!("alc-sim: error: {e:#}");
+        std::process::exit(1);
+    }
+}
+
+fn run() -> Result<()> {
+    let args = Args::parse();
+    let rig_path = resolve("rig", &args.rig);
+    let bearing_path = resolve("bearings", &args.bearing);
+    let errors_path: PathBuf = resolve("errors", &args.errors);
+    let model = alc_sim::load_model(&rig_path, &bearing_path, Some(&errors_path))
+        .with_context(|| format!("cannot build the rig from '{}'", rig_path.display()))?;
+    let start = if args.start == "levitating" {
+        Start::Levitating
+    } else {
+        Start::Landed
+    };
+    let rig: SimRig = SimRig::new(Arc::clone(&model), &args.name, start)?;
+    match args.controller_udp {
+        Some(addr) => {
+            let pace = match args.pace.as_str() {
+                "realtime" => alc_bridge::Pace::Realtime,
+                "max" => alc_bridge::Pace::Lockstep,
+                n => match n.parse::<f64>() {
+                    Ok(f) if f.is_finite() && f > 0.0 => alc_bridge::Pace::Factor(f),
+                    _ => bail!("--pace '{n}': expected realtime, max or a positive factor"),
+                },
+            };
+            let config = alc_bridge::EmulatorConfig {
+                pace,
+                log: true,
+                ..alc_bridge::EmulatorConfig::default()
+            };
+            let mut emulator = alc_bridge::ControllerEmulator::bind(rig, addr.as_str(), config)
+                .with_context(|| format!("cannot listen on '{addr}'"))?;
+            eprintln!(
+                "alc-sim: controller for '{}' on {}",
+                args.name,
+                emulator.local_addr()?
+            );
+            let stop = AtomicBool::new(false);
+            emulator.run_until(&stop)?;
+        }
+        None => {
+            let pace: alc_plant::ipc::Pace = args
+                .pace
+                .parse()
+                .map_err(|e| anyhow::anyhow!("--pace '{}': {e}", args.pace))?;
+            let config = alc_plant::ipc::ServeConfig {
+                pace,
+                ..alc_plant::ipc::ServeConfig::default()
+            };
+            alc_plant::ipc::serve(rig, &args.name, config)?;
+        }
+    }
+    Ok(())
+}
