@@ -573,6 +573,12 @@ fn print_record(r: &RunRecord, json: bool) -> Result<()> {
         r.coefficients.damping_n_s_m,
         r.relative_displacement.amplitude_m
     );
+    if r.blocks_after_gaps > 0 {
+        println!(
+            "transport: {} blocks followed lost blocks (gaps are flagged, never interpolated)",
+            r.blocks_after_gaps
+        );
+    }
     println!(
         "plant time {:.2} s, wall time {:.3} s",
         r.simulated_s, r.wall_s

@@ -259,9 +259,13 @@ struct ChannelSums {
     y_y: CompensatedSum,
     /// The last two centred values, for the second difference.
     previous: [f64; 2],
-    /// Values seen.
+    /// Consecutive samples seen in the current run (a gap in the indices restarts it).
     seen: u64,
-    /// Sum of squared second differences `(y_k − 2 y_{k−1} + y_{k−2})²`.
+    /// Index of the last sample seen.
+    last_index: Option<u64>,
+    /// Second differences summed.
+    second_difference_terms: u64,
+    /// Sum of squared second differences `(y_k − 2 y_{k−1} + y_{k−2})²` over consecutive samples.
     second_difference_sq: CompensatedSum,
 }
 
@@ -367,7 +371,7 @@ impl SyncBank {
         let (sin, cos) = self.angle_rad(sample_index).sin_cos();
         self.add_basis(cos, sin);
         for (sums, &value) in self.channels.iter_mut().zip(values) {
-            add_channel(sums, value, cos, sin);
+            add_channel(sums, sample_index, value, cos, sin);
         }
         Ok(())
     }
@@ -405,7 +409,7 @@ impl SyncBank {
             let (sin, cos) = self.angle_rad(first_sample + i as u64).sin_cos();
             self.add_basis(cos, sin);
             for (sums, samples) in self.channels.iter_mut().zip(channels) {
-                add_channel(sums, samples[i], cos, sin);
+                add_channel(sums, first_sample + i as u64, samples[i], cos, sin);
             }
         }
         Ok(())
@@ -486,16 +490,22 @@ impl SyncBank {
 }
 
 /// Adds one centred sample to a channel's sums.
-fn add_channel(sums: &mut ChannelSums, value: f64, cos: f64, sin: f64) {
+fn add_channel(sums: &mut ChannelSums, index: u64, value: f64, cos: f64, sin: f64) {
     let reference = *sums.reference.get_or_insert(value);
     let centred = value - reference;
     sums.y_cos.add(centred * cos);
     sums.y_sin.add(centred * sin);
     sums.y.add(centred);
     sums.y_y.add(centred * centred);
+    // Lost samples (a gap in the indices) restart the chain of second differences.
+    if sums.last_index.is_some_and(|last| last.wrapping_add(1) != index) {
+        sums.seen = 0;
+    }
+    sums.last_index = Some(index);
     if sums.seen >= 2 {
         let d2 = centred - 2.0 * sums.previous[1] + sums.previous[0];
         sums.second_difference_sq.add(d2 * d2);
+        sums.second_difference_terms += 1;
     }
     sums.previous = [sums.previous[1], centred];
     sums.seen += 1;
@@ -516,9 +526,9 @@ impl Solver {
         let rss = (sums.y_y.value() - coefficients.dot(&rhs)).max(0.0);
         let count = self.count as f64;
         let residual_std = (rss / (count - UNKNOWNS as f64)).sqrt();
-        let sensor_noise_std = if sums.seen > 2 {
+        let sensor_noise_std = if sums.second_difference_terms > 0 {
             // The fitted sinusoid's own second differences are known: take them out.
-            let terms = (sums.seen - 2) as f64;
+            let terms = sums.second_difference_terms as f64;
             let synchronous = second_difference_gain * 0.5 * (a * a + b * b) * terms;
             ((sums.second_difference_sq.value() - synchronous).max(0.0) / (6.0 * terms)).sqrt()
         } else {
@@ -814,5 +824,29 @@ mod tests {
             "{}",
             noisy.sensor_noise_std
         );
+    }
+
+    #[test]
+    fn lost_blocks_do_not_inflate_the_second_difference_noise() {
+        let sigma = 0.01;
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let normal = Normal::new(0.0, sigma).unwrap();
+        let mut bank = SyncBank::try_new(OMEGA_RAD_S, FS_HZ, 1).unwrap();
+        for block in 0..200u64 {
+            if block % 2 == 1 {
+                continue; // every other block lost in transport
+            }
+            let first = block * 100;
+            let ys: Vec<f64> = (0..100)
+                .map(|i| {
+                    let t = (first + i) as f64 / FS_HZ;
+                    3.0 * (OMEGA_RAD_S * t).cos() + rng.sample(normal)
+                })
+                .collect();
+            bank.feed_block(first, &[&ys]).unwrap();
+        }
+        let fit = bank.fit(0).unwrap();
+        assert!((fit.sensor_noise_std / sigma - 1.0).abs() < 0.1, "{}", fit.sensor_noise_std);
+        assert!((fit.phasor.norm() - 3.0).abs() < 0.01);
     }
 }

@@ -123,6 +123,9 @@ pub struct RunRecord {
     pub wall_s: f64,
     /// Seed of the error realization, if any.
     pub error_seed: Option<u64>,
+    /// Blocks that followed blocks lost in transport (counted, never interpolated).
+    #[serde(default)]
+    pub blocks_after_gaps: u64,
     pub stages: Vec<StageRecord>,
 }
 

@@ -115,6 +115,26 @@ pub fn drive(
     plan: &TestPlan,
     next_id: &mut u64,
 ) -> Result<SequenceReport, EngineError> {
+    drive_counting(plant, seq, plan, next_id, &mut DriveStats::default())
+}
+
+/// What a drive saw of the transport.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct DriveStats {
+    /// Blocks received.
+    pub blocks: u64,
+    /// Blocks that followed lost ones (flagged `GAP_BEFORE`; never interpolated).
+    pub blocks_after_gaps: u64,
+}
+
+/// As [`drive`], counting blocks and transport gaps into `stats`.
+pub fn drive_counting(
+    plant: &mut dyn Plant,
+    seq: &mut Sequence,
+    plan: &TestPlan,
+    next_id: &mut u64,
+    stats: &mut DriveStats,
+) -> Result<SequenceReport, EngineError> {
     let timeout = Duration::from_millis(plan.block_timeout_ms);
     let rate = plant.describe().sample_rate_hz;
     let mut block = SampleBlock::empty();
@@ -124,6 +144,10 @@ pub fn drive(
     while !seq.finished() {
         plant.next_block(&mut block, timeout)?;
         block.validate()?;
+        stats.blocks += 1;
+        if block.header.flags.has(alc_plant::StatusFlags::GAP_BEFORE) {
+            stats.blocks_after_gaps += 1;
+        }
         let first = *start.get_or_insert(block.header.first_sample);
         let cmds = seq.block(&block);
         send_all(plant, seq, next_id, cmds)?;
@@ -225,6 +249,7 @@ pub fn record(
         simulated_s: report.end_sample as f64 / sample_rate_hz,
         wall_s,
         error_seed,
+        blocks_after_gaps: 0,
         stages,
     }
 }
@@ -277,14 +302,15 @@ pub fn run_on_plant(
         Mode::Auto,
     );
     let mut seq = Sequence::new(cfg, &info).map_err(|e| EngineError::Setup(e.to_string()))?;
-    let report = drive(plant, &mut seq, plan, next_id)?;
+    let mut stats = DriveStats::default();
+    let report = drive_counting(plant, &mut seq, plan, next_id, &mut stats)?;
     // Leave the rig safe: shakers ramp to zero, levitation continues.
     *next_id += 1;
     plant.command(Command {
         id: *next_id,
         kind: CommandKind::AllStop,
     })?;
-    Ok(record(
+    let mut r = record(
         &spec.bearing,
         &report,
         &seq,
@@ -292,5 +318,7 @@ pub fn run_on_plant(
         info.sample_rate_hz,
         t0.elapsed().as_secs_f64(),
         spec.error_seed,
-    ))
+    );
+    r.blocks_after_gaps = stats.blocks_after_gaps;
+    Ok(r)
 }

@@ -265,6 +265,7 @@ fn fake_runner(req: &RunRequest) -> anyhow::Result<RunRecord> {
         simulated_s: 3.0 + rng.random::<f64>(),
         wall_s: 0.0,
         error_seed: req.spec.error_seed,
+        blocks_after_gaps: 0,
         stages,
     })
 }

@@ -43,6 +43,12 @@ struct Args {
     /// Play the rig controller's side of the UDP bridge protocol on this address instead.
     #[arg(long, value_name = "ADDR:PORT")]
     controller_udp: Option<String>,
+    /// Testing the bridge: drop this fraction of the controller's datagrams.
+    #[arg(long, default_value_t = 0.0)]
+    drop_fraction: f64,
+    /// Testing the bridge: send this fraction of the controller's datagrams out of order.
+    #[arg(long, default_value_t = 0.0)]
+    reorder_fraction: f64,
 }
 
 fn main() {
@@ -75,9 +81,19 @@ fn run() -> Result<()> {
                     _ => bail!("--pace '{n}': expected realtime, max or a positive factor"),
                 },
             };
+            for (flag, v) in [("--drop-fraction", args.drop_fraction), ("--reorder-fraction", args.reorder_fraction)] {
+                if !(0.0..=1.0).contains(&v) {
+                    bail!("{flag} '{v}' must be in [0, 1]");
+                }
+            }
             let config = alc_bridge::EmulatorConfig {
                 pace,
                 log: true,
+                faults: alc_bridge::FaultConfig {
+                    drop_fraction: args.drop_fraction,
+                    reorder_fraction: args.reorder_fraction,
+                    ..alc_bridge::FaultConfig::default()
+                },
                 ..alc_bridge::EmulatorConfig::default()
             };
             let mut emulator = alc_bridge::ControllerEmulator::bind(rig, addr.as_str(), config)
