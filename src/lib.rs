@@ -7,10 +7,12 @@
 pub mod adaptive;
 pub mod campaign;
 pub mod compensate;
+pub mod console;
 pub mod design;
 pub mod measure;
 pub mod plot;
 pub mod record;
+pub mod recording;
 pub mod report;
 pub mod run;
 pub mod sequence;

@@ -1,0 +1,73 @@
+//! The operator console: `alc console` (DESIGN §8, issue 6), a ratatui/crossterm TUI usable over
+//! SSH in 80×24.
+//!
+//! Code map (guide §2.2, The Elm Architecture with effects):
+//! - `model`: the pure core: `App`, `Msg`, `Effect`, `update`. No I/O, no clock, no terminal.
+//! - `engine`: the sequence fed with every block on the plant thread, its commands and
+//!   acknowledgements, the block summaries and engine views the screen shows. Any `Plant`.
+//! - `view`: render functions, one per panel; reads only `&App` and the theme.
+//! - `shell`: terminal setup and restore, the input, signal and plant threads, the loop, the
+//!   console-started `alc-sim`.
+//!
+//! Invariants, stated as absences: `model` and `view` do no I/O and never read the clock; only
+//! `shell` touches the terminal, threads or processes; only this module names ratatui.
+//! Leaving by quit, a signal (SIGHUP, SIGTERM, SIGINT, SIGQUIT), a lost terminal or a panic
+//! all-stops the plant first.
+
+use std::path::PathBuf;
+
+pub mod engine;
+pub mod model;
+mod shell;
+pub mod view;
+
+/// How the console runs.
+///
+/// Settings for tests and scripts come from the environment, so that `main` needs to know only
+/// these three: `ALC_CONSOLE_SPAWN_SIM=NAME` always starts an `alc-sim` of that name and connects
+/// to it, whatever else runs (hermetic tests); `ALC_CONSOLE_SIM_PACE` is the pace of a
+/// console-started `alc-sim` (default `realtime`); `ALC_CONSOLE_SAFE_LOG=PATH` appends every
+/// all-stop as `SAFE_STOP <why> …`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ConsoleOptions {
+    /// Connect to this plant; `None`: the first running one, or start an `alc-sim`.
+    pub plant: Option<String>,
+    /// Frames per second (20; 10 for slow links).
+    pub fps: u32,
+    /// Monochrome theme (also when the environment has `NO_COLOR`).
+    pub no_color: bool,
+}
+
+impl Default for ConsoleOptions {
+    fn default() -> Self {
+        ConsoleOptions {
+            plant: None,
+            fps: 20,
+            no_color: false,
+        }
+    }
+}
+
+/// Everything the shell needs: the options and what the environment adds.
+#[derive(Debug, Clone, PartialEq)]
+pub(crate) struct Settings {
+    pub plant: Option<String>,
+    pub fps: u32,
+    pub no_color: bool,
+    pub spawn_sim: Option<String>,
+    pub sim_pace: String,
+    pub safe_log: Option<PathBuf>,
+}
+
+/// Runs the console until the operator quits or a signal ends it.
+pub fn run(opts: ConsoleOptions) -> anyhow::Result<()> {
+    let env = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
+    shell::run(Settings {
+        plant: opts.plant,
+        fps: if opts.fps == 0 { 20 } else { opts.fps },
+        no_color: opts.no_color || env("NO_COLOR").is_some(),
+        spawn_sim: env("ALC_CONSOLE_SPAWN_SIM"),
+        sim_pace: env("ALC_CONSOLE_SIM_PACE").unwrap_or_else(|| "realtime".into()),
+        safe_log: env("ALC_CONSOLE_SAFE_LOG").map(PathBuf::from),
+    })
+}

@@ -1,0 +1,605 @@
+//! The imperative shell: the terminal, the threads and the loop (guide §2.3, §5.5).
+//!
+//! ```text
+//!  plant thread ──Block/Engine/Ack/Lost──┐ (bounded, try_send)
+//!  input thread ──Key/Resize─────────────┼─▶ Msg ─▶ update(&mut App) ─▶ Effects ─▶ PlantCmd ─▶ plant thread
+//!  signal thread ─Shutdown───────────────┤                                   │
+//!  frame deadline ─Tick{now_ms}──────────┘            view(&App) on Tick when dirty
+//! ```
+//!
+//! The plant thread owns the `IpcPlant` (its ports are `!Send`) and the engine, and never waits
+//! on the screen. The signal thread raises the shutdown flag, which the plant thread reads
+//! between 20 ms waits and answers with an all-stop, then leaves by a watchdog if the loop
+//! cannot finish. The terminal is restored with `try_restore` and `Terminal`'s `Drop` is
+//! skipped (guide §1.5), so a hung-up tty never turns the exit into a panic.
+
+use std::collections::{HashMap, VecDeque};
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Child, Command as Proc, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{self, Receiver, RecvTimeoutError, Sender, SyncSender, TrySendError};
+use std::sync::{Arc, Mutex, OnceLock};
+use std::thread;
+use std::time::{Duration, Instant};
+
+use alc_plant::ipc::{ClientConfig, IpcPlant, list_plants};
+use alc_plant::{CommandKind, Plant, PlantError, SampleBlock};
+use anyhow::{Context, Result};
+use crossterm::event::{self, Event};
+use signal_hook::consts::{SIGHUP, SIGINT, SIGQUIT, SIGTERM};
+use signal_hook::iterator::Signals;
+
+use super::Settings;
+use super::engine::EngineCore;
+use super::model::{self, App, Bearing, Effect, Msg, update};
+use super::view::{Theme, view};
+use crate::sequence::{Action, Mode};
+
+/// What the loop asks of the plant thread.
+// `CommandKind` is a fixed-size wire type with one large variant; commands are few.
+#[allow(clippy::large_enum_variant)]
+enum PlantCmd {
+    Connect(String),
+    AllStop(&'static str),
+    Engine(Action),
+    Command(CommandKind),
+    Shutdown(&'static str),
+}
+
+/// The simulations the console started, by plant name.
+type Sims = Arc<Mutex<HashMap<String, (Child, Bearing)>>>;
+
+/// Set once a signal, a panic or the loop asks to leave; the plant thread all-stops on it.
+static SHUTDOWN: AtomicBool = AtomicBool::new(false);
+static SHUTDOWN_WHY: OnceLock<&'static str> = OnceLock::new();
+static SAFE_LOG: OnceLock<Option<PathBuf>> = OnceLock::new();
+static SIMS: OnceLock<Sims> = OnceLock::new();
+
+/// Appends a line to the safe-stop log (`ALC_CONSOLE_SAFE_LOG`), if one is set.
+fn safe_log(line: &str) {
+    if let Some(Some(path)) = SAFE_LOG.get()
+        && let Ok(mut f) = std::fs::OpenOptions::new()
+            .create(true)
+            .append(true)
+            .open(path)
+    {
+        let _ = writeln!(f, "{line}");
+    }
+}
+
+/// Asks the plant thread to all-stop at once; idempotent, never touches the terminal.
+fn request_shutdown(why: &'static str) {
+    let _ = SHUTDOWN_WHY.set(why);
+    SHUTDOWN.store(true, Ordering::SeqCst);
+}
+
+/// Stops every simulation the console started (SIGTERM, then SIGKILL) and reaps it.
+fn stop_sims() {
+    let Some(sims) = SIMS.get() else { return };
+    let Ok(mut sims) = sims.lock() else { return };
+    for (_, (mut child, _)) in sims.drain() {
+        stop_child(&mut child);
+    }
+}
+
+fn stop_child(child: &mut Child) {
+    let _ = Proc::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .stderr(Stdio::null())
+        .status();
+    let deadline = Instant::now() + Duration::from_millis(500);
+    while Instant::now() < deadline {
+        if let Ok(Some(_)) = child.try_wait() {
+            return;
+        }
+        thread::sleep(Duration::from_millis(10));
+    }
+    let _ = child.kill();
+    let _ = child.wait();
+}
+
+/// Starts `alc-sim` (found beside this executable) as plant `name`.
+fn spawn_sim(name: &str, bearing: Bearing, pace: &str) -> Result<Child> {
+    let exe = std::env::current_exe().context("cannot find the console's executable")?;
+    let dir = exe.parent().context("the executable has no folder")?;
+    let mut candidates = vec![dir.join("alc-sim")];
+    if let Some(up) = dir.parent() {
+        // Test binaries live in target/<profile>/deps.
+        candidates.push(up.join("alc-sim"));
+    }
+    let sim = candidates
+        .into_iter()
+        .find(|p| p.exists())
+        .with_context(|| {
+            format!(
+                "'alc-sim' is not beside '{}': build it with `cargo build -p alc-sim`",
+                exe.display()
+            )
+        })?;
+    Proc::new(&sim)
+        .args([
+            "--name",
+            name,
+            "--bearing",
+            bearing.name(),
+            "--pace",
+            pace,
+            "--start",
+            "landed",
+        ])
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .with_context(|| format!("cannot start '{}'", sim.display()))
+}
+
+/// Runs the console until quit, a signal or a lost terminal.
+pub fn run(opts: Settings) -> Result<()> {
+    let _ = SAFE_LOG.set(opts.safe_log.clone());
+    let sims: Sims = Arc::new(Mutex::new(HashMap::new()));
+    let _ = SIMS.set(Arc::clone(&sims));
+    let t0 = Instant::now();
+
+    // Which plant: the one asked for, else the first running, else one of our own.
+    let mut sim_count = 0u32;
+    let pid = std::process::id();
+    let mut start_sim = |bearing: Bearing, name: Option<String>| -> Result<String> {
+        sim_count += 1;
+        let name = name.unwrap_or_else(|| {
+            if sim_count == 1 {
+                format!("sim-{pid}")
+            } else {
+                format!("sim-{pid}-{sim_count}")
+            }
+        });
+        let child = spawn_sim(&name, bearing, &opts.sim_pace)?;
+        if let Ok(mut s) = sims.lock() {
+            s.insert(name.clone(), (child, bearing));
+        }
+        Ok(name)
+    };
+    let first = if let Some(name) = opts.spawn_sim.clone() {
+        start_sim(Bearing::Soft, Some(name))?
+    } else if let Some(name) = opts.plant.clone() {
+        name
+    } else {
+        let running = list_plants().unwrap_or_default();
+        match running.iter().find(|e| !e.controlled).or(running.first()) {
+            Some(e) => e.name.clone(),
+            None => start_sim(Bearing::Soft, None)?,
+        }
+    };
+
+    let (tx, rx) = mpsc::sync_channel::<Msg>(1024);
+    let (plant_tx, plant_rx) = mpsc::channel::<PlantCmd>();
+
+    // Rig first on a panic on any thread, then the terminal, then the usual report.
+    let prev = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        request_shutdown("panic");
+        thread::sleep(Duration::from_millis(60));
+        let _ = ratatui::try_restore();
+        prev(info);
+    }));
+
+    let plant_done = {
+        let tx = tx.clone();
+        let (done_tx, done_rx) = mpsc::channel::<()>();
+        let sims = Arc::clone(&sims);
+        thread::Builder::new()
+            .name("plant".into())
+            .spawn(move || {
+                plant_thread(plant_rx, tx, t0, sims);
+                let _ = done_tx.send(());
+            })
+            .context("cannot start the plant thread")?;
+        done_rx
+    };
+    let _ = plant_tx.send(PlantCmd::Connect(first));
+
+    // Signals: all-stop at once from here, tell the loop, leave by a watchdog.
+    {
+        let tx = tx.clone();
+        let plant_tx = plant_tx.clone();
+        let mut signals =
+            Signals::new([SIGHUP, SIGTERM, SIGINT, SIGQUIT]).context("cannot catch signals")?;
+        thread::Builder::new()
+            .name("signals".into())
+            .spawn(move || {
+                if let Some(sig) = signals.forever().next() {
+                    let why = match sig {
+                        SIGHUP => "SIGHUP",
+                        SIGTERM => "SIGTERM",
+                        SIGINT => "SIGINT",
+                        _ => "SIGQUIT",
+                    };
+                    request_shutdown(why);
+                    let _ = plant_tx.send(PlantCmd::Shutdown(why));
+                    let _ = tx.try_send(Msg::Shutdown(why));
+                    // Watchdog: the loop may be unable to finish (dead tty). Leave anyway.
+                    thread::sleep(Duration::from_millis(1500));
+                    stop_sims();
+                    std::process::exit(0);
+                }
+            })
+            .context("cannot start the signal thread")?;
+    }
+
+    crossterm::terminal::enable_raw_mode().context("cannot put the terminal in raw mode")?;
+    crossterm::execute!(std::io::stdout(), crossterm::terminal::EnterAlternateScreen)
+        .context("cannot enter the alternate screen")?;
+    let mut terminal =
+        ratatui::Terminal::new(ratatui::backend::CrosstermBackend::new(std::io::stdout()))
+            .context("cannot set up the terminal")?;
+
+    // Input on its own thread: crossterm's poll may spin forever once the tty is gone.
+    {
+        let tx = tx.clone();
+        thread::Builder::new()
+            .name("input".into())
+            .spawn(move || input_thread(tx))
+            .context("cannot start the input thread")?;
+    }
+
+    let theme = if opts.no_color {
+        Theme::mono()
+    } else {
+        Theme::color()
+    };
+    let mut app = App::new();
+    let result = event_loop(
+        &mut app,
+        &mut terminal,
+        &theme,
+        &rx,
+        &plant_tx,
+        opts.fps,
+        t0,
+        &mut start_sim,
+    );
+
+    // Leave: the rig first (the quit path has sent its all-stop already), then the terminal.
+    request_shutdown("quit");
+    let _ = plant_tx.send(PlantCmd::Shutdown("quit"));
+    let _ = plant_done.recv_timeout(Duration::from_millis(1000));
+    let _ = ratatui::try_restore();
+    let _ = terminal.show_cursor();
+    std::mem::forget(terminal);
+    stop_sims();
+    result
+}
+
+#[allow(clippy::too_many_arguments)]
+fn event_loop(
+    app: &mut App,
+    terminal: &mut ratatui::DefaultTerminal,
+    theme: &Theme,
+    rx: &Receiver<Msg>,
+    plant_tx: &Sender<PlantCmd>,
+    fps: u32,
+    t0: Instant,
+    start_sim: &mut dyn FnMut(Bearing, Option<String>) -> Result<String>,
+) -> Result<()> {
+    let period = Duration::from_millis(1000 / u64::from(fps.clamp(1, 60)));
+    let mut next_frame = Instant::now();
+    loop {
+        let msg = match rx.recv_timeout(next_frame.saturating_duration_since(Instant::now())) {
+            Ok(msg) => msg,
+            Err(RecvTimeoutError::Timeout) => {
+                next_frame = (next_frame + period).max(Instant::now());
+                Msg::Tick {
+                    now_ms: t0.elapsed().as_millis() as u64,
+                }
+            }
+            Err(RecvTimeoutError::Disconnected) => return Ok(()),
+        };
+        let is_tick = matches!(msg, Msg::Tick { .. });
+        let msg = match msg {
+            // The shell knows which plants it started, and with which bearing.
+            Msg::Connected { info, lease, .. } => {
+                let sim_bearing = SIMS.get().and_then(|s| {
+                    s.lock()
+                        .ok()
+                        .and_then(|s| s.get(&info.name).map(|(_, b)| *b))
+                });
+                Msg::Connected {
+                    info,
+                    lease,
+                    sim_bearing,
+                }
+            }
+            m => m,
+        };
+        for effect in update(app, msg) {
+            match effect {
+                Effect::AllStop(why) => {
+                    let _ = plant_tx.send(PlantCmd::AllStop(why));
+                }
+                Effect::Command(k) => {
+                    let _ = plant_tx.send(PlantCmd::Command(k));
+                }
+                Effect::Engine(a) => {
+                    let _ = plant_tx.send(PlantCmd::Engine(a));
+                }
+                Effect::Connect(name) => {
+                    let _ = plant_tx.send(PlantCmd::Connect(name));
+                }
+                Effect::ListPlants => list_in_background(),
+                Effect::RestartSim(bearing) => match start_sim(bearing, None) {
+                    Ok(name) => {
+                        let old = app.plant_name.clone();
+                        let _ = plant_tx.send(PlantCmd::AllStop("bearing change"));
+                        let _ = plant_tx.send(PlantCmd::Connect(name));
+                        if let Some(old) = old
+                            && let Some(sims) = SIMS.get()
+                            && let Ok(mut s) = sims.lock()
+                            && let Some((mut child, _)) = s.remove(&old)
+                        {
+                            thread::spawn(move || stop_child(&mut child));
+                        }
+                    }
+                    Err(e) => {
+                        update(
+                            app,
+                            Msg::Log(format!("cannot restart the simulation: {e:#}")),
+                        );
+                    }
+                },
+                Effect::Quit => {}
+            }
+        }
+        if app.quit || SHUTDOWN.load(Ordering::SeqCst) {
+            return Ok(());
+        }
+        if is_tick && app.dirty {
+            if let Err(e) = terminal.draw(|f| view(f, app, theme)) {
+                request_shutdown("terminal lost");
+                let _ = plant_tx.send(PlantCmd::AllStop("terminal lost"));
+                return Err(e).context("the terminal is gone");
+            }
+            app.dirty = false;
+        }
+    }
+}
+
+/// Lists plants off the loop (a stalled plant makes the listing wait) and hands the result to
+/// the plant thread, which forwards it.
+fn list_in_background() {
+    thread::spawn(move || {
+        LISTS.with_sender(list_plants().map_err(|e| e.to_string()));
+    });
+}
+
+/// A mailbox for plant lists: the listing thread cannot hold the loop's bounded sender, so
+/// the plant thread picks the list up on its next pass.
+struct Lists(Mutex<VecDeque<Result<Vec<alc_plant::ipc::PlantEntry>, String>>>);
+
+impl Lists {
+    fn with_sender(&self, list: Result<Vec<alc_plant::ipc::PlantEntry>, String>) {
+        if let Ok(mut q) = self.0.lock() {
+            q.push_back(list);
+        }
+    }
+
+    fn take(&self) -> Option<Result<Vec<alc_plant::ipc::PlantEntry>, String>> {
+        self.0.lock().ok().and_then(|mut q| q.pop_front())
+    }
+}
+
+static LISTS: Lists = Lists(Mutex::new(VecDeque::new()));
+
+fn input_thread(tx: SyncSender<Msg>) {
+    loop {
+        if SHUTDOWN.load(Ordering::SeqCst) {
+            return;
+        }
+        match event::poll(Duration::from_millis(100)) {
+            Ok(true) => match event::read() {
+                Ok(Event::Resize(..)) => {
+                    let _ = tx.send(Msg::Resize);
+                }
+                Ok(ev) => {
+                    if let Some(k) = ev.as_key_press_event()
+                        && tx.send(Msg::Key(k)).is_err()
+                    {
+                        return;
+                    }
+                }
+                Err(e) => {
+                    let _ = tx.send(Msg::TerminalLost(e.to_string()));
+                    return;
+                }
+            },
+            Ok(false) => {}
+            Err(e) => {
+                let _ = tx.send(Msg::TerminalLost(e.to_string()));
+                return;
+            }
+        }
+    }
+}
+
+/// The plant's side: connection, engine, blocks out, commands in.
+fn plant_thread(rx: Receiver<PlantCmd>, tx: SyncSender<Msg>, t0: Instant, sims: Sims) {
+    let mut plant: Option<IpcPlant> = None;
+    let mut core: Option<EngineCore> = None;
+    let mut point = model::default_point();
+    let mut mode = Mode::Manual;
+    let mut outbox: VecDeque<Msg> = VecDeque::new();
+    let mut out: Vec<Msg> = Vec::new();
+    let mut dropped = 0u64;
+    let mut block = Box::new(SampleBlock::empty());
+    let mut reconnections = 0u64;
+    let mut lost_reported = false;
+    let safe_stop = |plant: &mut Option<IpcPlant>,
+                     core: &mut Option<EngineCore>,
+                     out: &mut Vec<Msg>,
+                     why: &str| {
+        let before = out.len();
+        let sent = match (plant.as_mut(), core.as_mut()) {
+            (Some(p), Some(c)) => c.all_stop(p, out).is_ok(),
+            _ => false,
+        };
+        let accepted = out[before..]
+            .iter()
+            .any(|m| matches!(m, Msg::Ack { what, accepted: true, .. } if what == "all-stop"));
+        let outcome = match (plant.is_some(), sent, accepted) {
+            (false, ..) => "no-plant",
+            (true, _, true) => "accepted",
+            (true, true, false) => "refused",
+            (true, false, false) => "failed",
+        };
+        safe_log(&format!("SAFE_STOP {why} {outcome}"));
+    };
+    'outer: loop {
+        if SHUTDOWN.load(Ordering::SeqCst) {
+            let why = SHUTDOWN_WHY.get().copied().unwrap_or("shutdown");
+            safe_stop(&mut plant, &mut core, &mut out, why);
+            break;
+        }
+        while let Ok(cmd) = rx.try_recv() {
+            match cmd {
+                PlantCmd::Shutdown(why) => {
+                    safe_stop(&mut plant, &mut core, &mut out, why);
+                    break 'outer;
+                }
+                PlantCmd::AllStop(why) => safe_stop(&mut plant, &mut core, &mut out, why),
+                PlantCmd::Engine(a) => {
+                    match a {
+                        Action::SetTestPoint(p) => point = p,
+                        Action::SetMode(m) => mode = m,
+                        _ => {}
+                    }
+                    if let (Some(p), Some(c)) = (plant.as_mut(), core.as_mut()) {
+                        let _ = c.action(p, a, &mut out);
+                    }
+                }
+                PlantCmd::Command(k) => {
+                    if let (Some(p), Some(c)) = (plant.as_mut(), core.as_mut()) {
+                        let _ = c.send(p, vec![k], &mut out);
+                    }
+                }
+                PlantCmd::Connect(name) => {
+                    // The old plant was all-stopped by the effect before this one; dropping
+                    // it releases the lease.
+                    plant = None;
+                    core = None;
+                    push(&tx, &mut outbox, Msg::Connecting(name.clone()));
+                    flush(&tx, &mut outbox);
+                    let spawned = sims.lock().map(|s| s.contains_key(&name)).unwrap_or(false);
+                    let deadline =
+                        Instant::now() + Duration::from_secs(if spawned { 30 } else { 3 });
+                    let cfg = ClientConfig {
+                        connect_timeout: Duration::from_millis(300),
+                        ..ClientConfig::default()
+                    };
+                    loop {
+                        if SHUTDOWN.load(Ordering::SeqCst) {
+                            continue 'outer;
+                        }
+                        match IpcPlant::connect(&name, cfg.clone()) {
+                            Ok(p) => {
+                                let info = p.describe().clone();
+                                match EngineCore::new(&info, point, mode) {
+                                    Ok(c) => core = Some(c),
+                                    Err(e) => {
+                                        push(&tx, &mut outbox, Msg::Log(format!("engine: {e}")))
+                                    }
+                                }
+                                reconnections = p.reconnections();
+                                lost_reported = false;
+                                push(
+                                    &tx,
+                                    &mut outbox,
+                                    Msg::Connected {
+                                        info,
+                                        lease: p.holds_lease(),
+                                        sim_bearing: None,
+                                    },
+                                );
+                                plant = Some(p);
+                                break;
+                            }
+                            Err(e) if Instant::now() >= deadline => {
+                                push(&tx, &mut outbox, Msg::ConnectFailed(e.to_string()));
+                                break;
+                            }
+                            Err(_) => thread::sleep(Duration::from_millis(50)),
+                        }
+                    }
+                }
+            }
+            outbox.extend(out.drain(..));
+        }
+        if let Some(list) = LISTS.take() {
+            push(&tx, &mut outbox, Msg::PlantList(list));
+        }
+        match (plant.as_mut(), core.as_mut()) {
+            (Some(p), Some(c)) => match p.next_block(&mut block, Duration::from_millis(20)) {
+                Ok(()) => {
+                    lost_reported = false;
+                    let lease = p.holds_lease();
+                    let arrived = t0.elapsed().as_millis() as u64;
+                    let mut s = c.block(p, &block, arrived, lease, &mut out);
+                    s.dropped = dropped;
+                    outbox.extend(out.drain(..));
+                    flush(&tx, &mut outbox);
+                    match tx.try_send(Msg::Block(Box::new(s))) {
+                        Ok(()) => dropped = 0,
+                        Err(TrySendError::Full(_)) => dropped += 1,
+                        Err(TrySendError::Disconnected(_)) => break,
+                    }
+                }
+                Err(PlantError::Timeout(_)) => {}
+                Err(PlantError::Lost(why)) => {
+                    if p.reconnections() > reconnections {
+                        reconnections = p.reconnections();
+                        // Another instance: what was identified is stale. A fresh engine.
+                        let _ = c.action(p, Action::Abort, &mut out);
+                        if let Ok(fresh) = EngineCore::new(p.describe(), point, mode) {
+                            *c = fresh;
+                        }
+                        outbox.extend(out.drain(..));
+                        push(&tx, &mut outbox, Msg::Reconnected(why));
+                    } else if !lost_reported {
+                        lost_reported = true;
+                        push(&tx, &mut outbox, Msg::PlantLost(why));
+                    }
+                }
+                Err(e) => push(&tx, &mut outbox, Msg::Log(format!("plant: {e}"))),
+            },
+            _ => thread::sleep(Duration::from_millis(20)),
+        }
+        outbox.extend(out.drain(..));
+        flush(&tx, &mut outbox);
+    }
+    outbox.extend(out.drain(..));
+    flush(&tx, &mut outbox);
+    if let Some(mut p) = plant {
+        p.release_lease();
+    }
+}
+
+fn push(tx: &SyncSender<Msg>, outbox: &mut VecDeque<Msg>, msg: Msg) {
+    outbox.push_back(msg);
+    flush(tx, outbox);
+}
+
+/// Hands over what the loop must see, in order, without ever waiting for it.
+fn flush(tx: &SyncSender<Msg>, outbox: &mut VecDeque<Msg>) {
+    while let Some(m) = outbox.pop_front() {
+        match tx.try_send(m) {
+            Ok(()) => {}
+            Err(TrySendError::Full(m)) => {
+                outbox.push_front(m);
+                return;
+            }
+            Err(TrySendError::Disconnected(_)) => {
+                outbox.clear();
+                return;
+            }
+        }
+    }
+}

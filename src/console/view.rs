@@ -1,0 +1,972 @@
+//! Render functions: `view(frame, &App, &Theme)` reads only its arguments (STYLE 21).
+//!
+//! Each panel is its own function with a sketch of its layout. Only the 16 named ANSI colours
+//! are used, never as a background, and state is never shown by colour alone (guide §5.3);
+//! [`Theme::mono`] (NO_COLOR) uses no colour at all, only bold, reversed and underline.
+
+use ratatui::Frame;
+use ratatui::layout::{Constraint, Layout, Rect};
+use ratatui::style::{Color, Modifier, Style};
+use ratatui::symbols::Marker;
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{Axis, Block, Chart, Clear, Dataset, GraphType, Paragraph, Wrap};
+
+use super::model::{
+    App, Conn, Field, Level, Overlay, Pending, coil_name, current_level, gap_level, minmax,
+    mode_name,
+};
+use crate::sequence::Stage;
+
+/// Smallest screen the panels fit in.
+pub const MIN_WIDTH: u16 = 70;
+pub const MIN_HEIGHT: u16 = 20;
+
+/// Styles for every role on screen.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Theme {
+    pub text: Style,
+    pub dim: Style,
+    pub title: Style,
+    pub ok: Style,
+    pub warn: Style,
+    pub alarm: Style,
+    pub key: Style,
+    pub accent: Style,
+}
+
+impl Theme {
+    /// Named ANSI colours.
+    pub fn color() -> Self {
+        Theme {
+            text: Style::new(),
+            dim: Style::new().fg(Color::DarkGray),
+            title: Style::new().add_modifier(Modifier::BOLD),
+            ok: Style::new().fg(Color::Green),
+            warn: Style::new().fg(Color::Yellow).add_modifier(Modifier::BOLD),
+            alarm: Style::new()
+                .fg(Color::Red)
+                .add_modifier(Modifier::BOLD | Modifier::REVERSED),
+            key: Style::new().fg(Color::Cyan).add_modifier(Modifier::BOLD),
+            accent: Style::new().fg(Color::Cyan),
+        }
+    }
+
+    /// NO_COLOR: modifiers only (crossterm would turn colours into `ESC[;m`, a full reset).
+    pub fn mono() -> Self {
+        Theme {
+            text: Style::new(),
+            dim: Style::new(),
+            title: Style::new().add_modifier(Modifier::BOLD),
+            ok: Style::new(),
+            warn: Style::new().add_modifier(Modifier::BOLD),
+            alarm: Style::new().add_modifier(Modifier::BOLD | Modifier::REVERSED),
+            key: Style::new().add_modifier(Modifier::BOLD),
+            accent: Style::new().add_modifier(Modifier::UNDERLINED),
+        }
+    }
+
+    fn level(&self, l: Level) -> Style {
+        match l {
+            Level::Ok => self.text,
+            Level::Warn => self.warn,
+            Level::Abort => self.alarm,
+        }
+    }
+}
+
+fn panel<'a>(title: &'a str, t: &Theme) -> Block<'a> {
+    Block::bordered()
+        .title(Span::styled(title, t.title))
+        .border_style(t.dim)
+}
+
+fn fmt(x: f64, prec: usize) -> String {
+    if x.is_finite() {
+        format!("{x:.prec$}")
+    } else {
+        "—".into()
+    }
+}
+
+/// The whole screen.
+///
+/// ```text
+/// ┌ header: plant, connection, sample/time, rtf, lease, stage, mode ───────────┐
+/// │ status: latched abort / alarms / stale notice                              │
+/// ├ gaps ──────┬ coils ─────┬ acceleration trace + sync amplitude ─────────────┤
+/// ├ force ─────┴─────┬ convergence (log) ─────┬ influence T̂ ───────────────────┤
+/// ├ events ──────────────────────────────────────────────────────────────────-─┤
+/// └ footer: keys ──────────────────────────────────────────────────────────────┘
+/// ```
+pub fn view(f: &mut Frame, app: &App, t: &Theme) {
+    let area = f.area();
+    if area.width < MIN_WIDTH || area.height < MIN_HEIGHT {
+        too_small(f, area, t);
+        return;
+    }
+    let big = area.height >= 32;
+    let top_h = if big { 12 } else { 8 };
+    let mid_h = if big { 10 } else { 7 };
+    let [header, status, top, mid, events, footer] = area.layout(&Layout::vertical([
+        Constraint::Length(1),
+        Constraint::Length(1),
+        Constraint::Length(top_h),
+        Constraint::Length(mid_h),
+        Constraint::Fill(1),
+        Constraint::Length(1),
+    ]));
+    header_line(f, header, app, t);
+    status_line(f, status, app, t);
+    let [gaps, coils, accel] = top.layout(&Layout::horizontal([
+        Constraint::Length(22),
+        Constraint::Length(22),
+        Constraint::Fill(1),
+    ]));
+    gaps_panel(f, gaps, app, t);
+    coils_panel(f, coils, app, t);
+    accel_panel(f, accel, app, t);
+    let [force, conv, infl] = mid.layout(&Layout::horizontal([
+        Constraint::Length(31),
+        Constraint::Fill(1),
+        Constraint::Length(24),
+    ]));
+    force_panel(f, force, app, t);
+    convergence_panel(f, conv, app, t);
+    influence_panel(f, infl, app, t);
+    events_panel(f, events, app, t);
+    footer_line(f, footer, app, t);
+    match &app.overlay {
+        Overlay::None => {}
+        Overlay::Help => help(f, area, t),
+        Overlay::Confirm(p) => confirm(f, area, app, p, t),
+        Overlay::Form(_) => form(f, area, app, t),
+        Overlay::Picker { .. } => picker(f, area, app, t),
+    }
+}
+
+/// ```text
+///   terminal too small: 60x20
+///   the console needs at least 70x20
+///   x all-stop and q quit still work
+/// ```
+fn too_small(f: &mut Frame, area: Rect, t: &Theme) {
+    let lines = vec![
+        Line::styled(
+            format!("terminal too small: {}x{}", area.width, area.height),
+            t.warn,
+        ),
+        Line::raw(format!(
+            "the console needs at least {MIN_WIDTH}x{MIN_HEIGHT}"
+        )),
+        Line::styled("x all-stop and q quit still work", t.key),
+    ];
+    f.render_widget(Paragraph::new(lines).wrap(Wrap { trim: true }), area);
+}
+
+/// ```text
+///  ALC sim-42 (sim) ● LIVE │ #123400 12.34 s │ rtf 1.00 │ LEASE
+/// ```
+fn header_line(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
+    let mut s = vec![Span::styled(" ALC ", t.title)];
+    let name = app.plant_name.clone().unwrap_or_else(|| "no plant".into());
+    let kind = app
+        .info
+        .as_ref()
+        .map(|i| format!(" ({})", i.kind))
+        .unwrap_or_default();
+    s.push(Span::styled(format!("{name}{kind} "), t.accent));
+    s.push(match &app.conn {
+        Conn::Live => Span::styled("● LIVE", t.ok),
+        Conn::Connecting(_) => Span::styled("◌ CONNECTING", t.warn),
+        Conn::Lost(_) => Span::styled("▲ PLANT LOST", t.alarm),
+        Conn::None => Span::styled("○ NONE", t.dim),
+    });
+    if let Some(b) = &app.last {
+        s.push(Span::raw(format!(
+            " │ #{} {:.2} s",
+            b.first_sample,
+            b.first_sample as f64 / b.sample_rate_hz
+        )));
+    }
+    s.push(Span::raw(format!(
+        " │ rtf {} │ ",
+        app.rtf.map_or("—".to_string(), |r| format!("{r:.2}"))
+    )));
+    s.push(if app.lease {
+        Span::styled("LEASE", t.ok)
+    } else {
+        Span::styled("observer", t.warn)
+    });
+    f.render_widget(Line::from(s), area);
+}
+
+/// ```text
+///  IDENTIFY 1/2 [HOLD n] manual │ ■ ABORT: coil Bb 7.90 A … LATCHED a re-arm  (or ▲ warning, ■ SAFE)
+/// ```
+fn status_line(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
+    let mut spans = vec![Span::styled(
+        format!(" {}", app.engine.stage.label().to_uppercase()),
+        t.title,
+    )];
+    if app.engine.holding {
+        spans.push(Span::styled(" [HOLD n]", t.key));
+    }
+    spans.push(Span::raw(format!(" {} │", mode_name(app.mode))));
+    let line = if let Some(l) = &app.latched {
+        Line::from(vec![
+            Span::styled(format!(" ■ {l} — LATCHED "), t.alarm),
+            Span::styled(" a re-arm", t.key),
+        ])
+    } else if let Conn::Lost(why) = &app.conn {
+        Line::styled(format!(" ▲ plant lost: {why}"), t.alarm)
+    } else if let Some(s) = &app.stale {
+        Line::styled(format!(" ▲ {s}"), t.warn)
+    } else if let Some(a) = app.alarms.iter().max_by_key(|a| a.level) {
+        let more = if app.alarms.len() > 1 {
+            format!(" (+{})", app.alarms.len() - 1)
+        } else {
+            String::new()
+        };
+        Line::styled(format!(" ▲ {}{more}", a.text), t.level(a.level))
+    } else if let Some((class, reason)) = &app.engine.result {
+        Line::styled(
+            format!(
+                " ■ result {class}{}",
+                reason
+                    .as_ref()
+                    .map(|r| format!(": {r}"))
+                    .unwrap_or_default()
+            ),
+            t.text,
+        )
+    } else {
+        let on = app.last.as_ref().is_some_and(|b| {
+            b.settings.excitation_amplitude_n != 0.0
+                || b.settings.cancellation_amplitude_n != 0.0
+                || b.settings.static_n != 0.0
+        });
+        if on {
+            Line::styled(" ● SHAKERS ON", t.warn)
+        } else {
+            Line::styled(" ■ SAFE: shakers off", t.ok)
+        }
+    };
+    spans.extend(line.spans);
+    f.render_widget(Line::from(spans), area);
+}
+
+/// ```text
+/// ┌gaps mm td 0.15 nom 0.50┐
+/// │A 0.498 ▕███████▏       │   bar: touchdown → nominal
+/// │B …                     │
+/// └────────────────────────┘
+/// ```
+fn gaps_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
+    let mut lines = Vec::new();
+    if let (Some(b), Some(info)) = (&app.last, &app.info) {
+        let l = &info.limits;
+        lines.push(Line::styled(
+            format!(
+                "td {:.2} nom {:.2} mm",
+                l.touchdown_gap_m * 1e3,
+                l.nominal_gap_m * 1e3
+            ),
+            t.dim,
+        ));
+        for k in 0..4 {
+            let g = b.gap_m[k];
+            let frac =
+                ((g - l.touchdown_gap_m) / (l.nominal_gap_m - l.touchdown_gap_m)).clamp(0.0, 1.0);
+            let w = 8usize;
+            let n = (frac * w as f64).round() as usize;
+            let lvl = gap_level(b.gap_min_m[k], l, &app.thresholds);
+            lines.push(Line::from(vec![
+                Span::raw(format!("{} {} ", (b'A' + k as u8) as char, fmt(g * 1e3, 3))),
+                Span::styled(
+                    format!("{}{}", "█".repeat(n), "░".repeat(w - n)),
+                    t.level(lvl),
+                ),
+            ]));
+        }
+        let lev = if b.flags.has(alc_plant::StatusFlags::TOUCHDOWN) {
+            "landed"
+        } else if b.flags.has(alc_plant::StatusFlags::LEVITATING) {
+            "levitating"
+        } else {
+            "off"
+        };
+        lines.push(Line::styled(lev.to_string(), t.accent));
+    }
+    f.render_widget(Paragraph::new(lines).block(panel("gaps mm", t)), area);
+}
+
+/// ```text
+/// ┌coils A (limit 8.0)─┐
+/// │A  4.01   2.99      │  top, bottom of each pair
+/// └────────────────────┘
+/// ```
+fn coils_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
+    let mut lines = Vec::new();
+    let title;
+    if let (Some(b), Some(info)) = (&app.last, &app.info) {
+        title = format!("coils A ≤{:.1}", info.limits.coil_current_a);
+        lines.push(Line::styled("    top    bottom", t.dim));
+        for p in 0..4 {
+            let mut spans = vec![Span::raw(format!("{} ", (b'A' + p as u8) as char))];
+            for c in [2 * p, 2 * p + 1] {
+                let lvl = current_level(b.coil_peak_a[c], &info.limits, &app.thresholds);
+                let mark = if lvl == Level::Ok { " " } else { "!" };
+                spans.push(Span::styled(
+                    format!("{:>6}{mark}", fmt(b.coil_a[c], 2)),
+                    t.level(lvl),
+                ));
+            }
+            lines.push(Line::from(spans));
+        }
+        let (i, pk) = b
+            .coil_peak_a
+            .iter()
+            .enumerate()
+            .fold((0, 0.0), |a, (i, v)| if *v > a.1 { (i, *v) } else { a });
+        lines.push(Line::styled(
+            format!("peak {} {}", coil_name(i), fmt(pk, 2)),
+            t.dim,
+        ));
+    } else {
+        title = "coils A".into();
+    }
+    f.render_widget(Paragraph::new(lines).block(panel(&title, t)), area);
+}
+
+/// ```text
+/// ┌acceleration m/s² · sync 1.23 @ 650 rad/s ──────┐
+/// │ ⡀⢀⠄⠂ braille min/max trace of the last 0.2 s    │
+/// └─────────────────────────────────────────────────┘
+/// ```
+fn accel_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
+    let freq = app
+        .last
+        .as_ref()
+        .map(|b| b.settings.freq_rad_s)
+        .filter(|w| *w > 0.0)
+        .unwrap_or(app.point.freq_rad_s);
+    let title = format!(
+        "accel m/s² · sync {} @{:.0} rad/s",
+        app.sync_accel_m_s2
+            .map_or("—".into(), |a| format!("{a:.3}")),
+        freq,
+    );
+    let samples: Vec<f64> = app.trace.iter().collect();
+    let buckets = (area.width.saturating_sub(8) as usize * 2).max(1);
+    let pts = minmax(&samples, buckets);
+    let peak = pts
+        .iter()
+        .fold(0.0f64, |m, (_, y)| m.max(y.abs()))
+        .max(1e-3);
+    let span = pts.last().map_or(1.0, |p| p.0.max(1.0));
+    let ds = Dataset::default()
+        .marker(Marker::Braille)
+        .graph_type(GraphType::Line)
+        .style(t.accent)
+        .data(&pts);
+    let chart = Chart::new(vec![ds])
+        .block(panel(&title, t))
+        .x_axis(Axis::default().bounds([0.0, span]))
+        .y_axis(
+            Axis::default()
+                .bounds([-peak, peak])
+                .labels([format!("{:.1}", -peak), format!("{:.1}", peak)])
+                .style(t.dim),
+        );
+    f.render_widget(chart, area);
+}
+
+/// ```text
+/// ┌force · report──────────────┐
+/// │identified  350.12 N -12.3° │
+/// │true        350.10 N -12.3° │
+/// │error      +0.006 % +0.00°  │
+/// │residual 0.001 m/s² 0.0 %   │
+/// └────────────────────────────┘
+/// ```
+fn force_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
+    let mut lines = Vec::new();
+    let title = if app.engine.stage == Stage::Report {
+        "force · report"
+    } else {
+        "force · last stage"
+    };
+    if let Some(v) = &app.engine.force {
+        lines.push(Line::from(vec![
+            Span::raw("identified "),
+            Span::styled(
+                format!(
+                    "{:>7} N {:>+7.2}°",
+                    fmt(v.identified_n, 2),
+                    v.identified_deg
+                ),
+                t.title,
+            ),
+        ]));
+        match v.truth {
+            Some((a, p)) => lines.push(Line::raw(format!(
+                "true       {:>7} N {:>+7.2}°",
+                fmt(a, 2),
+                p
+            ))),
+            None => lines.push(Line::styled("true       (no truth)", t.dim)),
+        }
+        if let Some((e, p)) = v.error {
+            let lvl = if e.abs() < 1.0 {
+                Level::Ok
+            } else {
+                Level::Warn
+            };
+            lines.push(Line::styled(
+                format!("error      {e:>+7.3} % {p:>+7.2}°"),
+                t.level(lvl),
+            ));
+        }
+        lines.push(Line::styled(
+            format!(
+                "residual {} m/s² {:.2} %",
+                fmt(v.residual_m_s2, 4),
+                v.residual_fraction * 100.0
+            ),
+            t.dim,
+        ));
+    } else {
+        let p = &app.point;
+        lines.push(Line::raw(format!("test point {:.0} rad/s", p.freq_rad_s)));
+        lines.push(Line::raw(format!("excitation {:.0} N", p.excitation_n)));
+        lines.push(Line::raw(format!("static     {:.0} N", p.static_n)));
+        lines.push(Line::styled("no measurement yet", t.dim));
+    }
+    f.render_widget(Paragraph::new(lines).block(panel(title, t)), area);
+}
+
+/// ```text
+/// ┌convergence |x| m/s² (log)─┐
+/// │1e1 ⠁                      │
+/// │      ⠂ ⠄                  │
+/// │1e-3        ⡀              │
+/// └───────────────────────────┘
+/// ```
+fn convergence_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
+    let pts: Vec<(f64, f64)> = app
+        .engine
+        .convergence
+        .iter()
+        .enumerate()
+        .filter(|(_, (_, x))| *x > 0.0 && x.is_finite())
+        .map(|(i, (_, x))| (i as f64, x.log10()))
+        .collect();
+    let lo = pts
+        .iter()
+        .fold(f64::INFINITY, |m, p| m.min(p.1))
+        .floor()
+        .min(-1.0);
+    let hi = pts
+        .iter()
+        .fold(f64::NEG_INFINITY, |m, p| m.max(p.1))
+        .ceil()
+        .max(lo + 1.0);
+    let n = pts.len().max(2) as f64;
+    let title = match app.engine.convergence.last() {
+        Some((label, x)) => format!("|x| {label} {x:.1e}"),
+        None => "convergence |x| m/s² (log)".into(),
+    };
+    let ds = Dataset::default()
+        .marker(Marker::Braille)
+        .graph_type(GraphType::Line)
+        .style(t.accent)
+        .data(&pts);
+    let chart = Chart::new(vec![ds])
+        .block(panel(&title, t))
+        .x_axis(Axis::default().bounds([0.0, n - 1.0]))
+        .y_axis(
+            Axis::default()
+                .bounds([lo, hi])
+                .labels([format!("1e{lo:.0}"), format!("1e{hi:.0}")])
+                .style(t.dim),
+        );
+    f.render_widget(chart, area);
+}
+
+/// ```text
+/// ┌influence T̂──────────┐
+/// │ -0.0478  0.0001     │  2x2 real representation
+/// │ -0.0001 -0.0478     │
+/// │|g| 0.0478 ∠ -179.9° │
+/// │cond 1.00            │
+/// └─────────────────────┘
+/// ```
+fn influence_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
+    let mut lines = Vec::new();
+    match &app.influence {
+        Some(v) => {
+            for row in v.rows.iter().take(4) {
+                lines.push(Line::raw(
+                    row.iter()
+                        .map(|x| format!("{x:>+9.5}"))
+                        .collect::<Vec<_>>()
+                        .join(" "),
+                ));
+            }
+            lines.push(Line::raw(format!(
+                "|g| {:.4} ∠{:+.1}°",
+                v.gain_abs, v.gain_deg
+            )));
+            let lvl = if v.condition > 100.0 {
+                Level::Warn
+            } else {
+                Level::Ok
+            };
+            lines.push(Line::styled(
+                format!("cond {:.2}", v.condition),
+                t.level(lvl),
+            ));
+        }
+        None => lines.push(Line::styled("not identified", t.dim)),
+    }
+    f.render_widget(Paragraph::new(lines).block(panel("influence T̂", t)), area);
+}
+
+/// ```text
+/// ┌events─────────────────────────────────────┐
+/// │ 00:12.3 connected to 'sim-42' (sim, …)    │  newest at the bottom
+/// └───────────────────────────────────────────┘
+/// ```
+fn events_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
+    let rows = area.height.saturating_sub(2) as usize;
+    let skip = app.log.len().saturating_sub(rows);
+    let lines: Vec<Line> = app
+        .log
+        .iter()
+        .skip(skip)
+        .map(|e| {
+            let s = e.at_ms / 1000;
+            Line::from(vec![
+                Span::styled(
+                    format!("{:02}:{:02}.{} ", s / 60, s % 60, (e.at_ms % 1000) / 100),
+                    t.dim,
+                ),
+                Span::styled(e.text.clone(), t.level(e.level)),
+            ])
+        })
+        .collect();
+    let title = if app.dropped > 0 {
+        format!("events · {} summaries dropped", app.dropped)
+    } else {
+        "events".into()
+    };
+    f.render_widget(Paragraph::new(lines).block(panel(&title, t)), area);
+}
+
+/// ```text
+///  x STOP  l levitate  t point  s start  n next  m auto  i re-id  p plant  ? help  q quit
+/// ```
+fn footer_line(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
+    let mut keys: Vec<(&str, String)> = vec![("x", "STOP".into())];
+    keys.push((
+        "l",
+        if app.levitating() {
+            "land".into()
+        } else {
+            "levitate".into()
+        },
+    ));
+    if !app.engine.running() {
+        keys.push(("t", "point".into()));
+        keys.push(("s", "start".into()));
+    }
+    if app.engine.holding {
+        keys.push(("n", "next".into()));
+    }
+    keys.push((
+        "m",
+        if app.mode == crate::sequence::Mode::Manual {
+            "auto".into()
+        } else {
+            "manual".into()
+        },
+    ));
+    if matches!(app.engine.stage, Stage::Adapt { .. } | Stage::Report) {
+        keys.push(("i", "re-id".into()));
+    }
+    if app.latched.is_some() {
+        keys.push(("a", "re-arm".into()));
+    }
+    keys.push(("p", "plant".into()));
+    keys.push(("?", "help".into()));
+    keys.push(("q", "quit".into()));
+    let mut spans = Vec::new();
+    for (k, what) in keys {
+        spans.push(Span::styled(
+            format!(" {k}"),
+            if k == "x" { t.alarm } else { t.key },
+        ));
+        spans.push(Span::raw(format!(" {what} ")));
+    }
+    f.render_widget(Line::from(spans), area);
+}
+
+fn popup(f: &mut Frame, area: Rect, w: u16, h: u16) -> Rect {
+    let r = area.centered(
+        Constraint::Length(w.min(area.width)),
+        Constraint::Length(h.min(area.height)),
+    );
+    f.render_widget(Clear, r);
+    r
+}
+
+/// ```text
+/// ┌help──────────────────────────────┐
+/// │x / Ctrl-C  all-stop (never asks) │
+/// │…                                 │
+/// └──────────────────────────────────┘
+/// ```
+fn help(f: &mut Frame, area: Rect, t: &Theme) {
+    let rows = [
+        (
+            "x, Ctrl-C",
+            "ALL-STOP: shakers to zero, run ended (never asks)",
+        ),
+        ("l", "levitate / land"),
+        ("t", "test point: frequency, force, static load, bearing"),
+        ("s", "start the run (asks y)"),
+        ("n", "next stage (manual mode)"),
+        ("m", "auto / manual stepping"),
+        ("i", "re-identify the influence T̂"),
+        ("a", "re-arm after a latched abort"),
+        ("p", "plant picker (all-stops the old plant)"),
+        ("q", "all-stop and quit"),
+        ("?, Esc", "close this help"),
+    ];
+    let lines: Vec<Line> = rows
+        .iter()
+        .map(|(k, d)| {
+            Line::from(vec![
+                Span::styled(format!("{k:>10}  "), t.key),
+                Span::raw(*d),
+            ])
+        })
+        .collect();
+    let r = popup(f, area, 66, rows.len() as u16 + 2);
+    f.render_widget(Paragraph::new(lines).block(panel("help", t)), r);
+}
+
+/// ```text
+/// ┌confirm──────────────────────────────┐
+/// │Start the run at 650 rad/s, 350 N?   │
+/// │y starts, any other key cancels      │
+/// └─────────────────────────────────────┘
+/// ```
+fn confirm(f: &mut Frame, area: Rect, app: &App, p: &Pending, t: &Theme) {
+    let q = match p {
+        Pending::Start => format!(
+            "Start the run at {:.0} rad/s, {:.0} N, static {:.0} N ({})?",
+            app.point.freq_rad_s,
+            app.point.excitation_n,
+            app.point.static_n,
+            mode_name(app.mode)
+        ),
+        Pending::Switch(name) => {
+            format!("Switch to '{name}'? The current plant is all-stopped first.")
+        }
+    };
+    let lines = vec![
+        Line::styled(q, t.title),
+        Line::styled("y confirms, any other key cancels", t.key),
+    ];
+    let r = popup(f, area, 66, 4);
+    f.render_widget(
+        Paragraph::new(lines)
+            .wrap(Wrap { trim: true })
+            .block(panel("confirm", t)),
+        r,
+    );
+}
+
+/// ```text
+/// ┌test point─────────────────────┐
+/// │> frequency rad/s  650         │
+/// │  force N          350         │
+/// │  static load N    175         │
+/// │  bearing (sim)    soft        │
+/// │Tab next · Enter apply · Esc   │
+/// └───────────────────────────────┘
+/// ```
+fn form(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
+    let Overlay::Form(form) = &app.overlay else {
+        return;
+    };
+    let mut rows = vec![
+        (Field::Freq, "frequency rad/s", form.freq.clone()),
+        (Field::Force, "force N", form.force.clone()),
+        (Field::Static, "static load N", form.static_n.clone()),
+    ];
+    if let Some(b) = form.bearing {
+        rows.push((Field::Bearing, "bearing (sim)", format!("◀ {} ▶", b.name())));
+    }
+    let mut lines: Vec<Line> = rows
+        .into_iter()
+        .map(|(fld, label, val)| {
+            let focus = fld == form.focus;
+            Line::from(vec![
+                Span::styled(if focus { "> " } else { "  " }, t.key),
+                Span::raw(format!("{label:<16}")),
+                Span::styled(
+                    val,
+                    if focus {
+                        t.accent.add_modifier(Modifier::REVERSED)
+                    } else {
+                        t.text
+                    },
+                ),
+            ])
+        })
+        .collect();
+    if let Some(e) = &form.error {
+        lines.push(Line::styled(e.clone(), t.warn));
+    }
+    lines.push(Line::styled("Tab next · Enter apply · Esc cancel", t.dim));
+    let r = popup(f, area, 60, lines.len() as u16 + 2);
+    f.render_widget(
+        Paragraph::new(lines)
+            .wrap(Wrap { trim: true })
+            .block(panel("test point", t)),
+        r,
+    );
+}
+
+/// ```text
+/// ┌plants────────────────────────────────┐
+/// │> 1 sim-42   sim  realtime  leased    │
+/// │  2 rig-b    sim  10        free      │
+/// │1-9/Enter pick · r refresh · Esc      │
+/// └──────────────────────────────────────┘
+/// ```
+fn picker(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
+    let Overlay::Picker { entries, selected } = &app.overlay else {
+        return;
+    };
+    let mut lines = Vec::new();
+    match entries {
+        None => lines.push(Line::styled("listing plants…", t.dim)),
+        Some(Err(e)) => lines.push(Line::styled(format!("cannot list plants: {e}"), t.warn)),
+        Some(Ok(l)) if l.is_empty() => lines.push(Line::styled("no plant is running", t.dim)),
+        Some(Ok(l)) => {
+            for (i, e) in l.iter().enumerate() {
+                let cur = app.plant_name.as_deref() == Some(e.name.as_str());
+                let style = if i == *selected {
+                    t.accent.add_modifier(Modifier::REVERSED)
+                } else {
+                    t.text
+                };
+                lines.push(Line::styled(
+                    format!(
+                        "{} {} {:<22} {:<8} {:<8} {}{}",
+                        if i == *selected { ">" } else { " " },
+                        i + 1,
+                        e.name,
+                        e.kind.to_string(),
+                        e.pace.to_string(),
+                        if e.controlled { "leased" } else { "free" },
+                        if cur { " (this)" } else { "" }
+                    ),
+                    style,
+                ));
+            }
+        }
+    }
+    lines.push(Line::styled(
+        "1-9/Enter pick · r refresh · Esc close",
+        t.dim,
+    ));
+    let r = popup(f, area, 66, lines.len() as u16 + 2);
+    f.render_widget(Paragraph::new(lines).block(panel("plants", t)), r);
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::console::model::tests::{info, key_msg, live, summary};
+    use crate::console::model::{EngineView, ForceView, InfluenceView, Msg, update};
+    use crate::sequence::Stage;
+    use ratatui::Terminal;
+    use ratatui::backend::TestBackend;
+
+    fn staged(stage: Stage) -> App {
+        let mut app = live();
+        update(&mut app, Msg::Tick { now_ms: 60 });
+        let mut v = EngineView::idle(app.point, app.mode);
+        v.stage = stage;
+        let conv = [
+            ("uncontrolled", 12.5),
+            ("identify 1/2", 14.1),
+            ("identify 2/2", 10.2),
+            ("adapt 1", 3.1e-3),
+            ("adapt 2", 2.2e-5),
+        ];
+        let n = match stage {
+            Stage::Idle | Stage::Settle | Stage::Uncontrolled => 0,
+            Stage::Identify { step, .. } => step as usize,
+            Stage::Adapt { iteration } => 2 + iteration as usize,
+            Stage::Report | Stage::Aborted => 5,
+        };
+        v.convergence = conv[..n].iter().map(|(l, x)| (l.to_string(), *x)).collect();
+        v.holding = matches!(stage, Stage::Uncontrolled | Stage::Identify { .. });
+        if n > 0 {
+            v.force = Some(ForceView {
+                identified_n: 362.41,
+                identified_deg: -3.52,
+                truth: Some((362.40, -3.52)),
+                error: Some((0.003, 0.001)),
+                residual_m_s2: 2.2e-5,
+                residual_fraction: 1.3e-6,
+            });
+        }
+        if matches!(stage, Stage::Adapt { .. }) {
+            v.influence = Some(InfluenceView {
+                rows: vec![vec![-0.0479, 0.0001], vec![-0.0001, -0.0479]],
+                condition: 1.0,
+                gain_abs: 0.0479,
+                gain_deg: -179.9,
+            });
+        }
+        if stage == Stage::Report {
+            v.result = Some(("strong".into(), None));
+        }
+        if stage == Stage::Aborted {
+            v.result = Some(("failure".into(), Some("aborted by the operator".into())));
+        }
+        update(&mut app, Msg::Engine(Box::new(v)));
+        app
+    }
+
+    fn render(app: &App, w: u16, h: u16, theme: &Theme) -> Terminal<TestBackend> {
+        let mut term = Terminal::new(TestBackend::new(w, h)).unwrap();
+        term.draw(|f| view(f, app, theme)).unwrap();
+        term
+    }
+
+    fn stages() -> Vec<(&'static str, Stage)> {
+        vec![
+            ("idle", Stage::Idle),
+            ("settle", Stage::Settle),
+            ("uncontrolled", Stage::Uncontrolled),
+            ("identify", Stage::Identify { step: 1, of: 2 }),
+            ("adapt", Stage::Adapt { iteration: 2 }),
+            ("report", Stage::Report),
+            ("aborted", Stage::Aborted),
+        ]
+    }
+
+    #[test]
+    fn snapshots_of_every_stage_at_80x24_and_120x40() {
+        for (name, stage) in stages() {
+            let app = staged(stage);
+            for (w, h) in [(80, 24), (120, 40)] {
+                let term = render(&app, w, h, &Theme::color());
+                insta::assert_snapshot!(format!("{name}_{w}x{h}"), term.backend());
+            }
+        }
+    }
+
+    #[test]
+    fn snapshots_of_the_overlays_and_a_lost_plant() {
+        let mut app = staged(Stage::Idle);
+        update(&mut app, key_msg('?'));
+        insta::assert_snapshot!(
+            "help_80x24",
+            render(&app, 80, 24, &Theme::color()).backend()
+        );
+        update(&mut app, key_msg('?'));
+        update(&mut app, key_msg('t'));
+        insta::assert_snapshot!(
+            "form_80x24",
+            render(&app, 80, 24, &Theme::color()).backend()
+        );
+        update(&mut app, key_msg('x'));
+        let mut app = staged(Stage::Idle);
+        update(&mut app, key_msg('s'));
+        insta::assert_snapshot!(
+            "confirm_80x24",
+            render(&app, 80, 24, &Theme::color()).backend()
+        );
+        let mut app = staged(Stage::Idle);
+        update(&mut app, Msg::PlantLost("no block for 200 ms".into()));
+        insta::assert_snapshot!(
+            "lost_80x24",
+            render(&app, 80, 24, &Theme::color()).backend()
+        );
+        let mut app = staged(Stage::Identify { step: 1, of: 2 });
+        let mut s = summary(40, true);
+        s.coil_peak_a[3] = 7.9;
+        update(&mut app, Msg::Block(Box::new(s)));
+        insta::assert_snapshot!(
+            "latched_80x24",
+            render(&app, 80, 24, &Theme::color()).backend()
+        );
+    }
+
+    #[test]
+    fn no_color_has_no_colours_and_the_same_text() {
+        for (_, stage) in stages() {
+            let app = staged(stage);
+            let color = render(&app, 80, 24, &Theme::color());
+            let mono = render(&app, 80, 24, &Theme::mono());
+            assert_eq!(color.backend().to_string(), mono.backend().to_string());
+            let buf = mono.backend().buffer();
+            for cell in buf.content() {
+                assert_eq!(cell.fg, Color::Reset, "{:?}", cell);
+                assert_eq!(cell.bg, Color::Reset, "{:?}", cell);
+            }
+            // And the coloured theme does use colour.
+            assert!(
+                color
+                    .backend()
+                    .buffer()
+                    .content()
+                    .iter()
+                    .any(|c| c.fg != Color::Reset)
+            );
+        }
+    }
+
+    #[test]
+    fn resizing_down_to_60x20_says_too_small_and_never_panics() {
+        let app = staged(Stage::Adapt { iteration: 1 });
+        let mut term = Terminal::new(TestBackend::new(120, 40)).unwrap();
+        term.draw(|f| view(f, &app, &Theme::color())).unwrap();
+        for (w, h) in [
+            (80, 24),
+            (70, 20),
+            (69, 20),
+            (60, 20),
+            (20, 5),
+            (1, 1),
+            (0, 0),
+            (200, 60),
+        ] {
+            term.backend_mut().resize(w, h);
+            term.draw(|f| view(f, &app, &Theme::color())).unwrap();
+            if w == 0 || h == 0 {
+                continue; // TestBackend cannot print an empty buffer; drawing it was the test.
+            }
+            let text = term.backend().to_string();
+            if w < MIN_WIDTH || h < MIN_HEIGHT {
+                if w >= 30 {
+                    assert!(text.contains("too small"), "{w}x{h}:\n{text}");
+                }
+            } else {
+                assert!(!text.contains("too small"), "{w}x{h}");
+            }
+        }
+        term.backend_mut().resize(60, 20);
+        term.draw(|f| view(f, &app, &Theme::color())).unwrap();
+        insta::assert_snapshot!("too_small_60x20", term.backend());
+        let _ = info();
+    }
+}
