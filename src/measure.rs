@@ -498,7 +498,10 @@ fn add_channel(sums: &mut ChannelSums, index: u64, value: f64, cos: f64, sin: f6
     sums.y.add(centred);
     sums.y_y.add(centred * centred);
     // Lost samples (a gap in the indices) restart the chain of second differences.
-    if sums.last_index.is_some_and(|last| last.wrapping_add(1) != index) {
+    if sums
+        .last_index
+        .is_some_and(|last| last.wrapping_add(1) != index)
+    {
         sums.seen = 0;
     }
     sums.last_index = Some(index);
@@ -846,7 +849,11 @@ mod tests {
             bank.feed_block(first, &[&ys]).unwrap();
         }
         let fit = bank.fit(0).unwrap();
-        assert!((fit.sensor_noise_std / sigma - 1.0).abs() < 0.1, "{}", fit.sensor_noise_std);
+        assert!(
+            (fit.sensor_noise_std / sigma - 1.0).abs() < 0.1,
+            "{}",
+            fit.sensor_noise_std
+        );
         assert!((fit.phasor.norm() - 3.0).abs() < 0.01);
     }
 }

@@ -12,13 +12,21 @@ use alc_plant::ipc::list_plants;
 fn sibling(bin: &str) -> PathBuf {
     let alc = PathBuf::from(env!("CARGO_BIN_EXE_alc"));
     let p = alc.with_file_name(format!("{bin}{}", std::env::consts::EXE_SUFFIX));
-    assert!(p.is_file(), "'{}' is missing: run the tests with `cargo test --workspace`", p.display());
+    assert!(
+        p.is_file(),
+        "'{}' is missing: run the tests with `cargo test --workspace`",
+        p.display()
+    );
     p
 }
 
 fn unique(tag: &str) -> String {
     static N: AtomicU32 = AtomicU32::new(0);
-    format!("b{}-{tag}-{}", std::process::id(), N.fetch_add(1, Ordering::Relaxed))
+    format!(
+        "b{}-{tag}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    )
 }
 
 struct Proc(Child);
@@ -42,7 +50,16 @@ fn chain(pace: &str, faults: &[&str]) -> (Proc, Proc, String) {
     let name = unique(pace);
     let controller = Proc(
         Command::new(sibling("alc-sim"))
-            .args(["--name", &format!("{name}-ctl"), "--controller-udp", &addr, "--pace", pace, "--start", "levitating"])
+            .args([
+                "--name",
+                &format!("{name}-ctl"),
+                "--controller-udp",
+                &addr,
+                "--pace",
+                pace,
+                "--start",
+                "levitating",
+            ])
             .args(faults)
             .stderr(Stdio::null())
             .spawn()
@@ -64,7 +81,10 @@ fn chain(pace: &str, faults: &[&str]) -> (Proc, Proc, String) {
             assert_eq!(p.kind, PlantKind::Hardware);
             break;
         }
-        assert!(t0.elapsed() < Duration::from_secs(30), "bridge '{name}' did not appear");
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "bridge '{name}' did not appear"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     (controller, bridge, name)
@@ -72,36 +92,80 @@ fn chain(pace: &str, faults: &[&str]) -> (Proc, Proc, String) {
 
 fn json(out: &Output) -> serde_json::Value {
     let text = String::from_utf8_lossy(&out.stdout);
-    serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text} / {}", String::from_utf8_lossy(&out.stderr)))
+    serde_json::from_str(text.trim())
+        .unwrap_or_else(|e| panic!("{e}: {text} / {}", String::from_utf8_lossy(&out.stderr)))
 }
 
 fn alc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_alc")).args(args).output().unwrap()
+    Command::new(env!("CARGO_BIN_EXE_alc"))
+        .args(args)
+        .output()
+        .unwrap()
 }
 
 #[test]
 fn through_the_bridge_the_identification_equals_the_in_process_one() {
     let (_c, _b, name) = chain("max", &[]);
-    let common = ["run", "--freq-rad-s", "650", "--force-n", "350", "--errors", "thesis-table2", "--seed", "7", "--json"];
+    let common = [
+        "run",
+        "--freq-rad-s",
+        "650",
+        "--force-n",
+        "350",
+        "--errors",
+        "thesis-table2",
+        "--seed",
+        "7",
+        "--json",
+    ];
     let remote = alc(&[&common[..], &["--plant", &name]].concat());
-    assert!(remote.status.success(), "{}", String::from_utf8_lossy(&remote.stderr));
+    assert!(
+        remote.status.success(),
+        "{}",
+        String::from_utf8_lossy(&remote.stderr)
+    );
     let local = alc(&common);
     let (r, l) = (json(&remote), json(&local));
     for key in ["amplitude_n", "phase_deg"] {
-        let (a, b) = (r["identified_force"][key].as_f64().unwrap(), l["identified_force"][key].as_f64().unwrap());
-        assert!((a - b).abs() <= 1e-6 * b.abs(), "{key}: bridge {a} vs in-process {b}");
+        let (a, b) = (
+            r["identified_force"][key].as_f64().unwrap(),
+            l["identified_force"][key].as_f64().unwrap(),
+        );
+        assert!(
+            (a - b).abs() <= 1e-6 * b.abs(),
+            "{key}: bridge {a} vs in-process {b}"
+        );
     }
     assert_eq!(r["blocks_after_gaps"], 0);
 }
 
 #[test]
 fn with_five_percent_loss_and_reordering_the_identification_completes_and_counts_gaps() {
-    let (_c, _b, name) = chain("4", &["--drop-fraction", "0.05", "--reorder-fraction", "0.05"]);
-    let out = alc(&["run", "--plant", &name, "--freq-rad-s", "650", "--force-n", "350", "--json"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let (_c, _b, name) = chain(
+        "4",
+        &["--drop-fraction", "0.05", "--reorder-fraction", "0.05"],
+    );
+    let out = alc(&[
+        "run",
+        "--plant",
+        &name,
+        "--freq-rad-s",
+        "650",
+        "--force-n",
+        "350",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let r = json(&out);
     assert!(r["result"] == "strong" || r["result"] == "weak", "{r}");
-    assert!(r["blocks_after_gaps"].as_u64().unwrap() > 0, "no gaps were counted: {r}");
+    assert!(
+        r["blocks_after_gaps"].as_u64().unwrap() > 0,
+        "no gaps were counted: {r}"
+    );
     let err = r["error"]["amplitude_pct"].as_f64().unwrap().abs();
     assert!(err < 0.1, "amplitude error {err} %");
 }

@@ -14,13 +14,21 @@ use alc_plant::{CommandKind, Plant, SampleBlock, StatusFlags};
 fn alc_sim_bin() -> PathBuf {
     let alc = PathBuf::from(env!("CARGO_BIN_EXE_alc"));
     let sim = alc.with_file_name(format!("alc-sim{}", std::env::consts::EXE_SUFFIX));
-    assert!(sim.is_file(), "'{}' is missing: run the tests with `cargo test --workspace`", sim.display());
+    assert!(
+        sim.is_file(),
+        "'{}' is missing: run the tests with `cargo test --workspace`",
+        sim.display()
+    );
     sim
 }
 
 fn unique(tag: &str) -> String {
     static N: AtomicU32 = AtomicU32::new(0);
-    format!("t{}-{tag}-{}", std::process::id(), N.fetch_add(1, Ordering::Relaxed))
+    format!(
+        "t{}-{tag}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    )
 }
 
 /// A plant process, killed and reaped when dropped.
@@ -42,20 +50,31 @@ fn start_sim(name: &str, pace: &str) -> Sim {
         .expect("start alc-sim");
     let sim = Sim(child);
     let t0 = Instant::now();
-    while !list_plants().unwrap_or_default().iter().any(|p| p.name == name) {
-        assert!(t0.elapsed() < Duration::from_secs(30), "plant '{name}' did not appear");
+    while !list_plants()
+        .unwrap_or_default()
+        .iter()
+        .any(|p| p.name == name)
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "plant '{name}' did not appear"
+        );
         std::thread::sleep(Duration::from_millis(20));
     }
     sim
 }
 
 fn alc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_alc")).args(args).output().expect("run alc")
+    Command::new(env!("CARGO_BIN_EXE_alc"))
+        .args(args)
+        .output()
+        .expect("run alc")
 }
 
 fn json(out: &Output) -> serde_json::Value {
     let text = String::from_utf8_lossy(&out.stdout);
-    serde_json::from_str(text.trim()).unwrap_or_else(|e| panic!("{e}: {text} / {}", String::from_utf8_lossy(&out.stderr)))
+    serde_json::from_str(text.trim())
+        .unwrap_or_else(|e| panic!("{e}: {text} / {}", String::from_utf8_lossy(&out.stderr)))
 }
 
 fn rel(a: f64, b: f64) -> f64 {
@@ -66,15 +85,42 @@ fn rel(a: f64, b: f64) -> f64 {
 fn a_run_against_a_plant_process_in_lockstep_matches_the_in_process_run() {
     let name = unique("lockstep");
     let _sim = start_sim(&name, "max");
-    let common = ["run", "--bearing", "soft", "--freq-rad-s", "650", "--force-n", "350", "--errors", "thesis-table2", "--seed", "7", "--json"];
+    let common = [
+        "run",
+        "--bearing",
+        "soft",
+        "--freq-rad-s",
+        "650",
+        "--force-n",
+        "350",
+        "--errors",
+        "thesis-table2",
+        "--seed",
+        "7",
+        "--json",
+    ];
     let remote = alc(&[&common[..], &["--plant", &name]].concat());
-    assert!(remote.status.success(), "{}", String::from_utf8_lossy(&remote.stderr));
+    assert!(
+        remote.status.success(),
+        "{}",
+        String::from_utf8_lossy(&remote.stderr)
+    );
     let local = alc(&common);
-    assert!(local.status.success(), "{}", String::from_utf8_lossy(&local.stderr));
+    assert!(
+        local.status.success(),
+        "{}",
+        String::from_utf8_lossy(&local.stderr)
+    );
     let (r, l) = (json(&remote), json(&local));
     for key in ["amplitude_n", "phase_deg"] {
-        let (a, b) = (r["identified_force"][key].as_f64().unwrap(), l["identified_force"][key].as_f64().unwrap());
-        assert!(rel(a, b) < 1e-9, "{key}: plant process {a} vs in-process {b}");
+        let (a, b) = (
+            r["identified_force"][key].as_f64().unwrap(),
+            l["identified_force"][key].as_f64().unwrap(),
+        );
+        assert!(
+            rel(a, b) < 1e-9,
+            "{key}: plant process {a} vs in-process {b}"
+        );
     }
     assert_eq!(r["result"], l["result"]);
     assert_eq!(r["iterations"], l["iterations"]);
@@ -85,14 +131,26 @@ fn a_killed_plant_is_reported_lost_and_a_new_one_of_that_name_is_used() {
     let name = unique("kill");
     let mut sim = start_sim(&name, "realtime");
     let mut run = Command::new(env!("CARGO_BIN_EXE_alc"))
-        .args(["run", "--plant", &name, "--freq-rad-s", "650", "--force-n", "350", "--json"])
+        .args([
+            "run",
+            "--plant",
+            &name,
+            "--freq-rad-s",
+            "650",
+            "--force-n",
+            "350",
+            "--json",
+        ])
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
         .expect("start alc run");
     // Let the identification get going at real time, then kill the plant.
     std::thread::sleep(Duration::from_millis(800));
-    assert!(run.try_wait().unwrap().is_none(), "the run ended before the kill");
+    assert!(
+        run.try_wait().unwrap().is_none(),
+        "the run ended before the kill"
+    );
     sim.0.kill().unwrap();
     let killed = Instant::now();
     let _ = sim.0.wait();
@@ -100,21 +158,40 @@ fn a_killed_plant_is_reported_lost_and_a_new_one_of_that_name_is_used() {
         if let Some(s) = run.try_wait().unwrap() {
             break s;
         }
-        assert!(killed.elapsed() < Duration::from_secs(10), "alc run hangs after the plant died");
+        assert!(
+            killed.elapsed() < Duration::from_secs(10),
+            "alc run hangs after the plant died"
+        );
         std::thread::sleep(Duration::from_millis(5));
     };
     let after = killed.elapsed();
     let out = run.wait_with_output().unwrap();
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(!status.success(), "alc run succeeded without its plant");
-    assert!(stderr.contains("lost") || stderr.contains("died"), "{stderr}");
+    assert!(
+        stderr.contains("lost") || stderr.contains("died"),
+        "{stderr}"
+    );
     // The liveness deadline is 200 ms; allow for process exit on a loaded machine.
     assert!(after < Duration::from_secs(2), "reported after {after:?}");
     drop(sim);
     // A new plant of the same name is found and used, with no manual clean-up.
     let _again = start_sim(&name, "max");
-    let ok = alc(&["run", "--plant", &name, "--freq-rad-s", "650", "--force-n", "350", "--json"]);
-    assert!(ok.status.success(), "{}", String::from_utf8_lossy(&ok.stderr));
+    let ok = alc(&[
+        "run",
+        "--plant",
+        &name,
+        "--freq-rad-s",
+        "650",
+        "--force-n",
+        "350",
+        "--json",
+    ]);
+    assert!(
+        ok.status.success(),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
     assert_eq!(json(&ok)["result"], "strong");
 }
 
@@ -124,7 +201,15 @@ fn a_second_client_observes_until_the_commander_dies_and_the_plant_ramps_down() 
     let _sim = start_sim(&name, "realtime");
     // The first client is another process: a long run at 120 rad/s holds the lease.
     let mut first = Command::new(env!("CARGO_BIN_EXE_alc"))
-        .args(["run", "--plant", &name, "--freq-rad-s", "120", "--force-n", "350"])
+        .args([
+            "run",
+            "--plant",
+            &name,
+            "--freq-rad-s",
+            "120",
+            "--force-n",
+            "350",
+        ])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -134,35 +219,60 @@ fn a_second_client_observes_until_the_commander_dies_and_the_plant_ramps_down() 
     // Wait until the first client has the excitation on.
     let t0 = Instant::now();
     loop {
-        second.next_block(&mut b, Duration::from_millis(500)).unwrap();
+        second
+            .next_block(&mut b, Duration::from_millis(500))
+            .unwrap();
         if b.header.settings.excitation_amplitude_n > 0.0 {
             break;
         }
-        assert!(t0.elapsed() < Duration::from_secs(30), "the first client never excited the rig");
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the first client never excited the rig"
+        );
     }
     assert!(!second.holds_lease());
-    let ack = second.command(alc_plant::Command { id: 1, kind: CommandKind::AllStop }).unwrap();
+    let ack = second
+        .command(alc_plant::Command {
+            id: 1,
+            kind: CommandKind::AllStop,
+        })
+        .unwrap();
     assert!(!ack.accepted && ack.reason().contains("lease"), "{ack:?}");
     // The commander dies: the plant ramps its shakers down and keeps levitating.
     first.kill().unwrap();
     let _ = first.wait();
     let t0 = Instant::now();
     loop {
-        second.next_block(&mut b, Duration::from_millis(500)).unwrap();
+        second
+            .next_block(&mut b, Duration::from_millis(500))
+            .unwrap();
         let s = b.header.settings;
         if b.header.flags.has(StatusFlags::WATCHDOG_TRIPPED) && s.excitation_amplitude_n == 0.0 {
             assert!(b.header.flags.has(StatusFlags::LEVITATING));
             break;
         }
-        assert!(t0.elapsed() < Duration::from_secs(10), "no ramp-down after the commander died");
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "no ramp-down after the commander died"
+        );
     }
     // And the second client can take control.
     let t0 = Instant::now();
     while !second.take_lease() {
-        assert!(t0.elapsed() < Duration::from_secs(10), "the lease was never freed");
-        second.next_block(&mut b, Duration::from_millis(500)).unwrap();
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "the lease was never freed"
+        );
+        second
+            .next_block(&mut b, Duration::from_millis(500))
+            .unwrap();
     }
-    let ack = second.command(alc_plant::Command { id: 2, kind: CommandKind::SetFrequency { freq_rad_s: 650.0 } }).unwrap();
+    let ack = second
+        .command(alc_plant::Command {
+            id: 2,
+            kind: CommandKind::SetFrequency { freq_rad_s: 650.0 },
+        })
+        .unwrap();
     assert!(ack.accepted, "{ack:?}");
 }
 
@@ -173,5 +283,9 @@ fn alc_plants_lists_a_running_plant() {
     let out = alc(&["plants"]);
     assert!(out.status.success());
     let text = String::from_utf8_lossy(&out.stdout);
-    assert!(text.lines().any(|l| l.starts_with(&name) && l.contains("sim")), "{text}");
+    assert!(
+        text.lines()
+            .any(|l| l.starts_with(&name) && l.contains("sim")),
+        "{text}"
+    );
 }

@@ -2,6 +2,9 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod bridge;
 mod campaign;
 mod common;
+mod console;
 mod engine;
+mod ipc;

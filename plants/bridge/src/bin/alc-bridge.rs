@@ -10,7 +10,11 @@ use alc_bridge::{UdpConfig, UdpPlant};
 use alc_plant::ipc::{Pace, ServeConfig, serve};
 
 #[derive(Debug, Parser)]
-#[command(name = "alc-bridge", version, about = "Serve the rig's real-time controller as a plant")]
+#[command(
+    name = "alc-bridge",
+    version,
+    about = "Serve the rig's real-time controller as a plant"
+)]
 struct Args {
     /// Plant name (letters, digits, '-', '_', '.').
     #[arg(long)]
@@ -40,8 +44,22 @@ fn run() -> Result<()> {
         .with_context(|| format!("cannot reach the controller at '{}'", args.controller))?;
     // A lockstep controller computes a block when asked, so the bridge steps with its
     // commander; a paced controller sets the rate, so the bridge forwards blocks as they come.
-    let pace = if plant.is_lockstep() { Pace::Lockstep } else { Pace::Factor(1000.0) };
-    eprintln!("alc-bridge: '{}' -> controller {} ({:?})", args.name, args.controller, pace);
-    serve(plant, &args.name, ServeConfig { pace, ..ServeConfig::default() })?;
+    let pace = if plant.is_lockstep() {
+        Pace::Lockstep
+    } else {
+        Pace::Factor(1000.0)
+    };
+    eprintln!(
+        "alc-bridge: '{}' -> controller {} ({:?})",
+        args.name, args.controller, pace
+    );
+    serve(
+        plant,
+        &args.name,
+        ServeConfig {
+            pace,
+            ..ServeConfig::default()
+        },
+    )?;
     Ok(())
 }

@@ -81,7 +81,10 @@ fn run() -> Result<()> {
                     _ => bail!("--pace '{n}': expected realtime, max or a positive factor"),
                 },
             };
-            for (flag, v) in [("--drop-fraction", args.drop_fraction), ("--reorder-fraction", args.reorder_fraction)] {
+            for (flag, v) in [
+                ("--drop-fraction", args.drop_fraction),
+                ("--reorder-fraction", args.reorder_fraction),
+            ] {
                 if !(0.0..=1.0).contains(&v) {
                     bail!("{flag} '{v}' must be in [0, 1]");
                 }
