@@ -545,3 +545,127 @@ fn shipped_campaign_profiles_load_and_bad_ones_are_refused_with_file_key_and_val
     let e = bad("name = \"stiff\"", "name = \"soft\"");
     assert!(e.contains("bearings[1].name") && e.contains("twice"), "{e}");
 }
+
+// ---------------------------------------------------------------------------------------------
+// The real CLI with real runs: SIGKILL and resume, threads and shards.
+// ---------------------------------------------------------------------------------------------
+
+fn fixture_profile() -> std::path::PathBuf {
+    std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/campaigns/small.toml")
+}
+
+fn alc_campaign(out: &std::path::Path, extra: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_alc"))
+        .arg("campaign")
+        .arg(fixture_profile())
+        .arg("--out")
+        .arg(out)
+        .arg("--no-report")
+        .args(extra)
+        .output()
+        .unwrap()
+}
+
+fn canonical(dir: &std::path::Path) -> String {
+    alc::campaign::canonical_runs_csv(&dir.join("runs.csv")).unwrap()
+}
+
+#[test]
+fn a_campaign_killed_with_sigkill_resumes_to_the_same_runs() {
+    let tmp = scratch("cli-kill");
+    let whole = tmp.join("whole");
+    let out = alc_campaign(&whole, &["--threads", "2"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let killed = tmp.join("killed");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_alc"))
+        .arg("campaign")
+        .arg(fixture_profile())
+        .arg("--out")
+        .arg(&killed)
+        .args(["--no-report", "--threads", "2"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Kill it once a few runs are in the file.
+    let t0 = std::time::Instant::now();
+    loop {
+        let rows = std::fs::read_to_string(killed.join("runs.csv"))
+            .map(|t| t.lines().count())
+            .unwrap_or(0);
+        if rows > 6 {
+            break;
+        }
+        assert!(
+            t0.elapsed() < std::time::Duration::from_secs(120),
+            "no rows appeared"
+        );
+        assert!(
+            child.try_wait().unwrap().is_none(),
+            "the campaign ended before it could be killed"
+        );
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    child.kill().unwrap();
+    let _ = child.wait();
+    let partial = std::fs::read_to_string(killed.join("runs.csv"))
+        .unwrap()
+        .lines()
+        .count()
+        - 1;
+    assert!(partial < 24, "the campaign finished before the kill");
+    let out = alc_campaign(&killed, &["--threads", "2"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let resumed = canonical(&killed);
+    assert_eq!(
+        resumed.lines().count(),
+        25,
+        "header + 24 runs, no duplicate, none missing"
+    );
+    assert_eq!(resumed, canonical(&whole));
+}
+
+#[test]
+fn real_runs_are_bit_identical_with_one_or_two_threads_and_as_merged_shards() {
+    let tmp = scratch("cli-shards");
+    let one = tmp.join("one");
+    let two = tmp.join("two");
+    assert!(alc_campaign(&one, &["--threads", "1"]).status.success());
+    assert!(alc_campaign(&two, &["--threads", "2"]).status.success());
+    let mut shards = Vec::new();
+    for k in 1..=3 {
+        let d = tmp.join(format!("shard{k}"));
+        let out = alc_campaign(&d, &["--threads", "1", "--shard", &format!("{k}/3")]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        shards.push(d);
+    }
+    let merged = tmp.join("merged");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_alc"))
+        .args(["campaign", "merge"])
+        .args(&shards)
+        .arg("--out")
+        .arg(&merged)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let reference = canonical(&one);
+    assert_eq!(reference.lines().count(), 25);
+    assert_eq!(canonical(&two), reference);
+    assert_eq!(canonical(&merged), reference);
+}
