@@ -519,8 +519,17 @@ impl ForceTable {
     pub fn force_n(&self, gap_m: f64, current_a: f64) -> (f64, bool) {
         // `f64::max` returns the other operand when one is NaN, so NaN lands on the lower edge,
         // and the comparison below flags it because NaN equals nothing.
-        let g = gap_m.max(self.gap_min_m).min(self.gap_max_m);
-        let i = current_a.max(self.current_min_a).min(self.current_max_a);
+        // Plain comparisons (cheaper than `f64::max`'s NaN rules); a NaN fails `>` and lands on
+        // the lower edge, and the comparison below flags it because NaN equals nothing.
+        let clamp = |x: f64, lo: f64, hi: f64| {
+            if x > lo {
+                if x < hi { x } else { hi }
+            } else {
+                lo
+            }
+        };
+        let g = clamp(gap_m, self.gap_min_m, self.gap_max_m);
+        let i = clamp(current_a, self.current_min_a, self.current_max_a);
         let clamped = g != gap_m || i != current_a;
         (self.interpolate(g, i), clamped)
     }

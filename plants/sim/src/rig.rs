@@ -622,6 +622,17 @@ impl<S: Stepper> SimRig<S> {
             return (f, touch);
         }
         let g0 = self.model.rig.magnets.nominal_gap_m;
+        // Far from every bar (the usual case while levitating): no contact to compute.
+        let reach = g0 - t.clearance_m;
+        let z_max = self
+            .derived
+            .bar_rows
+            .iter()
+            .map(|row| z_of(row, hq).abs())
+            .fold(0.0, f64::max);
+        if z_max < reach {
+            return (f, touch);
+        }
         for (fi, row) in f.iter_mut().zip(&self.derived.bar_rows) {
             let z = z_of(row, hq);
             let zd = z_of(row, hv);
