@@ -56,6 +56,26 @@ enum Cmd {
     /// Design utilities: magnet sizing and stiffness matching.
     #[command(subcommand)]
     Design(DesignCmd),
+    /// Write a recording's channels and events as CSV with SI headers.
+    Export {
+        /// The recording directory.
+        recording: PathBuf,
+        /// Output directory for samples.csv and events.csv.
+        #[arg(long)]
+        csv: PathBuf,
+    },
+    /// Recompute every stage's phasors, the identified force and the coefficients from a
+    /// recording's blocks alone.
+    Analyze {
+        /// The recording directory.
+        recording: PathBuf,
+        /// Periods per measurement window (default: the recorded run's).
+        #[arg(long)]
+        min_periods: Option<u32>,
+        /// Minimum window length, in seconds (default: the recorded run's).
+        #[arg(long)]
+        min_seconds: Option<f64>,
+    },
 }
 
 #[derive(Debug, Args)]
@@ -66,6 +86,12 @@ struct ConsoleArgs {
     /// Frames per second.
     #[arg(long, default_value_t = 20)]
     fps: u32,
+    /// Record each connection into a new folder under this directory.
+    #[arg(long, default_value = "recordings")]
+    record_dir: PathBuf,
+    /// Do not record.
+    #[arg(long)]
+    no_record: bool,
 }
 
 #[derive(Debug, Args)]
@@ -152,6 +178,9 @@ struct RunArgs {
     /// Run against this plant process instead of an in-process simulated rig.
     #[arg(long)]
     plant: Option<String>,
+    /// Record every block, command and acknowledgement into this directory (NetCDF-3).
+    #[arg(long)]
+    record: Option<PathBuf>,
 }
 
 #[derive(Debug, Args)]
@@ -234,6 +263,7 @@ fn dispatch(cmd: Cmd) -> Result<()> {
             plant: a.plant,
             fps: a.fps,
             no_color: std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty()),
+            record_dir: (!a.no_record).then_some(a.record_dir),
         }),
         Cmd::Check(a) => check(a),
         Cmd::Simulate(a) => simulate(a),
@@ -248,6 +278,28 @@ fn dispatch(cmd: Cmd) -> Result<()> {
         }
         Cmd::Compensate(a) => compensate(a),
         Cmd::Design(d) => design(d),
+        Cmd::Export { recording, csv } => {
+            alc::recording::export_csv(&recording, &csv)?;
+            println!("wrote samples.csv and events.csv into '{}'", csv.display());
+            Ok(())
+        }
+        Cmd::Analyze {
+            recording,
+            min_periods,
+            min_seconds,
+        } => {
+            let rec = alc::recording::Recording::open(&recording)?;
+            let mut window = rec.window().unwrap_or_default();
+            if let Some(p) = min_periods {
+                window.min_periods = p;
+            }
+            if let Some(s) = min_seconds {
+                window.min_seconds = s;
+            }
+            let analysis = alc::recording::analyze(&recording, window)?;
+            print!("{}", analysis.report());
+            Ok(())
+        }
     }
 }
 
@@ -589,6 +641,39 @@ fn print_record(r: &RunRecord, json: bool) -> Result<()> {
     Ok(())
 }
 
+/// A recorder for a run, holding the profiles in effect.
+fn recorder_for(
+    dir: &Path,
+    info: &alc_plant::PlantInfo,
+    a: &RunArgs,
+) -> Result<alc::recording::Recorder> {
+    let mut wanted = Vec::new();
+    if a.plant.is_none() {
+        wanted.push(resolve("rig", &a.rig));
+        wanted.push(resolve("bearings", &a.bearing));
+    }
+    if a.errors != "none" {
+        wanted.push(resolve("errors", &a.errors));
+    }
+    let mut profiles = Vec::new();
+    for p in wanted {
+        let text = std::fs::read_to_string(&p)
+            .with_context(|| format!("cannot read '{}'", p.display()))?;
+        profiles.push((p.display().to_string(), text));
+    }
+    Ok(alc::recording::Recorder::create(dir, info, &profiles)?)
+}
+
+/// Closes a recording with the run's result; a paused recording is reported, not fatal.
+fn finish_recording(mut rec: alc::recording::Recorder, record: &RunRecord) -> Result<()> {
+    if let Some(w) = rec.paused() {
+        eprintln!("alc: warning: {w}");
+    }
+    rec.finish_run(record, alc::recording::wall_clock_s())?;
+    eprintln!("recorded into '{}'", rec.dir().display());
+    Ok(())
+}
+
 fn run(a: RunArgs) -> Result<()> {
     let plan = TestPlan::default();
     let record = match &a.plant {
@@ -600,7 +685,17 @@ fn run(a: RunArgs) -> Result<()> {
                 &m.bearing.name,
                 a.static_n.unwrap_or(m.rig.design_preload_n),
             )?;
-            run_identification(&m, &spec, &plan)?
+            match &a.record {
+                None => run_identification(&m, &spec, &plan)?,
+                Some(dir) => {
+                    let info = alc::run::new_rig(&m)?.describe().clone();
+                    let rec = recorder_for(dir, &info, &a)?;
+                    let (record, rec) =
+                        alc::recording::run_identification_recorded(&m, &spec, &plan, rec)?;
+                    finish_recording(rec, &record)?;
+                    record
+                }
+            }
         }
         Some(name) => {
             let t0 = Instant::now();
@@ -610,13 +705,27 @@ fn run(a: RunArgs) -> Result<()> {
             if !plant.holds_lease() && !plant.take_lease() {
                 bail!("plant '{name}': another console holds the control lease");
             }
-            let mut id = 0;
             let spec = spec_of(&a, &a.bearing, a.static_n.unwrap_or(175.0))?;
-            if let Some(seed) = spec.error_seed {
-                send(&mut plant, &mut id, CommandKind::ErrorSeed { seed })?;
+            let failed = || format!("the run on plant '{name}' failed");
+            let mut id = 0;
+            match &a.record {
+                None => {
+                    alc::run::apply_errors(&mut plant, &spec, &mut id)?;
+                    alc::run::run_on_plant(&mut plant, &spec, &plan, &mut id, t0)
+                        .with_context(failed)?
+                }
+                Some(dir) => {
+                    let info = plant.describe().clone();
+                    let mut rec = recorder_for(dir, &info, &a)?;
+                    rec.record_window(plan.window);
+                    let mut rp = alc::recording::RecordingPlant::new(plant, rec);
+                    alc::run::apply_errors(&mut rp, &spec, &mut id)?;
+                    let record = alc::run::run_on_plant(&mut rp, &spec, &plan, &mut id, t0)
+                        .with_context(failed)?;
+                    finish_recording(rp.into_parts().1, &record)?;
+                    record
+                }
             }
-            alc::run::run_on_plant(&mut plant, &spec, &plan, &mut id, t0)
-                .with_context(|| format!("the run on plant '{name}' failed"))?
         }
     };
     print_record(&record, a.json)

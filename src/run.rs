@@ -254,20 +254,22 @@ pub fn record(
     }
 }
 
-/// Runs one identification on a fresh in-process simulated rig.
-pub fn run_identification(
-    model: &Arc<RigModel>,
+/// A fresh in-process rig for a run: levitating at its static equilibrium.
+pub fn new_rig(model: &Arc<RigModel>) -> Result<SimRig, EngineError> {
+    SimRig::new(Arc::clone(model), "in-process", Start::Levitating)
+        .map_err(|e| EngineError::Setup(e.to_string()))
+}
+
+/// Sends the run's error realization to a simulated plant (nothing for ideal sensors).
+pub fn apply_errors(
+    plant: &mut dyn Plant,
     spec: &RunSpec,
-    plan: &TestPlan,
-) -> Result<RunRecord, EngineError> {
-    let t0 = Instant::now();
-    let mut rig: SimRig = SimRig::new(Arc::clone(model), "in-process", Start::Levitating)
-        .map_err(|e| EngineError::Setup(e.to_string()))?;
-    let mut next_id = 0;
+    next_id: &mut u64,
+) -> Result<(), EngineError> {
     if let Some(seed) = spec.error_seed {
-        next_id += 1;
-        let ack = rig.command(Command {
-            id: next_id,
+        *next_id += 1;
+        let ack = plant.command(Command {
+            id: *next_id,
             kind: CommandKind::ErrorSeed { seed },
         })?;
         if !ack.accepted {
@@ -277,6 +279,19 @@ pub fn run_identification(
             )));
         }
     }
+    Ok(())
+}
+
+/// Runs one identification on a fresh in-process simulated rig.
+pub fn run_identification(
+    model: &Arc<RigModel>,
+    spec: &RunSpec,
+    plan: &TestPlan,
+) -> Result<RunRecord, EngineError> {
+    let t0 = Instant::now();
+    let mut rig = new_rig(model)?;
+    let mut next_id = 0;
+    apply_errors(&mut rig, spec, &mut next_id)?;
     run_on_plant(&mut rig, spec, plan, &mut next_id, t0)
 }
 

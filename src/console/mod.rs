@@ -36,6 +36,8 @@ pub struct ConsoleOptions {
     pub fps: u32,
     /// Monochrome theme (also when the environment has `NO_COLOR`).
     pub no_color: bool,
+    /// Record every connection into a new folder under this directory (`None`: no recording).
+    pub record_dir: Option<PathBuf>,
 }
 
 impl Default for ConsoleOptions {
@@ -44,6 +46,7 @@ impl Default for ConsoleOptions {
             plant: None,
             fps: 20,
             no_color: false,
+            record_dir: Some(PathBuf::from("recordings")),
         }
     }
 }
@@ -57,6 +60,7 @@ pub(crate) struct Settings {
     pub spawn_sim: Option<String>,
     pub sim_pace: String,
     pub safe_log: Option<PathBuf>,
+    pub record_dir: Option<PathBuf>,
 }
 
 /// Runs the console until the operator quits or a signal ends it.
@@ -69,5 +73,6 @@ pub fn run(opts: ConsoleOptions) -> anyhow::Result<()> {
         spawn_sim: env("ALC_CONSOLE_SPAWN_SIM"),
         sim_pace: env("ALC_CONSOLE_SIM_PACE").unwrap_or_else(|| "realtime".into()),
         safe_log: env("ALC_CONSOLE_SAFE_LOG").map(PathBuf::from),
+        record_dir: opts.record_dir,
     })
 }

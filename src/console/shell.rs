@@ -34,6 +34,7 @@ use super::Settings;
 use super::engine::EngineCore;
 use super::model::{self, App, Bearing, Effect, Msg, update};
 use super::view::{Theme, view};
+use crate::recording::{Recorder, RecordingPlant, wall_clock_s};
 use crate::sequence::{Action, Mode};
 
 /// What the loop asks of the plant thread.
@@ -188,10 +189,11 @@ pub fn run(opts: Settings) -> Result<()> {
         let tx = tx.clone();
         let (done_tx, done_rx) = mpsc::channel::<()>();
         let sims = Arc::clone(&sims);
+        let record_dir = opts.record_dir.clone();
         thread::Builder::new()
             .name("plant".into())
             .spawn(move || {
-                plant_thread(plant_rx, tx, t0, sims);
+                plant_thread(plant_rx, tx, t0, sims, record_dir);
                 let _ = done_tx.send(());
             })
             .context("cannot start the plant thread")?;
@@ -422,8 +424,14 @@ fn input_thread(tx: SyncSender<Msg>) {
 }
 
 /// The plant's side: connection, engine, blocks out, commands in.
-fn plant_thread(rx: Receiver<PlantCmd>, tx: SyncSender<Msg>, t0: Instant, sims: Sims) {
-    let mut plant: Option<IpcPlant> = None;
+fn plant_thread(
+    rx: Receiver<PlantCmd>,
+    tx: SyncSender<Msg>,
+    t0: Instant,
+    sims: Sims,
+    record_dir: Option<PathBuf>,
+) {
+    let mut plant: Option<Link> = None;
     let mut core: Option<EngineCore> = None;
     let mut point = model::default_point();
     let mut mode = Mode::Manual;
@@ -433,26 +441,24 @@ fn plant_thread(rx: Receiver<PlantCmd>, tx: SyncSender<Msg>, t0: Instant, sims: 
     let mut block = Box::new(SampleBlock::empty());
     let mut reconnections = 0u64;
     let mut lost_reported = false;
-    let safe_stop = |plant: &mut Option<IpcPlant>,
-                     core: &mut Option<EngineCore>,
-                     out: &mut Vec<Msg>,
-                     why: &str| {
-        let before = out.len();
-        let sent = match (plant.as_mut(), core.as_mut()) {
-            (Some(p), Some(c)) => c.all_stop(p, out).is_ok(),
-            _ => false,
+    let safe_stop =
+        |plant: &mut Option<Link>, core: &mut Option<EngineCore>, out: &mut Vec<Msg>, why: &str| {
+            let before = out.len();
+            let sent = match (plant.as_mut(), core.as_mut()) {
+                (Some(p), Some(c)) => c.all_stop(p.dyn_plant(), out).is_ok(),
+                _ => false,
+            };
+            let accepted = out[before..]
+                .iter()
+                .any(|m| matches!(m, Msg::Ack { what, accepted: true, .. } if what == "all-stop"));
+            let outcome = match (plant.is_some(), sent, accepted) {
+                (false, ..) => "no-plant",
+                (true, _, true) => "accepted",
+                (true, true, false) => "refused",
+                (true, false, false) => "failed",
+            };
+            safe_log(&format!("SAFE_STOP {why} {outcome}"));
         };
-        let accepted = out[before..]
-            .iter()
-            .any(|m| matches!(m, Msg::Ack { what, accepted: true, .. } if what == "all-stop"));
-        let outcome = match (plant.is_some(), sent, accepted) {
-            (false, ..) => "no-plant",
-            (true, _, true) => "accepted",
-            (true, true, false) => "refused",
-            (true, false, false) => "failed",
-        };
-        safe_log(&format!("SAFE_STOP {why} {outcome}"));
-    };
     'outer: loop {
         if SHUTDOWN.load(Ordering::SeqCst) {
             let why = SHUTDOWN_WHY.get().copied().unwrap_or("shutdown");
@@ -473,18 +479,20 @@ fn plant_thread(rx: Receiver<PlantCmd>, tx: SyncSender<Msg>, t0: Instant, sims: 
                         _ => {}
                     }
                     if let (Some(p), Some(c)) = (plant.as_mut(), core.as_mut()) {
-                        let _ = c.action(p, a, &mut out);
+                        let _ = c.action(p.dyn_plant(), a, &mut out);
                     }
                 }
                 PlantCmd::Command(k) => {
                     if let (Some(p), Some(c)) = (plant.as_mut(), core.as_mut()) {
-                        let _ = c.send(p, vec![k], &mut out);
+                        let _ = c.send(p.dyn_plant(), vec![k], &mut out);
                     }
                 }
                 PlantCmd::Connect(name) => {
                     // The old plant was all-stopped by the effect before this one; dropping
                     // it releases the lease.
-                    plant = None;
+                    if let Some(old) = plant.take() {
+                        old.close();
+                    }
                     core = None;
                     push(&tx, &mut outbox, Msg::Connecting(name.clone()));
                     flush(&tx, &mut outbox);
@@ -519,7 +527,9 @@ fn plant_thread(rx: Receiver<PlantCmd>, tx: SyncSender<Msg>, t0: Instant, sims: 
                                         sim_bearing: None,
                                     },
                                 );
-                                plant = Some(p);
+                                plant = Some(Link::open(p, record_dir.as_deref(), &mut |m| {
+                                    push(&tx, &mut outbox, m)
+                                }));
                                 break;
                             }
                             Err(e) if Instant::now() >= deadline => {
@@ -537,12 +547,18 @@ fn plant_thread(rx: Receiver<PlantCmd>, tx: SyncSender<Msg>, t0: Instant, sims: 
             push(&tx, &mut outbox, Msg::PlantList(list));
         }
         match (plant.as_mut(), core.as_mut()) {
-            (Some(p), Some(c)) => match p.next_block(&mut block, Duration::from_millis(20)) {
+            (Some(p), Some(c)) => match p
+                .dyn_plant()
+                .next_block(&mut block, Duration::from_millis(20))
+            {
                 Ok(()) => {
                     lost_reported = false;
-                    let lease = p.holds_lease();
+                    if let Some(w) = p.take_warning() {
+                        out.push(Msg::Log(format!("warning: {w}; the console goes on")));
+                    }
+                    let lease = p.ipc().holds_lease();
                     let arrived = t0.elapsed().as_millis() as u64;
-                    let mut s = c.block(p, &block, arrived, lease, &mut out);
+                    let mut s = c.block(p.dyn_plant(), &block, arrived, lease, &mut out);
                     s.dropped = dropped;
                     outbox.extend(out.drain(..));
                     flush(&tx, &mut outbox);
@@ -554,11 +570,11 @@ fn plant_thread(rx: Receiver<PlantCmd>, tx: SyncSender<Msg>, t0: Instant, sims: 
                 }
                 Err(PlantError::Timeout(_)) => {}
                 Err(PlantError::Lost(why)) => {
-                    if p.reconnections() > reconnections {
-                        reconnections = p.reconnections();
+                    if p.ipc().reconnections() > reconnections {
+                        reconnections = p.ipc().reconnections();
                         // Another instance: what was identified is stale. A fresh engine.
-                        let _ = c.action(p, Action::Abort, &mut out);
-                        if let Ok(fresh) = EngineCore::new(p.describe(), point, mode) {
+                        let _ = c.action(p.dyn_plant(), Action::Abort, &mut out);
+                        if let Ok(fresh) = EngineCore::new(p.ipc().describe(), point, mode) {
                             *c = fresh;
                         }
                         outbox.extend(out.drain(..));
@@ -578,7 +594,74 @@ fn plant_thread(rx: Receiver<PlantCmd>, tx: SyncSender<Msg>, t0: Instant, sims: 
     outbox.extend(out.drain(..));
     flush(&tx, &mut outbox);
     if let Some(mut p) = plant {
-        p.release_lease();
+        p.ipc_mut().release_lease();
+        p.close();
+    }
+}
+
+/// The connected plant, recorded when the console records (the default).
+enum Link {
+    Plain(IpcPlant),
+    Recorded(Box<RecordingPlant<IpcPlant>>),
+}
+
+impl Link {
+    /// Wraps a new connection in a recording under `dir/<unix time>-<plant>`; if the recording
+    /// cannot be created, says why and goes on without it.
+    fn open(p: IpcPlant, dir: Option<&std::path::Path>, say: &mut dyn FnMut(Msg)) -> Link {
+        let Some(dir) = dir else {
+            return Link::Plain(p);
+        };
+        let info = p.describe().clone();
+        let stamp = wall_clock_s().floor() as u64;
+        let path = dir.join(format!("{stamp}-{}", info.name));
+        match Recorder::create(&path, &info, &[]) {
+            Ok(rec) => {
+                say(Msg::Log(format!("recording into {}", path.display())));
+                Link::Recorded(Box::new(RecordingPlant::new(p, rec)))
+            }
+            Err(e) => {
+                say(Msg::Log(format!("warning: not recording: {e}")));
+                Link::Plain(p)
+            }
+        }
+    }
+
+    fn ipc(&self) -> &IpcPlant {
+        match self {
+            Link::Plain(p) => p,
+            Link::Recorded(r) => r.plant(),
+        }
+    }
+
+    fn ipc_mut(&mut self) -> &mut IpcPlant {
+        match self {
+            Link::Plain(p) => p,
+            Link::Recorded(r) => r.plant_mut(),
+        }
+    }
+
+    fn dyn_plant(&mut self) -> &mut dyn Plant {
+        match self {
+            Link::Plain(p) => p,
+            Link::Recorded(r) => r.as_mut(),
+        }
+    }
+
+    /// A new warning of the recorder (a full disk), once.
+    fn take_warning(&mut self) -> Option<String> {
+        match self {
+            Link::Plain(_) => None,
+            Link::Recorded(r) => r.take_new_warning(),
+        }
+    }
+
+    /// Ends the connection, flushing the recording.
+    fn close(self) {
+        if let Link::Recorded(r) = self {
+            let (_, mut rec) = r.into_parts();
+            rec.flush(wall_clock_s());
+        }
     }
 }
 

@@ -1,42 +1,13 @@
 //! The hardware chain on loopback (issue 7): `alc-sim --controller-udp` plays the rig's
 //! real-time controller, `alc-bridge` serves it as a plant, `alc run --plant` drives it.
 
-use std::path::PathBuf;
-use std::process::{Child, Command, Output, Stdio};
-use std::sync::atomic::{AtomicU32, Ordering};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+
+use crate::common::{Proc, alc, json, sibling_bin, unique};
 
 use alc_plant::PlantKind;
 use alc_plant::ipc::list_plants;
-
-fn sibling(bin: &str) -> PathBuf {
-    let alc = PathBuf::from(env!("CARGO_BIN_EXE_alc"));
-    let p = alc.with_file_name(format!("{bin}{}", std::env::consts::EXE_SUFFIX));
-    assert!(
-        p.is_file(),
-        "'{}' is missing: run the tests with `cargo test --workspace`",
-        p.display()
-    );
-    p
-}
-
-fn unique(tag: &str) -> String {
-    static N: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "b{}-{tag}-{}",
-        std::process::id(),
-        N.fetch_add(1, Ordering::Relaxed)
-    )
-}
-
-struct Proc(Child);
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
 
 fn free_udp_port() -> u16 {
     let s = std::net::UdpSocket::bind("127.0.0.1:0").unwrap();
@@ -49,7 +20,7 @@ fn chain(pace: &str, faults: &[&str]) -> (Proc, Proc, String) {
     let addr = format!("127.0.0.1:{port}");
     let name = unique(pace);
     let controller = Proc(
-        Command::new(sibling("alc-sim"))
+        Command::new(sibling_bin("alc-sim"))
             .args([
                 "--name",
                 &format!("{name}-ctl"),
@@ -68,7 +39,7 @@ fn chain(pace: &str, faults: &[&str]) -> (Proc, Proc, String) {
     // Give the controller a moment to bind, then start the bridge (it retries its HELLO).
     std::thread::sleep(Duration::from_millis(200));
     let bridge = Proc(
-        Command::new(sibling("alc-bridge"))
+        Command::new(sibling_bin("alc-bridge"))
             .args(["--name", &name, "--controller", &addr])
             .stderr(Stdio::null())
             .spawn()
@@ -88,19 +59,6 @@ fn chain(pace: &str, faults: &[&str]) -> (Proc, Proc, String) {
         std::thread::sleep(Duration::from_millis(20));
     }
     (controller, bridge, name)
-}
-
-fn json(out: &Output) -> serde_json::Value {
-    let text = String::from_utf8_lossy(&out.stdout);
-    serde_json::from_str(text.trim())
-        .unwrap_or_else(|e| panic!("{e}: {text} / {}", String::from_utf8_lossy(&out.stderr)))
-}
-
-fn alc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_alc"))
-        .args(args)
-        .output()
-        .unwrap()
 }
 
 #[test]

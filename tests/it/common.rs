@@ -25,3 +25,51 @@ pub fn model(bearing: &str, errors: bool) -> Arc<RigModel> {
 pub const THESIS_FREQS: [f64; 9] = [
     120.0, 205.0, 300.0, 440.0, 650.0, 1280.0, 1800.0, 2340.0, 2750.0,
 ];
+
+/// A binary beside the `alc` binary under test (`cargo test --workspace` builds them all).
+pub fn sibling_bin(bin: &str) -> PathBuf {
+    let alc = PathBuf::from(env!("CARGO_BIN_EXE_alc"));
+    let p = alc.with_file_name(format!("{bin}{}", std::env::consts::EXE_SUFFIX));
+    assert!(
+        p.is_file(),
+        "'{}' is missing: run the tests with `cargo test --workspace`",
+        p.display()
+    );
+    p
+}
+
+/// A plant or service name no other test (or test run) uses.
+pub fn unique(tag: &str) -> String {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    static N: AtomicU32 = AtomicU32::new(0);
+    format!(
+        "t{}-{tag}-{}",
+        std::process::id(),
+        N.fetch_add(1, Ordering::Relaxed)
+    )
+}
+
+/// A child process, killed and reaped when dropped.
+pub struct Proc(pub std::process::Child);
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+/// Runs `alc` with `args` to its end.
+pub fn alc(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_alc"))
+        .args(args)
+        .output()
+        .expect("run alc")
+}
+
+/// The JSON that `alc run --json` printed.
+pub fn json(out: &std::process::Output) -> serde_json::Value {
+    let text = String::from_utf8_lossy(&out.stdout);
+    serde_json::from_str(text.trim())
+        .unwrap_or_else(|e| panic!("{e}: {text} / {}", String::from_utf8_lossy(&out.stderr)))
+}

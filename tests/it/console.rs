@@ -56,6 +56,11 @@ impl Tui {
             .unwrap();
         let mut cmd = CommandBuilder::new(env!("CARGO_BIN_EXE_alc"));
         cmd.arg("console");
+        // The console records by default; keep its recordings out of the home folder.
+        let recordings =
+            std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("console-recordings");
+        cmd.arg("--record-dir");
+        cmd.arg(recordings.as_os_str());
         cmd.env("TERM", "xterm-256color");
         cmd.env("ALC_CONSOLE_SPAWN_SIM", sim);
         cmd.env("ALC_CONSOLE_SAFE_LOG", log);

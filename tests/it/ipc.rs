@@ -2,53 +2,22 @@
 //!
 //! Every test uses its own plant name, so the tests run in parallel.
 
-use std::path::PathBuf;
-use std::process::{Child, Command, Output, Stdio};
-use std::sync::atomic::{AtomicU32, Ordering};
+use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
+
+use crate::common::{Proc, alc, json, sibling_bin, unique};
 
 use alc_plant::ipc::{ClientConfig, IpcPlant, list_plants};
 use alc_plant::{CommandKind, Plant, SampleBlock, StatusFlags};
 
-/// The `alc-sim` binary beside the `alc` binary under test (`cargo test --workspace` builds it).
-fn alc_sim_bin() -> PathBuf {
-    let alc = PathBuf::from(env!("CARGO_BIN_EXE_alc"));
-    let sim = alc.with_file_name(format!("alc-sim{}", std::env::consts::EXE_SUFFIX));
-    assert!(
-        sim.is_file(),
-        "'{}' is missing: run the tests with `cargo test --workspace`",
-        sim.display()
-    );
-    sim
-}
-
-fn unique(tag: &str) -> String {
-    static N: AtomicU32 = AtomicU32::new(0);
-    format!(
-        "t{}-{tag}-{}",
-        std::process::id(),
-        N.fetch_add(1, Ordering::Relaxed)
-    )
-}
-
-/// A plant process, killed and reaped when dropped.
-struct Sim(Child);
-
-impl Drop for Sim {
-    fn drop(&mut self) {
-        let _ = self.0.kill();
-        let _ = self.0.wait();
-    }
-}
-
-fn start_sim(name: &str, pace: &str) -> Sim {
-    let child = Command::new(alc_sim_bin())
+fn start_sim(name: &str, pace: &str) -> Proc {
+    let child = Command::new(sibling_bin("alc-sim"))
         .args(["--name", name, "--pace", pace, "--start", "levitating"])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
         .expect("start alc-sim");
-    let sim = Sim(child);
+    let sim = Proc(child);
     let t0 = Instant::now();
     while !list_plants()
         .unwrap_or_default()
@@ -62,19 +31,6 @@ fn start_sim(name: &str, pace: &str) -> Sim {
         std::thread::sleep(Duration::from_millis(20));
     }
     sim
-}
-
-fn alc(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_alc"))
-        .args(args)
-        .output()
-        .expect("run alc")
-}
-
-fn json(out: &Output) -> serde_json::Value {
-    let text = String::from_utf8_lossy(&out.stdout);
-    serde_json::from_str(text.trim())
-        .unwrap_or_else(|e| panic!("{e}: {text} / {}", String::from_utf8_lossy(&out.stderr)))
 }
 
 fn rel(a: f64, b: f64) -> f64 {
@@ -214,6 +170,19 @@ fn a_second_client_observes_until_the_commander_dies_and_the_plant_ramps_down() 
         .stderr(Stdio::null())
         .spawn()
         .expect("start the first client");
+    // Connect only once the first client holds the lease, or this one could take it first.
+    let t0 = Instant::now();
+    while !list_plants()
+        .unwrap_or_default()
+        .iter()
+        .any(|p| p.name == name && p.controlled)
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "the first client never took control"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
     let mut second = IpcPlant::connect(&name, ClientConfig::default()).expect("connect");
     let mut b = SampleBlock::empty();
     // Wait until the first client has the excitation on.

@@ -8,3 +8,4 @@ mod common;
 mod console;
 mod engine;
 mod ipc;
+mod recording;

@@ -1,0 +1,737 @@
+//! The writing side: `Recorder` appends records and patches `numrecs`; `RecordingPlant` is the
+//! thin adapter that feeds it from everything passing through a plant.
+
+use std::fs::{File, OpenOptions};
+use std::io::Write;
+use std::os::unix::fs::FileExt;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, SystemTime, UNIX_EPOCH};
+
+use alc_plant::{Ack, Command, CommandKind, Plant, PlantError, PlantInfo, SampleBlock};
+use serde_json::{Value, json};
+
+use super::netcdf::{Attr, MAX_RECORDS, NUMRECS_OFFSET, Schema, VarDef, VarType};
+use super::{
+    BLOCK, Channel, EVENT_TEXT_LEN, EVENTS_FILE, FORMAT_VERSION, KIND_CODES, META_FILE,
+    RESULT_FILE, RecordError, SAMPLES_FILE, flag_bits_text,
+};
+use crate::record::RunRecord;
+
+/// Longest wall time between two flushes (with their `numrecs` patch), in seconds.
+pub const FLUSH_INTERVAL_S: f64 = 0.5;
+/// Buffered bytes after which a file is flushed whatever the wall time (a run faster than real
+/// time would otherwise buffer a lot).
+const MAX_PENDING_BYTES: usize = 4 << 20;
+
+/// The wall clock, in seconds since the Unix epoch.
+pub fn wall_clock_s() -> f64 {
+    SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .unwrap_or(Duration::ZERO)
+        .as_secs_f64()
+}
+
+/// One NetCDF file being appended to.
+struct Appender {
+    path: PathBuf,
+    file: File,
+    record_size: usize,
+    /// Where the data starts (the header's length).
+    data_start: u64,
+    /// Complete records on disk, as `numrecs` says.
+    records: u64,
+    /// Records not written yet, encoded.
+    pending: Vec<u8>,
+}
+
+impl Appender {
+    fn create(path: PathBuf, schema: &Schema) -> Result<Appender, RecordError> {
+        let header = schema.header(0);
+        let err = |source| RecordError::Write {
+            path: path.clone(),
+            source,
+        };
+        let mut file = OpenOptions::new()
+            .read(true)
+            .write(true)
+            .create_new(true)
+            .open(&path)
+            .map_err(err)?;
+        file.write_all(&header).map_err(err)?;
+        Ok(Appender {
+            record_size: schema.record_size(),
+            data_start: header.len() as u64,
+            records: 0,
+            pending: Vec::new(),
+            file,
+            path,
+        })
+    }
+
+    /// Writes the pending records, then patches `numrecs`. On an error, `numrecs` counts the
+    /// records that were written completely, and the error is returned.
+    fn flush(&mut self) -> Result<(), String> {
+        if self.pending.is_empty() {
+            return Ok(());
+        }
+        let at = self.data_start + self.records * self.record_size as u64;
+        let mut written = 0usize;
+        let mut failure = None;
+        while written < self.pending.len() {
+            match self
+                .file
+                .write_at(&self.pending[written..], at + written as u64)
+            {
+                Ok(0) => {
+                    failure = Some("the disk accepts no more bytes".to_string());
+                    break;
+                }
+                Ok(n) => written += n,
+                Err(e) if e.kind() == std::io::ErrorKind::Interrupted => {}
+                Err(e) => {
+                    failure = Some(e.to_string());
+                    break;
+                }
+            }
+        }
+        let complete = (written / self.record_size) as u64;
+        let records = (self.records + complete).min(MAX_RECORDS);
+        if complete > 0 {
+            // Patching in place does not grow the file, so it works on a full disk too.
+            if let Err(e) = self
+                .file
+                .write_at(&(records as u32).to_be_bytes(), NUMRECS_OFFSET)
+            {
+                failure.get_or_insert(e.to_string());
+            } else {
+                self.records = records;
+            }
+        }
+        self.pending.clear();
+        if records >= MAX_RECORDS {
+            failure.get_or_insert("the file holds the most records NetCDF-3 can count".into());
+        }
+        match failure {
+            None => Ok(()),
+            Some(e) => Err(format!("cannot write '{}': {e}", self.path.display())),
+        }
+    }
+}
+
+fn text_attr(name: &str, text: impl Into<String>) -> (String, Attr) {
+    (name.to_string(), Attr::Text(text.into()))
+}
+
+fn double_var(name: &str, units: &str, long_name: &str) -> VarDef {
+    VarDef {
+        name: name.into(),
+        ty: VarType::Double,
+        attrs: vec![text_attr("units", units), text_attr("long_name", long_name)],
+    }
+}
+
+/// The description of a plant as `meta.json` holds it.
+pub(crate) fn plant_json(info: &PlantInfo) -> Value {
+    let l = &info.limits;
+    json!({
+        "name": info.name,
+        "kind": info.kind.to_string(),
+        "sample_rate_hz": info.sample_rate_hz,
+        "accelerometers": info.accelerometers,
+        "has_truth": info.has_truth,
+        "limits": {
+            "shaker_force_n": l.shaker_force_n,
+            "coil_current_a": l.coil_current_a,
+            "nominal_gap_m": l.nominal_gap_m,
+            "touchdown_gap_m": l.touchdown_gap_m,
+            "accel_range_m_s2": l.accel_range_m_s2,
+            "housing_mass_kg": l.housing_mass_kg,
+        },
+    })
+}
+
+fn common_attrs(info: &PlantInfo, title: &str) -> Vec<(String, Attr)> {
+    let l = &info.limits;
+    vec![
+        text_attr("title", title),
+        text_attr(
+            "source",
+            "alc (Active Load Cell test rig software), recording module",
+        ),
+        (
+            "alc_recording_version".into(),
+            Attr::Int(vec![FORMAT_VERSION]),
+        ),
+        text_attr("plant_name", info.name.clone()),
+        text_attr("plant_kind", info.kind.to_string()),
+        (
+            "sample_rate_hz".into(),
+            Attr::Double(vec![info.sample_rate_hz]),
+        ),
+        (
+            "accelerometers".into(),
+            Attr::Int(vec![info.accelerometers as i32]),
+        ),
+        (
+            "has_truth".into(),
+            Attr::Int(vec![i32::from(info.has_truth)]),
+        ),
+        ("block_len".into(), Attr::Int(vec![BLOCK as i32])),
+        (
+            "shaker_force_limit_n".into(),
+            Attr::Double(vec![l.shaker_force_n]),
+        ),
+        (
+            "housing_mass_kg".into(),
+            Attr::Double(vec![l.housing_mass_kg]),
+        ),
+    ]
+}
+
+fn samples_schema(info: &PlantInfo, profiles: &[(String, String)]) -> Schema {
+    let mut attrs = common_attrs(info, "ALC session recording: samples");
+    attrs.push(text_attr("flag_bits", flag_bits_text()));
+    attrs.push(text_attr(
+        "note",
+        "one record per sample; integer columns are stored as doubles (exact below 2^53); \
+         a NaN channel is one the plant does not have",
+    ));
+    for (k, (name, text)) in profiles.iter().enumerate() {
+        attrs.push(text_attr(&format!("profile_{k}_name"), name.clone()));
+        attrs.push(text_attr(&format!("profile_{k}_text"), text.clone()));
+    }
+    Schema {
+        record_dim: "sample".into(),
+        attrs,
+        vars: Channel::all(info.accelerometers)
+            .into_iter()
+            .map(|c| double_var(&c.name(), c.units(), &c.long_name()))
+            .collect(),
+    }
+}
+
+/// The double variables of `events.nc`, in order, with units and meaning; then `text`.
+pub(crate) const EVENT_VARS: [(&str, &str, &str); 11] = [
+    (
+        "kind",
+        "1",
+        "event kind code, see the global attribute kind_codes",
+    ),
+    (
+        "command_id",
+        "1",
+        "id of the command (or of the command an ack answers)",
+    ),
+    (
+        "sample_index",
+        "1",
+        "command: next sample after the last block seen; ack: sample at which it took effect; \
+         stage: next sample",
+    ),
+    (
+        "wall_time_s",
+        "s since 1970-01-01 00:00:00 UTC",
+        "wall-clock time of the event",
+    ),
+    ("accepted", "1", "ack: 1 accepted, 0 refused; NaN otherwise"),
+    ("levitate_on", "1", "levitate: 1 on, 0 off"),
+    ("freq_rad_s", "rad s-1", "set_frequency: test frequency"),
+    ("amplitude_n", "N", "excitation or cancellation amplitude"),
+    (
+        "phase_deg",
+        "degree",
+        "excitation or cancellation phase of cos(w t)",
+    ),
+    ("static_n", "N", "excitation: static preload"),
+    (
+        "seed",
+        "1",
+        "error_seed: the seed (exact below 2^53; the text holds it in decimal)",
+    ),
+];
+
+fn events_schema(info: &PlantInfo) -> Schema {
+    let mut attrs = common_attrs(info, "ALC session recording: events");
+    let codes: Vec<String> = KIND_CODES.iter().map(|(c, n)| format!("{c}={n}")).collect();
+    attrs.push(text_attr("kind_codes", codes.join(" ")));
+    attrs.push(text_attr(
+        "note",
+        "one record per command, acknowledgement or stage; parameters that do not apply are NaN; \
+         text: ack reason, stage label, or the command's values",
+    ));
+    let mut vars: Vec<VarDef> = EVENT_VARS
+        .iter()
+        .map(|(n, u, l)| double_var(n, u, l))
+        .collect();
+    vars.push(VarDef {
+        name: "text".into(),
+        ty: VarType::Char(EVENT_TEXT_LEN),
+        attrs: vec![text_attr(
+            "long_name",
+            "ack reason, stage label or command values (UTF-8, NUL padded)",
+        )],
+    });
+    Schema {
+        record_dim: "event".into(),
+        attrs,
+        vars,
+    }
+}
+
+/// The values of one event record, before encoding.
+pub(crate) struct EventRow {
+    pub kind: u32,
+    pub command_id: f64,
+    pub sample_index: f64,
+    pub wall_time_s: f64,
+    pub accepted: f64,
+    pub params: [f64; 6],
+    pub text: String,
+}
+
+/// The event code, parameters and text of a command.
+pub(crate) fn command_row(kind: &CommandKind) -> (u32, [f64; 6], String) {
+    let n = f64::NAN;
+    match *kind {
+        CommandKind::Levitate { on } => {
+            (1, [f64::from(u8::from(on)), n, n, n, n, n], String::new())
+        }
+        CommandKind::SetFrequency { freq_rad_s } => (2, [n, freq_rad_s, n, n, n, n], String::new()),
+        CommandKind::Excitation {
+            amplitude_n,
+            phase_deg,
+            static_n,
+        } => (
+            3,
+            [n, n, amplitude_n, phase_deg, static_n, n],
+            String::new(),
+        ),
+        CommandKind::Cancellation {
+            amplitude_n,
+            phase_deg,
+        } => (4, [n, n, amplitude_n, phase_deg, n, n], String::new()),
+        CommandKind::AllStop => (5, [n; 6], String::new()),
+        CommandKind::Heartbeat => (6, [n; 6], String::new()),
+        CommandKind::ErrorSeed { seed } => (7, [n, n, n, n, n, seed as f64], seed.to_string()),
+        CommandKind::ErrorValues { values } => (8, [n; 6], format!("{values:?}")),
+        CommandKind::Reset => (9, [n; 6], String::new()),
+    }
+}
+
+fn encode_event(row: &EventRow, out: &mut Vec<u8>) {
+    let p = &row.params;
+    for v in [
+        f64::from(row.kind),
+        row.command_id,
+        row.sample_index,
+        row.wall_time_s,
+        row.accepted,
+        p[0],
+        p[1],
+        p[2],
+        p[3],
+        p[4],
+        p[5],
+    ] {
+        out.extend_from_slice(&v.to_be_bytes());
+    }
+    let mut end = row.text.len().min(EVENT_TEXT_LEN as usize);
+    while !row.text.is_char_boundary(end) {
+        end -= 1;
+    }
+    let start = out.len();
+    out.extend_from_slice(&row.text.as_bytes()[..end]);
+    out.resize(start + EVENT_TEXT_LEN as usize, 0);
+}
+
+/// Writes a recording. It never panics and never fails after `create`: a write error pauses it
+/// (see [`Recorder::paused`]) and what was written before stays readable.
+pub struct Recorder {
+    dir: PathBuf,
+    channels: Vec<Channel>,
+    samples: Appender,
+    events: Appender,
+    meta: Value,
+    last_flush_wall_s: Option<f64>,
+    paused: Option<String>,
+    /// The sample after the last block recorded.
+    next_sample: Option<u64>,
+}
+
+impl Recorder {
+    /// Creates the recording directory `dir` (which must not hold a recording yet) for a plant
+    /// and the profiles in effect, given as (name, text).
+    pub fn create(
+        dir: &Path,
+        info: &PlantInfo,
+        profiles: &[(String, String)],
+    ) -> Result<Recorder, RecordError> {
+        std::fs::create_dir_all(dir).map_err(|source| RecordError::Write {
+            path: dir.to_path_buf(),
+            source,
+        })?;
+        let samples = Appender::create(dir.join(SAMPLES_FILE), &samples_schema(info, profiles))?;
+        let events = Appender::create(dir.join(EVENTS_FILE), &events_schema(info))?;
+        let meta = json!({
+            "format": "alc-recording",
+            "alc_recording_version": FORMAT_VERSION,
+            "plant": plant_json(info),
+            "profiles": profiles
+                .iter()
+                .map(|(name, text)| json!({ "name": name, "text": text }))
+                .collect::<Vec<_>>(),
+            "stages": [],
+            "finished": false,
+        });
+        let rec = Recorder {
+            dir: dir.to_path_buf(),
+            channels: Channel::all(info.accelerometers),
+            samples,
+            events,
+            meta,
+            last_flush_wall_s: None,
+            paused: None,
+            next_sample: None,
+        };
+        rec.write_json(META_FILE, &rec.meta)?;
+        Ok(rec)
+    }
+
+    /// The recording's directory.
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Why recording is paused (a write failed, e.g. the disk is full), if it is.
+    pub fn paused(&self) -> Option<&str> {
+        self.paused.as_deref()
+    }
+
+    /// Complete sample records on disk (what a reader sees now).
+    pub fn samples_on_disk(&self) -> u64 {
+        self.samples.records
+    }
+
+    /// Appends a block received at `wall_time_s` (seconds since the Unix epoch).
+    pub fn record_block(&mut self, block: &SampleBlock, wall_time_s: f64) {
+        if self.paused.is_some() {
+            return;
+        }
+        self.next_sample = Some(block.header.first_sample + BLOCK as u64);
+        let out = &mut self.samples.pending;
+        out.reserve(BLOCK * self.channels.len() * 8);
+        for i in 0..BLOCK {
+            for c in &self.channels {
+                out.extend_from_slice(&c.get(block, i, wall_time_s).to_be_bytes());
+            }
+        }
+        self.maybe_flush(wall_time_s);
+    }
+
+    /// Appends a command sent at `wall_time_s`.
+    pub fn record_command(&mut self, command: &Command, wall_time_s: f64) {
+        let (kind, params, text) = command_row(&command.kind);
+        self.event(EventRow {
+            kind,
+            command_id: command.id as f64,
+            sample_index: self.next_sample_f64(),
+            wall_time_s,
+            accepted: f64::NAN,
+            params,
+            text,
+        });
+    }
+
+    /// Appends an acknowledgement received at `wall_time_s`.
+    pub fn record_ack(&mut self, ack: &Ack, wall_time_s: f64) {
+        self.event(EventRow {
+            kind: 20,
+            command_id: ack.command_id as f64,
+            sample_index: ack.effective_sample as f64,
+            wall_time_s,
+            accepted: f64::from(u8::from(ack.accepted)),
+            params: [f64::NAN; 6],
+            text: ack.reason().to_string(),
+        });
+    }
+
+    /// Marks a stage of the sequence (its label and its results as JSON) at `wall_time_s`: an
+    /// event in `events.nc` and an entry in `meta.json`.
+    pub fn record_stage(&mut self, label: &str, stage: &Value, wall_time_s: f64) {
+        let sample = self.next_sample_f64();
+        self.event(EventRow {
+            kind: 30,
+            command_id: f64::NAN,
+            sample_index: sample,
+            wall_time_s,
+            accepted: f64::NAN,
+            params: [f64::NAN; 6],
+            text: label.to_string(),
+        });
+        if let Some(stages) = self.meta.get_mut("stages").and_then(Value::as_array_mut) {
+            stages.push(json!({
+                "label": label,
+                "sample_index": self.next_sample,
+                "wall_time_s": wall_time_s,
+                "data": stage,
+            }));
+        }
+        if self.paused.is_none()
+            && let Err(e) = self.write_json(META_FILE, &self.meta)
+        {
+            self.paused = Some(e.to_string());
+        }
+    }
+
+    /// Notes the measurement window of the run in `meta.json`, so that `analyze` can default
+    /// to it (see `Recording::window`).
+    pub fn record_window(&mut self, window: crate::measure::SyncWindow) {
+        if let Some(m) = self.meta.as_object_mut() {
+            m.insert(
+                "window".into(),
+                json!({
+                    "min_periods": window.min_periods,
+                    "min_seconds": window.min_seconds,
+                }),
+            );
+        }
+        if self.paused.is_none()
+            && let Err(e) = self.write_json(META_FILE, &self.meta)
+        {
+            self.paused = Some(e.to_string());
+        }
+    }
+
+    /// Flushes everything, writes `result.json` and marks the recording finished. The result
+    /// is written even when recording is paused (it is small and goes to its own file).
+    pub fn finish(&mut self, result: &Value, wall_time_s: f64) -> Result<(), RecordError> {
+        self.flush(wall_time_s);
+        if let Some(m) = self.meta.as_object_mut() {
+            m.insert("finished".into(), Value::Bool(true));
+            m.insert("paused".into(), json!(self.paused));
+        }
+        self.write_json(RESULT_FILE, result)?;
+        self.write_json(META_FILE, &self.meta)
+    }
+
+    /// Records every stage of a finished run, then finishes with its record as the result.
+    pub fn finish_run(&mut self, run: &RunRecord, wall_time_s: f64) -> Result<(), RecordError> {
+        for (k, s) in run.stages.iter().enumerate() {
+            let label = format!(
+                "{} {k}",
+                serde_json::to_value(s.stage)
+                    .ok()
+                    .and_then(|v| v.as_str().map(String::from))
+                    .unwrap_or_default()
+            );
+            let data = serde_json::to_value(s).unwrap_or(Value::Null);
+            self.record_stage(label.trim(), &data, wall_time_s);
+        }
+        let result = serde_json::to_value(run).unwrap_or(Value::Null);
+        self.finish(&result, wall_time_s)
+    }
+
+    /// Writes what is buffered and patches the headers now.
+    pub fn flush(&mut self, wall_time_s: f64) {
+        self.last_flush_wall_s = Some(wall_time_s);
+        if self.paused.is_some() {
+            return;
+        }
+        // Events first: they are small, so on a full disk they are the last to be lost.
+        for f in [&mut self.events, &mut self.samples] {
+            if let Err(e) = f.flush() {
+                self.paused = Some(e);
+                return;
+            }
+        }
+    }
+
+    fn next_sample_f64(&self) -> f64 {
+        self.next_sample.map_or(f64::NAN, |s| s as f64)
+    }
+
+    fn event(&mut self, row: EventRow) {
+        if self.paused.is_some() {
+            return;
+        }
+        let wall = row.wall_time_s;
+        encode_event(&row, &mut self.events.pending);
+        self.maybe_flush(wall);
+    }
+
+    fn maybe_flush(&mut self, wall_time_s: f64) {
+        let last = *self.last_flush_wall_s.get_or_insert(wall_time_s);
+        // A clock that jumps back (or a NaN) flushes rather than waits.
+        let due = (wall_time_s - last >= FLUSH_INTERVAL_S)
+            || (wall_time_s - last).is_nan()
+            || wall_time_s < last;
+        if due
+            || self.samples.pending.len() > MAX_PENDING_BYTES
+            || self.events.pending.len() > MAX_PENDING_BYTES
+        {
+            self.flush(wall_time_s);
+        }
+    }
+
+    /// Writes a small JSON file whole, through a temporary file and a rename, so that a crash
+    /// leaves the old or the new version.
+    fn write_json(&self, name: &str, value: &Value) -> Result<(), RecordError> {
+        let path = self.dir.join(name);
+        let tmp = self.dir.join(format!(".{name}.tmp"));
+        let err = |source| RecordError::Write {
+            path: path.clone(),
+            source,
+        };
+        let text = serde_json::to_string_pretty(value).unwrap_or_default();
+        std::fs::write(&tmp, text + "\n").map_err(err)?;
+        std::fs::rename(&tmp, &path).map_err(err)
+    }
+}
+
+/// A plant that records every block, command and acknowledgement passing through it, and
+/// changes none of them. If the recorder pauses, the plant keeps working and says why in
+/// [`RecordingPlant::warning`].
+///
+/// It reads the wall clock (the `Plant` trait carries no time), through a clock function that
+/// tests may replace.
+pub struct RecordingPlant<P: Plant> {
+    inner: P,
+    recorder: Recorder,
+    clock: fn() -> f64,
+    warned: bool,
+}
+
+impl<P: Plant> RecordingPlant<P> {
+    /// Records `plant` into `recorder`, stamping with the system clock.
+    pub fn new(plant: P, recorder: Recorder) -> Self {
+        Self::with_clock(plant, recorder, wall_clock_s)
+    }
+
+    /// Records with `clock` (seconds since the Unix epoch) as the wall clock.
+    pub fn with_clock(plant: P, recorder: Recorder, clock: fn() -> f64) -> Self {
+        RecordingPlant {
+            inner: plant,
+            recorder,
+            clock,
+            warned: false,
+        }
+    }
+
+    /// Why recording is paused, if it is.
+    pub fn warning(&self) -> Option<&str> {
+        self.recorder.paused()
+    }
+
+    /// The warning, the first time it is asked for after recording paused (to print it once).
+    pub fn take_new_warning(&mut self) -> Option<String> {
+        if self.warned {
+            return None;
+        }
+        let w = self
+            .recorder
+            .paused()
+            .map(|w| format!("recording paused: {w}"));
+        self.warned = w.is_some();
+        w
+    }
+
+    pub fn plant(&self) -> &P {
+        &self.inner
+    }
+
+    pub fn plant_mut(&mut self) -> &mut P {
+        &mut self.inner
+    }
+
+    pub fn recorder(&self) -> &Recorder {
+        &self.recorder
+    }
+
+    pub fn recorder_mut(&mut self) -> &mut Recorder {
+        &mut self.recorder
+    }
+
+    /// The current wall time by this plant's clock.
+    pub fn now_s(&self) -> f64 {
+        (self.clock)()
+    }
+
+    /// The plant and the recorder (to finish it).
+    pub fn into_parts(self) -> (P, Recorder) {
+        (self.inner, self.recorder)
+    }
+}
+
+impl<P: Plant> Plant for RecordingPlant<P> {
+    fn describe(&self) -> &PlantInfo {
+        self.inner.describe()
+    }
+
+    fn command(&mut self, command: Command) -> Result<Ack, PlantError> {
+        self.recorder.record_command(&command, (self.clock)());
+        let ack = self.inner.command(command)?;
+        self.recorder.record_ack(&ack, (self.clock)());
+        Ok(ack)
+    }
+
+    fn next_block(&mut self, out: &mut SampleBlock, timeout: Duration) -> Result<(), PlantError> {
+        self.inner.next_block(out, timeout)?;
+        self.recorder.record_block(out, (self.clock)());
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use alc_plant::{PlantKind, PlantLimits};
+
+    fn info() -> PlantInfo {
+        PlantInfo {
+            name: "unit".into(),
+            kind: PlantKind::Sim,
+            sample_rate_hz: 10_000.0,
+            accelerometers: 1,
+            has_truth: false,
+            limits: PlantLimits {
+                shaker_force_n: 1000.0,
+                coil_current_a: 10.0,
+                nominal_gap_m: 1e-3,
+                touchdown_gap_m: 2e-4,
+                accel_range_m_s2: 500.0,
+                housing_mass_kg: 24.0,
+            },
+        }
+    }
+
+    fn block(seq: u64) -> SampleBlock {
+        let mut b = SampleBlock::empty();
+        b.header.sample_rate_hz = 10_000.0;
+        b.header.seq = seq;
+        b.header.first_sample = seq * BLOCK as u64;
+        b.accel_m_s2[0] = [seq as f64; BLOCK];
+        b
+    }
+
+    #[test]
+    fn records_reach_the_disk_at_the_flush_interval_and_at_finish() {
+        let dir = std::env::temp_dir().join(format!("alc-recorder-unit-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut rec = Recorder::create(&dir, &info(), &[]).unwrap();
+        rec.record_block(&block(0), 100.0);
+        rec.record_block(&block(1), 100.4);
+        assert_eq!(rec.samples_on_disk(), 0, "not due before 0.5 s");
+        rec.record_block(&block(2), 100.5);
+        assert_eq!(rec.samples_on_disk(), 3 * BLOCK as u64);
+        rec.record_block(&block(3), 100.6);
+        rec.finish(&json!({"ok": true}), 100.7).unwrap();
+        assert_eq!(rec.samples_on_disk(), 4 * BLOCK as u64);
+        assert_eq!(rec.paused(), None);
+        let back = super::super::Recording::open(&dir).unwrap();
+        assert_eq!(back.blocks(), 4);
+        assert_eq!(back.block(3).unwrap().accel_m_s2[0][7], 3.0);
+        // A second recording into the same directory is refused, not mixed in.
+        assert!(Recorder::create(&dir, &info(), &[]).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+}
