@@ -366,3 +366,52 @@ fn a_stalled_plant_shows_plant_lost_while_keys_still_work() {
         .expect("the console did not quit");
     assert!(st.success(), "{st:?}");
 }
+
+#[test]
+fn a_console_on_a_replay_shows_the_recording_and_its_commands_are_refused() {
+    // A recorded run to play back.
+    let rec = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("replay-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&rec);
+    let out = Command::new(env!("CARGO_BIN_EXE_alc"))
+        .args(["run", "--freq-rad-s", "650", "--force-n", "350", "--record"])
+        .arg(&rec)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // Played back slowly (a fifth of real time), so the console has time to look at it.
+    let name = format!("e2e-r-{}", std::process::id());
+    let replay = PathBuf::from(env!("CARGO_BIN_EXE_alc")).with_file_name("alc-replay");
+    let child = Command::new(replay)
+        .args(["--name", &name, "--pace", "0.2"])
+        .arg(&rec)
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let _replay = Sim(child);
+    let log = tmp("replay.log");
+    let mut tui = Tui::start(&format!("e2e-rs-{}", std::process::id()), &log);
+    tui.wait_for("● LIVE");
+    switch_to(&mut tui, &name);
+    let s = tui.wait_for("replay");
+    assert!(s.lines().next().is_some_and(|l| l.contains(&name)), "{s}");
+    // The recorded run as it was: its frequency, its shakers on, its acceleration trace.
+    let s = tui.wait_for("@650 rad/s");
+    assert!(
+        s.contains(&format!("{name} (replay)")) && s.contains("SHAKERS ON"),
+        "{s}"
+    );
+    // Any command is refused with the replay's reason.
+    tui.press("l");
+    tui.wait_for("cannot be commanded");
+    tui.press("q");
+    let (st, _) = tui
+        .wait_exit(Duration::from_secs(10))
+        .expect("the console did not quit");
+    assert!(st.success(), "{st:?}");
+}
