@@ -601,7 +601,7 @@ fn plant_thread(
 
 /// The connected plant, recorded when the console records (the default).
 enum Link {
-    Plain(IpcPlant),
+    Plain(Box<IpcPlant>),
     Recorded(Box<RecordingPlant<IpcPlant>>),
 }
 
@@ -610,7 +610,7 @@ impl Link {
     /// cannot be created, says why and goes on without it.
     fn open(p: IpcPlant, dir: Option<&std::path::Path>, say: &mut dyn FnMut(Msg)) -> Link {
         let Some(dir) = dir else {
-            return Link::Plain(p);
+            return Link::Plain(Box::new(p));
         };
         let info = p.describe().clone();
         let stamp = wall_clock_s().floor() as u64;
@@ -622,7 +622,7 @@ impl Link {
             }
             Err(e) => {
                 say(Msg::Log(format!("warning: not recording: {e}")));
-                Link::Plain(p)
+                Link::Plain(Box::new(p))
             }
         }
     }
@@ -643,7 +643,7 @@ impl Link {
 
     fn dyn_plant(&mut self) -> &mut dyn Plant {
         match self {
-            Link::Plain(p) => p,
+            Link::Plain(p) => p.as_mut(),
             Link::Recorded(r) => r.as_mut(),
         }
     }
