@@ -164,3 +164,123 @@ fn the_plant_refuses_a_frequency_outside_its_range() {
     rig.next_block(&mut b, Duration::ZERO).unwrap();
     assert_eq!(b.header.last_command_id, 0);
 }
+
+/// A sequence on a fresh in-process rig at 650 rad/s / 350 N in `mode`.
+fn sequence_on_rig(mode: alc::sequence::Mode) -> (alc_sim::SimRig, alc::sequence::Sequence) {
+    let m = model("soft", false);
+    let rig: alc_sim::SimRig = alc_sim::SimRig::new(m, "t", alc_sim::Start::Levitating).unwrap();
+    let info = rig.describe().clone();
+    let point = alc::sequence::TestPoint {
+        freq_rad_s: 650.0,
+        excitation_n: 350.0,
+        excitation_phase_deg: 0.0,
+        static_n: 175.0,
+    };
+    let cfg = TestPlan::default().sequence_config(
+        point,
+        info.limits.housing_mass_kg,
+        info.limits.shaker_force_n,
+        mode,
+    );
+    (rig, alc::sequence::Sequence::new(cfg, &info).unwrap())
+}
+
+/// Sends commands to the rig and tells the sequence where they took effect.
+fn apply(
+    rig: &mut alc_sim::SimRig,
+    seq: &mut alc::sequence::Sequence,
+    id: &mut u64,
+    cmds: Vec<CommandKind>,
+) {
+    for kind in cmds {
+        *id += 1;
+        let ack = rig.command(Command { id: *id, kind }).unwrap();
+        assert!(ack.accepted, "{kind:?}: {}", ack.reason());
+        seq.commands_effective(ack.effective_sample);
+    }
+}
+
+#[test]
+fn in_manual_mode_the_sequence_stops_after_every_stage_until_next() {
+    use alc::sequence::{Action, Mode, Stage};
+    let (mut rig, mut seq) = sequence_on_rig(Mode::Manual);
+    let mut id = 0;
+    let mut b = SampleBlock::empty();
+    let cmds = seq.action(Action::Start);
+    apply(&mut rig, &mut seq, &mut id, cmds);
+    let mut seen = Vec::new();
+    while !seq.finished() {
+        rig.next_block(&mut b, Duration::ZERO).unwrap();
+        let cmds = seq.block(&b);
+        apply(&mut rig, &mut seq, &mut id, cmds);
+        if seq.holding() {
+            let stage = seq.stage();
+            seen.push(stage);
+            // Held: a second of blocks changes nothing and asks for nothing.
+            for _ in 0..100 {
+                rig.next_block(&mut b, Duration::ZERO).unwrap();
+                assert!(
+                    seq.block(&b).is_empty(),
+                    "commands while holding at {stage:?}"
+                );
+                assert_eq!(seq.stage(), stage);
+            }
+            let cmds = seq.action(Action::Next);
+            apply(&mut rig, &mut seq, &mut id, cmds);
+        }
+        assert!(seen.len() < 40, "no end: {seen:?}");
+    }
+    assert_eq!(seq.stage(), Stage::Report);
+    assert!(
+        matches!(seen[0], Stage::Settle) && matches!(seen[1], Stage::Uncontrolled),
+        "{seen:?}"
+    );
+    assert!(
+        seen.iter()
+            .filter(|s| matches!(s, Stage::Identify { .. }))
+            .count()
+            == 2,
+        "{seen:?}"
+    );
+    assert!(
+        seen.iter().any(|s| matches!(s, Stage::Adapt { .. })),
+        "{seen:?}"
+    );
+    assert_eq!(
+        seq.report().unwrap().class,
+        alc::adaptive::OutcomeClass::Strong
+    );
+}
+
+#[test]
+fn an_abort_at_any_stage_yields_an_all_stop() {
+    use alc::sequence::{Action, Mode, Stage};
+    // Walk a manual run and abort a fresh copy of it at each stage it reaches.
+    let (mut rig, mut seq) = sequence_on_rig(Mode::Manual);
+    let mut id = 0;
+    let mut b = SampleBlock::empty();
+    let cmds = seq.action(Action::Start);
+    apply(&mut rig, &mut seq, &mut id, cmds);
+    let mut aborted_at = Vec::new();
+    while !seq.finished() {
+        rig.next_block(&mut b, Duration::ZERO).unwrap();
+        let cmds = seq.block(&b);
+        apply(&mut rig, &mut seq, &mut id, cmds);
+        let mut copy = seq.clone();
+        let stop = copy.action(Action::Abort);
+        assert_eq!(stop, vec![CommandKind::AllStop], "at {:?}", seq.stage());
+        if !seq.finished() {
+            assert_eq!(copy.stage(), Stage::Aborted);
+        }
+        if !aborted_at.contains(&seq.stage()) {
+            aborted_at.push(seq.stage());
+        }
+        if seq.holding() {
+            let cmds = seq.action(Action::Next);
+            apply(&mut rig, &mut seq, &mut id, cmds);
+        }
+    }
+    assert!(aborted_at.len() >= 5, "{aborted_at:?}");
+    // Even after the report, all-stop is always available.
+    assert_eq!(seq.action(Action::Abort), vec![CommandKind::AllStop]);
+}
