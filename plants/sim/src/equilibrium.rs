@@ -6,7 +6,6 @@
 //! zero rigid-body component of the gap errors, which is where the integrators come to rest.
 //! Landed: the housing rests on the four touchdown corners, treated as linear springs.
 
-use alc_plant::ErrorValues;
 use nalgebra::{DMatrix, DVector};
 
 use crate::model::{DOF, Input, STATES, Stepper};
@@ -123,9 +122,4 @@ pub(crate) fn solve<S: Stepper>(rig: &SimRig<S>, preload_n: f64) -> Result<Stati
     let gaps = rig.gap_readings(&hq);
     let e: [f64; 4] = std::array::from_fn(|i| g0 - gaps[i]);
     Ok((x, std::array::from_fn(|i| integ[i]), e))
-}
-
-/// Errors at which the equilibrium differs from nominal (used in tests).
-pub fn is_ideal(e: &ErrorValues) -> bool {
-    *e == ErrorValues::default()
 }

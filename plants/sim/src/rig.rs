@@ -12,7 +12,7 @@ use alc_plant::{
     Ack, BLOCK_LEN, Command, CommandKind, ErrorValues, Plant, PlantError, PlantInfo, PlantKind,
     PlantLimits, SampleBlock, ShakerSettings, StatusFlags,
 };
-use nalgebra::{DMatrix, DVector};
+use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
@@ -20,7 +20,7 @@ use rand_distr::{Distribution, StandardNormal};
 use crate::control::{Amplifier, Notch, PairControllers, Pid};
 use crate::magnet::{ForceTable, MagnetCircuit};
 use crate::model::{BlockStepper, INPUTS, Input, Mechanics, STATES, Stepper, z_row};
-use crate::profile::{BearingConfig, ErrorModel, NotchDepth, ProfileError, RigConfig};
+use crate::profile::{BearingConfig, ErrorModel, ProfileError, RigConfig};
 use crate::sensors::{accelerometer_row, gap_sensor, point_row};
 use crate::stability::{self, NotchChoice};
 
@@ -1019,23 +1019,4 @@ pub fn load_model(
     let bearing = BearingConfig::load(bearing)?;
     let errors = errors.map(ErrorModel::load).transpose()?;
     Ok(Arc::new(RigModel::new(rig, bearing, errors)?))
-}
-
-/// The state vector of a body's displacement, for callers building states.
-pub fn state_from(q: &DVector<f64>) -> [f64; STATES] {
-    let mut x = [0.0; STATES];
-    for (i, v) in q.iter().take(STATES).enumerate() {
-        x[i] = *v;
-    }
-    x
-}
-
-impl NotchDepth {
-    /// The fixed depth, if any.
-    pub fn fixed(self) -> Option<f64> {
-        match self {
-            NotchDepth::Fixed(d) => Some(d),
-            NotchDepth::Auto => None,
-        }
-    }
 }
