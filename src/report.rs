@@ -303,6 +303,34 @@ fn side(ours: f64, thesis: &Option<String>) -> String {
     )
 }
 
+/// Appends the cells `ours / thesis` of a Markdown row and ends the row.
+fn md_side_by_side(md: &mut String, ours: &[f64], theirs: &[Option<String>]) {
+    for (o, t) in ours.iter().zip(theirs) {
+        let _ = write!(md, "| {} ", side(*o, t));
+    }
+    md.push_str("|\n");
+}
+
+/// Appends the thesis's cells to a CSV row and ends the row.
+fn csv_theirs(csv: &mut String, theirs: &[Option<String>]) {
+    for x in theirs {
+        let _ = write!(csv, ",{}", x.clone().unwrap_or_default());
+    }
+    csv.push('\n');
+}
+
+/// The thesis's cells as numbers (NaN where it has none).
+fn reference_values(theirs: &[Option<String>]) -> Vec<f64> {
+    theirs
+        .iter()
+        .map(|x| {
+            x.as_deref()
+                .and_then(|s| s.parse::<f64>().ok())
+                .unwrap_or(f64::NAN)
+        })
+        .collect()
+}
+
 fn csv_num(x: f64) -> String {
     if x.is_finite() {
         format!("{x:?}")
@@ -408,15 +436,9 @@ pub fn report(dir: &Path, opts: &ReportOptions) -> Result<Vec<PathBuf>, ReportEr
                 for x in ours {
                     let _ = write!(csv, ",{}", csv_num(x));
                 }
-                for x in &theirs {
-                    let _ = write!(csv, ",{}", x.clone().unwrap_or_default());
-                }
-                csv.push('\n');
+                csv_theirs(&mut csv, &theirs);
                 let _ = write!(md, "| {f} | {} ", c.runs);
-                for (o, t) in ours.iter().zip(&theirs) {
-                    let _ = write!(md, "| {} ", side(*o, t));
-                }
-                md.push_str("|\n");
+                md_side_by_side(&mut md, &ours, &theirs);
                 let e = failure_points.entry(b.clone()).or_default();
                 e.0.push(c.force_n);
                 e.1.push(c.failure);
@@ -479,28 +501,13 @@ pub fn report(dir: &Path, opts: &ReportOptions) -> Result<Vec<PathBuf>, ReportEr
                     ",{}",
                     csv_num(a.map_or(f64::NAN, |c| 100.0 * c.coverage))
                 );
-                for x in &theirs {
-                    let _ = write!(csv, ",{}", x.clone().unwrap_or_default());
-                }
-                csv.push('\n');
+                csv_theirs(&mut csv, &theirs);
                 let _ = write!(md, "| {f} | {n} ");
-                for (o, t) in ours.iter().zip(&theirs) {
-                    let _ = write!(md, "| {} ", side(*o, t));
-                }
-                md.push_str("|\n");
+                md_side_by_side(&mut md, &ours, &theirs);
                 freqs.push(f);
                 ours_amp.push(ci_triplet(&a));
                 ours_ph.push(ci_triplet(&p));
-                th.push(
-                    theirs
-                        .iter()
-                        .map(|x| {
-                            x.as_deref()
-                                .and_then(|s| s.parse::<f64>().ok())
-                                .unwrap_or(f64::NAN)
-                        })
-                        .collect::<Vec<f64>>(),
-                );
+                th.push(reference_values(&theirs));
             }
             let fig = |title: &str, unit: &str, ours: &[[f64; 3]], off: usize| {
                 let col = |k: usize| ours.iter().map(|t| t[k]).collect::<Vec<_>>();
@@ -561,15 +568,9 @@ pub fn report(dir: &Path, opts: &ReportOptions) -> Result<Vec<PathBuf>, ReportEr
         for x in &ours {
             let _ = write!(csv, ",{}", csv_num(*x));
         }
-        for x in &theirs {
-            let _ = write!(csv, ",{}", x.clone().unwrap_or_default());
-        }
-        csv.push('\n');
+        csv_theirs(&mut csv, &theirs);
         let _ = write!(md, "| {b} | {n} ");
-        for (o, t) in ours.iter().zip(&theirs) {
-            let _ = write!(md, "| {} ", side(*o, t));
-        }
-        md.push_str("|\n");
+        md_side_by_side(&mut md, &ours, &theirs);
         let bins = opts.histogram_bins.max(1);
         let svg = Grid::new(1, 2)
             .title(format!(
@@ -702,28 +703,13 @@ pub fn report(dir: &Path, opts: &ReportOptions) -> Result<Vec<PathBuf>, ReportEr
             for x in &ours {
                 let _ = write!(csv, ",{}", csv_num(*x));
             }
-            for x in &theirs {
-                let _ = write!(csv, ",{}", x.clone().unwrap_or_default());
-            }
-            csv.push('\n');
+            csv_theirs(&mut csv, &theirs);
             let _ = write!(md, "| {b} | {f} | {n} ");
-            for (o, t) in ours.iter().zip(&theirs) {
-                let _ = write!(md, "| {} ", side(*o, t));
-            }
-            md.push_str("|\n");
+            md_side_by_side(&mut md, &ours, &theirs);
             freqs.push(f);
             ks.push(ci_triplet(&k));
             cs.push(ci_triplet(&c));
-            th.push(
-                theirs
-                    .iter()
-                    .map(|x| {
-                        x.as_deref()
-                            .and_then(|s| s.parse::<f64>().ok())
-                            .unwrap_or(f64::NAN)
-                    })
-                    .collect(),
-            );
+            th.push(reference_values(&theirs));
         }
         let fig = |title: &str, ours: &[[f64; 3]], off: usize| {
             let col = |k: usize| ours.iter().map(|t| t[k]).collect::<Vec<_>>();
