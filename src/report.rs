@@ -303,6 +303,37 @@ fn side(ours: f64, thesis: &Option<String>) -> String {
     )
 }
 
+/// Our 95 % intervals of the median against frequency on log axes, beside the thesis's (its
+/// lower, median and upper columns start at `off` in each row of `thesis`).
+fn vs_frequency(
+    title: &str,
+    y_label: &str,
+    freqs: &[f64],
+    ours: &[[f64; 3]],
+    thesis: &[Vec<f64>],
+    off: usize,
+) -> Figure {
+    let col = |k: usize| ours.iter().map(|t| t[k]).collect::<Vec<_>>();
+    let tcol = |k: usize| thesis.iter().map(|t| t[off + k]).collect::<Vec<_>>();
+    Figure::new(title, 560.0, 400.0)
+        .x_axis(Axis::log("test frequency (rad/s)"))
+        .y_axis(Axis::log(y_label))
+        .error_bars(ErrorBars::new(
+            "ours (95 % CI of median)",
+            freqs.to_vec(),
+            col(0),
+            col(1),
+            col(2),
+        ))
+        .error_bars(ErrorBars::new(
+            "thesis",
+            freqs.to_vec(),
+            tcol(0),
+            tcol(1),
+            tcol(2),
+        ))
+}
+
 /// Appends the cells `ours / thesis` of a Markdown row and ends the row.
 fn md_side_by_side(md: &mut String, ours: &[f64], theirs: &[Option<String>]) {
     for (o, t) in ours.iter().zip(theirs) {
@@ -510,26 +541,15 @@ pub fn report(dir: &Path, opts: &ReportOptions) -> Result<Vec<PathBuf>, ReportEr
                 th.push(reference_values(&theirs));
             }
             let fig = |title: &str, unit: &str, ours: &[[f64; 3]], off: usize| {
-                let col = |k: usize| ours.iter().map(|t| t[k]).collect::<Vec<_>>();
-                let tcol = |k: usize| th.iter().map(|t| t[off + k]).collect::<Vec<_>>();
-                Figure::new(format!("{title}, bearing {b}, load {l}"), 560.0, 400.0)
-                    .x_axis(Axis::log("test frequency (rad/s)"))
-                    .y_axis(Axis::log(format!("absolute {title} ({unit})")))
-                    .error_bars(ErrorBars::new(
-                        "ours (95 % CI of median)",
-                        freqs.clone(),
-                        col(0),
-                        col(1),
-                        col(2),
-                    ))
-                    .error_bars(ErrorBars::new(
-                        "thesis",
-                        freqs.clone(),
-                        tcol(0),
-                        tcol(1),
-                        tcol(2),
-                    ))
-                    .legend(LegendPosition::TopRight)
+                vs_frequency(
+                    &format!("{title}, bearing {b}, load {l}"),
+                    &format!("absolute {title} ({unit})"),
+                    &freqs,
+                    ours,
+                    &th,
+                    off,
+                )
+                .legend(LegendPosition::TopRight)
             };
             let svg = Grid::new(1, 2)
                 .title(format!("Errors against frequency, bearing {b}, load {l}"))
@@ -712,25 +732,14 @@ pub fn report(dir: &Path, opts: &ReportOptions) -> Result<Vec<PathBuf>, ReportEr
             th.push(reference_values(&theirs));
         }
         let fig = |title: &str, ours: &[[f64; 3]], off: usize| {
-            let col = |k: usize| ours.iter().map(|t| t[k]).collect::<Vec<_>>();
-            let tcol = |k: usize| th.iter().map(|t| t[off + k]).collect::<Vec<_>>();
-            Figure::new(format!("{title}, bearing {b}"), 560.0, 400.0)
-                .x_axis(Axis::log("test frequency (rad/s)"))
-                .y_axis(Axis::log(format!("absolute {title} (%)")))
-                .error_bars(ErrorBars::new(
-                    "ours (95 % CI of median)",
-                    freqs.clone(),
-                    col(0),
-                    col(1),
-                    col(2),
-                ))
-                .error_bars(ErrorBars::new(
-                    "thesis",
-                    freqs.clone(),
-                    tcol(0),
-                    tcol(1),
-                    tcol(2),
-                ))
+            vs_frequency(
+                &format!("{title}, bearing {b}"),
+                &format!("absolute {title} (%)"),
+                &freqs,
+                ours,
+                &th,
+                off,
+            )
         };
         let svg = Grid::new(1, 2)
             .title(format!(
