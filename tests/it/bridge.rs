@@ -4,7 +4,7 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{Proc, alc, json, sibling_bin, unique};
+use crate::common::{Proc, alc, json, same_identification, sibling_bin, unique};
 
 use alc_plant::PlantKind;
 use alc_plant::ipc::list_plants;
@@ -64,36 +64,7 @@ fn chain(pace: &str, faults: &[&str]) -> (Proc, Proc, String) {
 #[test]
 fn through_the_bridge_the_identification_equals_the_in_process_one() {
     let (_c, _b, name) = chain("max", &[]);
-    let common = [
-        "run",
-        "--freq-rad-s",
-        "650",
-        "--force-n",
-        "350",
-        "--errors",
-        "thesis-table2",
-        "--seed",
-        "7",
-        "--json",
-    ];
-    let remote = alc(&[&common[..], &["--plant", &name]].concat());
-    assert!(
-        remote.status.success(),
-        "{}",
-        String::from_utf8_lossy(&remote.stderr)
-    );
-    let local = alc(&common);
-    let (r, l) = (json(&remote), json(&local));
-    for key in ["amplitude_n", "phase_deg"] {
-        let (a, b) = (
-            r["identified_force"][key].as_f64().unwrap(),
-            l["identified_force"][key].as_f64().unwrap(),
-        );
-        assert!(
-            (a - b).abs() <= 1e-6 * b.abs(),
-            "{key}: bridge {a} vs in-process {b}"
-        );
-    }
+    let (r, _) = same_identification(&name, 1e-6);
     assert_eq!(r["blocks_after_gaps"], 0);
 }
 

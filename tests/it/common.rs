@@ -73,3 +73,43 @@ pub fn json(out: &std::process::Output) -> serde_json::Value {
     serde_json::from_str(text.trim())
         .unwrap_or_else(|e| panic!("{e}: {text} / {}", String::from_utf8_lossy(&out.stderr)))
 }
+
+/// Runs the same seeded identification (650 rad/s, 350 N, Table 2 errors, seed 7) on plant
+/// `name` and in-process, requires the identified force to agree to `rel_tol`, and returns both
+/// JSON records (plant, in-process).
+pub fn same_identification(name: &str, rel_tol: f64) -> (serde_json::Value, serde_json::Value) {
+    let common = [
+        "run",
+        "--freq-rad-s",
+        "650",
+        "--force-n",
+        "350",
+        "--errors",
+        "thesis-table2",
+        "--seed",
+        "7",
+        "--json",
+    ];
+    let remote = alc(&[&common[..], &["--plant", name]].concat());
+    assert!(
+        remote.status.success(),
+        "{}",
+        String::from_utf8_lossy(&remote.stderr)
+    );
+    let local = alc(&common);
+    assert!(
+        local.status.success(),
+        "{}",
+        String::from_utf8_lossy(&local.stderr)
+    );
+    let (r, l) = (json(&remote), json(&local));
+    for key in ["amplitude_n", "phase_deg"] {
+        let a = r["identified_force"][key].as_f64().unwrap();
+        let b = l["identified_force"][key].as_f64().unwrap();
+        assert!(
+            (a - b).abs() <= rel_tol * b.abs(),
+            "{key}: plant '{name}' {a} vs in-process {b}"
+        );
+    }
+    (r, l)
+}

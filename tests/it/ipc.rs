@@ -5,7 +5,7 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use crate::common::{Proc, alc, json, sibling_bin, unique};
+use crate::common::{Proc, alc, json, same_identification, sibling_bin, unique};
 
 use alc_plant::ipc::{ClientConfig, IpcPlant, list_plants};
 use alc_plant::{CommandKind, Plant, SampleBlock, StatusFlags};
@@ -33,51 +33,11 @@ fn start_sim(name: &str, pace: &str) -> Proc {
     sim
 }
 
-fn rel(a: f64, b: f64) -> f64 {
-    (a - b).abs() / b.abs().max(1e-300)
-}
-
 #[test]
 fn a_run_against_a_plant_process_in_lockstep_matches_the_in_process_run() {
     let name = unique("lockstep");
     let _sim = start_sim(&name, "max");
-    let common = [
-        "run",
-        "--bearing",
-        "soft",
-        "--freq-rad-s",
-        "650",
-        "--force-n",
-        "350",
-        "--errors",
-        "thesis-table2",
-        "--seed",
-        "7",
-        "--json",
-    ];
-    let remote = alc(&[&common[..], &["--plant", &name]].concat());
-    assert!(
-        remote.status.success(),
-        "{}",
-        String::from_utf8_lossy(&remote.stderr)
-    );
-    let local = alc(&common);
-    assert!(
-        local.status.success(),
-        "{}",
-        String::from_utf8_lossy(&local.stderr)
-    );
-    let (r, l) = (json(&remote), json(&local));
-    for key in ["amplitude_n", "phase_deg"] {
-        let (a, b) = (
-            r["identified_force"][key].as_f64().unwrap(),
-            l["identified_force"][key].as_f64().unwrap(),
-        );
-        assert!(
-            rel(a, b) < 1e-9,
-            "{key}: plant process {a} vs in-process {b}"
-        );
-    }
+    let (r, l) = same_identification(&name, 1e-9);
     assert_eq!(r["result"], l["result"]);
     assert_eq!(r["iterations"], l["iterations"]);
 }
