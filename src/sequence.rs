@@ -15,7 +15,7 @@
 //! the blocks it is fed. It knows nothing of terminals or transports.
 
 use alc_plant::{CANCELLATION, CommandKind, EXCITATION, PlantInfo, SampleBlock, StatusFlags};
-use nalgebra::{Complex, DVector};
+use nalgebra::Complex;
 
 use crate::adaptive::{
     AdaptiveConfig, AdaptiveController, Outcome, OutcomeClass, StageKind, Step, phasors_to_real,
@@ -215,8 +215,6 @@ pub struct Sequence {
     windows_in_stage: u32,
     /// Scale of the change that started this stage (|x| before it), in m/s².
     change_scale_m_s2: f64,
-    /// The cancellation being applied, stacked real phasors.
-    applied_u: DVector<f64>,
     pending_step: Option<Step>,
     report: Option<SequenceReport>,
     stages: Vec<(Stage, Measurement)>,
@@ -259,7 +257,6 @@ impl Sequence {
             prev_window: None,
             windows_in_stage: 0,
             change_scale_m_s2: 0.0,
-            applied_u: DVector::zeros(2 * cfg.adaptive.shakers),
             pending_step: None,
             report: None,
             stages: Vec::new(),
@@ -360,7 +357,6 @@ impl Sequence {
                 self.uncontrolled = None;
                 self.report = None;
                 self.holding = false;
-                self.applied_u = DVector::zeros(2 * self.cfg.adaptive.shakers);
                 self.start_sample = self.last_sample;
                 self.begin_stage(Stage::Settle, f64::INFINITY);
                 let p = self.cfg.point;
@@ -686,7 +682,6 @@ impl Sequence {
                 };
                 self.begin_stage(next, scale);
                 self.changed();
-                self.applied_u = u.clone();
                 let phasors = real_to_phasors(&u);
                 let (amp, ph) = phasor_to_polar(phasors.first().copied().unwrap_or_default());
                 vec![CommandKind::Cancellation {

@@ -22,9 +22,9 @@ pub(crate) fn solve<S: Stepper>(rig: &SimRig<S>, preload_n: f64) -> Result<Stati
         + model.mech.input_dirs.column(Input::Preload as usize) * preload_n;
     let k = &model.mech.stiffness;
     if !rig.levitating() {
-        // Linear: supports, bearing and (if touchdown is on and the magnets are) bars as springs
-        // at the nominal corners, preloaded so they push up by k·clearance... the bars' force is
-        // k (clearance − g0 − z), i.e. a spring about z = clearance − g0.
+        // Linear: supports, bearing and (if touchdown is on and there are magnets) the bars as
+        // springs at the nominal corners. A bar pushes up by k (clearance − g0 − z): a spring
+        // about z = clearance − g0.
         let mut kk = k.clone();
         let mut f = f_const.clone_owned();
         let t = &cfg.touchdown;

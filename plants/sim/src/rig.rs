@@ -677,16 +677,11 @@ impl<S: Stepper> SimRig<S> {
         self.notch = notch;
         self.osc_step = ((freq_rad_s * dt).cos(), (freq_rad_s * dt).sin());
         let c = &self.model.rig.control;
-        for n in &mut self.ctrl.notch {
-            // Keep the notch's output continuous: start the new filter in the steady state of
-            // its current input.
-            let mut fresh = Notch::new(freq_rad_s, c.notch_width, notch.depth, dt);
-            fresh.set_steady(0.0);
-            *n = fresh;
-        }
-        for i in 0..4 {
-            let u = self.ctrl.amp[i].output_a;
-            self.ctrl.notch[i].set_steady(u);
+        for (n, amp) in self.ctrl.notch.iter_mut().zip(&self.ctrl.amp) {
+            // Keep the control current continuous: start the new filter in the steady state of
+            // the amplifier's present output (the notch's input, at steady state).
+            *n = Notch::new(freq_rad_s, c.notch_width, notch.depth, dt);
+            n.set_steady(amp.output_a);
         }
         self.derived = Self::derive(&self.model, &self.errors, freq_rad_s, &self.stepper);
         self.settings.freq_rad_s = freq_rad_s;

@@ -9,7 +9,7 @@
 use nalgebra::{Complex, DMatrix};
 
 use crate::control::{CONTROLLER_STATES, PairControllers};
-use crate::model::{INPUTS, Input, discretize, z_row};
+use crate::model::{Input, discretize, z_row};
 use crate::profile::{NOTCH_LADDER, NotchDepth};
 use crate::rig::{RigModel, SimError};
 use crate::sensors::gap_sensor;
@@ -154,7 +154,6 @@ pub fn closed_loop_poles_with(
     m.view_mut((n, 0), (nc, n)).copy_from(&bottom_left);
     m.view_mut((n, n), (nc, nc)).copy_from(&ac);
     let eig: Vec<Complex<f64>> = m.complex_eigenvalues().iter().copied().collect();
-    let _ = INPUTS;
     eig.into_iter()
         .filter(|z| z.norm() > 1e-12)
         .map(|z| Pole {
