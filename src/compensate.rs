@@ -29,7 +29,7 @@ use alc_plant::{Command, CommandKind, Plant, SampleBlock};
 use alc_sim::{RigModel, SimRig, Start};
 use rayon::prelude::*;
 
-use crate::measure::{MeasureError, SyncBank, SyncWindow};
+use alc_engine::measure::{MeasureError, SyncBank, SyncWindow};
 
 /// Why a compensation cannot be made or a table cannot be read.
 #[derive(Debug, thiserror::Error)]
@@ -314,7 +314,7 @@ pub fn measure_rel_disp(
     let mut bank = SyncBank::try_new(freq_rad_s, rate, 1).map_err(measure)?;
     let max_samples = (settle.max_settle_s * rate).ceil() as u64;
     let mut block = SampleBlock::empty();
-    let mut previous: Option<crate::measure::Phasor> = None;
+    let mut previous: Option<alc_engine::measure::Phasor> = None;
     loop {
         rig.next_block(&mut block, Duration::ZERO)
             .map_err(|e| CompensateError::Refused {

@@ -4,16 +4,12 @@
 //! adapts it until the housing no longer moves at the test frequency (thesis §4.5, DESIGN §5).
 //! Everything it knows of a rig comes through the `alc_plant::Plant` trait and the profiles.
 
-pub mod adaptive;
 pub mod campaign;
 pub mod compensate;
 pub mod console;
 pub mod design;
-pub mod measure;
+pub mod in_process;
 pub mod plot;
-pub mod record;
 pub mod recording;
 pub mod report;
-pub mod run;
-pub mod sequence;
 pub mod stats;

@@ -11,8 +11,10 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::{Args, Parser, Subcommand};
 
-use alc::record::{RunRecord, RunSpec};
-use alc::run::{TestPlan, run_identification};
+use alc::in_process::run_identification;
+use alc_engine::link::CommandLink;
+use alc_engine::record::{RunRecord, RunSpec};
+use alc_engine::run::TestPlan;
 use alc_plant::{Command, CommandKind, Plant, SampleBlock};
 use alc_sim::profile::{BearingConfig, ErrorModel, RigConfig, resolve};
 use alc_sim::{RigModel, SimRig, Start};
@@ -428,9 +430,8 @@ fn check(a: CheckArgs) -> Result<()> {
     Ok(())
 }
 
-fn send(plant: &mut dyn Plant, id: &mut u64, kind: CommandKind) -> Result<()> {
-    *id += 1;
-    let ack = plant.command(Command { id: *id, kind })?;
+fn send(plant: &mut dyn Plant, link: &mut CommandLink, kind: CommandKind) -> Result<()> {
+    let ack = link.send(plant, kind)?;
     if !ack.accepted {
         bail!("the plant refused {kind:?}: {}", ack.reason());
     }
@@ -446,7 +447,7 @@ fn simulate(a: SimulateArgs) -> Result<()> {
     }
     let m = model(&a.rig.rig, &a.rig.bearing, a.errors.as_deref())?;
     let mut rig: SimRig = SimRig::new(Arc::clone(&m), "simulate", Start::Levitating)?;
-    let mut id = 0;
+    let mut id = CommandLink::new();
     if let Some(seed) = a.seed {
         send(&mut rig, &mut id, CommandKind::ErrorSeed { seed })?;
     }
@@ -688,7 +689,7 @@ fn run(a: RunArgs) -> Result<()> {
             match &a.record {
                 None => run_identification(&m, &spec, &plan)?,
                 Some(dir) => {
-                    let info = alc::run::new_rig(&m)?.describe().clone();
+                    let info = alc::in_process::new_rig(&m)?.describe().clone();
                     let rec = recorder_for(dir, &info, &a)?;
                     let (record, rec) =
                         alc::recording::run_identification_recorded(&m, &spec, &plan, rec)?;
@@ -707,11 +708,11 @@ fn run(a: RunArgs) -> Result<()> {
             }
             let spec = spec_of(&a, &a.bearing, a.static_n.unwrap_or(175.0))?;
             let failed = || format!("the run on plant '{name}' failed");
-            let mut id = 0;
+            let mut id = CommandLink::new();
             match &a.record {
                 None => {
-                    alc::run::apply_errors(&mut plant, &spec, &mut id)?;
-                    alc::run::run_on_plant(&mut plant, &spec, &plan, &mut id, t0)
+                    alc_engine::run::apply_errors(&mut plant, &spec, &mut id)?;
+                    alc_engine::run::run_on_plant(&mut plant, &spec, &plan, &mut id, t0)
                         .with_context(failed)?
                 }
                 Some(dir) => {
@@ -719,8 +720,8 @@ fn run(a: RunArgs) -> Result<()> {
                     let mut rec = recorder_for(dir, &info, &a)?;
                     rec.record_window(plan.window);
                     let mut rp = alc::recording::RecordingPlant::new(plant, rec);
-                    alc::run::apply_errors(&mut rp, &spec, &mut id)?;
-                    let record = alc::run::run_on_plant(&mut rp, &spec, &plan, &mut id, t0)
+                    alc_engine::run::apply_errors(&mut rp, &spec, &mut id)?;
+                    let record = alc_engine::run::run_on_plant(&mut rp, &spec, &plan, &mut id, t0)
                         .with_context(failed)?;
                     finish_recording(rp.into_parts().1, &record)?;
                     record
@@ -976,11 +977,11 @@ fn write_series(req: &alc::campaign::RunRequest, plan: &TestPlan) -> Result<()> 
         out,
         _plan: plan,
     };
-    let mut id = 0;
+    let mut id = CommandLink::new();
     if let Some(seed) = req.spec.error_seed {
         send(&mut rec, &mut id, CommandKind::ErrorSeed { seed })?;
     }
-    alc::run::run_on_plant(&mut rec, &req.spec, plan, &mut id, Instant::now())?;
+    alc_engine::run::run_on_plant(&mut rec, &req.spec, plan, &mut id, Instant::now())?;
     rec.out.flush()?;
     Ok(())
 }

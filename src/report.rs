@@ -36,8 +36,8 @@ use std::path::{Path, PathBuf};
 
 use crate::campaign::{RunKey, RunRow, read_runs};
 use crate::plot::{Axis, ErrorBars, Figure, Grid, Histogram, LegendPosition, Series};
-use crate::record::ResultClass;
 use crate::stats::{MedianCi, median, median_ci};
+use alc_engine::record::ResultClass;
 
 /// Why a report cannot be written.
 #[derive(Debug, thiserror::Error)]

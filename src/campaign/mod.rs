@@ -53,7 +53,7 @@ pub use profile::{BearingEntry, CampaignProfile, CompensationSettings, Load};
 pub use rows::{RunKey, RunRow, header};
 
 use crate::compensate::{CompensateError, CompensateOptions, CompensationTable, compensate};
-use crate::record::{RunRecord, RunSpec};
+use alc_engine::record::{RunRecord, RunSpec};
 
 /// Why a campaign cannot run, resume or merge.
 #[derive(Debug, thiserror::Error)]

@@ -18,7 +18,7 @@ use std::fmt;
 
 use alc_plant::ErrorValues;
 
-use crate::record::{ResultClass, RunRecord, StageName};
+use alc_engine::record::{ResultClass, RunRecord, StageName};
 
 /// The coordinates of one run: bearing, load label, test frequency and run index.
 #[derive(Debug, Clone, PartialEq)]

@@ -8,15 +8,16 @@
 //! terminals and does not read the clock (the arrival time is given).
 
 use alc_plant::{
-    BLOCK_LEN, CANCELLATION, COIL_CHANNELS, Command, CommandKind, EXCITATION, GAP_CHANNELS, Plant,
+    BLOCK_LEN, CANCELLATION, COIL_CHANNELS, CommandKind, EXCITATION, GAP_CHANNELS, Plant,
     PlantError, PlantInfo, SampleBlock,
 };
 use nalgebra::DMatrix;
 
 use super::model::{BlockSummary, EngineView, ForceView, InfluenceView, Msg};
-use crate::measure::{SyncBank, SyncWindow};
-use crate::run::TestPlan;
-use crate::sequence::{Action, Mode, Sequence, Stage, TestPoint};
+use alc_engine::link::CommandLink;
+use alc_engine::measure::{SyncBank, SyncWindow};
+use alc_engine::run::TestPlan;
+use alc_engine::sequence::{Action, Mode, Sequence, Stage, TestPoint};
 
 /// The synchronous amplitude of the first accelerometer over consecutive windows of whole
 /// periods (each window is fitted when it is full, then the next one starts).
@@ -149,7 +150,7 @@ pub fn influence_view(t: &DMatrix<f64>) -> InfluenceView {
 pub struct EngineCore {
     seq: Sequence,
     info: PlantInfo,
-    next_id: u64,
+    link: CommandLink,
     sync: SyncTracker,
     last_view: Option<EngineView>,
 }
@@ -188,7 +189,7 @@ impl EngineCore {
         Ok(EngineCore {
             seq,
             info: info.clone(),
-            next_id: 0,
+            link: CommandLink::new(),
             sync: SyncTracker::new(),
             last_view: None,
         })
@@ -206,40 +207,24 @@ impl EngineCore {
         cmds: Vec<CommandKind>,
         out: &mut Vec<Msg>,
     ) -> Result<(), PlantError> {
-        let mut queue = std::collections::VecDeque::from(cmds);
-        while let Some(kind) = queue.pop_front() {
-            self.next_id += 1;
-            let what = command_label(&kind);
-            match plant.command(Command {
-                id: self.next_id,
-                kind,
-            }) {
-                Ok(ack) => {
-                    out.push(Msg::Ack {
+        self.link
+            .send_for(plant, &mut self.seq, cmds, |cmd, answer| {
+                let what = command_label(&cmd.kind);
+                out.push(match answer {
+                    Ok(ack) => Msg::Ack {
                         what,
                         accepted: ack.accepted,
                         reason: ack.reason().to_string(),
                         effective_sample: ack.effective_sample,
-                    });
-                    if ack.accepted {
-                        self.seq.commands_effective(ack.effective_sample);
-                    } else {
-                        queue.clear();
-                        queue.extend(self.seq.refused(ack.reason()));
-                    }
-                }
-                Err(e) => {
-                    out.push(Msg::Ack {
+                    },
+                    Err(e) => Msg::Ack {
                         what,
                         accepted: false,
                         reason: e.to_string(),
                         effective_sample: 0,
-                    });
-                    return Err(e);
-                }
-            }
-        }
-        Ok(())
+                    },
+                });
+            })
     }
 
     /// An operator action.
@@ -302,7 +287,7 @@ impl EngineCore {
     /// What the engine looks like now.
     pub fn view(&self) -> EngineView {
         let seq = &self.seq;
-        let norm = |m: &crate::sequence::Measurement| {
+        let norm = |m: &alc_engine::sequence::Measurement| {
             m.accel.iter().map(|a| a.norm_sqr()).sum::<f64>().sqrt()
         };
         let convergence = seq
@@ -325,7 +310,7 @@ impl EngineCore {
                 error: truth.map(|t| {
                     (
                         (id.norm() - t.norm()) / t.norm() * 100.0,
-                        crate::record::wrap_deg((id.arg() - t.arg()).to_degrees()),
+                        alc_engine::record::wrap_deg((id.arg() - t.arg()).to_degrees()),
                     )
                 }),
                 residual_m_s2: residual,

@@ -12,8 +12,8 @@ use alc_plant::ipc::PlantEntry;
 use alc_plant::{CommandKind, PlantInfo, PlantLimits, ShakerSettings, StatusFlags};
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
 
-use crate::measure::SyncWindow;
-use crate::sequence::{Action, Mode, Stage, TestPoint};
+use alc_engine::measure::SyncWindow;
+use alc_engine::sequence::{Action, Mode, Stage, TestPoint};
 
 /// Capacity of the acceleration trace, in samples (0.2 s at 10 kHz).
 pub const TRACE_LEN: usize = 2048;

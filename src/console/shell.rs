@@ -35,7 +35,7 @@ use super::engine::EngineCore;
 use super::model::{self, App, Bearing, Effect, Msg, update};
 use super::view::{Theme, view};
 use crate::recording::{Recorder, RecordingPlant, wall_clock_s};
-use crate::sequence::{Action, Mode};
+use alc_engine::sequence::{Action, Mode};
 
 /// What the loop asks of the plant thread.
 // `CommandKind` is a fixed-size wire type with one large variant; commands are few.

@@ -15,7 +15,7 @@ use super::model::{
     App, Conn, Field, Level, Overlay, Pending, coil_name, current_level, gap_level, minmax,
     mode_name,
 };
-use crate::sequence::Stage;
+use alc_engine::sequence::Stage;
 
 /// Smallest screen the panels fit in.
 pub const MIN_WIDTH: u16 = 70;
@@ -585,7 +585,7 @@ fn footer_line(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
     }
     keys.push((
         "m",
-        if app.mode == crate::sequence::Mode::Manual {
+        if app.mode == alc_engine::sequence::Mode::Manual {
             "auto".into()
         } else {
             "manual".into()
@@ -793,7 +793,7 @@ mod tests {
     use super::*;
     use crate::console::model::tests::{info, key_msg, live, summary};
     use crate::console::model::{EngineView, ForceView, InfluenceView, Msg, update};
-    use crate::sequence::Stage;
+    use alc_engine::sequence::Stage;
     use ratatui::Terminal;
     use ratatui::backend::TestBackend;
 

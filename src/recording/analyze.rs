@@ -21,8 +21,8 @@ use alc_plant::CommandKind;
 
 use super::reader::EventKind;
 use super::{RecordError, Recording};
-use crate::measure::{Phasor, SyncBank, SyncWindow};
-use crate::record::{Coefficients, RunRecord};
+use alc_engine::measure::{Phasor, SyncBank, SyncWindow};
+use alc_engine::record::{Coefficients, RunRecord};
 
 /// One stage, re-measured.
 #[derive(Debug, Clone, PartialEq)]

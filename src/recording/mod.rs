@@ -53,18 +53,18 @@ use alc_plant::{
 /// [`Recorder::finish_run`], and check [`Recorder::paused`] for a warning.
 pub fn run_identification_recorded(
     model: &std::sync::Arc<alc_sim::RigModel>,
-    spec: &crate::record::RunSpec,
-    plan: &crate::run::TestPlan,
+    spec: &alc_engine::record::RunSpec,
+    plan: &alc_engine::run::TestPlan,
     recorder: Recorder,
-) -> Result<(crate::record::RunRecord, Recorder), crate::run::EngineError> {
+) -> Result<(alc_engine::record::RunRecord, Recorder), crate::in_process::InProcessError> {
     let t0 = std::time::Instant::now();
-    let rig = crate::run::new_rig(model)?;
+    let rig = crate::in_process::new_rig(model)?;
     let mut recorder = recorder;
     recorder.record_window(plan.window);
     let mut plant = RecordingPlant::new(rig, recorder);
-    let mut next_id = 0;
-    crate::run::apply_errors(&mut plant, spec, &mut next_id)?;
-    let record = crate::run::run_on_plant(&mut plant, spec, plan, &mut next_id, t0)?;
+    let mut link = alc_engine::link::CommandLink::new();
+    alc_engine::run::apply_errors(&mut plant, spec, &mut link)?;
+    let record = alc_engine::run::run_on_plant(&mut plant, spec, plan, &mut link, t0)?;
     Ok((record, plant.into_parts().1))
 }
 

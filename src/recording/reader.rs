@@ -11,7 +11,7 @@ use super::recorder::EVENT_VARS;
 use super::{
     BLOCK, Channel, EVENTS_FILE, META_FILE, RESULT_FILE, RecordError, SAMPLES_FILE, kind_name,
 };
-use crate::record::RunRecord;
+use alc_engine::record::RunRecord;
 
 /// What an event is.
 // A command is kept as the plant seam defines it (the error values make it large); events are
@@ -231,9 +231,9 @@ impl Recording {
     }
 
     /// The measurement window the run used, if the recorder was told (`Recorder::record_window`).
-    pub fn window(&self) -> Option<crate::measure::SyncWindow> {
+    pub fn window(&self) -> Option<alc_engine::measure::SyncWindow> {
         let w = &self.meta["window"];
-        Some(crate::measure::SyncWindow {
+        Some(alc_engine::measure::SyncWindow {
             min_periods: u32::try_from(w["min_periods"].as_u64()?).ok()?,
             min_seconds: w["min_seconds"].as_f64()?,
         })

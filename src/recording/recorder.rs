@@ -15,7 +15,7 @@ use super::{
     BLOCK, Channel, EVENT_TEXT_LEN, EVENTS_FILE, FORMAT_VERSION, KIND_CODES, META_FILE,
     RESULT_FILE, RecordError, SAMPLES_FILE, flag_bits_text,
 };
-use crate::record::RunRecord;
+use alc_engine::record::RunRecord;
 
 /// Longest wall time between two flushes (with their `numrecs` patch), in seconds.
 pub const FLUSH_INTERVAL_S: f64 = 0.5;
@@ -485,7 +485,7 @@ impl Recorder {
 
     /// Notes the measurement window of the run in `meta.json`, so that `analyze` can default
     /// to it (see `Recording::window`).
-    pub fn record_window(&mut self, window: crate::measure::SyncWindow) {
+    pub fn record_window(&mut self, window: alc_engine::measure::SyncWindow) {
         if let Some(m) = self.meta.as_object_mut() {
             m.insert(
                 "window".into(),

@@ -10,7 +10,7 @@ use alc::campaign::{
     merge, read_runs, run_campaign,
 };
 use alc::compensate::{CompensateOptions, CompensationPoint, CompensationTable, compensate};
-use alc::record::{
+use alc_engine::record::{
     Coefficients, Excitation, ForceError, PolarDisplacement, PolarForce, ResultClass, RunRecord,
     StageName, StageRecord,
 };
@@ -668,4 +668,38 @@ fn real_runs_are_bit_identical_with_one_or_two_threads_and_as_merged_shards() {
     assert_eq!(reference.lines().count(), 25);
     assert_eq!(canonical(&two), reference);
     assert_eq!(canonical(&merged), reference);
+}
+
+/// Refactorings must not move a number: the golden campaign's rows, from the real CLI, equal the
+/// pinned file (issue 11). `ALC_BLESS=1` rewrites the file, for a change meant to move them.
+#[test]
+fn the_golden_campaign_gives_the_pinned_rows() {
+    let fixture = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/campaigns/golden.toml");
+    let pinned_path = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/golden/campaign-runs.csv");
+    let out_dir = scratch("golden").join("out");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_alc"))
+        .arg("campaign")
+        .arg(&fixture)
+        .arg("--out")
+        .arg(&out_dir)
+        .args(["--no-report", "--threads", "2"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let rows = canonical(&out_dir);
+    assert_eq!(rows.lines().count(), 9, "header + 8 runs");
+    if std::env::var_os("ALC_BLESS").is_some() {
+        std::fs::write(&pinned_path, &rows).unwrap();
+    }
+    let pinned = std::fs::read_to_string(&pinned_path).unwrap();
+    for (n, (got, want)) in rows.lines().zip(pinned.lines()).enumerate() {
+        assert_eq!(got, want, "line {} of {}", n + 1, pinned_path.display());
+    }
+    assert_eq!(rows.lines().count(), pinned.lines().count());
 }

@@ -1,7 +1,8 @@
 //! The test engine end to end on the in-process simulated rig (issue 3).
 
-use alc::record::{ResultClass, RunRecord, RunSpec};
-use alc::run::{TestPlan, run_identification};
+use alc::in_process::run_identification;
+use alc_engine::record::{ResultClass, RunRecord, RunSpec};
+use alc_engine::run::TestPlan;
 use alc_plant::{Command, CommandKind, Plant, SampleBlock};
 use nalgebra::Complex;
 use std::time::Duration;
@@ -166,11 +167,13 @@ fn the_plant_refuses_a_frequency_outside_its_range() {
 }
 
 /// A sequence on a fresh in-process rig at 650 rad/s / 350 N in `mode`.
-fn sequence_on_rig(mode: alc::sequence::Mode) -> (alc_sim::SimRig, alc::sequence::Sequence) {
+fn sequence_on_rig(
+    mode: alc_engine::sequence::Mode,
+) -> (alc_sim::SimRig, alc_engine::sequence::Sequence) {
     let m = model("soft", false);
     let rig: alc_sim::SimRig = alc_sim::SimRig::new(m, "t", alc_sim::Start::Levitating).unwrap();
     let info = rig.describe().clone();
-    let point = alc::sequence::TestPoint {
+    let point = alc_engine::sequence::TestPoint {
         freq_rad_s: 650.0,
         excitation_n: 350.0,
         excitation_phase_deg: 0.0,
@@ -182,13 +185,16 @@ fn sequence_on_rig(mode: alc::sequence::Mode) -> (alc_sim::SimRig, alc::sequence
         info.limits.shaker_force_n,
         mode,
     );
-    (rig, alc::sequence::Sequence::new(cfg, &info).unwrap())
+    (
+        rig,
+        alc_engine::sequence::Sequence::new(cfg, &info).unwrap(),
+    )
 }
 
 /// Sends commands to the rig and tells the sequence where they took effect.
 fn apply(
     rig: &mut alc_sim::SimRig,
-    seq: &mut alc::sequence::Sequence,
+    seq: &mut alc_engine::sequence::Sequence,
     id: &mut u64,
     cmds: Vec<CommandKind>,
 ) {
@@ -202,7 +208,7 @@ fn apply(
 
 #[test]
 fn in_manual_mode_the_sequence_stops_after_every_stage_until_next() {
-    use alc::sequence::{Action, Mode, Stage};
+    use alc_engine::sequence::{Action, Mode, Stage};
     let (mut rig, mut seq) = sequence_on_rig(Mode::Manual);
     let mut id = 0;
     let mut b = SampleBlock::empty();
@@ -248,13 +254,13 @@ fn in_manual_mode_the_sequence_stops_after_every_stage_until_next() {
     );
     assert_eq!(
         seq.report().unwrap().class,
-        alc::adaptive::OutcomeClass::Strong
+        alc_engine::adaptive::OutcomeClass::Strong
     );
 }
 
 #[test]
 fn an_abort_at_any_stage_yields_an_all_stop() {
-    use alc::sequence::{Action, Mode, Stage};
+    use alc_engine::sequence::{Action, Mode, Stage};
     // Walk a manual run and abort a fresh copy of it at each stage it reaches.
     let (mut rig, mut seq) = sequence_on_rig(Mode::Manual);
     let mut id = 0;

@@ -12,12 +12,12 @@ use std::process::{Command as Process, Stdio};
 use std::sync::{Arc, OnceLock};
 use std::time::{Duration, Instant};
 
-use alc::measure::Phasor;
-use alc::record::{ResultClass, RunRecord, RunSpec};
 use alc::recording::{
     EventKind, Recorder, Recording, RecordingPlant, ReplayPlant, analyze, export_csv, wall_clock_s,
 };
-use alc::run::{TestPlan, run_on_plant};
+use alc_engine::measure::Phasor;
+use alc_engine::record::{ResultClass, RunRecord, RunSpec};
+use alc_engine::run::{TestPlan, run_on_plant};
 use alc_plant::{
     Ack, BLOCK_LEN, CANCELLATION, Command, CommandKind, EXCITATION, Plant, PlantError, PlantInfo,
     PlantKind, SampleBlock,
@@ -108,12 +108,12 @@ fn recorded_run(dir: &Path) -> (Tap<SimRig>, RunRecord, Option<String>) {
     };
     let recorder = Recorder::create(dir, tap.describe(), &profiles()).expect("recorder");
     let mut plant = RecordingPlant::new(tap, recorder);
-    let mut next_id = 0;
+    let mut link = alc_engine::link::CommandLink::new();
     let record = run_on_plant(
         &mut plant,
         &spec(),
         &TestPlan::default(),
-        &mut next_id,
+        &mut link,
         Instant::now(),
     )
     .expect("run");
@@ -133,8 +133,9 @@ fn shared() -> &'static Recorded {
         assert_eq!(warning, None);
         assert_eq!(record.result, ResultClass::Strong, "{:?}", record.reason);
         // Recording changes nothing that passes through: the same run unrecorded is the same.
-        let mut plain = alc::run::run_identification(&soft_model(), &spec(), &TestPlan::default())
-            .expect("unrecorded run");
+        let mut plain =
+            alc::in_process::run_identification(&soft_model(), &spec(), &TestPlan::default())
+                .expect("unrecorded run");
         let mut recorded = record.clone();
         (plain.wall_s, recorded.wall_s) = (0.0, 0.0);
         assert_eq!(
@@ -407,7 +408,7 @@ fn analyze_reproduces_the_recorded_stages() {
     let c = r.record.coefficients.damping_n_s_m;
     assert!((a.coefficients.damping_n_s_m - c).abs() <= 1e-9 * k.abs() / 650.0);
     // Another window gives a (slightly) different, still finite answer.
-    let longer = alc::measure::SyncWindow {
+    let longer = alc_engine::measure::SyncWindow {
         min_periods: 20,
         min_seconds: 0.2,
     };

@@ -4,20 +4,19 @@
 //!
 //! This adapter reads the wall clock only to report `wall_s`; the engine does not.
 
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
-use alc_plant::{Command, CommandKind, Plant, PlantError, SampleBlock};
-use alc_sim::{RigModel, SimRig, Start};
+use alc_plant::{CommandKind, Plant, PlantError, SampleBlock};
 
 use crate::adaptive::{AdaptiveConfig, OutcomeClass, StageKind};
+use crate::link::CommandLink;
 use crate::measure::{Phasor, SyncWindow};
 use crate::record::{
     Coefficients, Excitation, ForceError, PolarDisplacement, PolarForce, ResultClass, RunRecord,
     RunSpec, StageName, StageRecord, wrap_deg,
 };
 use crate::sequence::{
-    Action, Mode, Sequence, SequenceConfig, SequenceReport, SettleConfig, TestPoint,
+    Action, Mode, Sequence, SequenceConfig, SequenceError, SequenceReport, SettleConfig, TestPoint,
 };
 
 /// Why a run could not be carried out (a failed identification is a result, not an error).
@@ -25,8 +24,12 @@ use crate::sequence::{
 pub enum EngineError {
     #[error(transparent)]
     Plant(#[from] PlantError),
-    #[error("{0}")]
-    Setup(String),
+    #[error("the test cannot be set up")]
+    Sequence(#[from] SequenceError),
+    #[error("the plant refused the error realization: {reason}")]
+    ErrorsRefused { reason: String },
+    #[error("the sequence finished without a report")]
+    NoReport,
     #[error("the run did not finish within {0:.0} s of plant time")]
     TooLong(f64),
 }
@@ -87,35 +90,14 @@ impl TestPlan {
     }
 }
 
-/// Sends commands in order; a refusal ends the sequence (and sends its all-stop).
-fn send_all(
-    plant: &mut dyn Plant,
-    seq: &mut Sequence,
-    next_id: &mut u64,
-    cmds: Vec<CommandKind>,
-) -> Result<(), EngineError> {
-    let mut queue = std::collections::VecDeque::from(cmds);
-    while let Some(kind) = queue.pop_front() {
-        *next_id += 1;
-        let ack = plant.command(Command { id: *next_id, kind })?;
-        if ack.accepted {
-            seq.commands_effective(ack.effective_sample);
-        } else {
-            queue.clear();
-            queue.extend(seq.refused(ack.reason()));
-        }
-    }
-    Ok(())
-}
-
 /// Runs a sequence in auto mode to its end on any plant and returns its report.
 pub fn drive(
     plant: &mut dyn Plant,
     seq: &mut Sequence,
     plan: &TestPlan,
-    next_id: &mut u64,
+    link: &mut CommandLink,
 ) -> Result<SequenceReport, EngineError> {
-    drive_counting(plant, seq, plan, next_id, &mut DriveStats::default())
+    drive_counting(plant, seq, plan, link, &mut DriveStats::default())
 }
 
 /// What a drive saw of the transport.
@@ -132,14 +114,14 @@ pub fn drive_counting(
     plant: &mut dyn Plant,
     seq: &mut Sequence,
     plan: &TestPlan,
-    next_id: &mut u64,
+    link: &mut CommandLink,
     stats: &mut DriveStats,
 ) -> Result<SequenceReport, EngineError> {
     let timeout = Duration::from_millis(plan.block_timeout_ms);
     let rate = plant.describe().sample_rate_hz;
     let mut block = SampleBlock::empty();
     let cmds = seq.action(Action::Start);
-    send_all(plant, seq, next_id, cmds)?;
+    link.send_for(plant, seq, cmds, |_, _| {})?;
     let mut start: Option<u64> = None;
     while !seq.finished() {
         plant.next_block(&mut block, timeout)?;
@@ -150,19 +132,15 @@ pub fn drive_counting(
         }
         let first = *start.get_or_insert(block.header.first_sample);
         let cmds = seq.block(&block);
-        send_all(plant, seq, next_id, cmds)?;
+        link.send_for(plant, seq, cmds, |_, _| {})?;
         let elapsed_s = (block.header.first_sample - first) as f64 / rate;
         if !seq.finished() && elapsed_s > plan.max_plant_s {
-            let _ = plant.command(Command {
-                id: *next_id + 1,
-                kind: CommandKind::AllStop,
-            });
+            // Best effort: the run is abandoned either way, and the caller reports why.
+            let _ = link.send(plant, CommandKind::AllStop);
             return Err(EngineError::TooLong(plan.max_plant_s));
         }
     }
-    seq.report()
-        .cloned()
-        .ok_or_else(|| EngineError::Setup("the sequence finished without a report".into()))
+    seq.report().cloned().ok_or(EngineError::NoReport)
 }
 
 fn polar(p: Phasor) -> PolarForce {
@@ -254,45 +232,21 @@ pub fn record(
     }
 }
 
-/// A fresh in-process rig for a run: levitating at its static equilibrium.
-pub fn new_rig(model: &Arc<RigModel>) -> Result<SimRig, EngineError> {
-    SimRig::new(Arc::clone(model), "in-process", Start::Levitating)
-        .map_err(|e| EngineError::Setup(e.to_string()))
-}
-
 /// Sends the run's error realization to a simulated plant (nothing for ideal sensors).
 pub fn apply_errors(
     plant: &mut dyn Plant,
     spec: &RunSpec,
-    next_id: &mut u64,
+    link: &mut CommandLink,
 ) -> Result<(), EngineError> {
     if let Some(seed) = spec.error_seed {
-        *next_id += 1;
-        let ack = plant.command(Command {
-            id: *next_id,
-            kind: CommandKind::ErrorSeed { seed },
-        })?;
+        let ack = link.send(plant, CommandKind::ErrorSeed { seed })?;
         if !ack.accepted {
-            return Err(EngineError::Setup(format!(
-                "errors refused: {}",
-                ack.reason()
-            )));
+            return Err(EngineError::ErrorsRefused {
+                reason: ack.reason().to_string(),
+            });
         }
     }
     Ok(())
-}
-
-/// Runs one identification on a fresh in-process simulated rig.
-pub fn run_identification(
-    model: &Arc<RigModel>,
-    spec: &RunSpec,
-    plan: &TestPlan,
-) -> Result<RunRecord, EngineError> {
-    let t0 = Instant::now();
-    let mut rig = new_rig(model)?;
-    let mut next_id = 0;
-    apply_errors(&mut rig, spec, &mut next_id)?;
-    run_on_plant(&mut rig, spec, plan, &mut next_id, t0)
 }
 
 /// Runs one identification on any plant.
@@ -300,7 +254,7 @@ pub fn run_on_plant(
     plant: &mut dyn Plant,
     spec: &RunSpec,
     plan: &TestPlan,
-    next_id: &mut u64,
+    link: &mut CommandLink,
     t0: Instant,
 ) -> Result<RunRecord, EngineError> {
     let info = plant.describe().clone();
@@ -316,15 +270,11 @@ pub fn run_on_plant(
         info.limits.shaker_force_n,
         Mode::Auto,
     );
-    let mut seq = Sequence::new(cfg, &info).map_err(|e| EngineError::Setup(e.to_string()))?;
+    let mut seq = Sequence::new(cfg, &info)?;
     let mut stats = DriveStats::default();
-    let report = drive_counting(plant, &mut seq, plan, next_id, &mut stats)?;
+    let report = drive_counting(plant, &mut seq, plan, link, &mut stats)?;
     // Leave the rig safe: shakers ramp to zero, levitation continues.
-    *next_id += 1;
-    plant.command(Command {
-        id: *next_id,
-        kind: CommandKind::AllStop,
-    })?;
+    link.send(plant, CommandKind::AllStop)?;
     let mut r = record(
         &spec.bearing,
         &report,

@@ -18,8 +18,8 @@ use alc_plant::{CANCELLATION, CommandKind, EXCITATION, PlantInfo, SampleBlock, S
 use nalgebra::Complex;
 
 use crate::adaptive::{
-    AdaptiveConfig, AdaptiveController, Outcome, OutcomeClass, StageKind, Step, phasors_to_real,
-    real_to_phasors,
+    AdaptiveConfig, AdaptiveController, AdaptiveError, Outcome, OutcomeClass, StageKind, Step,
+    phasors_to_real, real_to_phasors,
 };
 use crate::measure::{MeasureError, Phasor, SyncBank, SyncWindow};
 
@@ -173,19 +173,15 @@ pub struct SequenceReport {
     pub start_sample: u64,
 }
 
-/// Why the sequence stopped early.
+/// Why a sequence cannot be set up, or why a stage could not be measured.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum SequenceError {
-    #[error("the plant refused a command: {0}")]
-    Refused(String),
-    #[error("{0}")]
-    Measure(String),
-}
-
-impl From<MeasureError> for SequenceError {
-    fn from(e: MeasureError) -> Self {
-        SequenceError::Measure(e.to_string())
-    }
+    #[error(transparent)]
+    Measure(#[from] MeasureError),
+    #[error(transparent)]
+    Adaptive(#[from] AdaptiveError),
+    #[error("the test uses '{used}' accelerometers; the plant has {available}")]
+    Accelerometers { used: usize, available: usize },
 }
 
 /// Channels fed to the window fit: accelerometers, then these.
@@ -230,14 +226,13 @@ fn phasor_to_polar(p: Phasor) -> (f64, f64) {
 impl Sequence {
     /// A sequence for the plant described by `info`.
     pub fn new(cfg: SequenceConfig, info: &PlantInfo) -> Result<Self, SequenceError> {
-        let ctrl = AdaptiveController::try_new(cfg.adaptive.clone())
-            .map_err(|e| SequenceError::Measure(e.to_string()))?;
+        let ctrl = AdaptiveController::try_new(cfg.adaptive.clone())?;
         let n = cfg.adaptive.sensors;
         if n == 0 || n > info.accelerometers {
-            return Err(SequenceError::Measure(format!(
-                "the test uses '{n}' accelerometers; the plant has {}",
-                info.accelerometers
-            )));
+            return Err(SequenceError::Accelerometers {
+                used: n,
+                available: info.accelerometers,
+            });
         }
         let window_len = cfg
             .window
@@ -616,19 +611,13 @@ impl Sequence {
                 self.stages.push((stage, m.clone()));
                 self.uncontrolled = Some(m.clone());
                 let x0 = phasors_to_real(&m.accel);
-                let step = self
-                    .ctrl
-                    .start(&x0, m.accel_noise_m_s2)
-                    .map_err(|e| SequenceError::Measure(e.to_string()))?;
+                let step = self.ctrl.start(&x0, m.accel_noise_m_s2)?;
                 self.pending_step = Some(step);
             }
             Stage::Identify { .. } | Stage::Adapt { .. } => {
                 self.stages.push((stage, m.clone()));
                 let x = phasors_to_real(&m.accel);
-                let step = self
-                    .ctrl
-                    .measured(&x, m.accel_noise_m_s2)
-                    .map_err(|e| SequenceError::Measure(e.to_string()))?;
+                let step = self.ctrl.measured(&x, m.accel_noise_m_s2)?;
                 self.pending_step = Some(step);
             }
             Stage::Idle | Stage::Report | Stage::Aborted => return Ok(vec![]),
