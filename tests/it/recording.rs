@@ -269,26 +269,69 @@ fn assert_same_block(a: &SampleBlock, b: &SampleBlock, accels: usize) {
     }
 }
 
+/// A Python interpreter with scipy, as a researcher reading recordings would have: `ALC_PYTHON`
+/// if set, else a virtual environment under the target directory, made on first use with the
+/// `python3` on the PATH and `pip install scipy` from PyPI (the OS's own Python refuses a
+/// system-wide `pip install`). Fails, rather than skips, when none can be had.
+fn python_with_scipy() -> PathBuf {
+    let works = |py: &std::path::Path| {
+        Process::new(py)
+            .args(["-c", "import scipy.io, numpy"])
+            .output()
+            .is_ok_and(|o| o.status.success())
+    };
+    if let Some(py) = std::env::var_os("ALC_PYTHON") {
+        let py = PathBuf::from(py);
+        assert!(
+            works(&py),
+            "ALC_PYTHON '{}' cannot import scipy",
+            py.display()
+        );
+        return py;
+    }
+    let venv = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("py-scipy");
+    let py = venv.join("bin/python");
+    if works(&py) {
+        return py;
+    }
+    let made = Process::new("python3")
+        .args(["-m", "venv", "--clear"])
+        .arg(&venv)
+        .output()
+        .expect("python3 is needed to read a recording back; install it or set ALC_PYTHON");
+    assert!(
+        made.status.success(),
+        "cannot make a virtual environment at '{}' (Debian needs python3-venv): {}",
+        venv.display(),
+        String::from_utf8_lossy(&made.stderr)
+    );
+    let pip = Process::new(&py)
+        .args([
+            "-m",
+            "pip",
+            "install",
+            "--quiet",
+            "--disable-pip-version-check",
+            "scipy",
+        ])
+        .output()
+        .expect("run pip");
+    assert!(
+        pip.status.success() && works(&py),
+        "cannot install scipy into '{}' (set ALC_PYTHON to a Python with scipy): {}",
+        venv.display(),
+        String::from_utf8_lossy(&pip.stderr)
+    );
+    py
+}
+
 #[test]
 fn a_recorded_run_reads_back_in_python_bit_for_bit() {
-    let python = Process::new("python3")
-        .args(["-c", "import scipy.io, numpy"])
-        .output();
-    match python {
-        Err(_) => {
-            eprintln!("SKIPPED: python3 is not installed");
-            return;
-        }
-        Ok(o) if !o.status.success() => {
-            eprintln!("SKIPPED: python3 has no scipy (pip install scipy)");
-            return;
-        }
-        Ok(_) => {}
-    }
+    let python = python_with_scipy();
     let r = shared();
     let names = hashed_names(r.info.accelerometers);
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/read_recording.py");
-    let out = Process::new("python3")
+    let out = Process::new(&python)
         .arg(&script)
         .arg(&r.dir)
         .args(&names)
