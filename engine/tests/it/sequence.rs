@@ -1,0 +1,1008 @@
+//! The test sequence on synthetic blocks (issue 11, item 9): settle, every stage transition,
+//! manual and auto, a refused command, a touchdown, a settle timeout, re-identification, abort
+//! and a rejected test point.
+//!
+//! Every scenario runs through one `check`, which drives the sequence on the synthetic plant
+//! either headless (`run::drive` over a `CommandLink`) or by hand (`Sequence::block` and
+//! `Sequence::action`, with the acknowledgements fed back here, and a script of operator actions),
+//! and returns what happened. The golden values are closed forms of the linear plant `x = T u +
+//! x0`: the steady state `T u + x0` of each stage and the cancellation `−x0/T`.
+
+use std::collections::VecDeque;
+use std::f64::consts::PI;
+use std::time::Duration;
+
+use alc_engine::adaptive::{OutcomeClass, real_to_phasors};
+use alc_engine::link::CommandLink;
+use alc_engine::measure::{MeasureError, Phasor};
+use alc_engine::run::{self, EngineError, TestPlan};
+use alc_engine::sequence::{
+    Action, Mode, Sequence, SequenceError, SequenceReport, Stage, TestPoint,
+};
+use alc_plant::{BLOCK_LEN, Command, CommandKind, Plant, SampleBlock};
+
+use crate::synthetic::{
+    Drift, HOUSING_MASS_KG, Model, SAMPLE_RATE_HZ, SHAKER_LIMIT_N, Synthetic, plant_info,
+};
+
+/// The test frequency, in rad/s: 50 Hz, so a period is 200 samples and a window (ten periods,
+/// at least 0.1 s) is 2000 samples.
+const FREQ_RAD_S: f64 = 100.0 * PI;
+/// Samples in a measurement window at [`FREQ_RAD_S`].
+const WINDOW_SAMPLES: u64 = 2000;
+/// How close the default plant's converged cancellation comes to `−x0/T`, as a fraction of its
+/// 250 N. Noise of σ = 0.02 m/s² gives a window of N = 2000 samples a noise floor of `2σ/√N` =
+/// 8.9e-4 m/s² on |x| (1.1e-3 at N = 1250); convergence stops at |x| ≤ 3 floors, and the final
+/// measurement is off by about one more, so `|Δu| ≲ 4 · 1.1e-3 / 0.08 = 0.055 N`, 2.2e-4 of u.
+const REL_TOL: f64 = 5e-4;
+
+fn point() -> TestPoint {
+    TestPoint {
+        freq_rad_s: FREQ_RAD_S,
+        excitation_n: 200.0,
+        excitation_phase_deg: 30.0,
+        static_n: 175.0,
+    }
+}
+
+/// How `check` drives the sequence.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Driver {
+    /// `run::drive` over a `CommandLink`, in auto mode, with no script.
+    Headless,
+    /// `Sequence::block` and `Sequence::action` called here, following the script.
+    ByHand,
+}
+
+/// When a scripted operator action happens.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum When {
+    /// Before `Start`.
+    BeforeStart,
+    /// After the first block (or action) that leaves the sequence in this stage.
+    Entered(Stage),
+    /// Manual mode: instead of the `Next` that ends the hold at this stage.
+    Held(Stage),
+}
+
+/// A scripted operator action, or a refusal told to the sequence as the link would.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Do {
+    Act(Action),
+    Refused(&'static str),
+}
+
+struct Scenario {
+    model: Model,
+    plan: TestPlan,
+    point: TestPoint,
+    mode: Mode,
+    driver: Driver,
+    script: Vec<(When, Do)>,
+    /// Manual mode: blocks fed while holding before the hold ends.
+    hold_blocks: u32,
+}
+
+impl Default for Scenario {
+    fn default() -> Self {
+        Scenario {
+            model: Model::default(),
+            plan: TestPlan::default(),
+            point: point(),
+            mode: Mode::Auto,
+            driver: Driver::ByHand,
+            script: Vec::new(),
+            hold_blocks: 30,
+        }
+    }
+}
+
+/// A manual-mode hold: the stage, the blocks fed during it, the commands they returned, and
+/// whether anything changed (stage, holding, measured stages).
+#[derive(Debug, Clone, PartialEq)]
+struct Hold {
+    stage: Stage,
+    blocks: u32,
+    commands: usize,
+    changed: bool,
+}
+
+/// What a scripted action (or the `Next` ending a hold) returned.
+#[derive(Debug, Clone, PartialEq)]
+struct Answer {
+    when: When,
+    did: Do,
+    commands: Vec<CommandKind>,
+}
+
+/// What happened in a scenario.
+struct Trace {
+    report: Option<SequenceReport>,
+    error: Option<EngineError>,
+    /// The stages in the order they were seen, once per visit (by hand only).
+    visited: Vec<Stage>,
+    holds: Vec<Hold>,
+    answers: Vec<Answer>,
+    seq: Sequence,
+    plant: Synthetic,
+}
+
+impl Trace {
+    fn report(&self) -> &SequenceReport {
+        match &self.report {
+            Some(r) => r,
+            None => panic!("no report: {:?}", self.error),
+        }
+    }
+
+    /// The converged cancellation of the outcome, in newtons.
+    fn cancellation(&self) -> Phasor {
+        let outcome = self.report().outcome.as_ref().expect("an outcome");
+        real_to_phasors(&outcome.u)[0]
+    }
+
+    /// The commands the plant accepted, in order.
+    fn accepted(&self) -> Vec<CommandKind> {
+        self.plant
+            .log
+            .iter()
+            .filter(|r| r.ack.accepted)
+            .map(|r| r.command.kind)
+            .collect()
+    }
+
+    fn answer(&self, when: When) -> &Answer {
+        self.answers
+            .iter()
+            .find(|a| a.when == when)
+            .unwrap_or_else(|| panic!("no answer at {when:?}: {:?}", self.answers))
+    }
+}
+
+/// Runs a scenario and returns what happened.
+fn check(sc: &Scenario) -> Trace {
+    let mut plant = Synthetic::new(sc.model.clone());
+    let info = plant.describe().clone();
+    let cfg = sc.plan.sequence_config(
+        sc.point,
+        info.limits.housing_mass_kg,
+        info.limits.shaker_force_n,
+        sc.mode,
+    );
+    let mut seq = Sequence::new(cfg, &info).unwrap();
+    let mut trace = match sc.driver {
+        Driver::Headless => {
+            assert!(sc.script.is_empty(), "the headless driver takes no script");
+            assert_eq!(sc.mode, Mode::Auto, "the headless driver runs in auto mode");
+            let mut link = CommandLink::new();
+            let result = run::drive(&mut plant, &mut seq, &sc.plan, &mut link);
+            assert_eq!(link.last_id(), plant.log.len() as u64);
+            let (report, error) = match result {
+                Ok(r) => (Some(r), None),
+                Err(e) => (None, Some(e)),
+            };
+            Trace {
+                report,
+                error,
+                visited: Vec::new(),
+                holds: Vec::new(),
+                answers: Vec::new(),
+                seq,
+                plant,
+            }
+        }
+        Driver::ByHand => by_hand(sc, plant, seq),
+    };
+    if trace.report.is_none() {
+        trace.report = trace.seq.report().cloned();
+    }
+    trace
+}
+
+/// Drives the sequence by hand: blocks in, commands out, acknowledgements back, the script's
+/// actions at their moments, and in manual mode `Next` after `hold_blocks` blocks of each hold.
+fn by_hand(sc: &Scenario, mut plant: Synthetic, mut seq: Sequence) -> Trace {
+    let max_blocks = (sc.plan.max_plant_s * SAMPLE_RATE_HZ) as u64 / BLOCK_LEN as u64;
+    let mut id = 0u64;
+    let mut visited = vec![seq.stage()];
+    let mut holds = Vec::new();
+    let mut answers = Vec::new();
+    let mut fired = vec![false; sc.script.len()];
+    let mut act = |plant: &mut Synthetic, seq: &mut Sequence, id: &mut u64, when, did| {
+        let commands = match did {
+            Do::Act(action) => seq.action(action),
+            Do::Refused(reason) => seq.refused(reason),
+        };
+        send(plant, seq, id, commands.clone());
+        answers.push(Answer {
+            when,
+            did,
+            commands,
+        });
+    };
+    for (i, (when, did)) in sc.script.iter().enumerate() {
+        if *when == When::BeforeStart {
+            fired[i] = true;
+            act(&mut plant, &mut seq, &mut id, *when, *did);
+        }
+    }
+    act(
+        &mut plant,
+        &mut seq,
+        &mut id,
+        When::BeforeStart,
+        Do::Act(Action::Start),
+    );
+    visit(&mut visited, seq.stage());
+    let mut block = SampleBlock::empty();
+    let mut hold: Option<Hold> = None;
+    for _ in 0..max_blocks {
+        // A finished sequence is done unless the script still waits to act on its end.
+        let waiting = sc.script.iter().zip(&fired).any(|((when, _), fired)| {
+            !fired && matches!(when, When::Entered(Stage::Report | Stage::Aborted))
+        });
+        if seq.finished() && !waiting {
+            break;
+        }
+        plant.next_block(&mut block, Duration::ZERO).unwrap();
+        let (stage, measured) = (seq.stage(), seq.stages().len());
+        let commands = seq.block(&block);
+        if let Some(h) = hold.as_mut() {
+            h.blocks += 1;
+            h.commands += commands.len();
+            h.changed |= seq.stage() != stage || !seq.holding() || seq.stages().len() != measured;
+        }
+        send(&mut plant, &mut seq, &mut id, commands);
+        visit(&mut visited, seq.stage());
+        for (i, (when, did)) in sc.script.iter().enumerate() {
+            if !fired[i] && *when == When::Entered(seq.stage()) {
+                fired[i] = true;
+                act(&mut plant, &mut seq, &mut id, *when, *did);
+                visit(&mut visited, seq.stage());
+            }
+        }
+        if seq.holding() {
+            let stage = seq.stage();
+            let h = hold.get_or_insert(Hold {
+                stage,
+                blocks: 0,
+                commands: 0,
+                changed: false,
+            });
+            if h.blocks >= sc.hold_blocks {
+                holds.push(h.clone());
+                hold = None;
+                let when = When::Held(stage);
+                let scripted = (0..sc.script.len()).find(|&i| !fired[i] && sc.script[i].0 == when);
+                let did = match scripted {
+                    Some(i) => {
+                        fired[i] = true;
+                        sc.script[i].1
+                    }
+                    None => Do::Act(Action::Next),
+                };
+                act(&mut plant, &mut seq, &mut id, when, did);
+                visit(&mut visited, seq.stage());
+            }
+        }
+    }
+    assert!(
+        fired.iter().all(|f| *f),
+        "script steps never reached: {:?}",
+        sc.script
+            .iter()
+            .zip(&fired)
+            .filter(|(_, f)| !**f)
+            .collect::<Vec<_>>()
+    );
+    Trace {
+        report: None,
+        error: None,
+        visited,
+        holds,
+        answers,
+        seq,
+        plant,
+    }
+}
+
+/// Sends commands as `CommandLink::send_for` does, written out here so that this path does not
+/// depend on the link: each acceptance tells the sequence when the command took effect, and a
+/// refusal ends the run and sends the sequence's all-stop instead of the rest.
+fn send(plant: &mut Synthetic, seq: &mut Sequence, id: &mut u64, commands: Vec<CommandKind>) {
+    let mut queue = VecDeque::from(commands);
+    while let Some(kind) = queue.pop_front() {
+        *id += 1;
+        let ack = plant.command(Command { id: *id, kind }).unwrap();
+        if ack.accepted {
+            seq.commands_effective(ack.effective_sample);
+        } else {
+            queue = seq.refused(ack.reason()).into();
+        }
+    }
+}
+
+fn visit(visited: &mut Vec<Stage>, stage: Stage) {
+    if visited.last() != Some(&stage) {
+        visited.push(stage);
+    }
+}
+
+/// The stages of a run that adapts `iterations` times: Idle, Settle, Uncontrolled, Identify
+/// 1..2m (m = 1), Adapt 1..k, Report.
+fn every_stage(iterations: u32) -> Vec<Stage> {
+    let mut stages = vec![
+        Stage::Idle,
+        Stage::Settle,
+        Stage::Uncontrolled,
+        Stage::Identify { step: 1, of: 2 },
+        Stage::Identify { step: 2, of: 2 },
+    ];
+    stages.extend((1..=iterations).map(|iteration| Stage::Adapt { iteration }));
+    stages.push(Stage::Report);
+    stages
+}
+
+fn identify(step: u32) -> Stage {
+    Stage::Identify { step, of: 2 }
+}
+
+/// Asserts that the converged cancellation is the closed form within `rel_tol` of its size.
+fn assert_cancels(t: &Trace, rel_tol: f64, case: &str) {
+    let want = t.plant.optimal_cancellation();
+    let got = t.cancellation();
+    assert!(
+        (got - want).norm() <= rel_tol * want.norm(),
+        "{case}: cancellation {got} N, closed form {want} N, relative error {:e}",
+        (got - want).norm() / want.norm()
+    );
+    // The plant holds the cancellation the outcome reports (the last one commanded).
+    let held = t.plant.cancellation();
+    assert!(
+        (held - got).norm() <= 1e-9 * got.norm(),
+        "{case}: the plant holds {held} N, the outcome reports {got} N"
+    );
+}
+
+/// A failure whose reason contains `needle`, after which the last command was an all-stop.
+fn assert_failed_safe(t: &Trace, needle: &str, case: &str) {
+    let r = t.report();
+    assert_eq!(r.class, OutcomeClass::Failure, "{case}: {:?}", r.reason);
+    let reason = r.reason.clone().unwrap_or_default();
+    assert!(reason.contains(needle), "{case}: reason '{reason}'");
+    assert_eq!(t.seq.stage(), Stage::Aborted, "{case}");
+    assert_eq!(
+        t.accepted().last(),
+        Some(&CommandKind::AllStop),
+        "{case}: {:?}",
+        t.plant.log.last()
+    );
+}
+
+/// The sample at which the first test force takes effect in the default auto run.
+fn first_test_force_sample() -> u64 {
+    let t = check(&Scenario::default());
+    t.plant
+        .log
+        .iter()
+        .filter(|r| matches!(r.command.kind, CommandKind::Cancellation { amplitude_n, .. } if amplitude_n > 0.0))
+        .map(|r| r.ack.effective_sample)
+        .next()
+        .expect("a test force")
+}
+
+#[test]
+fn each_stage_is_measured_after_its_transient_at_the_closed_form_steady_state() {
+    // The settle rule takes the first window that differs from the one before by at most 1e-4 of
+    // the change's scale. With a first-order transient of time constant τ and windows of length
+    // L, what is left of it is that difference times 1 / (e^{L/τ} − 1), which is below 1 for
+    // τ ≤ L / ln 2 = 0.29 s; so each stage's phasor is the closed-form steady state `T u + x0`
+    // within 1e-4 of that scale.
+    let mut first_windows = Vec::new();
+    for transient_s in [0.0, 0.02, 0.05, 0.1, 0.2] {
+        let case = format!("τ = {transient_s} s");
+        let t = check(&Scenario {
+            model: Model {
+                transient_s,
+                noise_rms_m_s2: 0.0,
+                ..Model::default()
+            },
+            ..Scenario::default()
+        });
+        // Only the measurements matter here, not how the run ends.
+        let r = t.report();
+        let lifted_off = t.plant.lifted_off_at().unwrap();
+        let cancellations: Vec<_> = t
+            .plant
+            .log
+            .iter()
+            .filter(|r| matches!(r.command.kind, CommandKind::Cancellation { .. }))
+            .collect();
+        // Stage i (0 = uncontrolled) is measured at the i-th cancellation (0 = the start's zero).
+        let mut previous_m_s2 = f64::INFINITY;
+        for (i, (stage, m)) in r.stages.iter().enumerate() {
+            let commanded = cancellations[i];
+            let CommandKind::Cancellation {
+                amplitude_n,
+                phase_deg,
+            } = commanded.command.kind
+            else {
+                unreachable!()
+            };
+            let u = Phasor::from_polar(amplitude_n, phase_deg.to_radians());
+            let from = commanded.ack.effective_sample.max(lifted_off);
+            assert!(
+                m.first_sample >= from,
+                "{case}: {stage:?} measured from sample {} before its change at {from}",
+                m.first_sample
+            );
+            if let Some(next) = cancellations.get(i + 1) {
+                assert!(
+                    m.first_sample + m.samples <= next.ack.effective_sample,
+                    "{case}: {stage:?} window overlaps the next change"
+                );
+            }
+            assert_eq!(m.samples, WINDOW_SAMPLES, "{case}: {stage:?}");
+            let want = t.plant.steady_at(u)[0];
+            let size = m.accel[0].norm();
+            let scale = if previous_m_s2.is_finite() {
+                size.max(previous_m_s2)
+            } else {
+                size
+            };
+            assert!(
+                (m.accel[0] - want).norm() <= 1e-4 * scale,
+                "{case}: {stage:?} measured {} m/s², closed form {want} m/s², error {:e} of {scale:e}",
+                m.accel[0],
+                (m.accel[0] - want).norm() / scale
+            );
+            previous_m_s2 = size;
+        }
+        first_windows.push(r.stages[0].1.first_sample);
+        if transient_s == 0.0 {
+            // No transient: settle needs two agreeing windows after lift-off and the
+            // uncontrolled stage one more, so it is measured from exactly two windows on.
+            assert_eq!(r.stages[0].1.first_sample, lifted_off + 2 * WINDOW_SAMPLES);
+        }
+    }
+    // A slower transient is waited for longer, never shorter.
+    assert!(
+        first_windows.windows(2).all(|w| w[0] <= w[1]) && first_windows[0] < first_windows[4],
+        "uncontrolled windows start at {first_windows:?}"
+    );
+}
+
+#[test]
+fn auto_mode_visits_every_stage_in_order_and_cancels_the_closed_form() {
+    let two_sensors = {
+        let t1 = Phasor::from_polar(0.08, (-30.0_f64).to_radians());
+        let t2 = Phasor::from_polar(0.05, 20.0_f64.to_radians());
+        let g1 = Phasor::from_polar(0.1, 150.0_f64.to_radians());
+        // Nearly the same excitation path, so that one shaker can almost cancel both sensors.
+        let g2 = t2 * (g1 / t1) * Phasor::from_polar(1.02, 1.0_f64.to_radians());
+        Model {
+            influence: vec![t1, t2],
+            excitation_gain: vec![g1, g2],
+            ..Model::default()
+        }
+    };
+    // Tolerances: noise-free, the result is limited by the settle residual (a fraction of 1e-4
+    // of each change, shrinking with every iteration) and stops when a step is 1e-9 of u; with
+    // noise, see [`REL_TOL`], which scales with σ.
+    let rows = [
+        (
+            "noise-free, 20 ms transient",
+            Model {
+                noise_rms_m_s2: 0.0,
+                transient_s: 0.02,
+                ..Model::default()
+            },
+            1,
+            1e-6,
+        ),
+        (
+            "0.02 m/s² of noise, 50 ms transient",
+            Model::default(),
+            1,
+            REL_TOL,
+        ),
+        (
+            "0.05 m/s² of noise",
+            Model {
+                noise_rms_m_s2: 0.05,
+                ..Model::default()
+            },
+            1,
+            2.5 * REL_TOL,
+        ),
+        ("two accelerometers", two_sensors, 2, REL_TOL),
+    ];
+    for (case, model, accelerometers, rel_tol) in rows {
+        let plan = TestPlan {
+            accelerometers,
+            ..TestPlan::default()
+        };
+        let by_hand = check(&Scenario {
+            model: model.clone(),
+            plan: plan.clone(),
+            ..Scenario::default()
+        });
+        let r = by_hand.report();
+        assert_eq!(r.class, OutcomeClass::Strong, "{case}: {:?}", r.reason);
+        let outcome = r.outcome.as_ref().unwrap();
+        assert!(outcome.iterations >= 1, "{case}");
+        assert_eq!(
+            by_hand.visited,
+            every_stage(outcome.iterations),
+            "{case}: stages"
+        );
+        assert_eq!(outcome.attempts, 1, "{case}");
+        assert_cancels(&by_hand, rel_tol, case);
+        // The headless driver over a CommandLink runs the same sequence to the same report.
+        let headless = check(&Scenario {
+            model,
+            plan,
+            driver: Driver::Headless,
+            ..Scenario::default()
+        });
+        assert_eq!(
+            format!("{:?}", headless.report()),
+            format!("{r:?}"),
+            "{case}: headless and by hand differ"
+        );
+        assert_eq!(headless.plant.log, by_hand.plant.log, "{case}: commands");
+    }
+}
+
+#[test]
+fn manual_mode_holds_after_every_stage_until_next() {
+    // Manual: every stage but the last waits for `Next`, through 30 blocks (1.5 windows) of
+    // data; a `Next` while measuring is ignored.
+    let t = check(&Scenario {
+        mode: Mode::Manual,
+        script: vec![(When::Entered(identify(1)), Do::Act(Action::Next))],
+        ..Scenario::default()
+    });
+    let r = t.report();
+    assert_eq!(r.class, OutcomeClass::Strong, "{:?}", r.reason);
+    let k = r.outcome.as_ref().unwrap().iterations;
+    assert_eq!(t.visited, every_stage(k));
+    // The last adaptation reports at once: no hold at it, and none at the report.
+    let held: Vec<Stage> = t.holds.iter().map(|h| h.stage).collect();
+    assert_eq!(held, every_stage(k)[1..every_stage(k).len() - 2].to_vec());
+    for h in &t.holds {
+        assert_eq!(h.blocks, 30, "{h:?}");
+        assert_eq!(h.commands, 0, "commands while holding: {h:?}");
+        assert!(!h.changed, "something changed while holding: {h:?}");
+    }
+    for a in &t.answers {
+        let want = match a.when {
+            When::Entered(_) | When::BeforeStart => continue,
+            // Settle changes nothing; every later stage applies its cancellation.
+            When::Held(Stage::Settle) => 0,
+            When::Held(_) => 1,
+        };
+        assert_eq!(a.commands.len(), want, "{a:?}");
+    }
+    assert!(
+        t.answer(When::Entered(identify(1))).commands.is_empty(),
+        "a `Next` while measuring must do nothing"
+    );
+    assert_eq!(t.seq.mode(), Mode::Manual);
+    assert_cancels(&t, REL_TOL, "manual");
+
+    // Switching to auto while holding goes on at once and runs to the end without holds.
+    let t = check(&Scenario {
+        mode: Mode::Manual,
+        script: vec![(
+            When::Held(Stage::Uncontrolled),
+            Do::Act(Action::SetMode(Mode::Auto)),
+        )],
+        ..Scenario::default()
+    });
+    let r = t.report();
+    assert_eq!(r.class, OutcomeClass::Strong, "{:?}", r.reason);
+    let held: Vec<Stage> = t.holds.iter().map(|h| h.stage).collect();
+    assert_eq!(held, vec![Stage::Settle, Stage::Uncontrolled]);
+    let switched = t.answer(When::Held(Stage::Uncontrolled));
+    assert!(
+        matches!(switched.commands[..], [CommandKind::Cancellation { amplitude_n, .. }] if amplitude_n > 0.0),
+        "{switched:?}"
+    );
+    assert_eq!(t.seq.mode(), Mode::Auto);
+    assert_eq!(
+        t.visited,
+        every_stage(r.outcome.as_ref().unwrap().iterations)
+    );
+    assert_cancels(&t, REL_TOL, "manual then auto");
+}
+
+#[test]
+fn a_refused_command_ends_the_run_with_its_reason_and_an_all_stop() {
+    // The first test force is κ · m_h · |x0| = 0.5 · 10 kg · 20 m/s² = 100 N, above a 50 N rating.
+    let rated = Model {
+        cancellation_rating_n: 50.0,
+        ..Model::default()
+    };
+    let mut reports = Vec::new();
+    for driver in [Driver::Headless, Driver::ByHand] {
+        let case = format!("{driver:?}");
+        let t = check(&Scenario {
+            model: rated.clone(),
+            driver,
+            ..Scenario::default()
+        });
+        assert_failed_safe(
+            &t,
+            "the plant refused a command: cancellation '100.0 N' is above the rating '50 N'",
+            &case,
+        );
+        let refused: Vec<_> = t.plant.log.iter().filter(|r| !r.ack.accepted).collect();
+        assert_eq!(refused.len(), 1, "{case}: {refused:?}");
+        assert!(
+            matches!(refused[0].command.kind, CommandKind::Cancellation { .. }),
+            "{case}"
+        );
+        // Nothing but the all-stop was sent after the refusal.
+        assert_eq!(
+            t.plant.log.last().map(|r| r.command.id),
+            Some(refused[0].command.id + 1),
+            "{case}"
+        );
+        assert_eq!(
+            t.report().stages.len(),
+            1,
+            "{case}: only the uncontrolled stage"
+        );
+        reports.push(format!("{:?}", t.report()));
+    }
+    assert_eq!(reports[0], reports[1], "headless and by hand differ");
+
+    // A refusal told by the link mid-stage answers with an all-stop; a second one, nothing.
+    let t = check(&Scenario {
+        script: vec![
+            (When::Entered(identify(2)), Do::Refused("interlock open")),
+            (
+                When::Entered(Stage::Aborted),
+                Do::Refused("interlock still open"),
+            ),
+        ],
+        ..Scenario::default()
+    });
+    assert_failed_safe(
+        &t,
+        "the plant refused a command: interlock open",
+        "by the link",
+    );
+    assert_eq!(
+        t.answer(When::Entered(identify(2))).commands,
+        vec![CommandKind::AllStop]
+    );
+    assert!(t.answer(When::Entered(Stage::Aborted)).commands.is_empty());
+}
+
+#[test]
+fn a_touchdown_after_the_lift_off_allowance_ends_the_run() {
+    let test_force = first_test_force_sample();
+    let allowance_samples = (TestPlan::default().settle.lift_off_s * SAMPLE_RATE_HZ) as u64;
+    // The identification row means "before the allowance but past settle".
+    assert!(test_force + 600 < allowance_samples, "{test_force}");
+    let rows: [(&str, Model, f64, Option<&str>); 6] = [
+        (
+            "a 1 s lift-off within the 3 s allowance",
+            Model {
+                lift_off_s: 1.0,
+                ..Model::default()
+            },
+            3.0,
+            None,
+        ),
+        (
+            "a bump while settling within the allowance",
+            Model {
+                touchdown: Some(5000..5100),
+                ..Model::default()
+            },
+            3.0,
+            None,
+        ),
+        (
+            "a 1 s lift-off past a 0.5 s allowance",
+            Model {
+                lift_off_s: 1.0,
+                ..Model::default()
+            },
+            0.5,
+            Some("the housing touched down at stage settle (0.51 s after the start)"),
+        ),
+        (
+            "a bump while settling past the allowance",
+            Model {
+                touchdown: Some(5000..5100),
+                ..Model::default()
+            },
+            0.4,
+            Some("the housing touched down at stage settle (0.50 s after the start)"),
+        ),
+        (
+            "a bump during the identification, within the allowance",
+            Model {
+                touchdown: Some(test_force + 500..test_force + 600),
+                ..Model::default()
+            },
+            3.0,
+            Some("the housing touched down at stage identify 1/2"),
+        ),
+        (
+            "levitation lost during the identification",
+            Model {
+                levitation_lost_at: Some(test_force + 500),
+                ..Model::default()
+            },
+            3.0,
+            Some("levitation is off at stage identify 1/2"),
+        ),
+    ];
+    for (case, model, lift_off_s, failure) in rows {
+        let mut plan = TestPlan::default();
+        plan.settle.lift_off_s = lift_off_s;
+        let last_flagged = model
+            .touchdown
+            .as_ref()
+            .map_or(0, |r| r.end)
+            .max((model.lift_off_s * SAMPLE_RATE_HZ) as u64);
+        let t = check(&Scenario {
+            model,
+            plan,
+            driver: Driver::Headless,
+            ..Scenario::default()
+        });
+        match failure {
+            None => {
+                let r = t.report();
+                assert_eq!(r.class, OutcomeClass::Strong, "{case}: {:?}", r.reason);
+                // Nothing from before the housing floated freely was measured.
+                assert!(
+                    r.stages[0].1.first_sample >= last_flagged,
+                    "{case}: measured from {}",
+                    r.stages[0].1.first_sample
+                );
+                assert_cancels(&t, REL_TOL, case);
+            }
+            Some(needle) => assert_failed_safe(&t, needle, case),
+        }
+    }
+}
+
+#[test]
+fn a_response_that_never_settles_times_out_naming_the_stage() {
+    let test_force = first_test_force_sample();
+    // A phase drift of 0.05 rad/s moves the phasor by 1e-2 of its size per 0.2 s window, a
+    // hundred times the settle tolerance.
+    let rows = [
+        (
+            0,
+            "the response did not settle within 1.0 s at stage settle",
+        ),
+        (
+            test_force,
+            "the response did not settle within 1.0 s at stage identify 1/2",
+        ),
+    ];
+    for (from_sample, needle) in rows {
+        let mut plan = TestPlan::default();
+        plan.settle.max_windows = 5;
+        let t = check(&Scenario {
+            model: Model {
+                drift: Some(Drift {
+                    from_sample,
+                    rate_rad_s: 0.05,
+                }),
+                ..Model::default()
+            },
+            plan,
+            driver: Driver::Headless,
+            ..Scenario::default()
+        });
+        assert_failed_safe(&t, needle, needle);
+        let r = t.report();
+        // It gave up after exactly five windows of the stage.
+        let stage_began = if from_sample == 0 {
+            t.plant.lifted_off_at().unwrap()
+        } else {
+            test_force
+        };
+        assert_eq!(r.end_sample, stage_began + 5 * WINDOW_SAMPLES, "{needle}");
+    }
+}
+
+#[test]
+fn reidentification_identifies_again_and_still_converges() {
+    let rows = [
+        (
+            "during adapt",
+            vec![
+                // Before adaptation there is nothing to re-identify: ignored.
+                (When::Entered(identify(1)), Do::Act(Action::Reidentify)),
+                (
+                    When::Entered(Stage::Adapt { iteration: 1 }),
+                    Do::Act(Action::Reidentify),
+                ),
+            ],
+            When::Entered(Stage::Adapt { iteration: 1 }),
+        ),
+        (
+            "after the report",
+            vec![(When::Entered(Stage::Report), Do::Act(Action::Reidentify))],
+            When::Entered(Stage::Report),
+        ),
+    ];
+    for (case, script, when) in rows {
+        let t = check(&Scenario {
+            script,
+            ..Scenario::default()
+        });
+        let r = t.report();
+        assert_eq!(r.class, OutcomeClass::Strong, "{case}: {:?}", r.reason);
+        let outcome = r.outcome.as_ref().unwrap();
+        assert_eq!(outcome.attempts, 2, "{case}");
+        if when != When::Entered(Stage::Report) {
+            assert!(
+                t.answer(When::Entered(identify(1))).commands.is_empty(),
+                "{case}"
+            );
+        }
+        let again = t.answer(when);
+        assert!(
+            matches!(again.commands[..], [CommandKind::Cancellation { .. }]),
+            "{case}: {again:?}"
+        );
+        // After the request, a whole identification and an adaptation follow, to a report.
+        let at = t
+            .visited
+            .iter()
+            .position(|s| When::Entered(*s) == when)
+            .unwrap();
+        let after = &t.visited[at + 1..];
+        assert_eq!(after[..2], [identify(1), identify(2)], "{case}: {after:?}");
+        assert_eq!(after[2], Stage::Adapt { iteration: 1 }, "{case}: {after:?}");
+        assert_eq!(after.last(), Some(&Stage::Report), "{case}: {after:?}");
+        let identified = r
+            .stages
+            .iter()
+            .filter(|(s, _)| matches!(s, Stage::Identify { .. }))
+            .count();
+        assert_eq!(
+            identified, 4,
+            "{case}: both identifications are in the report"
+        );
+        assert_cancels(&t, REL_TOL, case);
+    }
+}
+
+#[test]
+fn an_abort_at_any_stage_returns_an_all_stop() {
+    // Before the start.
+    let info = plant_info(1);
+    let plan = TestPlan::default();
+    let cfg = plan.sequence_config(point(), HOUSING_MASS_KG, SHAKER_LIMIT_N, Mode::Auto);
+    let mut idle = Sequence::new(cfg, &info).unwrap();
+    assert_eq!(idle.action(Action::Abort), vec![CommandKind::AllStop]);
+    assert_eq!(idle.stage(), Stage::Aborted);
+
+    let rows = [
+        (Mode::Auto, When::Entered(Stage::Settle)),
+        (Mode::Auto, When::Entered(Stage::Uncontrolled)),
+        (Mode::Auto, When::Entered(identify(1))),
+        (Mode::Auto, When::Entered(identify(2))),
+        (Mode::Auto, When::Entered(Stage::Adapt { iteration: 1 })),
+        (Mode::Manual, When::Held(identify(1))),
+        (Mode::Auto, When::Entered(Stage::Report)),
+    ];
+    for (mode, when) in rows {
+        let case = format!("{mode:?} {when:?}");
+        let t = check(&Scenario {
+            mode,
+            script: vec![(when, Do::Act(Action::Abort))],
+            ..Scenario::default()
+        });
+        assert_eq!(
+            t.answer(when).commands,
+            vec![CommandKind::AllStop],
+            "{case}"
+        );
+        if when == When::Entered(Stage::Report) {
+            // A finished run keeps its result; the all-stop is still sent.
+            assert_eq!(t.seq.stage(), Stage::Report, "{case}");
+            assert_eq!(t.report().class, OutcomeClass::Strong, "{case}");
+            assert_eq!(t.accepted().last(), Some(&CommandKind::AllStop), "{case}");
+        } else {
+            assert_failed_safe(&t, "aborted by the operator", &case);
+            assert!(!t.seq.holding(), "{case}");
+        }
+    }
+}
+
+#[test]
+fn a_test_point_whose_window_cannot_be_formed_is_rejected() {
+    let info = plant_info(1);
+    let plan = TestPlan::default();
+    let nyquist_rad_s = PI * SAMPLE_RATE_HZ;
+    for freq_rad_s in [
+        nyquist_rad_s,
+        2.0 * nyquist_rad_s,
+        f64::NAN,
+        f64::INFINITY,
+        0.0,
+        -FREQ_RAD_S,
+    ] {
+        let bad = TestPoint {
+            freq_rad_s,
+            ..point()
+        };
+        let cfg = plan.sequence_config(bad, HOUSING_MASS_KG, SHAKER_LIMIT_N, Mode::Auto);
+        let err = Sequence::new(cfg, &info).unwrap_err();
+        assert!(
+            matches!(
+                err,
+                SequenceError::Measure(MeasureError::InvalidFrequency { .. })
+            ),
+            "{freq_rad_s}: {err:?}"
+        );
+        assert!(
+            err.to_string()
+                .contains("must be positive and below the Nyquist"),
+            "{err}"
+        );
+    }
+
+    // Between runs a bad point is ignored and a good one taken, with its own window; during a
+    // run no point is taken.
+    let good = TestPoint {
+        freq_rad_s: 160.0 * PI,
+        ..point()
+    };
+    let mid_run = TestPoint {
+        freq_rad_s: 3.0 * FREQ_RAD_S,
+        ..point()
+    };
+    let bad = TestPoint {
+        freq_rad_s: f64::NAN,
+        ..point()
+    };
+    let t = check(&Scenario {
+        script: vec![
+            (When::BeforeStart, Do::Act(Action::SetTestPoint(bad))),
+            (When::BeforeStart, Do::Act(Action::SetTestPoint(good))),
+            (
+                When::Entered(Stage::Settle),
+                Do::Act(Action::SetTestPoint(mid_run)),
+            ),
+        ],
+        ..Scenario::default()
+    });
+    assert!(t.answers.iter().all(|a| match a.did {
+        Do::Act(Action::SetTestPoint(_)) => a.commands.is_empty(),
+        _ => true,
+    }));
+    let r = t.report();
+    assert_eq!(r.class, OutcomeClass::Strong, "{:?}", r.reason);
+    assert_eq!(r.point, good);
+    assert_eq!(t.seq.point(), good);
+    let frequencies: Vec<f64> = t
+        .accepted()
+        .iter()
+        .filter_map(|k| match k {
+            CommandKind::SetFrequency { freq_rad_s } => Some(*freq_rad_s),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(frequencies, vec![good.freq_rad_s]);
+    // 80 Hz: ten periods of 125 samples.
+    assert!(
+        r.stages.iter().all(|(_, m)| m.samples == 1250),
+        "{:?}",
+        r.stages
+    );
+    assert_cancels(&t, REL_TOL, "a new test point");
+}
