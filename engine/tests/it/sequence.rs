@@ -409,7 +409,7 @@ fn each_stage_is_measured_after_its_transient_at_the_closed_form_steady_state() 
             },
             ..Scenario::default()
         });
-        // Only the measurements matter here, not how the run ends.
+        // Only the measurements matter here, not how the run ends (see the test below).
         let r = t.report();
         let lifted_off = t.plant.lifted_off_at().unwrap();
         let cancellations: Vec<_> = t
@@ -1005,4 +1005,34 @@ fn a_test_point_whose_window_cannot_be_formed_is_rejected() {
         r.stages
     );
     assert_cancels(&t, REL_TOL, "a new test point");
+}
+
+#[test]
+fn a_noise_free_plant_with_a_slow_transient_is_not_a_failure_to_identify() {
+    // Found by these tests; fails today. The settle rule leaves up to 1e-4 of the previous
+    // stage's |x| (times 1 / (e^{L/τ} − 1)) of the transient in a stage's measurement, but the
+    // controller's convergence and growth thresholds are 3 sensor noise floors, which on a
+    // noise-free plant are near zero. With τ = 50 ms the first adaptation is measured 2.7e-5
+    // m/s² off its steady state (what is left of the 17 m/s² change); the step built on it
+    // lands at 2.7e-5 m/s² against 2.0e-5 measured before, which counts as growth, so the
+    // controller identifies again and ends with "failure to identify" at a residual 4e4 times
+    // below the strong limit.
+    for transient_s in [0.05, 0.1] {
+        let t = check(&Scenario {
+            model: Model {
+                transient_s,
+                noise_rms_m_s2: 0.0,
+                ..Model::default()
+            },
+            ..Scenario::default()
+        });
+        let r = t.report();
+        assert_eq!(
+            r.class,
+            OutcomeClass::Strong,
+            "τ = {transient_s} s: {:?}",
+            r.reason
+        );
+        assert_cancels(&t, 1e-6, "noise-free");
+    }
 }
