@@ -487,6 +487,8 @@ pub struct AdaptiveController {
     uncontrolled: DVector<f64>,
     /// The latest noise floor given, in m/s².
     noise_floor_m_s2: f64,
+    /// How much of the last change's transient the latest measurement may still hold, in m/s².
+    settle_margin_m_s2: f64,
     /// The last measured pair.
     last: Option<(DVector<f64>, DVector<f64>)>,
     /// The measured pair with the smallest `|x|`.
@@ -506,6 +508,7 @@ impl AdaptiveController {
             phase: Phase::Idle,
             uncontrolled: DVector::zeros(dim_x),
             noise_floor_m_s2: 0.0,
+            settle_margin_m_s2: 0.0,
             last: None,
             best: None,
             attempt: 0,
@@ -550,6 +553,7 @@ impl AdaptiveController {
         self.phase = Phase::Idle;
         self.uncontrolled = DVector::zeros(2 * self.config.sensors);
         self.noise_floor_m_s2 = 0.0;
+        self.settle_margin_m_s2 = 0.0;
         self.last = None;
         self.best = None;
         self.attempt = 0;
@@ -620,7 +624,26 @@ impl AdaptiveController {
         x: &DVector<f64>,
         noise_floor_m_s2: f64,
     ) -> Result<Step, AdaptiveError> {
+        self.measured_within(x, noise_floor_m_s2, 0.0)
+    }
+
+    /// As [`measured`](Self::measured), for a measurement that may still hold up to
+    /// `settle_margin_m_s2` of the transient after the last change (the settle rule's
+    /// tolerance). The acceleration counts as grown only when it grew by more than the
+    /// convergence threshold plus that margin: a residual transient is not a divergence.
+    pub fn measured_within(
+        &mut self,
+        x: &DVector<f64>,
+        noise_floor_m_s2: f64,
+        settle_margin_m_s2: f64,
+    ) -> Result<Step, AdaptiveError> {
         self.check_measurement(x, noise_floor_m_s2)?;
+        if !(settle_margin_m_s2.is_finite() && settle_margin_m_s2 >= 0.0) {
+            return Err(AdaptiveError::NotFinite {
+                what: "the settle margin",
+            });
+        }
+        self.settle_margin_m_s2 = settle_margin_m_s2;
         let phase = std::mem::replace(&mut self.phase, Phase::Idle);
         match phase {
             Phase::Idle => Err(AdaptiveError::NotExpecting { state: "idle" }),
@@ -873,7 +896,7 @@ impl AdaptiveController {
         if norm <= threshold_m_s2 {
             return self.finish(false, None);
         }
-        if norm > previous_norm + threshold_m_s2 {
+        if norm > previous_norm + threshold_m_s2 + self.settle_margin_m_s2 {
             if self.attempt < self.config.max_attempts {
                 self.attempt += 1;
                 let (best_u, best_x) = self.best.clone().unwrap_or((u, x.clone()));

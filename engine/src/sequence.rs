@@ -515,6 +515,17 @@ impl Sequence {
         vec![CommandKind::AllStop]
     }
 
+    /// The scale against which the settle tolerance is taken: the larger of the window's |x|
+    /// and the |x| before the change that started the stage, in m/s².
+    fn settle_scale(&self, m: &Measurement) -> f64 {
+        let size: f64 = m.accel.iter().map(|a| a.norm_sqr()).sum::<f64>().sqrt();
+        size.max(if self.change_scale_m_s2.is_finite() {
+            self.change_scale_m_s2
+        } else {
+            size
+        })
+    }
+
     fn begin_stage(&mut self, stage: Stage, change_scale_m_s2: f64) {
         self.stage = stage;
         self.windows_in_stage = 0;
@@ -566,12 +577,7 @@ impl Sequence {
                     .map(|(a, b)| (a - b).norm_sqr())
                     .sum::<f64>()
                     .sqrt();
-                let size: f64 = m.accel.iter().map(|a| a.norm_sqr()).sum::<f64>().sqrt();
-                let scale = size.max(if self.change_scale_m_s2.is_finite() {
-                    self.change_scale_m_s2
-                } else {
-                    size
-                });
+                let scale = self.settle_scale(&m);
                 let floor = self.cfg.settle.noise_factor
                     * std::f64::consts::SQRT_2
                     * m.accel_noise_m_s2.max(prev.accel_noise_m_s2);
@@ -617,7 +623,11 @@ impl Sequence {
             Stage::Identify { .. } | Stage::Adapt { .. } => {
                 self.stages.push((stage, m.clone()));
                 let x = phasors_to_real(&m.accel);
-                let step = self.ctrl.measured(&x, m.accel_noise_m_s2)?;
+                // A settled window may still hold up to the tolerance of the change's transient.
+                let margin_m_s2 = self.cfg.settle.tolerance * self.settle_scale(&m);
+                let step = self
+                    .ctrl
+                    .measured_within(&x, m.accel_noise_m_s2, margin_m_s2)?;
                 self.pending_step = Some(step);
             }
             Stage::Idle | Stage::Report | Stage::Aborted => return Ok(vec![]),

@@ -83,7 +83,10 @@ fn the_simulation_step_loop_allocates_nothing() {
     assert_eq!(allocations() - before, 0, "allocations in 100 blocks");
     // The counter itself sees an allocation.
     let v = std::hint::black_box(vec![0u8; 64]);
-    assert!(allocations() > before, "the counting allocator counted nothing");
+    assert!(
+        allocations() > before,
+        "the counting allocator counted nothing"
+    );
     drop(v);
 }
 
