@@ -13,7 +13,8 @@ use alc_plant::{
 };
 use nalgebra::DMatrix;
 
-use super::model::{BlockSummary, EngineView, ForceView, InfluenceView, Msg};
+use super::app::Msg;
+use super::summary::{BlockSummary, EngineView, ForceView, InfluenceView};
 use alc_engine::link::CommandLink;
 use alc_engine::measure::{SyncBank, SyncWindow};
 use alc_engine::run::TestPlan;
@@ -365,7 +366,7 @@ mod tests {
     fn a_manual_run_reaches_the_report_with_the_true_force() {
         let mut plant = sim();
         let info = plant.describe().clone();
-        let point = crate::console::model::default_point();
+        let point = crate::console::app::default_point();
         let mut core = EngineCore::new(&info, point, Mode::Manual).unwrap();
         let mut out = Vec::new();
         core.action(&mut plant, Action::Start, &mut out).unwrap();

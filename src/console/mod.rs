@@ -2,23 +2,36 @@
 //! SSH in 80×24.
 //!
 //! Code map (guide §2.2, The Elm Architecture with effects):
-//! - `model`: the pure core: `App`, `Msg`, `Effect`, `update`. No I/O, no clock, no terminal.
+//! - `app`: the pure core: `App`, `Msg`, `Effect`, `update`, and what each command does.
+//! - `alarms`: the levels of a block's readings against the plant's limits.
+//! - `form`: the test-point form: its state, its keys, its parsing.
+//! - `picker`: the plant picker: its state and its keys.
+//! - `summary`: what the plant thread reports: block summaries and engine views.
+//! - `ring`: the acceleration trace and its min/max decimation.
 //! - `engine`: the sequence fed with every block on the plant thread, its commands and
-//!   acknowledgements, the block summaries and engine views the screen shows. Any `Plant`.
+//!   acknowledgements (through `CommandLink`), the block summaries and engine views. Any `Plant`.
 //! - `view`: render functions, one per panel; reads only `&App` and the theme.
 //! - `shell`: terminal setup and restore, the input, signal and plant threads, the loop, the
 //!   console-started `alc-sim`.
 //!
-//! Invariants, stated as absences: `model` and `view` do no I/O and never read the clock; only
-//! `shell` touches the terminal, threads or processes; only this module names ratatui.
+//! Invariants, stated as absences: `app`, `alarms`, `form`, `picker`, `summary`, `ring` and
+//! `view` do no I/O and never read the clock; only `shell` touches the terminal, threads or
+//! processes; only this module names ratatui.
 //! Leaving by quit, a signal (SIGHUP, SIGTERM, SIGINT, SIGQUIT), a lost terminal or a panic
 //! all-stops the plant first.
 
 use std::path::PathBuf;
 
+pub mod alarms;
+pub mod app;
 pub mod engine;
-pub mod model;
+#[cfg(test)]
+mod fixtures;
+pub mod form;
+pub mod picker;
+pub mod ring;
 mod shell;
+pub mod summary;
 pub mod view;
 
 /// How the console runs.

@@ -31,8 +31,10 @@ use signal_hook::consts::{SIGHUP, SIGINT, SIGQUIT, SIGTERM};
 use signal_hook::iterator::Signals;
 
 use super::Settings;
+use super::app::{self, App, Effect, Msg, update};
 use super::engine::EngineCore;
-use super::model::{self, App, Bearing, Effect, Msg, update};
+use super::form::Bearing;
+use super::picker::PlantList;
 use super::view::{Theme, view};
 use crate::recording::{Recorder, RecordingPlant, wall_clock_s};
 use alc_engine::sequence::{Action, Mode};
@@ -370,22 +372,22 @@ fn event_loop(
 /// the plant thread, which forwards it.
 fn list_in_background() {
     thread::spawn(move || {
-        LISTS.with_sender(list_plants().map_err(|e| e.to_string()));
+        LISTS.with_sender(list_plants().map_err(Into::into));
     });
 }
 
 /// A mailbox for plant lists: the listing thread cannot hold the loop's bounded sender, so
 /// the plant thread picks the list up on its next pass.
-struct Lists(Mutex<VecDeque<Result<Vec<alc_plant::ipc::PlantEntry>, String>>>);
+struct Lists(Mutex<VecDeque<PlantList>>);
 
 impl Lists {
-    fn with_sender(&self, list: Result<Vec<alc_plant::ipc::PlantEntry>, String>) {
+    fn with_sender(&self, list: PlantList) {
         if let Ok(mut q) = self.0.lock() {
             q.push_back(list);
         }
     }
 
-    fn take(&self) -> Option<Result<Vec<alc_plant::ipc::PlantEntry>, String>> {
+    fn take(&self) -> Option<PlantList> {
         self.0.lock().ok().and_then(|mut q| q.pop_front())
     }
 }
@@ -433,7 +435,7 @@ fn plant_thread(
 ) {
     let mut plant: Option<Link> = None;
     let mut core: Option<EngineCore> = None;
-    let mut point = model::default_point();
+    let mut point = app::default_point();
     let mut mode = Mode::Manual;
     let mut outbox: VecDeque<Msg> = VecDeque::new();
     let mut out: Vec<Msg> = Vec::new();

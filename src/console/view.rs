@@ -11,10 +11,11 @@ use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
 use ratatui::widgets::{Axis, Block, Chart, Clear, Dataset, GraphType, Paragraph, Wrap};
 
-use super::model::{
-    App, Conn, Field, Level, Overlay, Pending, coil_name, current_level, gap_level, minmax,
-    mode_name,
-};
+use super::alarms::{Level, coil_name, current_level, gap_level, shakers_on};
+use super::app::{App, CONFIRM_HINT, Conn, Overlay, Pending, mode_name};
+use super::form::{self, Field};
+use super::picker;
+use super::ring::minmax;
 use alc_engine::sequence::Stage;
 
 /// Smallest screen the panels fit in.
@@ -239,17 +240,10 @@ fn status_line(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
             ),
             t.text,
         )
+    } else if app.last.as_ref().is_some_and(|b| shakers_on(&b.settings)) {
+        Line::styled(" ● SHAKERS ON", t.warn)
     } else {
-        let on = app.last.as_ref().is_some_and(|b| {
-            b.settings.excitation_amplitude_n != 0.0
-                || b.settings.cancellation_amplitude_n != 0.0
-                || b.settings.static_n != 0.0
-        });
-        if on {
-            Line::styled(" ● SHAKERS ON", t.warn)
-        } else {
-            Line::styled(" ■ SAFE: shakers off", t.ok)
-        }
+        Line::styled(" ■ SAFE: shakers off", t.ok)
     };
     spans.extend(line.spans);
     f.render_widget(Line::from(spans), area);
@@ -675,10 +669,7 @@ fn confirm(f: &mut Frame, area: Rect, app: &App, p: &Pending, t: &Theme) {
             format!("Switch to '{name}'? The current plant is all-stopped first.")
         }
     };
-    let lines = vec![
-        Line::styled(q, t.title),
-        Line::styled("y confirms, any other key cancels", t.key),
-    ];
+    let lines = vec![Line::styled(q, t.title), Line::styled(CONFIRM_HINT, t.key)];
     let r = popup(f, area, 66, 4);
     f.render_widget(
         Paragraph::new(lines)
@@ -728,9 +719,9 @@ fn form(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
         })
         .collect();
     if let Some(e) = &form.error {
-        lines.push(Line::styled(e.clone(), t.warn));
+        lines.push(Line::styled(e.to_string(), t.warn));
     }
-    lines.push(Line::styled("Tab next · Enter apply · Esc cancel", t.dim));
+    lines.push(Line::styled(form::HINT, t.dim));
     let r = popup(f, area, 60, lines.len() as u16 + 2);
     f.render_widget(
         Paragraph::new(lines)
@@ -748,18 +739,18 @@ fn form(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
 /// └──────────────────────────────────────┘
 /// ```
 fn picker(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
-    let Overlay::Picker { entries, selected } = &app.overlay else {
+    let Overlay::Picker(p) = &app.overlay else {
         return;
     };
     let mut lines = Vec::new();
-    match entries {
+    match &p.entries {
         None => lines.push(Line::styled("listing plants…", t.dim)),
         Some(Err(e)) => lines.push(Line::styled(format!("cannot list plants: {e}"), t.warn)),
         Some(Ok(l)) if l.is_empty() => lines.push(Line::styled("no plant is running", t.dim)),
         Some(Ok(l)) => {
             for (i, e) in l.iter().enumerate() {
                 let cur = app.plant_name.as_deref() == Some(e.name.as_str());
-                let style = if i == *selected {
+                let style = if i == p.selected {
                     t.accent.add_modifier(Modifier::REVERSED)
                 } else {
                     t.text
@@ -767,7 +758,7 @@ fn picker(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
                 lines.push(Line::styled(
                     format!(
                         "{} {} {:<22} {:<8} {:<8} {}{}",
-                        if i == *selected { ">" } else { " " },
+                        if i == p.selected { ">" } else { " " },
                         i + 1,
                         e.name,
                         e.kind.to_string(),
@@ -780,10 +771,7 @@ fn picker(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
             }
         }
     }
-    lines.push(Line::styled(
-        "1-9/Enter pick · r refresh · Esc close",
-        t.dim,
-    ));
+    lines.push(Line::styled(picker::HINT, t.dim));
     let r = popup(f, area, 66, lines.len() as u16 + 2);
     f.render_widget(Paragraph::new(lines).block(panel("plants", t)), r);
 }
@@ -791,8 +779,9 @@ fn picker(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::console::model::tests::{info, key_msg, live, summary};
-    use crate::console::model::{EngineView, ForceView, InfluenceView, Msg, update};
+    use crate::console::app::{Msg, update};
+    use crate::console::fixtures::{info, key_msg, live, summary};
+    use crate::console::summary::{EngineView, ForceView, InfluenceView};
     use alc_engine::sequence::Stage;
     use ratatui::Terminal;
     use ratatui::backend::TestBackend;

@@ -1,0 +1,980 @@
+//! The console's state and its pure core: [`App`], the closed [`Msg`] enum, the [`Effect`]s and
+//! [`update`] (The Elm Architecture, guide §2.2).
+//!
+//! `update` does no I/O and never reads the clock: time arrives as [`Msg::Tick`], the plant as
+//! [`Msg::Block`] summaries and [`Msg::Engine`] views, signals as [`Msg::Shutdown`]. So every
+//! key and message path is a plain unit test. This module carries out what the operator's keys
+//! ask for, the confirm dialog's `y`, and what the form and the picker hand back. It knows
+//! nothing of terminals, threads or iceoryx2; it names crossterm only for the key event type.
+
+use std::collections::VecDeque;
+
+use alc_plant::{CommandKind, PlantInfo, StatusFlags};
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+
+use super::alarms::{Alarm, Level, Thresholds, assess, shakers_on};
+use super::form::{Bearing, Form, FormInput};
+use super::picker::{Picker, PickerInput, PlantList};
+use super::ring::Ring;
+use super::summary::{BlockSummary, EngineView, InfluenceView};
+use alc_engine::sequence::{Action, Mode, Stage, TestPoint};
+
+/// Capacity of the acceleration trace, in samples (0.2 s at 10 kHz).
+pub const TRACE_LEN: usize = 2048;
+/// Entries kept in the event log.
+pub const LOG_LEN: usize = 200;
+/// Silence after which the console itself calls a connected plant lost, in milliseconds (the
+/// transport says so after 200 ms; this catches a plant thread that is stuck).
+pub const STALL_MS: u64 = 600;
+
+/// The test point the console starts with (thesis Table 5, 350 N).
+pub fn default_point() -> TestPoint {
+    TestPoint {
+        freq_rad_s: 650.0,
+        excitation_n: 350.0,
+        excitation_phase_deg: 0.0,
+        static_n: 175.0,
+    }
+}
+
+/// Everything that happens to the console.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Msg {
+    Key(KeyEvent),
+    Tick {
+        now_ms: u64,
+    },
+    Resize,
+    /// The plant thread is connecting to this plant.
+    Connecting(String),
+    /// Connected; `sim_bearing` is set when the console started this plant itself.
+    Connected {
+        info: PlantInfo,
+        lease: bool,
+        sim_bearing: Option<Bearing>,
+    },
+    ConnectFailed(String),
+    Block(Box<BlockSummary>),
+    Engine(Box<EngineView>),
+    /// A command was answered (or could not be sent).
+    Ack {
+        what: String,
+        accepted: bool,
+        reason: String,
+        effective_sample: u64,
+    },
+    PlantLost(String),
+    /// The plant runs again as a new instance: whatever was identified is stale.
+    Reconnected(String),
+    PlantList(PlantList),
+    /// A line for the event log from the shell.
+    Log(String),
+    /// A signal asks the console to leave (the signal thread has all-stopped already).
+    Shutdown(&'static str),
+    /// The terminal is gone (a draw or read failed).
+    TerminalLost(String),
+}
+
+/// What `update` asks the shell to do.
+// `CommandKind` is a fixed-size wire type with one large variant; effects are few and short-lived.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, Clone, PartialEq)]
+pub enum Effect {
+    /// Send a plain command to the plant.
+    Command(CommandKind),
+    /// Hand an action to the engine.
+    Engine(Action),
+    /// Stop the run and ramp both shakers to zero, at once (the reason is logged).
+    AllStop(&'static str),
+    /// List the running plants (answered by [`Msg::PlantList`]).
+    ListPlants,
+    /// Connect to this plant (after an `AllStop` of the old one).
+    Connect(String),
+    /// Restart the console-started simulation with another bearing.
+    RestartSim(Bearing),
+    /// Leave (after an `AllStop`).
+    Quit,
+}
+
+/// The connection to the plant.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Conn {
+    /// No plant chosen yet.
+    None,
+    Connecting(String),
+    Live,
+    Lost(String),
+}
+
+/// What waits for the operator's `y`.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Pending {
+    Start,
+    Switch(String),
+}
+
+/// The overlay on top of the panels, if any.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Overlay {
+    None,
+    Help,
+    Confirm(Pending),
+    Form(Form),
+    Picker(Picker),
+}
+
+/// The confirm dialog's keys, as its last line shows them.
+pub const CONFIRM_HINT: &str = "y confirms, any other key cancels";
+
+/// The key that confirms a pending action; any other cancels it.
+const CONFIRM_KEY: KeyCode = KeyCode::Char('y');
+
+/// One line of the event log.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LogEntry {
+    /// Console time, in milliseconds since start.
+    pub at_ms: u64,
+    pub level: Level,
+    pub text: String,
+}
+
+/// Why an operator command is refused; logged as `<what>: <why>`, nothing is sent.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum Refusal {
+    #[error("this console only observes (another one holds the lease)")]
+    Observing,
+    #[error("the plant is lost")]
+    PlantLost,
+    #[error("still connecting")]
+    Connecting,
+    #[error("no plant")]
+    NoPlant,
+    /// An abort level latched (the text says which).
+    #[error("{0}; press a to re-arm")]
+    Latched(String),
+    #[error("a run is going on")]
+    Running,
+    #[error("a run is going on: all-stop (x) first")]
+    RunningLand,
+    #[error("it changes between runs: all-stop (x) first")]
+    PointBetweenRuns,
+    #[error("the stage is still measuring")]
+    Measuring,
+    #[error("only while adapting or at the report")]
+    NotAdapting,
+}
+
+/// The console's whole state.
+#[derive(Debug, Clone)]
+pub struct App {
+    pub now_ms: u64,
+    pub dirty: bool,
+    pub quit: bool,
+    pub conn: Conn,
+    /// Name of the plant chosen (connected or being connected to).
+    pub plant_name: Option<String>,
+    pub info: Option<PlantInfo>,
+    pub lease: bool,
+    /// The bearing, when the console started this simulation itself.
+    pub sim_bearing: Option<Bearing>,
+    pub last: Option<BlockSummary>,
+    pub last_block_ms: u64,
+    /// (arrival ms, first sample) of recent blocks, for the real-time factor.
+    arrivals: VecDeque<(u64, u64)>,
+    pub rtf: Option<f64>,
+    pub trace: Ring,
+    pub sync_accel_m_s2: Option<f64>,
+    pub dropped: u64,
+    /// Plant sample at which the housing was last seen to start levitating.
+    levitating_since: Option<u64>,
+    pub engine: EngineView,
+    /// The last influence matrix seen (the engine shows one only while adapting).
+    pub influence: Option<InfluenceView>,
+    pub point: TestPoint,
+    pub mode: Mode,
+    pub thresholds: Thresholds,
+    pub alarms: Vec<Alarm>,
+    /// An abort level was reached: the adaptive loop is stopped until the operator re-arms.
+    pub latched: Option<String>,
+    /// What was identified belongs to another plant instance.
+    pub stale: Option<String>,
+    pub overlay: Overlay,
+    pub log: VecDeque<LogEntry>,
+}
+
+impl Default for App {
+    fn default() -> Self {
+        App::new()
+    }
+}
+
+impl App {
+    pub fn new() -> Self {
+        let point = default_point();
+        App {
+            now_ms: 0,
+            dirty: true,
+            quit: false,
+            conn: Conn::None,
+            plant_name: None,
+            info: None,
+            lease: false,
+            sim_bearing: None,
+            last: None,
+            last_block_ms: 0,
+            arrivals: VecDeque::new(),
+            rtf: None,
+            trace: Ring::new(TRACE_LEN),
+            sync_accel_m_s2: None,
+            dropped: 0,
+            levitating_since: None,
+            engine: EngineView::idle(point, Mode::Manual),
+            influence: None,
+            point,
+            mode: Mode::Manual,
+            thresholds: Thresholds::default(),
+            alarms: Vec::new(),
+            latched: None,
+            stale: None,
+            overlay: Overlay::None,
+            log: VecDeque::new(),
+        }
+    }
+
+    pub fn log(&mut self, level: Level, text: impl Into<String>) {
+        if self.log.len() == LOG_LEN {
+            self.log.pop_front();
+        }
+        self.log.push_back(LogEntry {
+            at_ms: self.now_ms,
+            level,
+            text: text.into(),
+        });
+    }
+
+    /// Whether the housing levitates (as the last block says).
+    pub fn levitating(&self) -> bool {
+        self.last
+            .as_ref()
+            .is_some_and(|b| b.flags.has(StatusFlags::LEVITATING))
+    }
+
+    /// Whether commands can be sent now; otherwise why not.
+    fn can_command(&self) -> Result<(), Refusal> {
+        match &self.conn {
+            Conn::Live if self.lease => Ok(()),
+            Conn::Live => Err(Refusal::Observing),
+            Conn::Lost(_) => Err(Refusal::PlantLost),
+            Conn::Connecting(_) => Err(Refusal::Connecting),
+            Conn::None => Err(Refusal::NoPlant),
+        }
+    }
+
+    /// Not latched; otherwise why not.
+    fn armed(&self) -> Result<(), Refusal> {
+        match &self.latched {
+            Some(l) => Err(Refusal::Latched(l.clone())),
+            None => Ok(()),
+        }
+    }
+
+    fn refuse(&mut self, what: &str, why: Refusal) -> Vec<Effect> {
+        self.log(Level::Warn, format!("{what}: {why}"));
+        vec![]
+    }
+
+    fn all_stop(&mut self, why: &'static str) -> Vec<Effect> {
+        self.log(Level::Warn, format!("ALL-STOP ({why})"));
+        vec![Effect::AllStop(why)]
+    }
+}
+
+/// Handles one message; returns what the shell must do.
+pub fn update(app: &mut App, msg: Msg) -> Vec<Effect> {
+    if !matches!(msg, Msg::Tick { .. }) {
+        app.dirty = true;
+    }
+    match msg {
+        Msg::Tick { now_ms } => {
+            app.now_ms = now_ms;
+            if app.conn == Conn::Live && app.last.is_some() {
+                let silent = now_ms.saturating_sub(app.last_block_ms);
+                if silent > STALL_MS {
+                    let why = format!("no block for {:.1} s", silent as f64 / 1e3);
+                    app.log(Level::Abort, format!("plant lost: {why}"));
+                    app.conn = Conn::Lost(why);
+                    app.dirty = true;
+                }
+            }
+            // Live panels change with every block; the frame rate bounds the redraws.
+            if app.conn == Conn::Live {
+                app.dirty = true;
+            }
+            vec![]
+        }
+        Msg::Resize => vec![],
+        Msg::Key(k) => key(app, k),
+        Msg::Connecting(name) => {
+            app.log(Level::Ok, format!("connecting to '{name}'"));
+            app.plant_name = Some(name.clone());
+            app.conn = Conn::Connecting(name);
+            vec![]
+        }
+        Msg::Connected {
+            info,
+            lease,
+            sim_bearing,
+        } => {
+            app.log(
+                Level::Ok,
+                format!(
+                    "connected to '{}' ({}, {:.0} Hz){}",
+                    info.name,
+                    info.kind,
+                    info.sample_rate_hz,
+                    if lease { ", lease held" } else { ", observing" }
+                ),
+            );
+            app.plant_name = Some(info.name.clone());
+            app.info = Some(info);
+            app.lease = lease;
+            app.sim_bearing = sim_bearing;
+            app.conn = Conn::Live;
+            app.last = None;
+            app.arrivals.clear();
+            app.rtf = None;
+            app.trace = Ring::new(TRACE_LEN);
+            app.sync_accel_m_s2 = None;
+            app.levitating_since = None;
+            app.influence = None;
+            app.stale = None;
+            app.alarms.clear();
+            app.last_block_ms = app.now_ms;
+            app.engine = EngineView::idle(app.point, app.mode);
+            vec![]
+        }
+        Msg::ConnectFailed(why) => {
+            app.log(Level::Abort, format!("cannot connect: {why}"));
+            app.conn = Conn::Lost(why);
+            vec![]
+        }
+        Msg::Block(s) => block(app, *s),
+        Msg::Engine(view) => {
+            let view = *view;
+            if view.stage != app.engine.stage {
+                app.log(Level::Ok, format!("stage {}", view.stage.label()));
+                if view.stage == Stage::Report
+                    && let Some(f) = &view.force
+                {
+                    let truth = f
+                        .truth
+                        .map(|(a, p)| format!(", true {a:.2} N {p:+.2}°"))
+                        .unwrap_or_default();
+                    app.log(
+                        Level::Ok,
+                        format!(
+                            "report: identified {:.2} N {:+.2}°{truth}",
+                            f.identified_n, f.identified_deg
+                        ),
+                    );
+                }
+                if let (Stage::Aborted, Some((_, Some(r)))) = (view.stage, &view.result) {
+                    app.log(Level::Warn, format!("run ended: {r}"));
+                }
+            }
+            if view.holding && !app.engine.holding {
+                app.log(
+                    Level::Ok,
+                    format!("{} measured: n for next", view.stage.label()),
+                );
+            }
+            if view.influence.is_some() {
+                app.influence = view.influence.clone();
+            }
+            if view.stage == Stage::Settle {
+                app.influence = None;
+            }
+            app.mode = view.mode;
+            app.engine = view;
+            vec![]
+        }
+        Msg::Ack {
+            what,
+            accepted,
+            reason,
+            effective_sample,
+        } => {
+            if accepted {
+                app.log(Level::Ok, format!("{what}: ack @{effective_sample}"));
+            } else {
+                app.log(Level::Warn, format!("{what}: REFUSED: {reason}"));
+            }
+            vec![]
+        }
+        Msg::PlantLost(why) => {
+            if !matches!(app.conn, Conn::Lost(_)) {
+                app.log(Level::Abort, format!("plant lost: {why}"));
+            }
+            app.conn = Conn::Lost(why);
+            vec![]
+        }
+        Msg::Reconnected(why) => {
+            app.log(Level::Warn, format!("plant reconnected: {why}"));
+            app.log(
+                Level::Warn,
+                "T̂ and shaker settings are stale: run aborted, a fresh identification is required",
+            );
+            app.conn = Conn::Live;
+            app.last_block_ms = app.now_ms;
+            app.influence = None;
+            app.stale = Some("plant reconnected: a fresh identification is required".into());
+            vec![Effect::Engine(Action::Abort)]
+        }
+        Msg::PlantList(list) => {
+            if let Overlay::Picker(p) = &mut app.overlay {
+                p.listed(list, app.plant_name.as_deref());
+            }
+            vec![]
+        }
+        Msg::Log(text) => {
+            app.log(Level::Ok, text);
+            vec![]
+        }
+        Msg::Shutdown(sig) => {
+            app.log(Level::Abort, format!("{sig}: all-stop and leave"));
+            app.quit = true;
+            vec![Effect::AllStop(sig), Effect::Quit]
+        }
+        Msg::TerminalLost(why) => {
+            app.quit = true;
+            let _ = why;
+            vec![Effect::AllStop("terminal lost"), Effect::Quit]
+        }
+    }
+}
+
+fn block(app: &mut App, s: BlockSummary) -> Vec<Effect> {
+    if app.conn != Conn::Live && matches!(app.conn, Conn::Lost(_)) {
+        app.log(Level::Ok, "plant is back: blocks arrive again");
+    }
+    app.conn = Conn::Live;
+    app.last_block_ms = s.arrived_ms.max(app.now_ms);
+    app.lease = s.lease;
+    app.dropped += s.dropped;
+    // Real-time factor over the last second of arrivals.
+    app.arrivals.push_back((s.arrived_ms, s.first_sample));
+    while app
+        .arrivals
+        .front()
+        .is_some_and(|(t, _)| s.arrived_ms.saturating_sub(*t) > 1000)
+    {
+        app.arrivals.pop_front();
+    }
+    if let (Some((t0, n0)), Some((t1, n1))) = (app.arrivals.front(), app.arrivals.back())
+        && t1 - t0 >= 200
+        && n1 > n0
+    {
+        app.rtf = Some((n1 - n0) as f64 / s.sample_rate_hz / ((t1 - t0) as f64 / 1e3));
+    }
+    for &a in &s.accel_m_s2 {
+        app.trace.push(a);
+    }
+    if s.sync_accel_m_s2.is_some() {
+        app.sync_accel_m_s2 = s.sync_accel_m_s2;
+    }
+    let lev = s.flags.has(StatusFlags::LEVITATING) && !s.flags.has(StatusFlags::TOUCHDOWN);
+    if lev {
+        app.levitating_since.get_or_insert(s.first_sample);
+    } else {
+        app.levitating_since = None;
+    }
+    let mut effects = vec![];
+    if let Some(info) = &app.info {
+        let armed = app.levitating_since.is_some_and(|n0| {
+            s.first_sample.saturating_sub(n0) as f64 / s.sample_rate_hz >= app.thresholds.gap_arm_s
+        });
+        let alarms = assess(&s, &info.limits, &app.thresholds, armed);
+        let active = app.engine.running() || shakers_on(&s.settings);
+        if let Some(a) = alarms.iter().find(|a| a.level == Level::Abort)
+            && active
+            && app.latched.is_none()
+        {
+            let text = format!("ABORT: {}", a.text);
+            app.log(Level::Abort, text.clone());
+            app.latched = Some(text);
+            effects.push(Effect::Engine(Action::Abort));
+        }
+        for a in &alarms {
+            if !app.alarms.iter().any(|b| {
+                b.text.split_whitespace().next() == a.text.split_whitespace().next()
+                    && b.level >= a.level
+            }) && a.level == Level::Warn
+            {
+                app.log(Level::Warn, format!("warning: {}", a.text));
+            }
+        }
+        app.alarms = alarms;
+    }
+    app.last = Some(s);
+    effects
+}
+fn is_ctrl_c(k: &KeyEvent) -> bool {
+    k.modifiers.contains(KeyModifiers::CONTROL) && matches!(k.code, KeyCode::Char('c'))
+}
+
+fn key(app: &mut App, k: KeyEvent) -> Vec<Effect> {
+    // All-stop first: in every screen and dialog, never confirmed.
+    if is_ctrl_c(&k) || matches!(k.code, KeyCode::Char('x') | KeyCode::Char('X')) {
+        if matches!(app.overlay, Overlay::Confirm(_)) {
+            app.overlay = Overlay::None;
+        }
+        return app.all_stop("operator");
+    }
+    match std::mem::replace(&mut app.overlay, Overlay::None) {
+        Overlay::None => main_key(app, k),
+        Overlay::Help => {
+            if !matches!(
+                k.code,
+                KeyCode::Char('?') | KeyCode::Esc | KeyCode::Char('q') | KeyCode::Enter
+            ) {
+                app.overlay = Overlay::Help;
+            }
+            vec![]
+        }
+        Overlay::Confirm(p) => confirm_key(app, p, k),
+        Overlay::Form(f) => form_key(app, f, k),
+        Overlay::Picker(p) => picker_key(app, p, k),
+    }
+}
+
+pub fn mode_name(m: Mode) -> &'static str {
+    match m {
+        Mode::Manual => "manual",
+        Mode::Auto => "auto",
+    }
+}
+
+fn start_allowed(app: &App) -> Result<(), Refusal> {
+    app.can_command()?;
+    app.armed()?;
+    if app.engine.running() {
+        return Err(Refusal::Running);
+    }
+    Ok(())
+}
+
+/// A key of the main screen: carries out what it asks for, or logs why not.
+fn main_key(app: &mut App, k: KeyEvent) -> Vec<Effect> {
+    let KeyCode::Char(c) = k.code else {
+        return vec![];
+    };
+    match c {
+        'q' => {
+            app.log(Level::Ok, "quit");
+            app.quit = true;
+            vec![Effect::AllStop("quit"), Effect::Quit]
+        }
+        '?' => {
+            app.overlay = Overlay::Help;
+            vec![]
+        }
+        'l' => {
+            if let Err(why) = app.can_command() {
+                return app.refuse("levitate", why);
+            }
+            if app.levitating() {
+                if app.engine.running() {
+                    return app.refuse("land", Refusal::RunningLand);
+                }
+                app.log(Level::Ok, "land");
+                vec![
+                    Effect::Command(CommandKind::AllStop),
+                    Effect::Command(CommandKind::Levitate { on: false }),
+                ]
+            } else {
+                app.log(Level::Ok, "levitate");
+                vec![Effect::Command(CommandKind::Levitate { on: true })]
+            }
+        }
+        't' => {
+            if app.engine.running() {
+                return app.refuse("test point", Refusal::PointBetweenRuns);
+            }
+            app.overlay = Overlay::Form(Form::new(&app.point, app.sim_bearing));
+            vec![]
+        }
+        's' => match start_allowed(app) {
+            Ok(()) => {
+                app.overlay = Overlay::Confirm(Pending::Start);
+                vec![]
+            }
+            Err(why) => app.refuse("start", why),
+        },
+        'n' => {
+            if let Err(why) = app.armed() {
+                return app.refuse("next", why);
+            }
+            if !app.engine.holding {
+                return app.refuse("next", Refusal::Measuring);
+            }
+            app.log(Level::Ok, "next stage");
+            vec![Effect::Engine(Action::Next)]
+        }
+        'm' => {
+            app.mode = match app.mode {
+                Mode::Manual => Mode::Auto,
+                Mode::Auto => Mode::Manual,
+            };
+            app.log(Level::Ok, format!("mode {}", mode_name(app.mode)));
+            vec![Effect::Engine(Action::SetMode(app.mode))]
+        }
+        'i' => {
+            if let Err(why) = app.armed().and_then(|()| app.can_command()) {
+                return app.refuse("re-identify", why);
+            }
+            if !matches!(app.engine.stage, Stage::Adapt { .. } | Stage::Report) {
+                return app.refuse("re-identify", Refusal::NotAdapting);
+            }
+            app.log(Level::Ok, "re-identify");
+            vec![Effect::Engine(Action::Reidentify)]
+        }
+        'p' => {
+            app.overlay = Overlay::Picker(Picker::new());
+            vec![Effect::ListPlants]
+        }
+        'a' => {
+            if app.latched.take().is_some() {
+                app.log(Level::Ok, "re-armed");
+            }
+            vec![]
+        }
+        _ => vec![],
+    }
+}
+
+/// The confirm dialog: `y` carries out the pending action, any other key cancels it.
+fn confirm_key(app: &mut App, p: Pending, k: KeyEvent) -> Vec<Effect> {
+    if k.code != CONFIRM_KEY {
+        app.log(Level::Ok, "cancelled");
+        return vec![];
+    }
+    match p {
+        Pending::Start => {
+            if let Err(why) = start_allowed(app) {
+                return app.refuse("start", why);
+            }
+            app.stale = None;
+            app.log(
+                Level::Ok,
+                format!(
+                    "start at {:.0} rad/s, {:.0} N, static {:.0} N ({})",
+                    app.point.freq_rad_s,
+                    app.point.excitation_n,
+                    app.point.static_n,
+                    mode_name(app.mode)
+                ),
+            );
+            vec![Effect::Engine(Action::Start)]
+        }
+        Pending::Switch(name) => {
+            app.log(Level::Ok, format!("switching to '{name}'"));
+            app.conn = Conn::Connecting(name.clone());
+            app.plant_name = Some(name.clone());
+            app.last = None;
+            vec![Effect::AllStop("plant switch"), Effect::Connect(name)]
+        }
+    }
+}
+
+/// The test-point form: Enter applies a valid point (and restarts a console-started
+/// simulation whose bearing changed), Esc closes it unchanged.
+fn form_key(app: &mut App, mut f: Form, k: KeyEvent) -> Vec<Effect> {
+    match f.key(k) {
+        FormInput::Stay => {}
+        FormInput::Cancel => {
+            app.log(Level::Ok, "test point unchanged");
+            return vec![];
+        }
+        FormInput::Submit => {
+            match f.test_point(app.info.as_ref(), app.point.excitation_phase_deg) {
+                Ok(point) => {
+                    app.point = point;
+                    app.log(
+                        Level::Ok,
+                        format!(
+                            "test point {:.0} rad/s, {:.0} N, static {:.0} N",
+                            point.freq_rad_s, point.excitation_n, point.static_n
+                        ),
+                    );
+                    let mut out = vec![Effect::Engine(Action::SetTestPoint(point))];
+                    if let (Some(b), Some(old)) = (f.bearing, app.sim_bearing)
+                        && b != old
+                    {
+                        app.log(
+                            Level::Ok,
+                            format!("restarting the simulation with the {} bearing", b.name()),
+                        );
+                        out.push(Effect::RestartSim(b));
+                    }
+                    return out;
+                }
+                Err(e) => f.error = Some(e),
+            }
+        }
+    }
+    app.overlay = Overlay::Form(f);
+    vec![]
+}
+
+/// The plant picker: a pick asks to confirm the switch (not to the plant already live).
+fn picker_key(app: &mut App, mut p: Picker, k: KeyEvent) -> Vec<Effect> {
+    match p.key(k) {
+        PickerInput::Stay => {}
+        PickerInput::Close => return vec![],
+        PickerInput::Refresh => {
+            app.overlay = Overlay::Picker(p);
+            return vec![Effect::ListPlants];
+        }
+        PickerInput::Choose(name) => {
+            if Some(&name) == app.plant_name.as_ref() && app.conn == Conn::Live {
+                app.log(Level::Ok, format!("already on '{name}'"));
+                return vec![];
+            }
+            app.overlay = Overlay::Confirm(Pending::Switch(name));
+            return vec![];
+        }
+    }
+    app.overlay = Overlay::Picker(p);
+    vec![]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::console::fixtures::{code, key_msg, live, running, summary};
+    use crossterm::event::KeyModifiers;
+
+    #[test]
+    fn start_asks_and_only_y_confirms() {
+        let mut app = live();
+        assert!(update(&mut app, key_msg('s')).is_empty());
+        assert_eq!(app.overlay, Overlay::Confirm(Pending::Start));
+        assert!(update(&mut app, key_msg('n')).is_empty());
+        assert_eq!(app.overlay, Overlay::None);
+        update(&mut app, key_msg('s'));
+        assert_eq!(
+            update(&mut app, key_msg('y')),
+            vec![Effect::Engine(Action::Start)]
+        );
+    }
+
+    #[test]
+    fn start_is_refused_without_lease_or_plant_or_during_a_run() {
+        let mut app = App::new();
+        assert!(update(&mut app, key_msg('s')).is_empty());
+        assert_eq!(app.overlay, Overlay::None);
+        let mut app = live();
+        let mut s = summary(31, true);
+        s.lease = false;
+        update(&mut app, Msg::Block(Box::new(s)));
+        update(&mut app, key_msg('s'));
+        assert_eq!(app.overlay, Overlay::None);
+        assert!(app.log.back().unwrap().text.contains("observes"));
+        let mut app = live();
+        running(&mut app, Stage::Settle, false);
+        update(&mut app, key_msg('s'));
+        assert_eq!(app.overlay, Overlay::None);
+    }
+
+    #[test]
+    fn all_stop_works_everywhere_and_is_never_confirmed() {
+        let ctrl_c = Msg::Key(KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL));
+        for open in [key_msg('s'), key_msg('?'), key_msg('t'), key_msg('p')] {
+            let mut app = live();
+            update(&mut app, open);
+            assert_eq!(
+                update(&mut app, key_msg('x')),
+                vec![Effect::AllStop("operator")]
+            );
+            assert_eq!(
+                update(&mut app, ctrl_c.clone()),
+                vec![Effect::AllStop("operator")]
+            );
+        }
+        // Even with no plant: the shell decides what there is to stop.
+        let mut app = App::new();
+        assert_eq!(update(&mut app, ctrl_c), vec![Effect::AllStop("operator")]);
+        assert!(!app.quit);
+    }
+
+    #[test]
+    fn next_steps_only_when_holding() {
+        let mut app = live();
+        running(&mut app, Stage::Uncontrolled, false);
+        assert!(update(&mut app, key_msg('n')).is_empty());
+        running(&mut app, Stage::Uncontrolled, true);
+        assert_eq!(
+            update(&mut app, key_msg('n')),
+            vec![Effect::Engine(Action::Next)]
+        );
+    }
+
+    #[test]
+    fn mode_toggles_between_manual_and_auto() {
+        let mut app = live();
+        assert_eq!(
+            update(&mut app, key_msg('m')),
+            vec![Effect::Engine(Action::SetMode(Mode::Auto))]
+        );
+        assert_eq!(
+            update(&mut app, key_msg('m')),
+            vec![Effect::Engine(Action::SetMode(Mode::Manual))]
+        );
+    }
+
+    #[test]
+    fn reidentify_only_while_adapting_or_at_the_report() {
+        let mut app = live();
+        assert!(update(&mut app, key_msg('i')).is_empty());
+        running(&mut app, Stage::Adapt { iteration: 1 }, false);
+        assert_eq!(
+            update(&mut app, key_msg('i')),
+            vec![Effect::Engine(Action::Reidentify)]
+        );
+        running(&mut app, Stage::Report, false);
+        assert_eq!(
+            update(&mut app, key_msg('i')),
+            vec![Effect::Engine(Action::Reidentify)]
+        );
+    }
+
+    #[test]
+    fn levitate_toggles_and_landing_stops_the_shakers_first() {
+        let mut app = live();
+        assert_eq!(
+            update(&mut app, key_msg('l')),
+            vec![
+                Effect::Command(CommandKind::AllStop),
+                Effect::Command(CommandKind::Levitate { on: false })
+            ]
+        );
+        update(&mut app, Msg::Block(Box::new(summary(31, false))));
+        assert_eq!(
+            update(&mut app, key_msg('l')),
+            vec![Effect::Command(CommandKind::Levitate { on: true })]
+        );
+        update(&mut app, Msg::Block(Box::new(summary(32, true))));
+        running(&mut app, Stage::Settle, false);
+        assert!(update(&mut app, key_msg('l')).is_empty());
+    }
+
+    #[test]
+    fn help_opens_and_closes() {
+        let mut app = live();
+        update(&mut app, key_msg('?'));
+        assert_eq!(app.overlay, Overlay::Help);
+        update(&mut app, key_msg('s'));
+        assert_eq!(app.overlay, Overlay::Help);
+        update(&mut app, code(KeyCode::Esc));
+        assert_eq!(app.overlay, Overlay::None);
+        update(&mut app, key_msg('?'));
+        update(&mut app, key_msg('q'));
+        assert_eq!(app.overlay, Overlay::None);
+        assert!(!app.quit, "q closes help, it does not quit");
+    }
+
+    #[test]
+    fn quit_stops_first() {
+        let mut app = live();
+        assert_eq!(
+            update(&mut app, key_msg('q')),
+            vec![Effect::AllStop("quit"), Effect::Quit]
+        );
+        assert!(app.quit);
+    }
+
+    #[test]
+    fn a_signal_stops_and_quits() {
+        let mut app = live();
+        assert_eq!(
+            update(&mut app, Msg::Shutdown("SIGHUP")),
+            vec![Effect::AllStop("SIGHUP"), Effect::Quit]
+        );
+        assert!(app.quit);
+        let mut app = live();
+        assert_eq!(
+            update(&mut app, Msg::TerminalLost("EIO".into())),
+            vec![Effect::AllStop("terminal lost"), Effect::Quit]
+        );
+    }
+
+    #[test]
+    fn a_reconnection_aborts_and_asks_for_a_fresh_identification() {
+        let mut app = live();
+        running(&mut app, Stage::Adapt { iteration: 2 }, false);
+        assert_eq!(
+            update(&mut app, Msg::Reconnected("stale".into())),
+            vec![Effect::Engine(Action::Abort)]
+        );
+        assert!(app.stale.is_some());
+        let idle = EngineView::idle(app.point, app.mode);
+        update(&mut app, Msg::Engine(Box::new(idle)));
+        update(&mut app, key_msg('s'));
+        update(&mut app, key_msg('y'));
+        assert!(app.stale.is_none());
+    }
+
+    #[test]
+    fn a_silent_plant_is_lost_and_keys_still_work() {
+        let mut app = live();
+        update(&mut app, Msg::Tick { now_ms: 300 });
+        assert_eq!(app.conn, Conn::Live);
+        update(
+            &mut app,
+            Msg::Tick {
+                now_ms: 300 + STALL_MS + 100,
+            },
+        );
+        assert!(matches!(app.conn, Conn::Lost(_)));
+        update(&mut app, key_msg('?'));
+        assert_eq!(app.overlay, Overlay::Help);
+        update(&mut app, code(KeyCode::Esc));
+        assert_eq!(
+            update(&mut app, key_msg('x')),
+            vec![Effect::AllStop("operator")]
+        );
+        update(&mut app, Msg::PlantLost("no block for 200 ms".into()));
+        assert!(matches!(app.conn, Conn::Lost(_)));
+        update(&mut app, Msg::Block(Box::new(summary(99, true))));
+        assert_eq!(app.conn, Conn::Live);
+    }
+
+    #[test]
+    fn messages_update_the_state() {
+        let mut app = App::new();
+        let _ = &mut app;
+        update(&mut app, Msg::ConnectFailed("no plant named 'z'".into()));
+        assert!(matches!(app.conn, Conn::Lost(_)));
+        update(&mut app, Msg::Log("sim started".into()));
+        update(
+            &mut app,
+            Msg::Ack {
+                what: "Levitate".into(),
+                accepted: false,
+                reason: "nope".into(),
+                effective_sample: 3,
+            },
+        );
+        assert!(app.log.back().unwrap().text.contains("REFUSED: nope"));
+        update(&mut app, Msg::Resize);
+        assert!(app.dirty);
+        let app = live();
+        assert!(
+            app.rtf.is_some_and(|r| (r - 1.0).abs() < 1e-9),
+            "{:?}",
+            app.rtf
+        );
+        assert_eq!(app.trace.len(), TRACE_LEN);
+        assert_eq!(app.sync_accel_m_s2, Some(2.0));
+    }
+}
