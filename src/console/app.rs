@@ -3,17 +3,19 @@
 //!
 //! `update` does no I/O and never reads the clock: time arrives as [`Msg::Tick`], the plant as
 //! [`Msg::Block`] summaries and [`Msg::Engine`] views, signals as [`Msg::Shutdown`]. So every
-//! key and message path is a plain unit test. This module carries out what the operator's keys
-//! ask for, the confirm dialog's `y`, and what the form and the picker hand back. It knows
-//! nothing of terminals, threads or iceoryx2; it names crossterm only for the key event type.
+//! key and message path is a plain unit test. Keys are read through the keymap
+//! ([`keymap::lookup`]); this module carries out the [`Command`] a key gives, the confirm
+//! dialog's `y`, and what the form and the picker hand back. It knows nothing of terminals,
+//! threads or iceoryx2; it names crossterm only for the key event type.
 
 use std::collections::VecDeque;
 
 use alc_plant::{CommandKind, PlantInfo, StatusFlags};
-use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use crossterm::event::{KeyCode, KeyEvent};
 
 use super::alarms::{Alarm, Level, Thresholds, assess, shakers_on};
 use super::form::{Bearing, Form, FormInput};
+use super::keymap::{self, Command, Context, KeyState};
 use super::picker::{Picker, PickerInput, PlantList};
 use super::ring::Ring;
 use super::summary::{BlockSummary, EngineView, InfluenceView};
@@ -121,6 +123,19 @@ pub enum Overlay {
     Confirm(Pending),
     Form(Form),
     Picker(Picker),
+}
+
+impl Overlay {
+    /// Where keys are read while this overlay is up.
+    pub fn context(&self) -> Context {
+        match self {
+            Overlay::None => Context::Main,
+            Overlay::Help => Context::Help,
+            Overlay::Confirm(_) => Context::Confirm,
+            Overlay::Form(_) => Context::Form,
+            Overlay::Picker(_) => Context::Picker,
+        }
+    }
 }
 
 /// The confirm dialog's keys, as its last line shows them.
@@ -257,6 +272,18 @@ impl App {
         self.last
             .as_ref()
             .is_some_and(|b| b.flags.has(StatusFlags::LEVITATING))
+    }
+
+    /// What the keymap looks at: the footer follows it.
+    pub fn key_state(&self) -> KeyState {
+        KeyState {
+            stage: self.engine.stage,
+            running: self.engine.running(),
+            holding: self.engine.holding,
+            latched: self.latched.is_some(),
+            levitating: self.levitating(),
+            mode: self.mode,
+        }
     }
 
     /// Whether commands can be sent now; otherwise why not.
@@ -518,27 +545,16 @@ fn block(app: &mut App, s: BlockSummary) -> Vec<Effect> {
     app.last = Some(s);
     effects
 }
-fn is_ctrl_c(k: &KeyEvent) -> bool {
-    k.modifiers.contains(KeyModifiers::CONTROL) && matches!(k.code, KeyCode::Char('c'))
-}
-
+/// A key: the keymap first (the all-stop in every context), then the overlay's own keys.
 fn key(app: &mut App, k: KeyEvent) -> Vec<Effect> {
-    // All-stop first: in every screen and dialog, never confirmed.
-    if is_ctrl_c(&k) || matches!(k.code, KeyCode::Char('x') | KeyCode::Char('X')) {
-        if matches!(app.overlay, Overlay::Confirm(_)) {
-            app.overlay = Overlay::None;
-        }
-        return app.all_stop("operator");
+    if let Some(cmd) = keymap::lookup(app.overlay.context(), &k) {
+        return command(app, cmd);
     }
     match std::mem::replace(&mut app.overlay, Overlay::None) {
-        Overlay::None => main_key(app, k),
+        Overlay::None => vec![],
+        // Any other key leaves the help open.
         Overlay::Help => {
-            if !matches!(
-                k.code,
-                KeyCode::Char('?') | KeyCode::Esc | KeyCode::Char('q') | KeyCode::Enter
-            ) {
-                app.overlay = Overlay::Help;
-            }
+            app.overlay = Overlay::Help;
             vec![]
         }
         Overlay::Confirm(p) => confirm_key(app, p, k),
@@ -563,22 +579,33 @@ fn start_allowed(app: &App) -> Result<(), Refusal> {
     Ok(())
 }
 
-/// A key of the main screen: carries out what it asks for, or logs why not.
-fn main_key(app: &mut App, k: KeyEvent) -> Vec<Effect> {
-    let KeyCode::Char(c) = k.code else {
-        return vec![];
-    };
-    match c {
-        'q' => {
+/// Carries out what a key of the keymap asks for, or logs why not.
+fn command(app: &mut App, cmd: Command) -> Vec<Effect> {
+    match cmd {
+        Command::AllStop => {
+            // Never confirmed; a pending confirmation is dropped with it.
+            if matches!(app.overlay, Overlay::Confirm(_)) {
+                app.overlay = Overlay::None;
+            }
+            app.all_stop("operator")
+        }
+        Command::Quit => {
             app.log(Level::Ok, "quit");
             app.quit = true;
             vec![Effect::AllStop("quit"), Effect::Quit]
         }
-        '?' => {
-            app.overlay = Overlay::Help;
+        Command::Help => {
+            app.overlay = match app.overlay {
+                Overlay::Help => Overlay::None,
+                _ => Overlay::Help,
+            };
             vec![]
         }
-        'l' => {
+        Command::CloseHelp => {
+            app.overlay = Overlay::None;
+            vec![]
+        }
+        Command::Levitate => {
             if let Err(why) = app.can_command() {
                 return app.refuse("levitate", why);
             }
@@ -596,21 +623,21 @@ fn main_key(app: &mut App, k: KeyEvent) -> Vec<Effect> {
                 vec![Effect::Command(CommandKind::Levitate { on: true })]
             }
         }
-        't' => {
+        Command::TestPoint => {
             if app.engine.running() {
                 return app.refuse("test point", Refusal::PointBetweenRuns);
             }
             app.overlay = Overlay::Form(Form::new(&app.point, app.sim_bearing));
             vec![]
         }
-        's' => match start_allowed(app) {
+        Command::Start => match start_allowed(app) {
             Ok(()) => {
                 app.overlay = Overlay::Confirm(Pending::Start);
                 vec![]
             }
             Err(why) => app.refuse("start", why),
         },
-        'n' => {
+        Command::Next => {
             if let Err(why) = app.armed() {
                 return app.refuse("next", why);
             }
@@ -620,7 +647,7 @@ fn main_key(app: &mut App, k: KeyEvent) -> Vec<Effect> {
             app.log(Level::Ok, "next stage");
             vec![Effect::Engine(Action::Next)]
         }
-        'm' => {
+        Command::ToggleMode => {
             app.mode = match app.mode {
                 Mode::Manual => Mode::Auto,
                 Mode::Auto => Mode::Manual,
@@ -628,7 +655,7 @@ fn main_key(app: &mut App, k: KeyEvent) -> Vec<Effect> {
             app.log(Level::Ok, format!("mode {}", mode_name(app.mode)));
             vec![Effect::Engine(Action::SetMode(app.mode))]
         }
-        'i' => {
+        Command::Reidentify => {
             if let Err(why) = app.armed().and_then(|()| app.can_command()) {
                 return app.refuse("re-identify", why);
             }
@@ -638,17 +665,16 @@ fn main_key(app: &mut App, k: KeyEvent) -> Vec<Effect> {
             app.log(Level::Ok, "re-identify");
             vec![Effect::Engine(Action::Reidentify)]
         }
-        'p' => {
+        Command::Plants => {
             app.overlay = Overlay::Picker(Picker::new());
             vec![Effect::ListPlants]
         }
-        'a' => {
+        Command::Rearm => {
             if app.latched.take().is_some() {
                 app.log(Level::Ok, "re-armed");
             }
             vec![]
         }
-        _ => vec![],
     }
 }
 

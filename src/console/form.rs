@@ -3,7 +3,7 @@
 //!
 //! Pure: the form knows nothing of the rest of the console; `app` opens it, applies the point
 //! it gives and logs. Its keys are its own (typing, Tab, Enter, Esc) and are shown in its hint
-//! line, [`HINT`]; only the all-stop reaches past it.
+//! line, [`HINT`]; only the all-stop of the keymap reaches past it.
 
 use alc_plant::PlantInfo;
 use crossterm::event::{KeyCode, KeyEvent};

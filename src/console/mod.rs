@@ -3,6 +3,8 @@
 //!
 //! Code map (guide §2.2, The Elm Architecture with effects):
 //! - `app`: the pure core: `App`, `Msg`, `Effect`, `update`, and what each command does.
+//! - `keymap`: the one table of operator keys; it drives `update`, the help screen and the
+//!   footer.
 //! - `alarms`: the levels of a block's readings against the plant's limits.
 //! - `form`: the test-point form: its state, its keys, its parsing.
 //! - `picker`: the plant picker: its state and its keys.
@@ -14,9 +16,10 @@
 //! - `shell`: terminal setup and restore, the input, signal and plant threads, the loop, the
 //!   console-started `alc-sim`.
 //!
-//! Invariants, stated as absences: `app`, `alarms`, `form`, `picker`, `summary`, `ring` and
-//! `view` do no I/O and never read the clock; only `shell` touches the terminal, threads or
-//! processes; only this module names ratatui.
+//! Invariants, stated as absences: `app`, `keymap`, `alarms`, `form`, `picker`, `summary`,
+//! `ring` and `view` do no I/O and never read the clock; only `shell` touches the terminal,
+//! threads or processes; only this module names ratatui. No key is written outside `keymap`'s
+//! table but a dialog's own (the confirm's `y`, the form's and the picker's keys).
 //! Leaving by quit, a signal (SIGHUP, SIGTERM, SIGINT, SIGQUIT), a lost terminal or a panic
 //! all-stops the plant first.
 
@@ -28,6 +31,7 @@ pub mod engine;
 #[cfg(test)]
 mod fixtures;
 pub mod form;
+pub mod keymap;
 pub mod picker;
 pub mod ring;
 mod shell;

@@ -2,7 +2,7 @@
 //! ([`Picker::key`]) and why a listing failed ([`PlantListError`]).
 //!
 //! Pure: `app` opens it, asks the shell for the list and confirms a switch. Its keys are its
-//! own and are shown in its hint line, [`HINT`]; only the all-stop reaches past it.
+//! own and are shown in its hint line, [`HINT`]; only the all-stop of the keymap reaches past it.
 
 use std::sync::Arc;
 

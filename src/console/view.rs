@@ -14,6 +14,7 @@ use ratatui::widgets::{Axis, Block, Chart, Clear, Dataset, GraphType, Paragraph,
 use super::alarms::{Level, coil_name, current_level, gap_level, shakers_on};
 use super::app::{App, CONFIRM_HINT, Conn, Overlay, Pending, mode_name};
 use super::form::{self, Field};
+use super::keymap::{self, Command};
 use super::picker;
 use super::ring::minmax;
 use alc_engine::sequence::Stage;
@@ -560,47 +561,17 @@ fn events_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
 /// ```text
 ///  x STOP  l levitate  t point  s start  n next  m auto  i re-id  p plant  ? help  q quit
 /// ```
+/// The keys that apply now, from the keymap.
 fn footer_line(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
-    let mut keys: Vec<(&str, String)> = vec![("x", "STOP".into())];
-    keys.push((
-        "l",
-        if app.levitating() {
-            "land".into()
-        } else {
-            "levitate".into()
-        },
-    ));
-    if !app.engine.running() {
-        keys.push(("t", "point".into()));
-        keys.push(("s", "start".into()));
-    }
-    if app.engine.holding {
-        keys.push(("n", "next".into()));
-    }
-    keys.push((
-        "m",
-        if app.mode == alc_engine::sequence::Mode::Manual {
-            "auto".into()
-        } else {
-            "manual".into()
-        },
-    ));
-    if matches!(app.engine.stage, Stage::Adapt { .. } | Stage::Report) {
-        keys.push(("i", "re-id".into()));
-    }
-    if app.latched.is_some() {
-        keys.push(("a", "re-arm".into()));
-    }
-    keys.push(("p", "plant".into()));
-    keys.push(("?", "help".into()));
-    keys.push(("q", "quit".into()));
     let mut spans = Vec::new();
-    for (k, what) in keys {
-        spans.push(Span::styled(
-            format!(" {k}"),
-            if k == "x" { t.alarm } else { t.key },
-        ));
-        spans.push(Span::raw(format!(" {what} ")));
+    for k in keymap::footer(&app.key_state()) {
+        let style = if k.command == Command::AllStop {
+            t.alarm
+        } else {
+            t.key
+        };
+        spans.push(Span::styled(format!(" {}", k.key), style));
+        spans.push(Span::raw(format!(" {} ", k.label)));
     }
     f.render_widget(Line::from(spans), area);
 }
@@ -615,38 +586,33 @@ fn popup(f: &mut Frame, area: Rect, w: u16, h: u16) -> Rect {
 }
 
 /// ```text
-/// ┌help──────────────────────────────┐
-/// │x / Ctrl-C  all-stop (never asks) │
-/// │…                                 │
-/// └──────────────────────────────────┘
+/// ┌help───────────────────────────────────────────────────────────────┐
+/// │     x, Ctrl-C  ALL-STOP: shakers to zero, run ended (never asks)  │
+/// │             l  levitate / land                                    │
+/// │…                                                                  │
+/// │ Esc, q, Enter  close this help                                    │
+/// └───────────────────────────────────────────────────────────────────┘
 /// ```
+/// Every binding of the keymap, keys right-aligned in one column.
 fn help(f: &mut Frame, area: Rect, t: &Theme) {
-    let rows = [
-        (
-            "x, Ctrl-C",
-            "ALL-STOP: shakers to zero, run ended (never asks)",
-        ),
-        ("l", "levitate / land"),
-        ("t", "test point: frequency, force, static load, bearing"),
-        ("s", "start the run (asks y)"),
-        ("n", "next stage (manual mode)"),
-        ("m", "auto / manual stepping"),
-        ("i", "re-identify the influence T̂"),
-        ("a", "re-arm after a latched abort"),
-        ("p", "plant picker (all-stops the old plant)"),
-        ("q", "all-stop and quit"),
-        ("?, Esc", "close this help"),
-    ];
-    let lines: Vec<Line> = rows
+    let rows = keymap::help_rows();
+    let key_w = rows
         .iter()
+        .map(|(k, _)| k.chars().count())
+        .max()
+        .unwrap_or(0);
+    let lines: Vec<Line> = rows
+        .into_iter()
         .map(|(k, d)| {
             Line::from(vec![
-                Span::styled(format!("{k:>10}  "), t.key),
-                Span::raw(*d),
+                Span::styled(format!(" {k:>key_w$}  "), t.key),
+                Span::raw(d),
             ])
         })
         .collect();
-    let r = popup(f, area, 66, rows.len() as u16 + 2);
+    // Borders and a margin on the right.
+    let w = lines.iter().map(Line::width).max().unwrap_or(0) as u16 + 3;
+    let r = popup(f, area, w.max(66), lines.len() as u16 + 2);
     f.render_widget(Paragraph::new(lines).block(panel("help", t)), r);
 }
 
