@@ -261,12 +261,12 @@ fn main() {
 
 fn dispatch(cmd: Cmd) -> Result<()> {
     match cmd {
-        Cmd::Console(a) => alc::console::run(alc::console::ConsoleOptions {
+        Cmd::Console(a) => Ok(alc::console::run(alc::console::ConsoleOptions {
             plant: a.plant,
             fps: a.fps,
             no_color: std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty()),
             record_dir: (!a.no_record).then_some(a.record_dir),
-        }),
+        })?),
         Cmd::Check(a) => check(a),
         Cmd::Simulate(a) => simulate(a),
         Cmd::Run(a) => run(a),

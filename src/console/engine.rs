@@ -18,7 +18,7 @@ use super::summary::{BlockSummary, EngineView, ForceView, InfluenceView};
 use alc_engine::link::CommandLink;
 use alc_engine::measure::{SyncBank, SyncWindow};
 use alc_engine::run::TestPlan;
-use alc_engine::sequence::{Action, Mode, Sequence, Stage, TestPoint};
+use alc_engine::sequence::{Action, Mode, Sequence, SequenceError, Stage, TestPoint};
 
 /// The synchronous amplitude of the first accelerometer over consecutive windows of whole
 /// periods (each window is fitted when it is full, then the next one starts).
@@ -179,14 +179,16 @@ pub fn command_label(kind: &CommandKind) -> String {
 }
 
 impl EngineCore {
-    pub fn new(info: &PlantInfo, point: TestPoint, mode: Mode) -> Result<Self, String> {
+    /// The engine of a connection to the plant `info` describes; the test point and mode
+    /// must suit that plant.
+    pub fn new(info: &PlantInfo, point: TestPoint, mode: Mode) -> Result<Self, SequenceError> {
         let cfg = TestPlan::default().sequence_config(
             point,
             info.limits.housing_mass_kg,
             info.limits.shaker_force_n,
             mode,
         );
-        let seq = Sequence::new(cfg, info).map_err(|e| e.to_string())?;
+        let seq = Sequence::new(cfg, info)?;
         Ok(EngineCore {
             seq,
             info: info.clone(),
@@ -397,6 +399,33 @@ mod tests {
         assert!(
             out.iter()
                 .any(|m| matches!(m, Msg::Ack { accepted: true, .. }))
+        );
+    }
+
+    /// A test point or plant the sequence cannot run says why, as the sequence's own error.
+    #[test]
+    fn an_engine_that_cannot_run_gives_the_sequence_error() {
+        let mut info = crate::console::fixtures::info();
+        let point = crate::console::app::default_point();
+        assert!(EngineCore::new(&info, point, Mode::Manual).is_ok());
+        let fast = TestPoint {
+            freq_rad_s: 40_000.0,
+            ..point
+        };
+        let e = EngineCore::new(&info, fast, Mode::Manual).err().unwrap();
+        assert!(
+            matches!(
+                e,
+                SequenceError::Measure(alc_engine::measure::MeasureError::InvalidFrequency { .. })
+            ),
+            "{e:?}"
+        );
+        assert!(e.to_string().contains("'40000 rad/s'"), "{e}");
+        info.accelerometers = 0;
+        let e = EngineCore::new(&info, point, Mode::Manual).err().unwrap();
+        assert!(
+            matches!(e, SequenceError::Accelerometers { available: 0, .. }),
+            "{e:?}"
         );
     }
 

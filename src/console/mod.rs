@@ -38,6 +38,8 @@ mod shell;
 pub mod summary;
 pub mod view;
 
+pub use shell::ConsoleError;
+
 /// How the console runs.
 ///
 /// Settings for tests and scripts come from the environment, so that `main` needs to know only
@@ -81,7 +83,7 @@ pub(crate) struct Settings {
 }
 
 /// Runs the console until the operator quits or a signal ends it.
-pub fn run(opts: ConsoleOptions) -> anyhow::Result<()> {
+pub fn run(opts: ConsoleOptions) -> Result<(), ConsoleError> {
     let env = |k: &str| std::env::var(k).ok().filter(|v| !v.is_empty());
     shell::run(Settings {
         plant: opts.plant,

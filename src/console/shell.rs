@@ -25,7 +25,6 @@ use std::time::{Duration, Instant};
 
 use alc_plant::ipc::{ClientConfig, IpcPlant, list_plants};
 use alc_plant::{CommandKind, Plant, PlantError, SampleBlock};
-use anyhow::{Context, Result};
 use crossterm::event::{self, Event};
 use signal_hook::consts::{SIGHUP, SIGINT, SIGQUIT, SIGTERM};
 use signal_hook::iterator::Signals;
@@ -38,6 +37,53 @@ use super::picker::PlantList;
 use super::view::{Theme, view};
 use crate::recording::{Recorder, RecordingPlant, wall_clock_s};
 use alc_engine::sequence::{Action, Mode};
+
+/// What can keep the console from running, or end it.
+#[derive(Debug, thiserror::Error)]
+pub enum ConsoleError {
+    #[error("cannot find the console's executable")]
+    CurrentExe(#[source] std::io::Error),
+    #[error("the executable '{}' has no folder", .exe.display())]
+    NoFolder { exe: PathBuf },
+    #[error("'alc-sim' is not beside '{}': build it with `cargo build -p alc-sim`", .exe.display())]
+    SimMissing { exe: PathBuf },
+    #[error("cannot start '{}'", .path.display())]
+    SpawnSim {
+        path: PathBuf,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot start the {name} thread")]
+    Thread {
+        name: &'static str,
+        #[source]
+        source: std::io::Error,
+    },
+    #[error("cannot catch signals")]
+    Signals(#[source] std::io::Error),
+    #[error("cannot put the terminal in raw mode")]
+    RawMode(#[source] std::io::Error),
+    #[error("cannot enter the alternate screen")]
+    AlternateScreen(#[source] std::io::Error),
+    #[error("cannot set up the terminal")]
+    Terminal(#[source] std::io::Error),
+    #[error("the terminal is gone")]
+    TerminalGone(#[source] std::io::Error),
+}
+
+type Result<T, E = ConsoleError> = std::result::Result<T, E>;
+
+/// An error and its sources, `outer: inner: …`, for the event log.
+fn chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut source = e.source();
+    while let Some(inner) = source {
+        s.push_str(": ");
+        s.push_str(&inner.to_string());
+        source = inner.source();
+    }
+    s
+}
 
 /// What the loop asks of the plant thread.
 // `CommandKind` is a fixed-size wire type with one large variant; commands are few.
@@ -104,8 +150,10 @@ fn stop_child(child: &mut Child) {
 
 /// Starts `alc-sim` (found beside this executable) as plant `name`.
 fn spawn_sim(name: &str, bearing: Bearing, pace: &str) -> Result<Child> {
-    let exe = std::env::current_exe().context("cannot find the console's executable")?;
-    let dir = exe.parent().context("the executable has no folder")?;
+    let exe = std::env::current_exe().map_err(ConsoleError::CurrentExe)?;
+    let dir = exe
+        .parent()
+        .ok_or_else(|| ConsoleError::NoFolder { exe: exe.clone() })?;
     let mut candidates = vec![dir.join("alc-sim")];
     if let Some(up) = dir.parent() {
         // Test binaries live in target/<profile>/deps.
@@ -114,12 +162,7 @@ fn spawn_sim(name: &str, bearing: Bearing, pace: &str) -> Result<Child> {
     let sim = candidates
         .into_iter()
         .find(|p| p.exists())
-        .with_context(|| {
-            format!(
-                "'alc-sim' is not beside '{}': build it with `cargo build -p alc-sim`",
-                exe.display()
-            )
-        })?;
+        .ok_or_else(|| ConsoleError::SimMissing { exe: exe.clone() })?;
     Proc::new(&sim)
         .args([
             "--name",
@@ -135,7 +178,7 @@ fn spawn_sim(name: &str, bearing: Bearing, pace: &str) -> Result<Child> {
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
-        .with_context(|| format!("cannot start '{}'", sim.display()))
+        .map_err(|source| ConsoleError::SpawnSim { path: sim, source })
 }
 
 /// Runs the console until quit, a signal or a lost terminal.
@@ -198,7 +241,10 @@ pub fn run(opts: Settings) -> Result<()> {
                 plant_thread(plant_rx, tx, t0, sims, record_dir);
                 let _ = done_tx.send(());
             })
-            .context("cannot start the plant thread")?;
+            .map_err(|source| ConsoleError::Thread {
+                name: "plant",
+                source,
+            })?;
         done_rx
     };
     let _ = plant_tx.send(PlantCmd::Connect(first));
@@ -208,7 +254,7 @@ pub fn run(opts: Settings) -> Result<()> {
         let tx = tx.clone();
         let plant_tx = plant_tx.clone();
         let mut signals =
-            Signals::new([SIGHUP, SIGTERM, SIGINT, SIGQUIT]).context("cannot catch signals")?;
+            Signals::new([SIGHUP, SIGTERM, SIGINT, SIGQUIT]).map_err(ConsoleError::Signals)?;
         thread::Builder::new()
             .name("signals".into())
             .spawn(move || {
@@ -228,15 +274,18 @@ pub fn run(opts: Settings) -> Result<()> {
                     std::process::exit(0);
                 }
             })
-            .context("cannot start the signal thread")?;
+            .map_err(|source| ConsoleError::Thread {
+                name: "signal",
+                source,
+            })?;
     }
 
-    crossterm::terminal::enable_raw_mode().context("cannot put the terminal in raw mode")?;
+    crossterm::terminal::enable_raw_mode().map_err(ConsoleError::RawMode)?;
     crossterm::execute!(std::io::stdout(), crossterm::terminal::EnterAlternateScreen)
-        .context("cannot enter the alternate screen")?;
+        .map_err(ConsoleError::AlternateScreen)?;
     let mut terminal =
         ratatui::Terminal::new(ratatui::backend::CrosstermBackend::new(std::io::stdout()))
-            .context("cannot set up the terminal")?;
+            .map_err(ConsoleError::Terminal)?;
 
     // Input on its own thread: crossterm's poll may spin forever once the tty is gone.
     {
@@ -244,7 +293,10 @@ pub fn run(opts: Settings) -> Result<()> {
         thread::Builder::new()
             .name("input".into())
             .spawn(move || input_thread(tx))
-            .context("cannot start the input thread")?;
+            .map_err(|source| ConsoleError::Thread {
+                name: "input",
+                source,
+            })?;
     }
 
     let theme = if opts.no_color {
@@ -347,7 +399,7 @@ fn event_loop(
                     Err(e) => {
                         update(
                             app,
-                            Msg::Log(format!("cannot restart the simulation: {e:#}")),
+                            Msg::Log(format!("cannot restart the simulation: {}", chain(&e))),
                         );
                     }
                 },
@@ -361,7 +413,7 @@ fn event_loop(
             if let Err(e) = terminal.draw(|f| view(f, app, theme)) {
                 request_shutdown("terminal lost");
                 let _ = plant_tx.send(PlantCmd::AllStop("terminal lost"));
-                return Err(e).context("the terminal is gone");
+                return Err(ConsoleError::TerminalGone(e));
             }
             app.dirty = false;
         }
@@ -686,5 +738,26 @@ fn flush(tx: &SyncSender<Msg>, outbox: &mut VecDeque<Msg>) {
                 return;
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The outer message names what failed and its source says why, once: `{:#}` (as `main`
+    /// prints it) and the event log's chain read the same.
+    #[test]
+    fn a_console_error_keeps_its_source() {
+        let e = ConsoleError::SpawnSim {
+            path: PathBuf::from("/opt/alc/alc-sim"),
+            source: std::io::Error::new(std::io::ErrorKind::NotFound, "no such file"),
+        };
+        assert_eq!(e.to_string(), "cannot start '/opt/alc/alc-sim'");
+        assert_eq!(chain(&e), "cannot start '/opt/alc/alc-sim': no such file");
+        assert_eq!(
+            format!("{:#}", anyhow::Error::from(e)),
+            "cannot start '/opt/alc/alc-sim': no such file"
+        );
     }
 }
