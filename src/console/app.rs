@@ -545,6 +545,7 @@ fn block(app: &mut App, s: BlockSummary) -> Vec<Effect> {
     app.last = Some(s);
     effects
 }
+
 /// A key: the keymap first (the all-stop in every context), then the overlay's own keys.
 fn key(app: &mut App, k: KeyEvent) -> Vec<Effect> {
     if let Some(cmd) = keymap::lookup(app.overlay.context(), &k) {
