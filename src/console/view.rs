@@ -11,10 +11,12 @@ use ratatui::symbols::Marker;
 use ratatui::text::{Line, Span};
 use ratatui::widgets::{Axis, Block, Chart, Clear, Dataset, GraphType, Paragraph, Wrap};
 
-use super::model::{
-    App, Conn, Field, Level, Overlay, Pending, coil_name, current_level, gap_level, minmax,
-    mode_name,
-};
+use super::alarms::{Level, coil_name, current_level, gap_level, shakers_on};
+use super::app::{App, CONFIRM_HINT, Conn, Overlay, Pending, mode_name};
+use super::form::{self, Field};
+use super::keymap::{self, Command};
+use super::picker;
+use super::ring::minmax;
 use alc_engine::sequence::Stage;
 
 /// Smallest screen the panels fit in.
@@ -239,17 +241,10 @@ fn status_line(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
             ),
             t.text,
         )
+    } else if app.last.as_ref().is_some_and(|b| shakers_on(&b.settings)) {
+        Line::styled(" ● SHAKERS ON", t.warn)
     } else {
-        let on = app.last.as_ref().is_some_and(|b| {
-            b.settings.excitation_amplitude_n != 0.0
-                || b.settings.cancellation_amplitude_n != 0.0
-                || b.settings.static_n != 0.0
-        });
-        if on {
-            Line::styled(" ● SHAKERS ON", t.warn)
-        } else {
-            Line::styled(" ■ SAFE: shakers off", t.ok)
-        }
+        Line::styled(" ■ SAFE: shakers off", t.ok)
     };
     spans.extend(line.spans);
     f.render_widget(Line::from(spans), area);
@@ -566,47 +561,17 @@ fn events_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
 /// ```text
 ///  x STOP  l levitate  t point  s start  n next  m auto  i re-id  p plant  ? help  q quit
 /// ```
+/// The keys that apply now, from the keymap.
 fn footer_line(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
-    let mut keys: Vec<(&str, String)> = vec![("x", "STOP".into())];
-    keys.push((
-        "l",
-        if app.levitating() {
-            "land".into()
-        } else {
-            "levitate".into()
-        },
-    ));
-    if !app.engine.running() {
-        keys.push(("t", "point".into()));
-        keys.push(("s", "start".into()));
-    }
-    if app.engine.holding {
-        keys.push(("n", "next".into()));
-    }
-    keys.push((
-        "m",
-        if app.mode == alc_engine::sequence::Mode::Manual {
-            "auto".into()
-        } else {
-            "manual".into()
-        },
-    ));
-    if matches!(app.engine.stage, Stage::Adapt { .. } | Stage::Report) {
-        keys.push(("i", "re-id".into()));
-    }
-    if app.latched.is_some() {
-        keys.push(("a", "re-arm".into()));
-    }
-    keys.push(("p", "plant".into()));
-    keys.push(("?", "help".into()));
-    keys.push(("q", "quit".into()));
     let mut spans = Vec::new();
-    for (k, what) in keys {
-        spans.push(Span::styled(
-            format!(" {k}"),
-            if k == "x" { t.alarm } else { t.key },
-        ));
-        spans.push(Span::raw(format!(" {what} ")));
+    for k in keymap::footer(&app.key_state()) {
+        let style = if k.command == Command::AllStop {
+            t.alarm
+        } else {
+            t.key
+        };
+        spans.push(Span::styled(format!(" {}", k.key), style));
+        spans.push(Span::raw(format!(" {} ", k.label)));
     }
     f.render_widget(Line::from(spans), area);
 }
@@ -621,38 +586,33 @@ fn popup(f: &mut Frame, area: Rect, w: u16, h: u16) -> Rect {
 }
 
 /// ```text
-/// ┌help──────────────────────────────┐
-/// │x / Ctrl-C  all-stop (never asks) │
-/// │…                                 │
-/// └──────────────────────────────────┘
+/// ┌help───────────────────────────────────────────────────────────────┐
+/// │     x, Ctrl-C  ALL-STOP: shakers to zero, run ended (never asks)  │
+/// │             l  levitate / land                                    │
+/// │…                                                                  │
+/// │ Esc, q, Enter  close this help                                    │
+/// └───────────────────────────────────────────────────────────────────┘
 /// ```
+/// Every binding of the keymap, keys right-aligned in one column.
 fn help(f: &mut Frame, area: Rect, t: &Theme) {
-    let rows = [
-        (
-            "x, Ctrl-C",
-            "ALL-STOP: shakers to zero, run ended (never asks)",
-        ),
-        ("l", "levitate / land"),
-        ("t", "test point: frequency, force, static load, bearing"),
-        ("s", "start the run (asks y)"),
-        ("n", "next stage (manual mode)"),
-        ("m", "auto / manual stepping"),
-        ("i", "re-identify the influence T̂"),
-        ("a", "re-arm after a latched abort"),
-        ("p", "plant picker (all-stops the old plant)"),
-        ("q", "all-stop and quit"),
-        ("?, Esc", "close this help"),
-    ];
-    let lines: Vec<Line> = rows
+    let rows = keymap::help_rows();
+    let key_w = rows
         .iter()
+        .map(|(k, _)| k.chars().count())
+        .max()
+        .unwrap_or(0);
+    let lines: Vec<Line> = rows
+        .into_iter()
         .map(|(k, d)| {
             Line::from(vec![
-                Span::styled(format!("{k:>10}  "), t.key),
-                Span::raw(*d),
+                Span::styled(format!(" {k:>key_w$}  "), t.key),
+                Span::raw(d),
             ])
         })
         .collect();
-    let r = popup(f, area, 66, rows.len() as u16 + 2);
+    // Borders and a margin on the right.
+    let w = lines.iter().map(Line::width).max().unwrap_or(0) as u16 + 3;
+    let r = popup(f, area, w.max(66), lines.len() as u16 + 2);
     f.render_widget(Paragraph::new(lines).block(panel("help", t)), r);
 }
 
@@ -675,10 +635,7 @@ fn confirm(f: &mut Frame, area: Rect, app: &App, p: &Pending, t: &Theme) {
             format!("Switch to '{name}'? The current plant is all-stopped first.")
         }
     };
-    let lines = vec![
-        Line::styled(q, t.title),
-        Line::styled("y confirms, any other key cancels", t.key),
-    ];
+    let lines = vec![Line::styled(q, t.title), Line::styled(CONFIRM_HINT, t.key)];
     let r = popup(f, area, 66, 4);
     f.render_widget(
         Paragraph::new(lines)
@@ -728,9 +685,9 @@ fn form(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
         })
         .collect();
     if let Some(e) = &form.error {
-        lines.push(Line::styled(e.clone(), t.warn));
+        lines.push(Line::styled(e.to_string(), t.warn));
     }
-    lines.push(Line::styled("Tab next · Enter apply · Esc cancel", t.dim));
+    lines.push(Line::styled(form::HINT, t.dim));
     let r = popup(f, area, 60, lines.len() as u16 + 2);
     f.render_widget(
         Paragraph::new(lines)
@@ -748,18 +705,18 @@ fn form(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
 /// └──────────────────────────────────────┘
 /// ```
 fn picker(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
-    let Overlay::Picker { entries, selected } = &app.overlay else {
+    let Overlay::Picker(p) = &app.overlay else {
         return;
     };
     let mut lines = Vec::new();
-    match entries {
+    match &p.entries {
         None => lines.push(Line::styled("listing plants…", t.dim)),
         Some(Err(e)) => lines.push(Line::styled(format!("cannot list plants: {e}"), t.warn)),
         Some(Ok(l)) if l.is_empty() => lines.push(Line::styled("no plant is running", t.dim)),
         Some(Ok(l)) => {
             for (i, e) in l.iter().enumerate() {
                 let cur = app.plant_name.as_deref() == Some(e.name.as_str());
-                let style = if i == *selected {
+                let style = if i == p.selected {
                     t.accent.add_modifier(Modifier::REVERSED)
                 } else {
                     t.text
@@ -767,7 +724,7 @@ fn picker(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
                 lines.push(Line::styled(
                     format!(
                         "{} {} {:<22} {:<8} {:<8} {}{}",
-                        if i == *selected { ">" } else { " " },
+                        if i == p.selected { ">" } else { " " },
                         i + 1,
                         e.name,
                         e.kind.to_string(),
@@ -780,10 +737,7 @@ fn picker(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
             }
         }
     }
-    lines.push(Line::styled(
-        "1-9/Enter pick · r refresh · Esc close",
-        t.dim,
-    ));
+    lines.push(Line::styled(picker::HINT, t.dim));
     let r = popup(f, area, 66, lines.len() as u16 + 2);
     f.render_widget(Paragraph::new(lines).block(panel("plants", t)), r);
 }
@@ -791,8 +745,9 @@ fn picker(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::console::model::tests::{info, key_msg, live, summary};
-    use crate::console::model::{EngineView, ForceView, InfluenceView, Msg, update};
+    use crate::console::app::{Msg, update};
+    use crate::console::fixtures::{info, key_msg, live, summary};
+    use crate::console::summary::{EngineView, ForceView, InfluenceView};
     use alc_engine::sequence::Stage;
     use ratatui::Terminal;
     use ratatui::backend::TestBackend;
