@@ -13,3 +13,4 @@ pub mod plot;
 pub mod recording;
 pub mod report;
 pub mod stats;
+pub mod table;
