@@ -35,6 +35,7 @@ mod netcdf;
 mod reader;
 mod recorder;
 mod replay;
+pub mod series;
 
 pub use analyze::{Analysis, StageAnalysis, analyze, analyze_recording};
 pub use reader::{Event, EventKind, Recording, export_csv};
