@@ -16,7 +16,8 @@
 //! `reached = false` at the largest allowed amplitude.
 //!
 //! The table is saved as CSV with the header `freq_rad_s,excitation_n,rel_disp_m` (floats in
-//! round-trip precision) and loaded back by [`CompensationTable::from_csv_str`].
+//! round-trip precision, the CSV policy of [`crate::table`], rows by serde) and loaded back by
+//! [`CompensationTable::from_csv_str`].
 //!
 //! This module is not the identification engine (no cancellation is applied) and does not read
 //! the wall clock; it knows nothing of campaigns beyond the table they use.
@@ -34,7 +35,7 @@ use alc_engine::measure::{MeasureError, SyncBank, SyncWindow};
 /// Why a compensation cannot be made or a table cannot be read.
 #[derive(Debug, thiserror::Error)]
 pub enum CompensateError {
-    #[error("compensation: cannot start the simulated rig: {0}")]
+    #[error("compensation: cannot start the simulated rig")]
     Sim(#[from] alc_sim::SimError),
     #[error("compensation at '{freq_rad_s}' rad/s: the rig refused '{command}': {reason}")]
     Refused {
@@ -42,7 +43,14 @@ pub enum CompensateError {
         command: String,
         reason: String,
     },
-    #[error("compensation at '{freq_rad_s}' rad/s: {source}")]
+    #[error("compensation at '{freq_rad_s}' rad/s: the rig failed at '{command}'")]
+    Plant {
+        freq_rad_s: f64,
+        command: String,
+        #[source]
+        source: alc_plant::PlantError,
+    },
+    #[error("compensation at '{freq_rad_s}' rad/s")]
     Measure {
         freq_rad_s: f64,
         #[source]
@@ -58,17 +66,34 @@ pub enum CompensateError {
         value: f64,
         reason: &'static str,
     },
-    #[error("{}: cannot read or write: {source}", path.display())]
+    #[error("{}: cannot read or write", path.display())]
     Io {
         path: PathBuf,
         #[source]
         source: std::io::Error,
     },
-    #[error("{}, line {line}: {reason}", path.display())]
+    #[error("{}: cannot read or write the CSV", path.display())]
     Csv {
         path: PathBuf,
-        line: usize,
-        reason: String,
+        #[source]
+        source: csv::Error,
+    },
+    #[error("{}, line 1: the file is empty", path.display())]
+    Empty { path: PathBuf },
+    #[error("{}, line 1: header '{found}' is not '{COMPENSATION_HEADER}'", path.display())]
+    Header { path: PathBuf, found: String },
+    #[error("{}, line {line}: '{found}' columns where the table has 3", path.display())]
+    Columns {
+        path: PathBuf,
+        line: u64,
+        found: usize,
+    },
+    #[error("{}, line {line}: {column} '{value}' is not a finite non-negative number", path.display())]
+    Value {
+        path: PathBuf,
+        line: u64,
+        column: &'static str,
+        value: String,
     },
 }
 
@@ -125,14 +150,17 @@ impl Default for CompensateOptions {
     }
 }
 
-/// One row of the force-frequency table.
-#[derive(Debug, Clone, Copy, PartialEq)]
+/// One row of the force-frequency table (a CSV row by serde, in [`COLUMNS`] order).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct CompensationPoint {
     /// Test frequency, in rad/s.
+    #[serde(serialize_with = "crate::table::serialize_float")]
     pub freq_rad_s: f64,
     /// Excitation amplitude, in newtons.
+    #[serde(serialize_with = "crate::table::serialize_float")]
     pub excitation_n: f64,
     /// The relative displacement amplitude it gives, in metres.
+    #[serde(serialize_with = "crate::table::serialize_float")]
     pub rel_disp_m: f64,
 }
 
@@ -152,6 +180,9 @@ pub struct CompensationTable {
 /// The CSV header of a compensation table.
 pub const COMPENSATION_HEADER: &str = "freq_rad_s,excitation_n,rel_disp_m";
 
+/// The columns of a compensation table, as [`CompensationPoint`]'s fields.
+pub const COLUMNS: [&str; 3] = ["freq_rad_s", "excitation_n", "rel_disp_m"];
+
 impl CompensationTable {
     /// The excitation amplitude at exactly `freq_rad_s`, if the table has that frequency.
     pub fn excitation_at(&self, freq_rad_s: f64) -> Option<f64> {
@@ -162,67 +193,72 @@ impl CompensationTable {
     }
 
     /// The table as CSV, floats in round-trip precision.
-    pub fn to_csv_string(&self) -> String {
-        let mut s = String::from(COMPENSATION_HEADER);
-        s.push('\n');
+    pub fn to_csv_string(&self) -> Result<String, csv::Error> {
+        let mut w = crate::table::csv_writer(Vec::new());
+        w.write_record(COLUMNS)?;
         for p in &self.points {
-            s.push_str(&format!(
-                "{:?},{:?},{:?}\n",
-                p.freq_rad_s, p.excitation_n, p.rel_disp_m
-            ));
+            w.serialize(p)?;
         }
-        s
+        let bytes = w
+            .into_inner()
+            .map_err(|e| csv::Error::from(e.into_error()))?;
+        Ok(String::from_utf8_lossy(&bytes).into_owned())
     }
 
     /// Parses a table; `path` names it in messages.
     pub fn from_csv_str(text: &str, path: &Path) -> Result<Self, CompensateError> {
-        let err = |line: usize, reason: String| CompensateError::Csv {
+        let csv = |source| CompensateError::Csv {
             path: path.to_path_buf(),
-            line,
-            reason,
+            source,
         };
-        let mut lines = text.lines().enumerate();
-        match lines.next() {
-            Some((_, h)) if h.trim() == COMPENSATION_HEADER => {}
-            Some((_, h)) => {
-                return Err(err(
-                    1,
-                    format!("header '{h}' is not '{COMPENSATION_HEADER}'"),
-                ));
-            }
-            None => return Err(err(1, "the file is empty".into())),
+        let mut reader = crate::table::csv_reader()
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
+        let header = reader.headers().map_err(csv)?.clone();
+        if header.is_empty() {
+            return Err(CompensateError::Empty {
+                path: path.to_path_buf(),
+            });
+        }
+        if header.iter().ne(COLUMNS) {
+            return Err(CompensateError::Header {
+                path: path.to_path_buf(),
+                found: header.iter().collect::<Vec<_>>().join(","),
+            });
         }
         let mut points = Vec::new();
-        for (i, line) in lines {
-            if line.trim().is_empty() {
-                continue;
+        for record in reader.records() {
+            let record = record.map_err(csv)?;
+            let line = record.position().map_or(0, csv::Position::line);
+            if record.len() != COLUMNS.len() {
+                return Err(CompensateError::Columns {
+                    path: path.to_path_buf(),
+                    line,
+                    found: record.len(),
+                });
             }
-            let cells: Vec<&str> = line.split(',').map(str::trim).collect();
-            if cells.len() != 3 {
-                return Err(err(i + 1, format!("'{line}' has not 3 columns")));
-            }
-            let mut v = [0.0; 3];
-            for (k, (c, name)) in cells
-                .iter()
-                .zip(["freq_rad_s", "excitation_n", "rel_disp_m"])
+            let bad = |k: usize| CompensateError::Value {
+                path: path.to_path_buf(),
+                line,
+                column: COLUMNS[k % COLUMNS.len()],
+                value: record.get(k).unwrap_or_default().to_string(),
+            };
+            let p: CompensationPoint = record.deserialize(None).map_err(|e| {
+                let k = match e.kind() {
+                    csv::ErrorKind::Deserialize { err, .. } => err.field().unwrap_or(0),
+                    _ => 0,
+                };
+                bad(k as usize)
+            })?;
+            for (k, x) in [p.freq_rad_s, p.excitation_n, p.rel_disp_m]
+                .into_iter()
                 .enumerate()
             {
-                v[k] = c
-                    .parse::<f64>()
-                    .ok()
-                    .filter(|x| x.is_finite() && *x >= 0.0)
-                    .ok_or_else(|| {
-                        err(
-                            i + 1,
-                            format!("{name} '{c}' is not a finite non-negative number"),
-                        )
-                    })?;
+                if !(x.is_finite() && x >= 0.0) {
+                    return Err(bad(k));
+                }
             }
-            points.push(CompensationPoint {
-                freq_rad_s: v[0],
-                excitation_n: v[1],
-                rel_disp_m: v[2],
-            });
+            points.push(p);
         }
         Ok(Self { points })
     }
@@ -238,7 +274,13 @@ impl CompensationTable {
 
     /// Saves the table to a file.
     pub fn save(&self, path: &Path) -> Result<(), CompensateError> {
-        std::fs::write(path, self.to_csv_string()).map_err(|source| CompensateError::Io {
+        let text = self
+            .to_csv_string()
+            .map_err(|source| CompensateError::Csv {
+                path: path.to_path_buf(),
+                source,
+            })?;
+        std::fs::write(path, text).map_err(|source| CompensateError::Io {
             path: path.to_path_buf(),
             source,
         })
@@ -265,10 +307,10 @@ fn send(
     *id += 1;
     let ack = rig
         .command(Command { id: *id, kind })
-        .map_err(|e| CompensateError::Refused {
+        .map_err(|source| CompensateError::Plant {
             freq_rad_s,
             command: format!("{kind:?}"),
-            reason: e.to_string(),
+            source,
         })?;
     if ack.accepted {
         Ok(())
@@ -317,10 +359,10 @@ pub fn measure_rel_disp(
     let mut previous: Option<alc_engine::measure::Phasor> = None;
     loop {
         rig.next_block(&mut block, Duration::ZERO)
-            .map_err(|e| CompensateError::Refused {
+            .map_err(|source| CompensateError::Plant {
                 freq_rad_s,
                 command: "next_block".into(),
-                reason: e.to_string(),
+                source,
             })?;
         let first = block.header.first_sample;
         for i in 0..alc_plant::BLOCK_LEN {
@@ -481,8 +523,13 @@ mod tests {
                 },
             ],
         };
-        let text = t.to_csv_string();
-        assert!(text.starts_with("freq_rad_s,excitation_n,rel_disp_m\n"));
+        let text = t.to_csv_string().unwrap();
+        assert_eq!(
+            text,
+            "freq_rad_s,excitation_n,rel_disp_m\n\
+             120.0,68.6123456789,5.0001e-6\n\
+             2750.0,0.3333333333333333,4.99e-6\n"
+        );
         let back = CompensationTable::from_csv_str(&text, Path::new("c.csv")).unwrap();
         assert_eq!(back, t);
         assert_eq!(back.excitation_at(2750.0), Some(1.0 / 3.0));
@@ -503,5 +550,14 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("header 'f,a'"), "{e}");
+        let e = CompensationTable::from_csv_str(
+            "freq_rad_s,excitation_n,rel_disp_m\n120,50,5e-6\n205,-1,5e-6\n",
+            Path::new("c.csv"),
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("c.csv, line 3: excitation_n '-1'"), "{e}");
+        let e = CompensationTable::from_csv_str("", Path::new("c.csv")).unwrap_err();
+        assert!(e.to_string().contains("empty"), "{e}");
     }
 }

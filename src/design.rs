@@ -23,7 +23,7 @@ use crate::plot::{Axis, Figure, LegendPosition, Series};
 #[derive(Debug, thiserror::Error)]
 pub enum DesignError {
     /// A design parameter or the rig's magnet data is out of range.
-    #[error("magnet design for rig '{rig}': {source}")]
+    #[error("magnet design for rig '{rig}'")]
     Magnet {
         rig: String,
         #[source]
