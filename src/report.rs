@@ -2,7 +2,8 @@
 //! the thesis's own numbers side by side (thesis §5.2–5.5, Tables 6–10 and 12, Appendix B,
 //! Figures 5.4–5.22).
 //!
-//! Tables, each as Markdown and CSV in the campaign directory:
+//! Tables, each built once as a [`Table`] value and written as Markdown and CSV in the campaign
+//! directory:
 //! - `convergence`: per bearing, load and frequency, the share of runs identified at the first
 //!   attempt (`run1`), at the second (`run2`) or aborted, and the result classes strong, weak and
 //!   failure, in percent. A run counts as aborted when its reason says "failure to identify" or
@@ -28,28 +29,35 @@
 //! of one run, on a log scale, from the `stage_accel_m_s2` column of `runs.csv`).
 //!
 //! This module reads only `runs.csv` and writes only into the campaign directory; it runs
-//! nothing and knows nothing of the engine.
+//! nothing and knows nothing of the engine. The campaign does not call it: the caller (the CLI's
+//! `alc campaign` and `alc report`) writes the report once the runs are in.
 
 use std::collections::BTreeMap;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use crate::campaign::{RunKey, RunRow, read_runs};
+use crate::campaign::{CampaignError, RunKey, RunRow, read_runs};
 use crate::plot::{Axis, ErrorBars, Figure, Grid, Histogram, LegendPosition, Series};
 use crate::stats::{MedianCi, median, median_ci};
+use crate::table::{Cell, Column, Section, Table};
 use alc_engine::record::ResultClass;
 
 /// Why a report cannot be written.
 #[derive(Debug, thiserror::Error)]
 pub enum ReportError {
-    #[error("{}: cannot read or write: {source}", path.display())]
+    #[error("{}: cannot read or write", path.display())]
     Io {
         path: PathBuf,
         #[source]
         source: std::io::Error,
     },
-    #[error("{}: {reason}", path.display())]
-    Input { path: PathBuf, reason: String },
+    #[error("{}: cannot read or write the CSV", path.display())]
+    Csv {
+        path: PathBuf,
+        #[source]
+        source: csv::Error,
+    },
+    #[error(transparent)]
+    Runs(#[from] CampaignError),
 }
 
 /// Options of [`report`].
@@ -86,16 +94,26 @@ struct RefTable {
 }
 
 impl RefTable {
-    fn parse(text: &str) -> Self {
-        let mut lines = text.lines().filter(|l| !l.trim().is_empty());
-        let header = lines
-            .next()
-            .map(|h| h.split(',').map(|s| s.trim().to_string()).collect())
-            .unwrap_or_default();
-        let rows = lines
-            .map(|l| l.split(',').map(|s| s.trim().to_string()).collect())
+    /// Reads the table (cells trimmed, blank lines skipped); `path` names it in messages.
+    fn parse(text: &str, path: &Path) -> Result<Self, ReportError> {
+        let csv = |source| ReportError::Csv {
+            path: path.to_path_buf(),
+            source,
+        };
+        let mut reader = crate::table::csv_reader()
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
+        let header = reader
+            .headers()
+            .map_err(csv)?
+            .iter()
+            .map(str::to_string)
             .collect();
-        Self { header, rows }
+        let mut rows = Vec::new();
+        for record in reader.records() {
+            rows.push(record.map_err(csv)?.iter().map(str::to_string).collect());
+        }
+        Ok(Self { header, rows })
     }
 
     /// The value of `column` in the first row whose `keys` columns equal the values given
@@ -118,6 +136,11 @@ impl RefTable {
             })
             .and_then(|r| r.get(c).cloned())
     }
+
+    /// The values of `columns` in the row of `keys`, each `None` where the table has none.
+    fn lookup_all(&self, keys: &[(&str, &str)], columns: &[&str]) -> Vec<Option<String>> {
+        columns.iter().map(|c| self.lookup(keys, c)).collect()
+    }
 }
 
 struct References {
@@ -135,12 +158,14 @@ const REF_COEFFICIENTS: &str = include_str!("../profiles/reference/thesis-coeffi
 fn load_references(dir: Option<&Path>) -> Result<References, ReportError> {
     let read = |name: &str, builtin: &str| -> Result<RefTable, ReportError> {
         match dir {
-            None => Ok(RefTable::parse(builtin)),
+            None => RefTable::parse(builtin, &Path::new("profiles/reference").join(name)),
             Some(d) => {
                 let p = d.join(name);
-                let text = std::fs::read_to_string(&p)
-                    .map_err(|source| ReportError::Io { path: p, source })?;
-                Ok(RefTable::parse(&text))
+                let text = std::fs::read_to_string(&p).map_err(|source| ReportError::Io {
+                    path: p.clone(),
+                    source,
+                })?;
+                RefTable::parse(&text, &p)
             }
         }
     };
@@ -287,22 +312,6 @@ fn phase_errs<'a>(v: impl IntoIterator<Item = &'a &'a RunRow>) -> Vec<f64> {
         .collect()
 }
 
-fn num(x: f64) -> String {
-    if x.is_finite() {
-        format!("{x:.3}")
-    } else {
-        "–".into()
-    }
-}
-
-fn side(ours: f64, thesis: &Option<String>) -> String {
-    format!(
-        "{} / {}",
-        num(ours),
-        thesis.clone().unwrap_or_else(|| "–".into())
-    )
-}
-
 /// Our 95 % intervals of the median against frequency on log axes, beside the thesis's (its
 /// lower, median and upper columns start at `off` in each row of `thesis`).
 fn vs_frequency(
@@ -334,22 +343,6 @@ fn vs_frequency(
         ))
 }
 
-/// Appends the cells `ours / thesis` of a Markdown row and ends the row.
-fn md_side_by_side(md: &mut String, ours: &[f64], theirs: &[Option<String>]) {
-    for (o, t) in ours.iter().zip(theirs) {
-        let _ = write!(md, "| {} ", side(*o, t));
-    }
-    md.push_str("|\n");
-}
-
-/// Appends the thesis's cells to a CSV row and ends the row.
-fn csv_theirs(csv: &mut String, theirs: &[Option<String>]) {
-    for x in theirs {
-        let _ = write!(csv, ",{}", x.clone().unwrap_or_default());
-    }
-    csv.push('\n');
-}
-
 /// The thesis's cells as numbers (NaN where it has none).
 fn reference_values(theirs: &[Option<String>]) -> Vec<f64> {
     theirs
@@ -362,18 +355,502 @@ fn reference_values(theirs: &[Option<String>]) -> Vec<f64> {
         .collect()
 }
 
-fn csv_num(x: f64) -> String {
-    if x.is_finite() {
-        format!("{x:?}")
-    } else {
-        String::new()
-    }
-}
-
 fn ci_triplet(ci: &Option<MedianCi>) -> [f64; 3] {
     ci.map_or([f64::NAN; 3], |c| [c.lower, c.median, c.upper])
 }
 
+/// Our values beside the thesis's, as cells.
+fn versus(ours: &[f64], theirs: &[Option<String>]) -> Vec<Cell> {
+    ours.iter()
+        .zip(theirs)
+        .map(|(o, t)| Cell::Versus {
+            ours: *o,
+            thesis: t.clone(),
+        })
+        .collect()
+}
+
+/// The lookup keys of a bearing, load and frequency in the reference tables.
+fn cell_keys<'a>(b: &'a str, l: &'a str, freq: &'a str) -> [(&'static str, &'a str); 3] {
+    [("bearing", b), ("load", l), ("freq_rad_s", freq)]
+}
+
+const CONVERGENCE_COLUMNS: [(&str, &str); 7] = [
+    ("excitation_n", "exc. force (N)"),
+    ("run1_pct", "run 1 (%)"),
+    ("run2_pct", "run 2 (%)"),
+    ("abort_pct", "abort (%)"),
+    ("strong_pct", "strong (%)"),
+    ("weak_pct", "weak (%)"),
+    ("failure_pct", "failure (%)"),
+];
+
+const ERROR_COLUMNS: [(&str, &str); 6] = [
+    ("amp_err_lower_pct", "amp. lower (%)"),
+    ("amp_err_median_pct", "amp. median (%)"),
+    ("amp_err_upper_pct", "amp. upper (%)"),
+    ("phase_err_lower_deg", "phase lower (deg)"),
+    ("phase_err_median_deg", "phase median (deg)"),
+    ("phase_err_upper_deg", "phase upper (deg)"),
+];
+
+const COEFFICIENT_COLUMNS: [(&str, &str); 6] = [
+    ("stiffness_err_lower_pct", "stiff. lower (%)"),
+    ("stiffness_err_median_pct", "stiff. median (%)"),
+    ("stiffness_err_upper_pct", "stiff. upper (%)"),
+    ("damping_err_lower_pct", "damp. lower (%)"),
+    ("damping_err_median_pct", "damp. median (%)"),
+    ("damping_err_upper_pct", "damp. upper (%)"),
+];
+
+/// Key columns, then one versus column per `(csv, markdown)` pair.
+fn columns(keys: Vec<Column>, compared: &[(&str, &str)]) -> Vec<Column> {
+    let mut c = keys;
+    c.extend(compared.iter().map(|(csv, md)| Column::versus(csv, md)));
+    c
+}
+
+fn csv_names(compared: &[(&'static str, &str)]) -> Vec<&'static str> {
+    compared.iter().map(|(csv, _)| *csv).collect()
+}
+
+/// The sections of bearing × load that have runs, in report order.
+fn bearing_loads<'c>(cells: &'c Cells<'_>) -> Vec<(&'c str, &'c str)> {
+    let mut v = Vec::new();
+    for b in &cells.bearings {
+        for l in &cells.loads {
+            if !cells.of(b, l).is_empty() {
+                v.push((b.as_str(), l.as_str()));
+            }
+        }
+    }
+    v
+}
+
+/// Table `convergence` (Tables 6 and 8, Appendix B).
+fn convergence_table(cells: &Cells<'_>, refs: &References) -> Table {
+    let mut t = Table::new(
+        "Convergence (Tables 6 and 8, Appendix B)",
+        columns(
+            vec![
+                Column::csv_only("bearing"),
+                Column::csv_only("load"),
+                Column::new("freq_rad_s", "freq (rad/s)"),
+                Column::new("runs", "runs"),
+            ],
+            &CONVERGENCE_COLUMNS,
+        ),
+    );
+    let names = csv_names(&CONVERGENCE_COLUMNS);
+    for (b, l) in bearing_loads(cells) {
+        let mut section = Section {
+            heading: Some(format!("Bearing {b}, load {l}")),
+            rows: Vec::new(),
+        };
+        for (f, v) in cells.of(b, l) {
+            let c = convergence(v);
+            let fs = format!("{f}");
+            let theirs = refs.convergence.lookup_all(&cell_keys(b, l, &fs), &names);
+            let ours = [
+                c.excitation_n,
+                c.run1,
+                c.run2,
+                c.abort,
+                c.strong,
+                c.weak,
+                c.failure,
+            ];
+            let mut row = vec![
+                Cell::Text(b.into()),
+                Cell::Text(l.into()),
+                Cell::Key(f),
+                Cell::Count(c.runs),
+            ];
+            row.extend(versus(&ours, &theirs));
+            section.rows.push(row);
+        }
+        t.sections.push(section);
+    }
+    t
+}
+
+/// The errors of one cell: our intervals of the median and the thesis's values.
+struct CellErrors {
+    freq_rad_s: f64,
+    n: usize,
+    /// Absolute amplitude error, lower, median and upper, in percent.
+    amp_pct: [f64; 3],
+    /// Absolute phase error, lower, median and upper, in degrees.
+    phase_deg: [f64; 3],
+    /// Coverage of the amplitude interval, in percent.
+    coverage_pct: f64,
+    /// The thesis's values of [`ERROR_COLUMNS`].
+    thesis: Vec<Option<String>>,
+}
+
+impl CellErrors {
+    fn ours(&self) -> Vec<f64> {
+        self.amp_pct.into_iter().chain(self.phase_deg).collect()
+    }
+}
+
+/// The errors of every cell, by bearing × load.
+fn cell_errors<'c>(
+    cells: &'c Cells<'_>,
+    refs: &References,
+    conf: f64,
+) -> Vec<(&'c str, &'c str, Vec<CellErrors>)> {
+    let names = csv_names(&ERROR_COLUMNS);
+    bearing_loads(cells)
+        .into_iter()
+        .map(|(b, l)| {
+            let list = cells
+                .of(b, l)
+                .into_iter()
+                .map(|(f, v)| {
+                    let a = ci_of(amp_errs(v.iter()), conf);
+                    let p = ci_of(phase_errs(v.iter()), conf);
+                    let fs = format!("{f}");
+                    CellErrors {
+                        freq_rad_s: f,
+                        n: a.map_or(0, |c| c.n),
+                        amp_pct: ci_triplet(&a),
+                        phase_deg: ci_triplet(&p),
+                        coverage_pct: a.map_or(f64::NAN, |c| 100.0 * c.coverage),
+                        thesis: refs.errors.lookup_all(&cell_keys(b, l, &fs), &names),
+                    }
+                })
+                .collect();
+            (b, l, list)
+        })
+        .collect()
+}
+
+/// Table `errors` (Tables 7 and 9, Appendix B).
+fn errors_table(errors: &[(&str, &str, Vec<CellErrors>)]) -> Table {
+    let mut cols = columns(
+        vec![
+            Column::csv_only("bearing"),
+            Column::csv_only("load"),
+            Column::new("freq_rad_s", "freq (rad/s)"),
+            Column::new("n", "n"),
+        ],
+        &ERROR_COLUMNS,
+    );
+    cols.push(Column::csv_only("coverage_pct"));
+    let mut t = Table::new(
+        "Amplitude and phase errors (Tables 7 and 9, Appendix B)",
+        cols,
+    );
+    for (b, l, list) in errors {
+        let rows = list
+            .iter()
+            .map(|e| {
+                let mut row = vec![
+                    Cell::Text((*b).into()),
+                    Cell::Text((*l).into()),
+                    Cell::Key(e.freq_rad_s),
+                    Cell::Count(e.n),
+                ];
+                row.extend(versus(&e.ours(), &e.thesis));
+                row.push(Cell::Value(e.coverage_pct));
+                row
+            })
+            .collect();
+        t.sections.push(Section {
+            heading: Some(format!("Bearing {b}, load {l}")),
+            rows,
+        });
+    }
+    t
+}
+
+/// Figure `errors-<bearing>-<load>.svg`: amplitude and phase errors against frequency.
+fn errors_figure(b: &str, l: &str, list: &[CellErrors]) -> String {
+    let freqs: Vec<f64> = list.iter().map(|e| e.freq_rad_s).collect();
+    let th: Vec<Vec<f64>> = list.iter().map(|e| reference_values(&e.thesis)).collect();
+    let amp: Vec<[f64; 3]> = list.iter().map(|e| e.amp_pct).collect();
+    let phase: Vec<[f64; 3]> = list.iter().map(|e| e.phase_deg).collect();
+    let fig = |title: &str, unit: &str, ours: &[[f64; 3]], off: usize| {
+        vs_frequency(
+            &format!("{title}, bearing {b}, load {l}"),
+            &format!("absolute {title} ({unit})"),
+            &freqs,
+            ours,
+            &th,
+            off,
+        )
+        .legend(LegendPosition::TopRight)
+    };
+    Grid::new(1, 2)
+        .title(format!("Errors against frequency, bearing {b}, load {l}"))
+        .cell(0, 0, fig("amplitude error", "%", &amp, 0))
+        .cell(0, 1, fig("phase error", "deg", &phase, 3))
+        .render()
+}
+
+/// Table `overall` (Table 10): the errors over all loads and frequencies of each bearing.
+fn overall_table(rows: &[RunRow], cells: &Cells<'_>, refs: &References, conf: f64) -> Table {
+    let mut t = Table::new(
+        "All trials (Table 10)",
+        columns(
+            vec![Column::new("bearing", "bearing"), Column::new("n", "n")],
+            &ERROR_COLUMNS,
+        ),
+    );
+    let names = csv_names(&ERROR_COLUMNS);
+    let mut section = Section::default();
+    for b in &cells.bearings {
+        let mine: Vec<&RunRow> = rows.iter().filter(|r| &r.key.bearing == b).collect();
+        let a = ci_of(amp_errs(mine.iter()), conf);
+        let p = ci_of(phase_errs(mine.iter()), conf);
+        let theirs = refs.overall.lookup_all(&[("bearing", b.as_str())], &names);
+        let ours: Vec<f64> = ci_triplet(&a).into_iter().chain(ci_triplet(&p)).collect();
+        let mut row = vec![Cell::Text(b.clone()), Cell::Count(a.map_or(0, |c| c.n))];
+        row.extend(versus(&ours, &theirs));
+        section.rows.push(row);
+    }
+    t.sections.push(section);
+    t
+}
+
+/// Figure `histograms-<bearing>.svg` (Figures 5.13–5.14).
+fn histograms_figure(b: &str, rows: &[RunRow], bins: usize) -> String {
+    let mine: Vec<&RunRow> = rows.iter().filter(|r| r.key.bearing == b).collect();
+    let amps = amp_errs(mine.iter());
+    let phases = phase_errs(mine.iter());
+    let bins = bins.max(1);
+    Grid::new(1, 2)
+        .title(format!(
+            "Error distribution, bearing {b} (Figures 5.13–5.14)"
+        ))
+        .cell(
+            0,
+            0,
+            Figure::new("absolute amplitude error", 560.0, 400.0)
+                .x_axis(Axis::linear("absolute amplitude error (%)"))
+                .y_axis(Axis::linear("runs"))
+                .histogram(Histogram::from_values("ours", &amps, bins)),
+        )
+        .cell(
+            0,
+            1,
+            Figure::new("absolute phase error", 560.0, 400.0)
+                .x_axis(Axis::linear("absolute phase error (deg)"))
+                .y_axis(Axis::linear("runs"))
+                .histogram(Histogram::from_values("ours", &phases, bins)),
+        )
+        .render()
+}
+
+/// Figure `error-vs-excitation-<bearing>.svg` (Figures 5.15–5.18): the cell medians and bounds
+/// against the excitation amplitude, one series per load.
+fn excitation_figure(b: &str, cells: &Cells<'_>, conf: f64) -> String {
+    let mut fa = Figure::new("amplitude error against excitation", 560.0, 400.0)
+        .x_axis(Axis::log("excitation amplitude (N)"))
+        .y_axis(Axis::log("absolute amplitude error (%)"));
+    let mut fp = Figure::new("phase error against excitation", 560.0, 400.0)
+        .x_axis(Axis::log("excitation amplitude (N)"))
+        .y_axis(Axis::log("absolute phase error (deg)"));
+    for l in &cells.loads {
+        let list = cells.of(b, l);
+        if list.is_empty() {
+            continue;
+        }
+        let xs: Vec<f64> = list
+            .iter()
+            .map(|(_, v)| convergence(v).excitation_n)
+            .collect();
+        let a: Vec<[f64; 3]> = list
+            .iter()
+            .map(|(_, v)| ci_triplet(&ci_of(amp_errs(v.iter()), conf)))
+            .collect();
+        let p: Vec<[f64; 3]> = list
+            .iter()
+            .map(|(_, v)| ci_triplet(&ci_of(phase_errs(v.iter()), conf)))
+            .collect();
+        let bars = |xs: Vec<f64>, t: &[[f64; 3]]| {
+            let col = |k: usize| t.iter().map(|x| x[k]).collect::<Vec<_>>();
+            ErrorBars::new(format!("load {l}"), xs, col(0), col(1), col(2))
+        };
+        fa = fa.error_bars(bars(xs.clone(), &a));
+        fp = fp.error_bars(bars(xs, &p));
+    }
+    Grid::new(1, 2)
+        .title(format!(
+            "Errors against excitation amplitude, bearing {b} (Figures 5.15–5.18)"
+        ))
+        .cell(0, 0, fa)
+        .cell(0, 1, fp)
+        .render()
+}
+
+/// Figure `failure-vs-force.svg` (Figures 5.19–5.20): the failure rate of each cell against the
+/// cancellation force it needs.
+fn failure_figure(cells: &Cells<'_>) -> String {
+    let mut points: BTreeMap<&str, (Vec<f64>, Vec<f64>)> = BTreeMap::new();
+    for (b, l) in bearing_loads(cells) {
+        for (_, v) in cells.of(b, l) {
+            let c = convergence(v);
+            let e = points.entry(b).or_default();
+            e.0.push(c.force_n);
+            e.1.push(c.failure);
+        }
+    }
+    let mut ff = Figure::new(
+        "Failure rate against required cancellation force (Figures 5.19–5.20)",
+        640.0,
+        420.0,
+    )
+    .x_axis(Axis::linear(
+        "required cancellation force, median true force (N)",
+    ))
+    .y_axis(Axis::linear("failure (%)"));
+    for (b, (xs, ys)) in points {
+        ff = ff.scatter(Series::new(format!("bearing {b}"), xs, ys));
+    }
+    ff.render()
+}
+
+/// The coefficient errors of one bearing and frequency, over every load.
+struct CellCoefficients {
+    freq_rad_s: f64,
+    n: usize,
+    /// Absolute stiffness error, lower, median and upper, in percent.
+    stiffness_pct: [f64; 3],
+    /// Absolute damping error, lower, median and upper, in percent.
+    damping_pct: [f64; 3],
+    /// The thesis's values of [`COEFFICIENT_COLUMNS`].
+    thesis: Vec<Option<String>>,
+}
+
+/// The coefficient errors of every bearing and frequency, by bearing.
+fn cell_coefficients<'c>(
+    cells: &'c Cells<'_>,
+    refs: &References,
+    conf: f64,
+) -> Vec<(&'c str, Vec<CellCoefficients>)> {
+    let names = csv_names(&COEFFICIENT_COLUMNS);
+    cells
+        .bearings
+        .iter()
+        .map(|b| {
+            let list = cells
+                .of_freq(b)
+                .into_iter()
+                .map(|(fbits, v)| {
+                    let f = f64::from_bits(fbits);
+                    let good: Vec<&&RunRow> = v.iter().filter(|r| counted(r)).collect();
+                    let k = ci_of(
+                        good.iter().map(|r| r.stiffness_err_pct.abs()).collect(),
+                        conf,
+                    );
+                    let c = ci_of(good.iter().map(|r| r.damping_err_pct.abs()).collect(), conf);
+                    let fs = format!("{f}");
+                    let keys = [("bearing", b.as_str()), ("freq_rad_s", fs.as_str())];
+                    CellCoefficients {
+                        freq_rad_s: f,
+                        n: k.map_or(0, |x| x.n),
+                        stiffness_pct: ci_triplet(&k),
+                        damping_pct: ci_triplet(&c),
+                        thesis: refs.coefficients.lookup_all(&keys, &names),
+                    }
+                })
+                .collect();
+            (b.as_str(), list)
+        })
+        .collect()
+}
+
+/// Table `coefficients` (Table 12): stiffness and damping errors, all loads pooled.
+fn coefficients_table(coefficients: &[(&str, Vec<CellCoefficients>)]) -> Table {
+    let mut t = Table::new(
+        "Stiffness and damping errors (Table 12), all loads pooled",
+        columns(
+            vec![
+                Column::new("bearing", "bearing"),
+                Column::new("freq_rad_s", "freq (rad/s)"),
+                Column::new("n", "n"),
+            ],
+            &COEFFICIENT_COLUMNS,
+        ),
+    );
+    let mut section = Section::default();
+    for (b, list) in coefficients {
+        for e in list {
+            let ours: Vec<f64> = e.stiffness_pct.into_iter().chain(e.damping_pct).collect();
+            let mut row = vec![
+                Cell::Text((*b).into()),
+                Cell::Key(e.freq_rad_s),
+                Cell::Count(e.n),
+            ];
+            row.extend(versus(&ours, &e.thesis));
+            section.rows.push(row);
+        }
+    }
+    t.sections.push(section);
+    t
+}
+
+/// Figure `coefficients-<bearing>.svg` (Figures 5.21–5.22).
+fn coefficients_figure(b: &str, list: &[CellCoefficients]) -> String {
+    let freqs: Vec<f64> = list.iter().map(|e| e.freq_rad_s).collect();
+    let th: Vec<Vec<f64>> = list.iter().map(|e| reference_values(&e.thesis)).collect();
+    let ks: Vec<[f64; 3]> = list.iter().map(|e| e.stiffness_pct).collect();
+    let cs: Vec<[f64; 3]> = list.iter().map(|e| e.damping_pct).collect();
+    let fig = |title: &str, ours: &[[f64; 3]], off: usize| {
+        vs_frequency(
+            &format!("{title}, bearing {b}"),
+            &format!("absolute {title} (%)"),
+            &freqs,
+            ours,
+            &th,
+            off,
+        )
+    };
+    Grid::new(1, 2)
+        .title(format!(
+            "Stiffness and damping identification, bearing {b} (Figures 5.21–5.22)"
+        ))
+        .cell(0, 0, fig("stiffness error", &ks, 0))
+        .cell(0, 1, fig("damping error", &cs, 3))
+        .render()
+}
+
+/// The run whose convergence to plot: the one asked for, else the first with the most stages.
+fn convergence_run<'r>(rows: &'r [RunRow], opts: &ReportOptions) -> Option<&'r RunRow> {
+    match &opts.convergence_run {
+        Some(k) => rows.iter().find(|r| r.key.same(k)),
+        None => {
+            let most = rows.iter().map(|r| r.stages.len()).max().unwrap_or(0);
+            rows.iter().find(|r| r.stages.len() == most)
+        }
+    }
+}
+
+/// Figure `convergence-run.svg`: the accelerometer amplitude per stage of one run.
+fn convergence_run_figure(run: Option<&RunRow>) -> String {
+    let fig = match run {
+        None => Figure::new("Convergence of one run", 640.0, 420.0)
+            .x_axis(Axis::linear("stage"))
+            .y_axis(Axis::log("accelerometer amplitude |x| (m/s²)")),
+        Some(r) => {
+            let xs: Vec<f64> = (1..=r.stages.len()).map(|i| i as f64).collect();
+            let ys: Vec<f64> = r.stages.iter().map(|(_, x)| *x).collect();
+            Figure::new(format!("Convergence of run {}", r.key), 640.0, 420.0)
+                .x_axis(Axis::linear("stage (uncontrolled, identify…, adapt…)"))
+                .y_axis(Axis::log("accelerometer amplitude |x| (m/s²)"))
+                .line(Series::new(
+                    format!("run {} ({})", r.key, r.result.as_str()),
+                    xs,
+                    ys,
+                ))
+        }
+    };
+    fig.render()
+}
+
+/// The files written so far, in order.
 struct Written {
     dir: PathBuf,
     paths: Vec<PathBuf>,
@@ -389,403 +866,98 @@ impl Written {
         self.paths.push(p);
         Ok(())
     }
+
+    /// Writes `<name>.csv` and `<name>.md`, and returns the Markdown.
+    fn table(&mut self, name: &str, table: &Table) -> Result<String, ReportError> {
+        let csv_name = format!("{name}.csv");
+        let csv = table.csv().map_err(|source| ReportError::Csv {
+            path: self.dir.join(&csv_name),
+            source,
+        })?;
+        self.write(&csv_name, &csv)?;
+        let md = table.markdown();
+        self.write(&format!("{name}.md"), &md)?;
+        Ok(md)
+    }
+
+    /// The file names of the figures written so far.
+    fn figures(&self) -> Vec<String> {
+        self.paths
+            .iter()
+            .filter_map(|p| p.file_name().and_then(|n| n.to_str()))
+            .filter(|n| n.ends_with(".svg"))
+            .map(str::to_string)
+            .collect()
+    }
 }
 
 /// Writes every table and figure of the campaign in `dir` into `dir`, and returns the paths
 /// written (see the module documentation).
 pub fn report(dir: &Path, opts: &ReportOptions) -> Result<Vec<PathBuf>, ReportError> {
-    let runs_path = dir.join("runs.csv");
-    let file = read_runs(&runs_path).map_err(|e| ReportError::Input {
-        path: runs_path.clone(),
-        reason: e.to_string(),
-    })?;
-    let mut rows = file.rows;
+    let mut rows = read_runs(&dir.join("runs.csv"))?.rows;
     rows.sort_by(|a, b| a.key.canonical_cmp(&b.key));
     let refs = load_references(opts.reference_dir.as_deref())?;
     let cells = group(&rows);
+    let conf = opts.confidence;
     let mut out = Written {
         dir: dir.to_path_buf(),
         paths: Vec::new(),
     };
-    let conf = opts.confidence;
-    let mut index = String::from("# Campaign report\n\n");
-    let _ = writeln!(
-        index,
-        "{} runs from `runs.csv`. Every cell reads `ours / thesis`; the thesis's values come from \
-         its Appendix B and Tables 6–10 and 12. Errors are absolute values, over strong and weak \
-         runs; intervals are the {:.0} % confidence intervals of the median by order statistics.\n",
+    let mut sections = Vec::new();
+
+    sections.push(out.table("convergence", &convergence_table(&cells, &refs))?);
+
+    let errors = cell_errors(&cells, &refs, conf);
+    for (b, l, list) in &errors {
+        out.write(&format!("errors-{b}-{l}.svg"), &errors_figure(b, l, list))?;
+    }
+    sections.push(out.table("errors", &errors_table(&errors))?);
+
+    for b in &cells.bearings {
+        let bins = opts.histogram_bins;
+        out.write(
+            &format!("histograms-{b}.svg"),
+            &histograms_figure(b, &rows, bins),
+        )?;
+        out.write(
+            &format!("error-vs-excitation-{b}.svg"),
+            &excitation_figure(b, &cells, conf),
+        )?;
+    }
+    sections.push(out.table("overall", &overall_table(&rows, &cells, &refs, conf))?);
+
+    out.write("failure-vs-force.svg", &failure_figure(&cells))?;
+
+    let coefficients = cell_coefficients(&cells, &refs, conf);
+    for (b, list) in &coefficients {
+        out.write(
+            &format!("coefficients-{b}.svg"),
+            &coefficients_figure(b, list),
+        )?;
+    }
+    sections.push(out.table("coefficients", &coefficients_table(&coefficients))?);
+
+    let run = convergence_run(&rows, opts);
+    out.write("convergence-run.svg", &convergence_run_figure(run))?;
+
+    let mut index = format!(
+        "# Campaign report\n\n{} runs from `runs.csv`. Every cell reads `ours / thesis`; the \
+         thesis's values come from its Appendix B and Tables 6–10 and 12. Errors are absolute \
+         values, over strong and weak runs; intervals are the {:.0} % confidence intervals of the \
+         median by order statistics.\n\n",
         rows.len(),
         100.0 * conf
     );
-
-    // Convergence.
-    let mut csv = String::from(
-        "bearing,load,freq_rad_s,runs,excitation_n,run1_pct,run2_pct,abort_pct,strong_pct,weak_pct,failure_pct,\
-         thesis_excitation_n,thesis_run1_pct,thesis_run2_pct,thesis_abort_pct,thesis_strong_pct,thesis_weak_pct,thesis_failure_pct\n",
-    );
-    let mut md = String::from("## Convergence (Tables 6 and 8, Appendix B)\n");
-    let mut failure_points: BTreeMap<String, (Vec<f64>, Vec<f64>)> = BTreeMap::new();
-    for b in &cells.bearings {
-        for l in &cells.loads {
-            let list = cells.of(b, l);
-            if list.is_empty() {
-                continue;
-            }
-            let _ = writeln!(
-                md,
-                "\n### Bearing {b}, load {l}\n\n| freq (rad/s) | runs | exc. force (N) | run 1 (%) | run 2 (%) | abort (%) | strong (%) | weak (%) | failure (%) |\n|---|---|---|---|---|---|---|---|---|"
-            );
-            for (f, v) in list {
-                let c = convergence(v);
-                let fs = format!("{f}");
-                let keys = [
-                    ("bearing", b.as_str()),
-                    ("load", l.as_str()),
-                    ("freq_rad_s", fs.as_str()),
-                ];
-                let t = |col: &str| refs.convergence.lookup(&keys, col);
-                let cols = [
-                    "excitation_n",
-                    "run1_pct",
-                    "run2_pct",
-                    "abort_pct",
-                    "strong_pct",
-                    "weak_pct",
-                    "failure_pct",
-                ];
-                let ours = [
-                    c.excitation_n,
-                    c.run1,
-                    c.run2,
-                    c.abort,
-                    c.strong,
-                    c.weak,
-                    c.failure,
-                ];
-                let theirs: Vec<Option<String>> = cols.iter().map(|c| t(c)).collect();
-                let _ = write!(csv, "{b},{l},{f:?},{}", c.runs);
-                for x in ours {
-                    let _ = write!(csv, ",{}", csv_num(x));
-                }
-                csv_theirs(&mut csv, &theirs);
-                let _ = write!(md, "| {f} | {} ", c.runs);
-                md_side_by_side(&mut md, &ours, &theirs);
-                let e = failure_points.entry(b.clone()).or_default();
-                e.0.push(c.force_n);
-                e.1.push(c.failure);
-            }
-        }
+    index.push_str(&sections.join("\n"));
+    if let Some(r) = run {
+        index.push_str(&format!(
+            "\nThe convergence figure shows run `{}`.\n",
+            r.key
+        ));
     }
-    out.write("convergence.csv", &csv)?;
-    out.write("convergence.md", &md)?;
-    index.push_str(&md);
-
-    // Errors per cell.
-    let mut csv = String::from(
-        "bearing,load,freq_rad_s,n,amp_err_lower_pct,amp_err_median_pct,amp_err_upper_pct,phase_err_lower_deg,phase_err_median_deg,phase_err_upper_deg,coverage_pct,\
-         thesis_amp_err_lower_pct,thesis_amp_err_median_pct,thesis_amp_err_upper_pct,thesis_phase_err_lower_deg,thesis_phase_err_median_deg,thesis_phase_err_upper_deg\n",
-    );
-    let mut md = String::from("\n## Amplitude and phase errors (Tables 7 and 9, Appendix B)\n");
-    let err_cols = [
-        "amp_err_lower_pct",
-        "amp_err_median_pct",
-        "amp_err_upper_pct",
-        "phase_err_lower_deg",
-        "phase_err_median_deg",
-        "phase_err_upper_deg",
-    ];
-    for b in &cells.bearings {
-        for l in &cells.loads {
-            let list = cells.of(b, l);
-            if list.is_empty() {
-                continue;
-            }
-            let _ = writeln!(
-                md,
-                "\n### Bearing {b}, load {l}\n\n| freq (rad/s) | n | amp. lower (%) | amp. median (%) | amp. upper (%) | phase lower (deg) | phase median (deg) | phase upper (deg) |\n|---|---|---|---|---|---|---|---|"
-            );
-            let mut freqs = Vec::new();
-            let mut ours_amp = Vec::new();
-            let mut ours_ph = Vec::new();
-            let mut th = Vec::new();
-            for (f, v) in list {
-                let a = ci_of(amp_errs(v.iter()), conf);
-                let p = ci_of(phase_errs(v.iter()), conf);
-                let fs = format!("{f}");
-                let keys = [
-                    ("bearing", b.as_str()),
-                    ("load", l.as_str()),
-                    ("freq_rad_s", fs.as_str()),
-                ];
-                let theirs: Vec<Option<String>> = err_cols
-                    .iter()
-                    .map(|c| refs.errors.lookup(&keys, c))
-                    .collect();
-                let ours: Vec<f64> = ci_triplet(&a).into_iter().chain(ci_triplet(&p)).collect();
-                let n = a.map_or(0, |c| c.n);
-                let _ = write!(csv, "{b},{l},{f:?},{n}");
-                for x in &ours {
-                    let _ = write!(csv, ",{}", csv_num(*x));
-                }
-                let _ = write!(
-                    csv,
-                    ",{}",
-                    csv_num(a.map_or(f64::NAN, |c| 100.0 * c.coverage))
-                );
-                csv_theirs(&mut csv, &theirs);
-                let _ = write!(md, "| {f} | {n} ");
-                md_side_by_side(&mut md, &ours, &theirs);
-                freqs.push(f);
-                ours_amp.push(ci_triplet(&a));
-                ours_ph.push(ci_triplet(&p));
-                th.push(reference_values(&theirs));
-            }
-            let fig = |title: &str, unit: &str, ours: &[[f64; 3]], off: usize| {
-                vs_frequency(
-                    &format!("{title}, bearing {b}, load {l}"),
-                    &format!("absolute {title} ({unit})"),
-                    &freqs,
-                    ours,
-                    &th,
-                    off,
-                )
-                .legend(LegendPosition::TopRight)
-            };
-            let svg = Grid::new(1, 2)
-                .title(format!("Errors against frequency, bearing {b}, load {l}"))
-                .cell(0, 0, fig("amplitude error", "%", &ours_amp, 0))
-                .cell(0, 1, fig("phase error", "deg", &ours_ph, 3))
-                .render();
-            out.write(&format!("errors-{b}-{l}.svg"), &svg)?;
-        }
-    }
-    out.write("errors.csv", &csv)?;
-    out.write("errors.md", &md)?;
-    index.push_str(&md);
-
-    // Overall per bearing.
-    let mut csv = String::from(
-        "bearing,n,amp_err_lower_pct,amp_err_median_pct,amp_err_upper_pct,phase_err_lower_deg,phase_err_median_deg,phase_err_upper_deg,\
-         thesis_amp_err_lower_pct,thesis_amp_err_median_pct,thesis_amp_err_upper_pct,thesis_phase_err_lower_deg,thesis_phase_err_median_deg,thesis_phase_err_upper_deg\n",
-    );
-    let mut md = String::from(
-        "\n## All trials (Table 10)\n\n| bearing | n | amp. lower (%) | amp. median (%) | amp. upper (%) | phase lower (deg) | phase median (deg) | phase upper (deg) |\n|---|---|---|---|---|---|---|---|\n",
-    );
-    for b in &cells.bearings {
-        let mine: Vec<&RunRow> = rows.iter().filter(|r| &r.key.bearing == b).collect();
-        let amps = amp_errs(mine.iter());
-        let phases = phase_errs(mine.iter());
-        let a = ci_of(amps.clone(), conf);
-        let p = ci_of(phases.clone(), conf);
-        let keys = [("bearing", b.as_str())];
-        let theirs: Vec<Option<String>> = err_cols
-            .iter()
-            .map(|c| refs.overall.lookup(&keys, c))
-            .collect();
-        let ours: Vec<f64> = ci_triplet(&a).into_iter().chain(ci_triplet(&p)).collect();
-        let n = a.map_or(0, |c| c.n);
-        let _ = write!(csv, "{b},{n}");
-        for x in &ours {
-            let _ = write!(csv, ",{}", csv_num(*x));
-        }
-        csv_theirs(&mut csv, &theirs);
-        let _ = write!(md, "| {b} | {n} ");
-        md_side_by_side(&mut md, &ours, &theirs);
-        let bins = opts.histogram_bins.max(1);
-        let svg = Grid::new(1, 2)
-            .title(format!(
-                "Error distribution, bearing {b} (Figures 5.13–5.14)"
-            ))
-            .cell(
-                0,
-                0,
-                Figure::new("absolute amplitude error", 560.0, 400.0)
-                    .x_axis(Axis::linear("absolute amplitude error (%)"))
-                    .y_axis(Axis::linear("runs"))
-                    .histogram(Histogram::from_values("ours", &amps, bins)),
-            )
-            .cell(
-                0,
-                1,
-                Figure::new("absolute phase error", 560.0, 400.0)
-                    .x_axis(Axis::linear("absolute phase error (deg)"))
-                    .y_axis(Axis::linear("runs"))
-                    .histogram(Histogram::from_values("ours", &phases, bins)),
-            )
-            .render();
-        out.write(&format!("histograms-{b}.svg"), &svg)?;
-        // Error against excitation amplitude: the cell medians and bounds, one series per load.
-        let mut fa = Figure::new("amplitude error against excitation", 560.0, 400.0)
-            .x_axis(Axis::log("excitation amplitude (N)"))
-            .y_axis(Axis::log("absolute amplitude error (%)"));
-        let mut fp = Figure::new("phase error against excitation", 560.0, 400.0)
-            .x_axis(Axis::log("excitation amplitude (N)"))
-            .y_axis(Axis::log("absolute phase error (deg)"));
-        for l in &cells.loads {
-            let list = cells.of(b, l);
-            if list.is_empty() {
-                continue;
-            }
-            let xs: Vec<f64> = list
-                .iter()
-                .map(|(_, v)| convergence(v).excitation_n)
-                .collect();
-            let a: Vec<[f64; 3]> = list
-                .iter()
-                .map(|(_, v)| ci_triplet(&ci_of(amp_errs(v.iter()), conf)))
-                .collect();
-            let p: Vec<[f64; 3]> = list
-                .iter()
-                .map(|(_, v)| ci_triplet(&ci_of(phase_errs(v.iter()), conf)))
-                .collect();
-            let col = |t: &[[f64; 3]], k: usize| t.iter().map(|x| x[k]).collect::<Vec<_>>();
-            fa = fa.error_bars(ErrorBars::new(
-                format!("load {l}"),
-                xs.clone(),
-                col(&a, 0),
-                col(&a, 1),
-                col(&a, 2),
-            ));
-            fp = fp.error_bars(ErrorBars::new(
-                format!("load {l}"),
-                xs,
-                col(&p, 0),
-                col(&p, 1),
-                col(&p, 2),
-            ));
-        }
-        let svg = Grid::new(1, 2)
-            .title(format!(
-                "Errors against excitation amplitude, bearing {b} (Figures 5.15–5.18)"
-            ))
-            .cell(0, 0, fa)
-            .cell(0, 1, fp)
-            .render();
-        out.write(&format!("error-vs-excitation-{b}.svg"), &svg)?;
-    }
-    out.write("overall.csv", &csv)?;
-    out.write("overall.md", &md)?;
-    index.push_str(&md);
-
-    // Failure rate against the required cancellation force.
-    let mut ff = Figure::new(
-        "Failure rate against required cancellation force (Figures 5.19–5.20)",
-        640.0,
-        420.0,
-    )
-    .x_axis(Axis::linear(
-        "required cancellation force, median true force (N)",
-    ))
-    .y_axis(Axis::linear("failure (%)"));
-    for (b, (xs, ys)) in &failure_points {
-        ff = ff.scatter(Series::new(format!("bearing {b}"), xs.clone(), ys.clone()));
-    }
-    out.write("failure-vs-force.svg", &ff.render())?;
-
-    // Coefficients.
-    let mut csv = String::from(
-        "bearing,freq_rad_s,n,stiffness_err_lower_pct,stiffness_err_median_pct,stiffness_err_upper_pct,damping_err_lower_pct,damping_err_median_pct,damping_err_upper_pct,\
-         thesis_stiffness_err_lower_pct,thesis_stiffness_err_median_pct,thesis_stiffness_err_upper_pct,thesis_damping_err_lower_pct,thesis_damping_err_median_pct,thesis_damping_err_upper_pct\n",
-    );
-    let mut md = String::from(
-        "\n## Stiffness and damping errors (Table 12), all loads pooled\n\n| bearing | freq (rad/s) | n | stiff. lower (%) | stiff. median (%) | stiff. upper (%) | damp. lower (%) | damp. median (%) | damp. upper (%) |\n|---|---|---|---|---|---|---|---|---|\n",
-    );
-    let coef_cols = [
-        "stiffness_err_lower_pct",
-        "stiffness_err_median_pct",
-        "stiffness_err_upper_pct",
-        "damping_err_lower_pct",
-        "damping_err_median_pct",
-        "damping_err_upper_pct",
-    ];
-    for b in &cells.bearings {
-        let mut freqs = Vec::new();
-        let mut ks = Vec::new();
-        let mut cs = Vec::new();
-        let mut th: Vec<Vec<f64>> = Vec::new();
-        for (fbits, v) in cells.of_freq(b) {
-            let f = f64::from_bits(fbits);
-            let good: Vec<&&RunRow> = v.iter().filter(|r| counted(r)).collect();
-            let k = ci_of(
-                good.iter().map(|r| r.stiffness_err_pct.abs()).collect(),
-                conf,
-            );
-            let c = ci_of(good.iter().map(|r| r.damping_err_pct.abs()).collect(), conf);
-            let fs = format!("{f}");
-            let keys = [("bearing", b.as_str()), ("freq_rad_s", fs.as_str())];
-            let theirs: Vec<Option<String>> = coef_cols
-                .iter()
-                .map(|col| refs.coefficients.lookup(&keys, col))
-                .collect();
-            let ours: Vec<f64> = ci_triplet(&k).into_iter().chain(ci_triplet(&c)).collect();
-            let n = k.map_or(0, |x| x.n);
-            let _ = write!(csv, "{b},{f:?},{n}");
-            for x in &ours {
-                let _ = write!(csv, ",{}", csv_num(*x));
-            }
-            csv_theirs(&mut csv, &theirs);
-            let _ = write!(md, "| {b} | {f} | {n} ");
-            md_side_by_side(&mut md, &ours, &theirs);
-            freqs.push(f);
-            ks.push(ci_triplet(&k));
-            cs.push(ci_triplet(&c));
-            th.push(reference_values(&theirs));
-        }
-        let fig = |title: &str, ours: &[[f64; 3]], off: usize| {
-            vs_frequency(
-                &format!("{title}, bearing {b}"),
-                &format!("absolute {title} (%)"),
-                &freqs,
-                ours,
-                &th,
-                off,
-            )
-        };
-        let svg = Grid::new(1, 2)
-            .title(format!(
-                "Stiffness and damping identification, bearing {b} (Figures 5.21–5.22)"
-            ))
-            .cell(0, 0, fig("stiffness error", &ks, 0))
-            .cell(0, 1, fig("damping error", &cs, 3))
-            .render();
-        out.write(&format!("coefficients-{b}.svg"), &svg)?;
-    }
-    out.write("coefficients.csv", &csv)?;
-    out.write("coefficients.md", &md)?;
-    index.push_str(&md);
-
-    // Convergence of one run.
-    let chosen = match &opts.convergence_run {
-        Some(k) => rows.iter().find(|r| r.key.same(k)),
-        None => {
-            let most = rows.iter().map(|r| r.stages.len()).max().unwrap_or(0);
-            rows.iter().find(|r| r.stages.len() == most)
-        }
-    };
-    let mut fig = Figure::new("Convergence of one run", 640.0, 420.0)
-        .x_axis(Axis::linear("stage"))
-        .y_axis(Axis::log("accelerometer amplitude |x| (m/s²)"));
-    if let Some(r) = chosen {
-        let xs: Vec<f64> = (1..=r.stages.len()).map(|i| i as f64).collect();
-        let ys: Vec<f64> = r.stages.iter().map(|(_, x)| *x).collect();
-        fig = Figure::new(format!("Convergence of run {}", r.key), 640.0, 420.0)
-            .x_axis(Axis::linear("stage (uncontrolled, identify…, adapt…)"))
-            .y_axis(Axis::log("accelerometer amplitude |x| (m/s²)"))
-            .line(Series::new(
-                format!("run {} ({})", r.key, r.result.as_str()),
-                xs,
-                ys,
-            ));
-        let _ = writeln!(index, "\nThe convergence figure shows run `{}`.", r.key);
-    }
-    out.write("convergence-run.svg", &fig.render())?;
     index.push_str("\n## Figures\n\n");
-    for p in out.paths.clone() {
-        if let Some(name) = p.file_name().and_then(|n| n.to_str())
-            && name.ends_with(".svg")
-        {
-            let _ = writeln!(index, "- [{name}]({name})");
-        }
+    for name in out.figures() {
+        index.push_str(&format!("- [{name}]({name})\n"));
     }
     out.write("report.md", &index)?;
     Ok(out.paths)
