@@ -49,55 +49,87 @@ use alc_plant::ErrorValues;
 use alc_sim::RigModel;
 use rayon::prelude::*;
 
-pub use profile::{BearingEntry, CampaignProfile, CompensationSettings, Load};
-pub use rows::{RunKey, RunRow, header};
+pub use profile::{BearingEntry, CampaignProfile, CompensationSettings, Load, TomlError};
+pub use rows::{RowError, RunKey, RunRow, header, header_fields};
 
 use crate::compensate::{CompensateError, CompensateOptions, CompensationTable, compensate};
+use crate::table::csv_reader;
 use alc_engine::record::{RunRecord, RunSpec};
 
 /// Why a campaign cannot run, resume or merge.
 #[derive(Debug, thiserror::Error)]
 pub enum CampaignError {
-    #[error("{}: cannot read or write: {source}", path.display())]
+    #[error("{}: cannot read or write", path.display())]
     Io {
         path: PathBuf,
         #[source]
         source: std::io::Error,
     },
-    #[error("{}: {message}", path.display())]
-    Parse { path: PathBuf, message: String },
+    #[error("{}: not a valid campaign profile", path.display())]
+    Parse {
+        path: PathBuf,
+        #[source]
+        source: TomlError,
+    },
     #[error("{}: key '{key}': {reason}", path.display())]
     Profile {
         path: PathBuf,
         key: String,
         reason: String,
     },
-    #[error("{}, line {line}: {reason}", path.display())]
-    Runs {
+    #[error("{}, line 1: header '{found}…' is not this version's runs.csv header", path.display())]
+    Header { path: PathBuf, found: String },
+    #[error("{}, line {line}", path.display())]
+    Row {
         path: PathBuf,
         line: usize,
-        reason: String,
+        #[source]
+        source: RowError,
+    },
+    #[error("{}: cannot read or write the CSV", path.display())]
+    Csv {
+        path: PathBuf,
+        #[source]
+        source: csv::Error,
     },
     #[error("{}: {reason}", path.display())]
     Mismatch { path: PathBuf, reason: String },
     #[error("shard '{value}': {reason}")]
     Shard { value: String, reason: String },
-    #[error("bearing '{bearing}': cannot build the rig model: {source}")]
+    #[error("bearing '{bearing}': cannot build the rig model")]
     Model {
         bearing: String,
         #[source]
         source: alc_sim::SimError,
     },
-    #[error("bearing '{bearing}': {source}")]
+    #[error("bearing '{bearing}': cannot make the compensation table")]
     Compensation {
         bearing: String,
         #[source]
         source: CompensateError,
     },
-    #[error("cannot start {threads} worker threads: {reason}")]
-    Threads { threads: usize, reason: String },
-    #[error(transparent)]
-    Report(#[from] crate::report::ReportError),
+    #[error("cannot start '{threads}' worker threads")]
+    Threads {
+        threads: usize,
+        #[source]
+        source: rayon::ThreadPoolBuildError,
+    },
+}
+
+/// The error of one run, as the runner returns it: any error that can cross threads (in the
+/// product an `alc::in_process::InProcessError` or a series write error), its chain kept.
+pub type RunnerError = Box<dyn std::error::Error + Send + Sync>;
+
+/// An error and its sources, `: `-separated, each once (what `{:#}` prints for `anyhow`).
+pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut s = e.to_string();
+    let mut next = e.source();
+    while let Some(cause) = next {
+        s.push_str(": ");
+        s.push_str(&cause.to_string());
+        next = cause.source();
+    }
+    s
 }
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> CampaignError + '_ {
@@ -227,8 +259,6 @@ pub struct CampaignOptions {
     pub progress: Progress,
     /// Runs whose full record and time series to keep.
     pub record_series: Vec<RunKey>,
-    /// Skip the report at the end.
-    pub no_report: bool,
 }
 
 /// What the runner closure is asked to do for one run.
@@ -265,8 +295,6 @@ pub struct CampaignSummary {
     pub unreachable: Vec<(String, crate::compensate::CompensationPoint)>,
     /// Wall time of this invocation, in seconds.
     pub wall_s: f64,
-    /// Files the report wrote.
-    pub report: Vec<PathBuf>,
 }
 
 /// The contents of a `runs.csv`.
@@ -291,20 +319,7 @@ fn parse_runs(text: &str, path: &Path) -> Result<RunsFile, CampaignError> {
         Some(end) => (&text[..=end], end + 1 < text.len()),
         None => ("", !text.is_empty()),
     };
-    let mut lines = complete.lines();
-    let expected = header();
-    match lines.next() {
-        Some(h) if h == expected => {}
-        Some(h) => {
-            return Err(CampaignError::Runs {
-                path: path.to_path_buf(),
-                line: 1,
-                reason: format!(
-                    "header '{}…' is not this version's runs.csv header",
-                    h.chars().take(60).collect::<String>()
-                ),
-            });
-        }
+    match complete.lines().next() {
         None => {
             return Ok(RunsFile {
                 rows: Vec::new(),
@@ -312,17 +327,30 @@ fn parse_runs(text: &str, path: &Path) -> Result<RunsFile, CampaignError> {
                 truncated,
             });
         }
-    }
-    let mut rows = Vec::new();
-    for (i, line) in lines.enumerate() {
-        if line.is_empty() {
-            continue;
+        Some(h) if h == header() => {}
+        Some(h) => {
+            return Err(CampaignError::Header {
+                path: path.to_path_buf(),
+                found: h.chars().take(60).collect(),
+            });
         }
-        rows.push(RunRow::parse(line).map_err(|reason| CampaignError::Runs {
+    }
+    let mut reader = csv_reader().from_reader(complete.as_bytes());
+    let mut rows = Vec::new();
+    for record in reader.records() {
+        let record = record.map_err(|source| CampaignError::Csv {
             path: path.to_path_buf(),
-            line: i + 2,
-            reason,
-        })?);
+            source,
+        })?;
+        let line = record.position().map_or(0, |p| p.line() as usize);
+        let fields: Vec<&str> = record.iter().collect();
+        rows.push(
+            RunRow::from_fields(&fields).map_err(|source| CampaignError::Row {
+                path: path.to_path_buf(),
+                line,
+                source,
+            })?,
+        );
     }
     Ok(RunsFile {
         rows,
@@ -336,17 +364,21 @@ fn parse_runs(text: &str, path: &Path) -> Result<RunsFile, CampaignError> {
 pub fn canonical_runs_csv(path: &Path) -> Result<String, CampaignError> {
     let mut f = read_runs(path)?;
     f.rows.sort_by(|a, b| a.key.canonical_cmp(&b.key));
-    Ok(render_runs(&f.rows))
+    render_runs(&f.rows, path)
 }
 
-fn render_runs(rows: &[RunRow]) -> String {
+/// A `runs.csv` of `rows` in their order; `path` names it in messages.
+fn render_runs(rows: &[RunRow], path: &Path) -> Result<String, CampaignError> {
     let mut s = header();
     s.push('\n');
     for r in rows {
-        s.push_str(&r.to_line());
+        s.push_str(&r.to_line().map_err(|source| CampaignError::Csv {
+            path: path.to_path_buf(),
+            source,
+        })?);
         s.push('\n');
     }
-    s
+    Ok(s)
 }
 
 type KeyId = (String, String, u64, u32);
@@ -429,15 +461,15 @@ struct Writer {
 ///
 /// The runner is called once per run not yet in `runs.csv`, from several threads. A runner
 /// error or panic is counted in [`CampaignSummary::failed`] and the run is not written, so a
-/// restart tries it again. At the end the wall time is printed on stderr and, unless
-/// `no_report`, [`crate::report::report`] writes the tables and figures.
+/// restart tries it again. At the end the wall time is printed on stderr. The report is not
+/// this module's: the caller writes it from the directory afterwards (`crate::report`).
 pub fn run_campaign<F>(
     profile: &CampaignProfile,
     opts: &CampaignOptions,
     runner: F,
 ) -> Result<CampaignSummary, CampaignError>
 where
-    F: Fn(&RunRequest) -> anyhow::Result<RunRecord> + Sync,
+    F: Fn(&RunRequest) -> Result<RunRecord, RunnerError> + Sync,
 {
     let t0 = Instant::now();
     let dir = &opts.out_dir;
@@ -527,9 +559,9 @@ where
     if let Some(n) = opts.threads {
         builder = builder.num_threads(n);
     }
-    let pool = builder.build().map_err(|e| CampaignError::Threads {
+    let pool = builder.build().map_err(|source| CampaignError::Threads {
         threads: opts.threads.unwrap_or(0),
-        reason: e.to_string(),
+        source,
     })?;
     let file = OpenOptions::new()
         .append(true)
@@ -620,13 +652,13 @@ where
                         .map(|s| s.to_string())
                         .or_else(|| panic.downcast_ref::<String>().cloned())
                         .unwrap_or_else(|| "the runner panicked".into());
-                    Err(anyhow::anyhow!("runner panicked: {msg}"))
+                    Err(format!("runner panicked: {msg}").into())
                 });
             let record = match outcome {
                 Ok(r) => r,
                 Err(e) => {
                     if let Ok(mut f) = failed.lock() {
-                        f.push((p.key.clone(), format!("{e:#}")));
+                        f.push((p.key.clone(), error_chain(e.as_ref())));
                     }
                     return;
                 }
@@ -648,8 +680,16 @@ where
                 model.bearing.kzz_n_m(),
                 model.bearing.czz_n_s_m(),
             );
-            let line = format!("{}\n", row.to_line());
             if let Ok(mut w) = writer.lock() {
+                let line = match row.to_line() {
+                    Ok(line) => line + "\n",
+                    Err(source) => {
+                        let path = w.path.clone();
+                        w.error.get_or_insert(CampaignError::Csv { path, source });
+                        stop.store(true, Ordering::Relaxed);
+                        return;
+                    }
+                };
                 match w.file.write_all(line.as_bytes()) {
                     Ok(()) => {
                         ran.fetch_add(1, Ordering::Relaxed);
@@ -674,11 +714,6 @@ where
     }
     let mut failed = failed.into_inner().unwrap_or_default();
     failed.sort_by(|a, b| a.0.canonical_cmp(&b.0));
-    let report = if opts.no_report {
-        Vec::new()
-    } else {
-        crate::report::report(dir, &crate::report::ReportOptions::default())?
-    };
     let wall_s = t0.elapsed().as_secs_f64();
     eprintln!(
         "campaign '{}': {ran} runs in {wall_s:.1} s wall ({} already done, {} failed, {} planned)",
@@ -696,7 +731,6 @@ where
         failed,
         unreachable,
         wall_s,
-        report,
     })
 }
 
@@ -839,7 +873,8 @@ pub fn merge(dirs: &[PathBuf], out_dir: &Path) -> Result<MergeSummary, CampaignE
             }
         }
     }
-    std::fs::write(&out_runs, render_runs(&rows)).map_err(io_err(&out_runs))?;
+    let text = render_runs(&rows, &out_runs)?;
+    std::fs::write(&out_runs, text).map_err(io_err(&out_runs))?;
     Ok(MergeSummary {
         out_dir: out_dir.to_path_buf(),
         rows: rows.len(),
@@ -925,10 +960,9 @@ mod tests {
         assert!(f.truncated);
         assert_eq!(f.valid_len as usize, h.len() + 1);
         assert!(f.rows.is_empty());
-        let e = parse_runs(&format!("{h}\nsoft,35\n"), Path::new("d/runs.csv"))
-            .unwrap_err()
-            .to_string();
-        assert!(e.contains("d/runs.csv, line 2"), "{e}");
+        let e = parse_runs(&format!("{h}\nsoft,35\n"), Path::new("d/runs.csv")).unwrap_err();
+        let text = error_chain(&e);
+        assert!(text.contains("d/runs.csv, line 2: '2' columns"), "{text}");
         let e = parse_runs("a,b\n", Path::new("r.csv"))
             .unwrap_err()
             .to_string();

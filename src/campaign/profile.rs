@@ -118,6 +118,23 @@ pub struct CampaignProfile {
     pub compensation: Option<CompensationSettings>,
 }
 
+/// The TOML parser's error, shown on one line (its snippet lines joined by ` | `) so that a
+/// refused profile is one line of a log; the parser's error is kept as it is.
+#[derive(Debug)]
+pub struct TomlError(pub Box<toml::de::Error>);
+
+impl std::fmt::Display for TomlError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(&self.0.to_string().trim_end().replace('\n', " | "))
+    }
+}
+
+impl std::error::Error for TomlError {
+    fn source(&self) -> Option<&(dyn std::error::Error + 'static)> {
+        self.0.source()
+    }
+}
+
 fn invalid(path: &Path, key: &str, reason: impl Into<String>) -> CampaignError {
     CampaignError::Profile {
         path: path.to_path_buf(),
@@ -168,7 +185,7 @@ impl CampaignProfile {
     pub fn from_toml_str(text: &str, path: &Path) -> Result<Self, CampaignError> {
         let raw: RawCampaign = toml::from_str(text).map_err(|e| CampaignError::Parse {
             path: path.to_path_buf(),
-            message: e.to_string().trim_end().replace('\n', " | "),
+            source: TomlError(Box::new(e)),
         })?;
         if !valid_name(&raw.name) {
             return Err(invalid(

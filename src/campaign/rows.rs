@@ -1,10 +1,11 @@
-//! The rows of `runs.csv`: one finished run each, written as one line (hand-written CSV).
+//! The rows of `runs.csv`: one finished run each, written as one line with the `csv` crate.
 //!
-//! Format: a header line ([`header`]) and one line per run, comma separated, no quoting. Floats
-//! are written with Rust's `{:?}` (shortest round-trip form, e.g. `0.1`, `1e-5`, `350.0`), so a
-//! CSV read back gives the same bits and two CSVs of the same runs compare byte for byte. An
-//! absent value (no true force on hardware) is an empty cell. The `reason` cell has every `,`,
-//! `"`, CR and LF replaced by `;`, `'` and spaces so that a row stays one line. The
+//! Format: a header line ([`header`]) and one line per run, comma separated, in the project's CSV
+//! policy ([`crate::table`]). Floats are written with Rust's `{:?}` (shortest round-trip form,
+//! e.g. `0.1`, `1e-5`, `350.0`), so a CSV read back gives the same bits and two CSVs of the same
+//! runs compare byte for byte. An absent value (no true force on hardware) is an empty cell. The
+//! `reason` cell has every `,`, `"`, CR and LF replaced by `;`, `'` and spaces, so that no cell
+//! needs quoting and a row stays one line (a killed campaign is detected by its last line). The
 //! `stage_accel_m_s2` cell holds the accelerometer phasor magnitude of every stage of the run,
 //! `u=…;i=…;a=…` (u = uncontrolled, i = identify, a = adapt), in the order measured: enough for
 //! the convergence figure without storing the stages as JSON. Dimensionless values carry the
@@ -19,6 +20,29 @@ use std::fmt;
 use alc_plant::ErrorValues;
 
 use alc_engine::record::{ResultClass, RunRecord, StageName};
+
+use crate::table::{float, opt_float};
+
+/// Why one line of `runs.csv` cannot be read.
+#[derive(Debug, thiserror::Error)]
+pub enum RowError {
+    #[error("'{found}' columns where the header has '{expected}'")]
+    Columns { found: usize, expected: usize },
+    #[error("bearing and load must not be empty")]
+    EmptyKey,
+    #[error("{column} '{value}' is not a number")]
+    Number { column: String, value: String },
+    #[error("{column} '{value}' is not a whole number")]
+    Whole { column: String, value: String },
+    #[error("result '{value}' is not strong, weak or failure")]
+    Result { value: String },
+    #[error("{column} part '{part}' is not stage=value")]
+    StagePart { column: String, part: String },
+    #[error("{column} stage '{stage}' is not u, i or a")]
+    Stage { column: String, stage: String },
+    #[error("the line is not one CSV record")]
+    Csv(#[source] csv::Error),
+}
 
 /// The coordinates of one run: bearing, load label, test frequency and run index.
 #[derive(Debug, Clone, PartialEq)]
@@ -126,8 +150,13 @@ pub struct RunRow {
 
 const PAIRS: [&str; 4] = ["a", "b", "c", "d"];
 
-/// The header of `runs.csv`.
+/// The header of `runs.csv`, as one line without its line end.
 pub fn header() -> String {
+    header_fields().join(",")
+}
+
+/// The column names of `runs.csv`, in order.
+pub fn header_fields() -> Vec<String> {
     let mut h: Vec<String> = [
         "bearing",
         "load",
@@ -190,7 +219,7 @@ pub fn header() -> String {
     ] {
         h.push(s.into());
     }
-    h.join(",")
+    h
 }
 
 /// Makes a reason safe for one CSV cell.
@@ -264,9 +293,14 @@ impl RunRow {
     }
 
     /// The row as one CSV line, without the line end.
-    pub fn to_line(&self) -> String {
-        let f = |x: f64| format!("{x:?}");
-        let o = |x: Option<f64>| x.map(|v| format!("{v:?}")).unwrap_or_default();
+    pub fn to_line(&self) -> Result<String, csv::Error> {
+        crate::table::csv_record(self.cells())
+    }
+
+    /// The row's cells, in header order.
+    pub fn cells(&self) -> Vec<String> {
+        let f = float;
+        let o = opt_float;
         let e = &self.errors;
         let mut c: Vec<String> = vec![
             self.key.bearing.clone(),
@@ -342,45 +376,61 @@ impl RunRow {
                 .collect::<Vec<_>>()
                 .join(";"),
         );
-        c.join(",")
+        c
     }
 
     /// Parses one CSV line (without its line end); the error says which column and why.
-    pub fn parse(line: &str) -> Result<RunRow, String> {
-        let cells: Vec<&str> = line.split(',').collect();
-        let names: Vec<String> = header().split(',').map(str::to_string).collect();
+    pub fn parse(line: &str) -> Result<RunRow, RowError> {
+        let mut reader = crate::table::csv_reader()
+            .has_headers(false)
+            .from_reader(line.as_bytes());
+        let record = reader
+            .records()
+            .next()
+            .transpose()
+            .map_err(RowError::Csv)?
+            .unwrap_or_default();
+        RunRow::from_fields(&record.iter().collect::<Vec<_>>())
+    }
+
+    /// Parses the cells of one row, in header order; the error says which column and why.
+    pub fn from_fields(cells: &[&str]) -> Result<RunRow, RowError> {
+        let names = header_fields();
         if cells.len() != names.len() {
-            return Err(format!(
-                "'{}' columns where the header has '{}'",
-                cells.len(),
-                names.len()
-            ));
+            return Err(RowError::Columns {
+                found: cells.len(),
+                expected: names.len(),
+            });
         }
         let mut it = cells.iter().zip(names.iter());
         let mut next = || it.next().map(|(c, n)| (*c, n.as_str())).unwrap_or(("", ""));
-        let float = |(c, n): (&str, &str)| -> Result<f64, String> {
-            c.parse::<f64>()
-                .map_err(|_| format!("{n} '{c}' is not a number"))
+        let float = |(c, n): (&str, &str)| -> Result<f64, RowError> {
+            c.parse::<f64>().map_err(|_| RowError::Number {
+                column: n.to_string(),
+                value: c.to_string(),
+            })
         };
-        let opt = |(c, n): (&str, &str)| -> Result<Option<f64>, String> {
+        let opt = |(c, n): (&str, &str)| -> Result<Option<f64>, RowError> {
             if c.is_empty() {
                 Ok(None)
             } else {
                 float((c, n)).map(Some)
             }
         };
-        let int = |(c, n): (&str, &str)| -> Result<u64, String> {
-            c.parse::<u64>()
-                .map_err(|_| format!("{n} '{c}' is not a whole number"))
+        let whole = |c: &str, n: &str| RowError::Whole {
+            column: n.to_string(),
+            value: c.to_string(),
         };
-        let small = |(c, n): (&str, &str)| -> Result<u32, String> {
-            c.parse::<u32>()
-                .map_err(|_| format!("{n} '{c}' is not a whole number"))
+        let int = |(c, n): (&str, &str)| -> Result<u64, RowError> {
+            c.parse::<u64>().map_err(|_| whole(c, n))
+        };
+        let small = |(c, n): (&str, &str)| -> Result<u32, RowError> {
+            c.parse::<u32>().map_err(|_| whole(c, n))
         };
         let bearing = next().0.to_string();
         let load = next().0.to_string();
         if bearing.is_empty() || load.is_empty() {
-            return Err("bearing and load must not be empty".into());
+            return Err(RowError::EmptyKey);
         }
         let key = RunKey {
             bearing,
@@ -434,7 +484,11 @@ impl RunRow {
             ("strong", _) => ResultClass::Strong,
             ("weak", _) => ResultClass::Weak,
             ("failure", _) => ResultClass::Failure,
-            (c, _) => return Err(format!("result '{c}' is not strong, weak or failure")),
+            (c, _) => {
+                return Err(RowError::Result {
+                    value: c.to_string(),
+                });
+            }
         };
         let reason = next().0.to_string();
         let identified_amplitude_n = float(next())?;
@@ -450,14 +504,20 @@ impl RunRow {
         let (cell, name) = next();
         let mut stages = Vec::new();
         for part in cell.split(';').filter(|p| !p.is_empty()) {
-            let (s, x) = part
-                .split_once('=')
-                .ok_or_else(|| format!("{name} part '{part}' is not stage=value"))?;
+            let (s, x) = part.split_once('=').ok_or_else(|| RowError::StagePart {
+                column: name.to_string(),
+                part: part.to_string(),
+            })?;
             let stage = match s {
                 "u" => StageName::Uncontrolled,
                 "i" => StageName::Identify,
                 "a" => StageName::Adapt,
-                _ => return Err(format!("{name} stage '{s}' is not u, i or a")),
+                _ => {
+                    return Err(RowError::Stage {
+                        column: name.to_string(),
+                        stage: s.to_string(),
+                    });
+                }
             };
             stages.push((stage, float((x, name))?));
         }
@@ -545,10 +605,11 @@ mod tests {
     #[test]
     fn a_row_round_trips_bit_for_bit() {
         let r = row();
-        let line = r.to_line();
+        let line = r.to_line().unwrap();
+        assert_eq!(line, r.cells().join(","), "no cell needs quoting");
         assert_eq!(line.split(',').count(), header().split(',').count());
         let back = RunRow::parse(&line).unwrap();
-        assert_eq!(back.to_line(), line);
+        assert_eq!(back.to_line().unwrap(), line);
         assert!(back.damping_err_pct.is_nan());
         assert_eq!(back.errors.gap_gain[3].to_bits(), (1.0f64 / 3.0).to_bits());
         assert_eq!(back.true_phase_deg, None);
@@ -560,10 +621,14 @@ mod tests {
         let h = header();
         assert!(h.contains("gap_offset_c_m,"));
         assert!(h.contains(",amp_err_pct,phase_err_deg,"));
-        let line = row().to_line().replacen("350.0", "x", 1);
-        let e = RunRow::parse(&line).unwrap_err();
+        let line = row().to_line().unwrap().replacen("350.0", "x", 1);
+        let e = RunRow::parse(&line).unwrap_err().to_string();
         assert!(e.contains("excitation_n 'x'"), "{e}");
-        assert!(RunRow::parse("a,b").unwrap_err().contains("columns"));
+        let e = RunRow::parse("a,b").unwrap_err();
+        assert!(
+            matches!(e, RowError::Columns { found: 2, expected } if expected == header_fields().len()),
+            "{e}"
+        );
     }
 
     #[test]

@@ -6,8 +6,8 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use std::time::Duration;
 
 use alc::campaign::{
-    CampaignOptions, CampaignProfile, Progress, RunKey, RunRequest, Shard, canonical_runs_csv,
-    merge, read_runs, run_campaign,
+    CampaignOptions, CampaignProfile, Progress, RunKey, RunRequest, RunnerError, Shard,
+    canonical_runs_csv, error_chain, merge, read_runs, run_campaign,
 };
 use alc::compensate::{CompensateOptions, CompensationPoint, CompensationTable, compensate};
 use alc_engine::record::{
@@ -199,7 +199,7 @@ fn seed_compensation(dir: &Path) {
 
 /// A deterministic stand-in for the identification: every number comes from the run's seed and
 /// its sampled error values, so any difference between two campaigns is the campaign layer's.
-fn fake_runner(req: &RunRequest) -> anyhow::Result<RunRecord> {
+fn fake_runner(req: &RunRequest) -> Result<RunRecord, RunnerError> {
     let seed = req.spec.error_seed.unwrap_or(0);
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let u: f64 = rng.random();
@@ -277,7 +277,6 @@ fn options(dir: &Path, threads: usize, shard: Option<Shard>) -> CampaignOptions 
         shard,
         progress: Progress::Never,
         record_series: Vec::new(),
-        no_report: true,
     }
 }
 
@@ -359,7 +358,7 @@ fn an_interrupted_campaign_resumes_to_the_same_runs_with_none_lost_or_doubled() 
             panic!("simulated crash");
         }
         if n >= 17 {
-            anyhow::bail!("killed");
+            return Err("killed".into());
         }
         fake_runner(req)
     })
@@ -413,17 +412,18 @@ fn report_writes_every_table_and_figure_with_the_thesis_values_beside_ours() {
     let dir = root.join("run");
     seed_compensation(&dir);
     let mut opts = options(&dir, 2, None);
-    opts.no_report = false;
     opts.record_series = vec![RunKey::parse("soft/350/205/2").unwrap()];
-    let s = run_campaign(&profile, &opts, |req: &RunRequest| {
+    run_campaign(&profile, &opts, |req: &RunRequest| {
         if req.record_series {
             std::fs::write(&req.series_path, "t_s,accel_m_s2\n0.0,0.0\n")?;
         }
         fake_runner(req)
     })
     .unwrap();
-    let names: Vec<String> = s
-        .report
+    // The campaign writes no report of its own: the caller writes it from the directory.
+    assert!(!dir.join("report.md").exists());
+    let report = alc::report::report(&dir, &alc::report::ReportOptions::default()).unwrap();
+    let names: Vec<String> = report
         .iter()
         .map(|p| p.file_name().unwrap().to_string_lossy().into_owned())
         .collect();
@@ -450,7 +450,7 @@ fn report_writes_every_table_and_figure_with_the_thesis_values_beside_ours() {
             "{want} missing from {names:?}"
         );
     }
-    for p in &s.report {
+    for p in &report {
         assert!(p.exists(), "{}", p.display());
         if p.extension().is_some_and(|e| e == "svg") {
             assert!(std::fs::read_to_string(p).unwrap().contains("<svg"));
@@ -523,9 +523,12 @@ fn shipped_campaign_profiles_load_and_bad_ones_are_refused_with_file_key_and_val
     let text = std::fs::read_to_string(dir.join("quick.toml")).unwrap();
     let bad = |from: &str, to: &str| {
         assert!(text.contains(from), "{from}");
-        CampaignProfile::from_toml_str(&text.replacen(from, to, 1), Path::new("bad/quick.toml"))
-            .unwrap_err()
-            .to_string()
+        let e = CampaignProfile::from_toml_str(
+            &text.replacen(from, to, 1),
+            Path::new("bad/quick.toml"),
+        )
+        .unwrap_err();
+        error_chain(&e)
     };
     let e = bad("runs_per_cell = 3", "runs_per_cell = 3\nrun_count = 4");
     assert!(
@@ -702,4 +705,112 @@ fn the_golden_campaign_gives_the_pinned_rows() {
         assert_eq!(got, want, "line {} of {}", n + 1, pinned_path.display());
     }
     assert_eq!(rows.lines().count(), pinned.lines().count());
+}
+
+/// `alc campaign` writes the report after the runs (the campaign itself does not), `--no-report`
+/// skips it, and `--record` leaves the run's series through the recording module's writer.
+#[test]
+fn the_cli_writes_the_report_after_the_campaign_and_records_series() {
+    let fixture = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/data/campaigns/golden.toml");
+    let root = scratch("cli-report");
+    let with = root.join("with");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_alc"))
+        .arg("campaign")
+        .arg(&fixture)
+        .arg("--out")
+        .arg(&with)
+        .args(["--threads", "2", "--record", "soft/350/650/1"])
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report = std::fs::read_to_string(with.join("report.md")).unwrap();
+    assert!(
+        report.starts_with("# Campaign report\n\n8 runs"),
+        "{report}"
+    );
+    assert!(report.contains("\n## Convergence (Tables 6 and 8, Appendix B)\n"));
+    let conv = std::fs::read_to_string(with.join("convergence.csv")).unwrap();
+    assert!(
+        conv.starts_with("bearing,load,freq_rad_s,runs,excitation_n,"),
+        "{conv}"
+    );
+    let series = std::fs::read_to_string(with.join("series/soft_350_650_1.csv")).unwrap();
+    let mut lines = series.lines();
+    assert_eq!(
+        lines.next(),
+        Some(
+            "time_s,accel_m_s2,cancellation_force_n,rel_disp_1_m,rel_disp_2_m,truth_bearing_force_n"
+        )
+    );
+    let record: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(with.join("runs/soft_350_650_1.json")).unwrap(),
+    )
+    .unwrap();
+    let samples = (record["simulated_s"].as_f64().unwrap() * 10_000.0).round() as usize;
+    assert_eq!(lines.count(), samples, "one line per sample of the run");
+
+    let without = root.join("without");
+    let out = alc_campaign_golden(&fixture, &without);
+    assert!(out.status.success());
+    assert!(without.join("runs.csv").exists());
+    assert!(!without.join("report.md").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+fn alc_campaign_golden(fixture: &Path, out: &Path) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_alc"))
+        .arg("campaign")
+        .arg(fixture)
+        .arg("--out")
+        .arg(out)
+        .args(["--no-report", "--threads", "2"])
+        .output()
+        .unwrap()
+}
+
+/// `alc simulate` writes `channels.csv` through the series writer: SI headers, one line per
+/// sample of whole blocks.
+#[test]
+fn simulate_writes_one_line_per_sample_with_si_headers() {
+    let root = scratch("cli-simulate");
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_alc"))
+        .args(["simulate", "--freq-rad-s", "650", "--force-n", "100"])
+        .args(["--seconds", "0.05", "--out"])
+        .arg(&root)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = std::fs::read_to_string(root.join("channels.csv")).unwrap();
+    let mut lines = text.lines();
+    let header = lines.next().unwrap();
+    assert!(
+        header.starts_with("time_s,accel_0_m_s2,") && header.contains(",housing_z_m,"),
+        "{header}"
+    );
+    let blocks = (0.05f64 * 10_000.0 / alc_plant::BLOCK_LEN as f64).ceil() as usize;
+    assert_eq!(lines.count(), blocks * alc_plant::BLOCK_LEN);
+    assert!(root.join("housing-motion.svg").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// `{:#}` prints an error's chain once: the operating system's reason is not repeated.
+#[test]
+fn an_error_chain_is_printed_once() {
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_alc"))
+        .args(["report", "/nonexistent/alc-campaign"])
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(1));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.matches("runs.csv").count(), 1, "{err}");
+    assert_eq!(err.matches("(os error 2)").count(), 1, "{err}");
 }

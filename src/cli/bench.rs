@@ -1,0 +1,138 @@
+//! `alc bench`: benchmark the plant (real-time factor, ns per step) and one identification;
+//! with `--ipc`, the transport across processes too.
+
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+
+use alc::in_process::run_identification;
+use alc_engine::record::RunSpec;
+use alc_engine::run::TestPlan;
+use alc_plant::{Plant, SampleBlock};
+
+use super::model;
+
+#[derive(Debug, Args)]
+pub struct BenchArgs {
+    /// Simulated seconds per repeat.
+    #[arg(long, default_value_t = 10.0)]
+    seconds: f64,
+    /// Also measure the transport across processes: block latency and the highest lockstep pace.
+    #[arg(long)]
+    ipc: bool,
+}
+
+pub fn bench(a: BenchArgs) -> Result<()> {
+    let m = model("alctr-2017", "soft", Some("thesis-table2"))?;
+    let fast = alc_sim::bench::plant::<alc_sim::model::BlockStepper>(&m, a.seconds, 5, 1)?;
+    println!(
+        "plant (full, 10 kHz, one core): {:.0}x real time, {:.1} ns/step",
+        fast.real_time_factor, fast.ns_per_step
+    );
+    let dense = alc_sim::bench::plant::<alc_sim::model::DenseStepper>(&m, a.seconds, 3, 1)?;
+    println!(
+        "plant with the dense reference stepper: {:.0}x real time, {:.1} ns/step",
+        dense.real_time_factor, dense.ns_per_step
+    );
+    let spec = RunSpec {
+        bearing: "soft".into(),
+        freq_rad_s: 650.0,
+        excitation_n: 350.0,
+        excitation_phase_deg: 0.0,
+        static_n: 175.0,
+        error_seed: Some(1),
+    };
+    let mut best = f64::INFINITY;
+    let mut sim = 0.0;
+    for _ in 0..5 {
+        let r = run_identification(&m, &spec, &TestPlan::default())?;
+        best = best.min(r.wall_s);
+        sim = r.simulated_s;
+    }
+    println!(
+        "one identification at 650 rad/s, 350 N, Table 2 errors: {best:.4} s wall for {sim:.2} s of plant time"
+    );
+    if a.ipc {
+        bench_ipc()?;
+    }
+    Ok(())
+}
+
+/// A plant process started by the benchmark, killed and reaped when dropped.
+struct Child(std::process::Child);
+
+impl Drop for Child {
+    fn drop(&mut self) {
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn spawn_sim(name: &str, pace: &str) -> Result<Child> {
+    let exe = std::env::current_exe()?;
+    let sim = exe.with_file_name(format!("alc-sim{}", std::env::consts::EXE_SUFFIX));
+    let child = std::process::Command::new(&sim)
+        .args(["--name", name, "--pace", pace, "--start", "levitating"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .with_context(|| format!("cannot start '{}' (build the workspace)", sim.display()))?;
+    let child = Child(child);
+    let t0 = Instant::now();
+    while !alc_plant::ipc::list_plants()?
+        .iter()
+        .any(|p| p.name == name)
+    {
+        if t0.elapsed() > Duration::from_secs(30) {
+            bail!("plant '{name}' did not start");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    Ok(child)
+}
+
+/// Block latency across processes, and the highest pace of a lockstep plant with one client.
+fn bench_ipc() -> Result<()> {
+    let pid = std::process::id();
+    // Latency: a real-time plant and one subscriber; the plant stamps each block when it sends.
+    let name = format!("bench-{pid}-rt");
+    let _rt = spawn_sim(&name, "realtime")?;
+    let observer = alc_plant::ipc::ClientConfig {
+        observe_only: true,
+        ..Default::default()
+    };
+    let mut p = alc_plant::ipc::IpcPlant::connect(&name, observer)?;
+    let mut b = SampleBlock::empty();
+    let mut lat = Vec::new();
+    for _ in 0..500 {
+        p.next_block(&mut b, Duration::from_millis(500))?;
+        lat.push(p.stats().last_latency_s);
+    }
+    lat.sort_by(f64::total_cmp);
+    let q = |f: f64| lat[((lat.len() - 1) as f64 * f).round() as usize] * 1e6;
+    println!(
+        "block publish -> receive across processes (500 blocks at 100/s): median {:.1} us, p99 {:.1} us",
+        q(0.5),
+        q(0.99)
+    );
+    drop(p);
+    // Highest sustained pace: a lockstep plant stepped as fast as one client asks.
+    let name = format!("bench-{pid}-max");
+    let _max = spawn_sim(&name, "max")?;
+    let mut p = alc_plant::ipc::IpcPlant::connect(&name, alc_plant::ipc::ClientConfig::default())?;
+    if !p.holds_lease() && !p.take_lease() {
+        bail!("no lease on the benchmark plant");
+    }
+    let n = 3000;
+    let t0 = Instant::now();
+    for _ in 0..n {
+        p.next_block(&mut b, Duration::from_millis(500))?;
+    }
+    let blocks_per_s = n as f64 / t0.elapsed().as_secs_f64();
+    println!(
+        "alc-sim --pace max with one subscriber: {blocks_per_s:.0} blocks/s = {:.0}x real time",
+        blocks_per_s * alc_plant::BLOCK_LEN as f64 / 10_000.0
+    );
+    Ok(())
+}

@@ -1,0 +1,118 @@
+//! `alc campaign`: run a Monte Carlo campaign (then its report), or merge shards with
+//! `alc campaign merge`.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use anyhow::{Result, bail};
+use clap::Args;
+
+use alc::campaign::{CampaignOptions, Progress, RunKey, RunRequest, RunnerError, Shard};
+use alc::in_process::{new_rig, run_identification};
+use alc::recording::series::{SeriesPlant, SeriesWriter, campaign_columns};
+use alc_engine::link::CommandLink;
+use alc_engine::record::RunRecord;
+use alc_engine::run::{TestPlan, apply_errors, run_on_plant};
+use alc_sim::profile::resolve;
+
+#[derive(Debug, Args)]
+pub struct CampaignArgs {
+    /// Campaign profile (a name in profiles/campaigns or a path), or `merge`.
+    profile: String,
+    /// With `merge`: the shard directories.
+    dirs: Vec<PathBuf>,
+    /// Output directory (resumed if it holds the same campaign).
+    #[arg(long)]
+    out: PathBuf,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+    /// Run one slice: K/N.
+    #[arg(long)]
+    shard: Option<String>,
+    /// Record the full time series of these runs (bearing/load/freq/run, repeatable).
+    #[arg(long = "record")]
+    record: Vec<String>,
+    /// Skip the report at the end.
+    #[arg(long)]
+    no_report: bool,
+}
+
+fn merge(a: &CampaignArgs) -> Result<()> {
+    let s = alc::campaign::merge(&a.dirs, &a.out)?;
+    println!(
+        "merged {} runs into '{}' ({} missing)",
+        s.rows,
+        s.out_dir.display(),
+        s.missing
+    );
+    Ok(())
+}
+
+/// One campaign run: the identification on a fresh in-process rig, and, when asked, the run
+/// again with every block written to its series.
+fn run_one(req: &RunRequest, plan: &TestPlan) -> Result<RunRecord, RunnerError> {
+    let record = run_identification(&req.model, &req.spec, plan)?;
+    if req.record_series {
+        write_series(req, plan)?;
+    }
+    Ok(record)
+}
+
+/// Re-runs a campaign run with every block written to `req.series_path` (the runs themselves
+/// keep none).
+fn write_series(req: &RunRequest, plan: &TestPlan) -> Result<(), RunnerError> {
+    let writer = SeriesWriter::create(&req.series_path, campaign_columns())?;
+    let mut plant = SeriesPlant::new(new_rig(&req.model)?, writer);
+    let mut link = CommandLink::new();
+    apply_errors(&mut plant, &req.spec, &mut link)?;
+    run_on_plant(&mut plant, &req.spec, plan, &mut link, Instant::now())?;
+    plant.finish()?;
+    Ok(())
+}
+
+pub fn campaign(a: CampaignArgs) -> Result<()> {
+    if a.profile == "merge" {
+        return merge(&a);
+    }
+    let path = resolve("campaigns", &a.profile);
+    let profile = alc::campaign::CampaignProfile::load(&path)?;
+    let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
+    let mut record_series = Vec::new();
+    for k in &a.record {
+        match RunKey::parse(k) {
+            Some(key) => record_series.push(key),
+            None => {
+                bail!("--record '{k}': expected bearing/load/freq_rad_s/run, e.g. soft/350/650/0")
+            }
+        }
+    }
+    let opts = CampaignOptions {
+        out_dir: a.out,
+        threads: a.threads,
+        shard,
+        progress: Progress::Auto,
+        record_series,
+    };
+    let plan = TestPlan::default();
+    let s = alc::campaign::run_campaign(&profile, &opts, |req| run_one(req, &plan))?;
+    if !a.no_report {
+        super::report::write_report(&opts.out_dir)?;
+    }
+    println!(
+        "campaign '{}': {} runs planned, {} already done, {} ran, {} failed to run, {:.1} s wall",
+        profile.name,
+        s.planned,
+        s.already_done,
+        s.ran,
+        s.failed.len(),
+        s.wall_s
+    );
+    for (k, e) in &s.failed {
+        eprintln!("  {k}: {e}");
+    }
+    if !s.failed.is_empty() {
+        bail!("{} runs could not be carried out", s.failed.len());
+    }
+    Ok(())
+}

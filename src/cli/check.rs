@@ -1,0 +1,140 @@
+//! `alc check`: validate profiles; for rig profiles, print the notch and slowest pole at each
+//! test frequency.
+
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+
+use alc_sim::RigModel;
+use alc_sim::profile::{BearingConfig, ErrorModel, RigConfig, resolve};
+
+use super::THESIS_FREQS;
+
+#[derive(Debug, Args)]
+pub struct CheckArgs {
+    /// Profiles to check (default: every shipped profile).
+    profiles: Vec<PathBuf>,
+    /// Bearings to pair rig profiles with.
+    #[arg(long, default_values = ["soft", "stiff"])]
+    bearing: Vec<String>,
+}
+
+fn shipped_profiles() -> Result<Vec<PathBuf>> {
+    let dir = alc_sim::profile::profiles_dir();
+    let mut out = Vec::new();
+    for kind in ["rig", "bearings", "errors", "campaigns"] {
+        let d = dir.join(kind);
+        let mut files: Vec<PathBuf> = std::fs::read_dir(&d)
+            .with_context(|| format!("cannot list '{}'", d.display()))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+            .collect();
+        files.sort();
+        out.extend(files);
+    }
+    Ok(out)
+}
+
+/// What kind of profile a file is, by its folder or, failing that, by trying each parser.
+fn kind_of(path: &Path) -> &'static str {
+    let parent = path
+        .parent()
+        .and_then(|p| p.file_name())
+        .and_then(|n| n.to_str())
+        .unwrap_or("");
+    match parent {
+        "rig" => "rig",
+        "bearings" => "bearing",
+        "errors" => "errors",
+        "campaigns" => "campaign",
+        _ => {
+            let text = std::fs::read_to_string(path).unwrap_or_default();
+            if text.contains("[magnets]") {
+                "rig"
+            } else if text.contains("stiffness_n_m") {
+                "bearing"
+            } else if text.contains("[accelerometer]") {
+                "errors"
+            } else {
+                "campaign"
+            }
+        }
+    }
+}
+
+/// Checks a rig profile with each bearing and prints its notches.
+fn check_rig(p: &Path, bearings: &[String]) -> Result<()> {
+    let rig = RigConfig::load(p)?;
+    for b in bearings {
+        let bearing = BearingConfig::load(&resolve("bearings", b))?;
+        let m = RigModel::new(rig.clone(), bearing, None)?;
+        println!(
+            "{}: rig '{}' with bearing '{b}': bias {:.3} A top, {:.3} A bottom",
+            p.display(),
+            m.rig.name,
+            m.bias_top_a,
+            m.bias_bottom_a
+        );
+        println!("  freq_rad_s  notch_depth  slowest_pole_1_s  at_rad_s  near_w_pole_1_s");
+        for w in THESIS_FREQS {
+            let c = m.notch_for(w)?;
+            println!(
+                "  {w:>10.0}  {:>11.2}  {:>16.2}  {:>8.0}  {:>15.2}",
+                c.depth, c.slowest_decay_1_s, c.slowest_freq_rad_s, c.near_decay_1_s
+            );
+        }
+    }
+    Ok(())
+}
+
+/// Checks one profile of any kind and prints what it holds.
+fn check_one(p: &Path, bearings: &[String]) -> Result<()> {
+    match kind_of(p) {
+        "rig" => check_rig(p, bearings)?,
+        "bearing" => {
+            let b = BearingConfig::load(p)?;
+            println!(
+                "{}: bearing '{}': kzz {:.3e} N/m, czz {:.3e} N s/m",
+                p.display(),
+                b.name,
+                b.kzz_n_m(),
+                b.czz_n_s_m()
+            );
+        }
+        "errors" => {
+            let e = ErrorModel::load(p)?;
+            println!("{}: error model '{}' ok", p.display(), e.name);
+        }
+        _ => {
+            let c = alc::campaign::CampaignProfile::load(p)?;
+            println!(
+                "{}: campaign '{}': {} runs",
+                p.display(),
+                c.name,
+                alc::campaign::plan(&c).len()
+            );
+        }
+    }
+    Ok(())
+}
+
+pub fn check(a: CheckArgs) -> Result<()> {
+    let profiles = if a.profiles.is_empty() {
+        shipped_profiles()?
+    } else {
+        a.profiles
+    };
+    let mut failed = 0;
+    for p in &profiles {
+        if let Err(e) = check_one(p, &a.bearing) {
+            failed += 1;
+            eprintln!("alc: refused: {e:#}");
+        }
+    }
+    if failed > 0 {
+        bail!("{failed} of {} profiles refused", profiles.len());
+    }
+    println!("{} profiles ok", profiles.len());
+    Ok(())
+}

@@ -1,0 +1,32 @@
+//! `alc console`: the operator console (a terminal UI) on a running plant, or on a simulated
+//! rig it starts.
+
+use std::path::PathBuf;
+
+use anyhow::Result;
+use clap::Args;
+
+#[derive(Debug, Args)]
+pub struct ConsoleArgs {
+    /// Connect to this plant (default: the only one running, else start a simulated rig).
+    #[arg(long)]
+    plant: Option<String>,
+    /// Frames per second.
+    #[arg(long, default_value_t = 20)]
+    fps: u32,
+    /// Record each connection into a new folder under this directory.
+    #[arg(long, default_value = "recordings")]
+    record_dir: PathBuf,
+    /// Do not record.
+    #[arg(long)]
+    no_record: bool,
+}
+
+pub fn console(a: ConsoleArgs) -> Result<()> {
+    alc::console::run(alc::console::ConsoleOptions {
+        plant: a.plant,
+        fps: a.fps,
+        no_color: std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty()),
+        record_dir: (!a.no_record).then_some(a.record_dir),
+    })
+}

@@ -1,0 +1,228 @@
+//! `alc run`: one identification, headless: in-process, or against a plant process with
+//! `--plant`; optionally recorded.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+
+use alc::in_process::run_identification;
+use alc_engine::link::CommandLink;
+use alc_engine::record::{RunRecord, RunSpec};
+use alc_engine::run::{TestPlan, apply_errors, run_on_plant};
+use alc_plant::Plant;
+use alc_sim::profile::resolve;
+
+use super::model;
+
+#[derive(Debug, Args)]
+pub struct RunArgs {
+    /// Bearing: soft, stiff or a profile path (in-process runs).
+    #[arg(long, default_value = "soft")]
+    bearing: String,
+    /// Rig profile (in-process runs).
+    #[arg(long, default_value = "alctr-2017")]
+    rig: String,
+    /// Test frequency, in rad/s.
+    #[arg(long)]
+    freq_rad_s: f64,
+    /// Excitation amplitude, in newtons.
+    #[arg(long)]
+    force_n: f64,
+    /// Static preload, in newtons (default: the rig's design preload, 175 N).
+    #[arg(long)]
+    static_n: Option<f64>,
+    /// Excitation phase of cos(wt), in degrees.
+    #[arg(long, default_value_t = 0.0)]
+    phase_deg: f64,
+    /// Error model: none or a profile (a name in profiles/errors or a path).
+    #[arg(long, default_value = "none")]
+    errors: String,
+    /// Seed of the error realization (with --errors).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Print the result as JSON.
+    #[arg(long)]
+    json: bool,
+    /// Run against this plant process instead of an in-process simulated rig.
+    #[arg(long)]
+    plant: Option<String>,
+    /// Record every block, command and acknowledgement into this directory (NetCDF-3).
+    #[arg(long)]
+    record: Option<PathBuf>,
+}
+
+fn spec_of(a: &RunArgs, bearing_name: &str, static_n: f64) -> Result<RunSpec> {
+    if !(a.freq_rad_s.is_finite() && a.freq_rad_s > 0.0) {
+        bail!("--freq-rad-s '{}' must be a positive number", a.freq_rad_s);
+    }
+    if !(a.force_n.is_finite() && a.force_n >= 0.0) {
+        bail!("--force-n '{}' must not be negative", a.force_n);
+    }
+    let error_seed = match (a.errors.as_str(), a.seed) {
+        ("none", None) => None,
+        ("none", Some(_)) => bail!("--seed needs --errors PATH"),
+        (_, s) => Some(s.unwrap_or(0)),
+    };
+    Ok(RunSpec {
+        bearing: bearing_name.to_string(),
+        freq_rad_s: a.freq_rad_s,
+        excitation_n: a.force_n,
+        excitation_phase_deg: a.phase_deg,
+        static_n,
+        error_seed,
+    })
+}
+
+/// Prints a run's record: as JSON, or as the lines an operator reads.
+pub fn print_record(r: &RunRecord, json: bool) -> Result<()> {
+    if json {
+        println!("{}", serde_json::to_string(r)?);
+        return Ok(());
+    }
+    println!(
+        "bearing {}, {} rad/s, excitation {} N at {} deg, static {} N",
+        r.bearing,
+        r.freq_rad_s,
+        r.excitation.amplitude_n,
+        r.excitation.phase_deg,
+        r.excitation.static_n
+    );
+    println!(
+        "result: {}{}",
+        r.result.as_str(),
+        r.reason
+            .as_ref()
+            .map(|x| format!(" ({x})"))
+            .unwrap_or_default()
+    );
+    println!(
+        "attempts {}, iterations {}, residual accel {:.3e} m/s^2 ({:.2e} of the force)",
+        r.attempts, r.iterations, r.residual_accel_m_s2, r.residual_force_fraction
+    );
+    println!(
+        "identified force: {:.6} N at {:.6} deg",
+        r.identified_force.amplitude_n, r.identified_force.phase_deg
+    );
+    if let (Some(t), Some(e)) = (r.true_force, r.error) {
+        println!(
+            "true force:       {:.6} N at {:.6} deg",
+            t.amplitude_n, t.phase_deg
+        );
+        println!(
+            "error:            {:+.3e} % amplitude, {:+.3e} deg phase",
+            e.amplitude_pct, e.phase_deg
+        );
+    }
+    println!(
+        "coefficients: k {:.6e} N/m, c {:.6e} N s/m (relative displacement {:.3e} m)",
+        r.coefficients.stiffness_n_m,
+        r.coefficients.damping_n_s_m,
+        r.relative_displacement.amplitude_m
+    );
+    if r.blocks_after_gaps > 0 {
+        println!(
+            "transport: {} blocks followed lost blocks (gaps are flagged, never interpolated)",
+            r.blocks_after_gaps
+        );
+    }
+    println!(
+        "plant time {:.2} s, wall time {:.3} s",
+        r.simulated_s, r.wall_s
+    );
+    Ok(())
+}
+
+/// A recorder for a run, holding the profiles in effect.
+fn recorder_for(
+    dir: &Path,
+    info: &alc_plant::PlantInfo,
+    a: &RunArgs,
+) -> Result<alc::recording::Recorder> {
+    let mut wanted = Vec::new();
+    if a.plant.is_none() {
+        wanted.push(resolve("rig", &a.rig));
+        wanted.push(resolve("bearings", &a.bearing));
+    }
+    if a.errors != "none" {
+        wanted.push(resolve("errors", &a.errors));
+    }
+    let mut profiles = Vec::new();
+    for p in wanted {
+        let text = std::fs::read_to_string(&p)
+            .with_context(|| format!("cannot read '{}'", p.display()))?;
+        profiles.push((p.display().to_string(), text));
+    }
+    Ok(alc::recording::Recorder::create(dir, info, &profiles)?)
+}
+
+/// Closes a recording with the run's result; a paused recording is reported, not fatal.
+fn finish_recording(mut rec: alc::recording::Recorder, record: &RunRecord) -> Result<()> {
+    if let Some(w) = rec.paused() {
+        eprintln!("alc: warning: {w}");
+    }
+    rec.finish_run(record, alc::recording::wall_clock_s())?;
+    eprintln!("recorded into '{}'", rec.dir().display());
+    Ok(())
+}
+
+/// The run on a fresh in-process simulated rig.
+fn run_in_process(a: &RunArgs, plan: &TestPlan) -> Result<RunRecord> {
+    let errors = (a.errors != "none").then_some(a.errors.as_str());
+    let m = model(&a.rig, &a.bearing, errors)?;
+    let spec = spec_of(
+        a,
+        &m.bearing.name,
+        a.static_n.unwrap_or(m.rig.design_preload_n),
+    )?;
+    match &a.record {
+        None => Ok(run_identification(&m, &spec, plan)?),
+        Some(dir) => {
+            let info = alc::in_process::new_rig(&m)?.describe().clone();
+            let rec = recorder_for(dir, &info, a)?;
+            let (record, rec) = alc::recording::run_identification_recorded(&m, &spec, plan, rec)?;
+            finish_recording(rec, &record)?;
+            Ok(record)
+        }
+    }
+}
+
+/// The run on the plant process `name`.
+fn run_on_plant_process(a: &RunArgs, name: &str, plan: &TestPlan) -> Result<RunRecord> {
+    let t0 = Instant::now();
+    let mut plant =
+        alc_plant::ipc::IpcPlant::connect(name, alc_plant::ipc::ClientConfig::default())
+            .with_context(|| format!("cannot connect to plant '{name}'"))?;
+    if !plant.holds_lease() && !plant.take_lease() {
+        bail!("plant '{name}': another console holds the control lease");
+    }
+    let spec = spec_of(a, &a.bearing, a.static_n.unwrap_or(175.0))?;
+    let failed = || format!("the run on plant '{name}' failed");
+    let mut id = CommandLink::new();
+    match &a.record {
+        None => {
+            apply_errors(&mut plant, &spec, &mut id)?;
+            run_on_plant(&mut plant, &spec, plan, &mut id, t0).with_context(failed)
+        }
+        Some(dir) => {
+            let info = plant.describe().clone();
+            let mut rec = recorder_for(dir, &info, a)?;
+            rec.record_window(plan.window);
+            let mut rp = alc::recording::RecordingPlant::new(plant, rec);
+            apply_errors(&mut rp, &spec, &mut id)?;
+            let record = run_on_plant(&mut rp, &spec, plan, &mut id, t0).with_context(failed)?;
+            finish_recording(rp.into_parts().1, &record)?;
+            Ok(record)
+        }
+    }
+}
+
+pub fn run(a: RunArgs) -> Result<()> {
+    let plan = TestPlan::default();
+    let record = match &a.plant {
+        None => run_in_process(&a, &plan)?,
+        Some(name) => run_on_plant_process(&a, name, &plan)?,
+    };
+    print_record(&record, a.json)
+}
