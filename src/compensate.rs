@@ -26,10 +26,11 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
-use alc_plant::{Command, CommandKind, Plant, SampleBlock};
+use alc_plant::{CommandKind, Plant, SampleBlock};
 use alc_sim::{RigModel, SimRig, Start};
 use rayon::prelude::*;
 
+use alc_engine::link::CommandLink;
 use alc_engine::measure::{MeasureError, SyncBank, SyncWindow};
 
 /// Why a compensation cannot be made or a table cannot be read.
@@ -300,13 +301,12 @@ pub struct RelDispMeasurement {
 
 fn send(
     rig: &mut SimRig,
-    id: &mut u64,
+    link: &mut CommandLink,
     kind: CommandKind,
     freq_rad_s: f64,
 ) -> Result<(), CompensateError> {
-    *id += 1;
-    let ack = rig
-        .command(Command { id: *id, kind })
+    let ack = link
+        .send(rig, kind)
         .map_err(|source| CompensateError::Plant {
             freq_rad_s,
             command: format!("{kind:?}"),
@@ -333,7 +333,7 @@ pub fn measure_rel_disp(
     settle: &SettleOptions,
 ) -> Result<RelDispMeasurement, CompensateError> {
     let mut rig: SimRig = SimRig::new(Arc::clone(model), "compensation", Start::Levitating)?;
-    let mut id = 0;
+    let mut id = CommandLink::new();
     send(
         &mut rig,
         &mut id,
