@@ -14,10 +14,10 @@
 //! | `alc/plant/<name>/command` | event | a console wakes the plant after each request |
 //! | `alc/plant/<name>/info` | publish-subscribe | the plant's [`PlantInfo`], its pace and its instance id (history 1) |
 //!
-//! Pacing: [`Pace::Realtime`] and [`Pace::Factor`] compute blocks at a steady rate against the wall
-//! clock; [`Pace::Lockstep`] computes a block only when the commanding client asks for one (a step
-//! request on the command service), so that the plant sees exactly the sequence of commands and
-//! blocks it would see in-process.
+//! Pacing ([`Pace`], of the crate root): [`Pace::Realtime`] and [`Pace::Factor`] compute blocks
+//! at a steady rate against the wall clock; [`Pace::Lockstep`] computes a block only when the
+//! commanding client asks for one (a step request on the command service), so that the plant
+//! sees exactly the sequence of commands and blocks it would see in-process.
 //!
 //! Liveness and control: the client reports [`PlantError::Lost`] when no block came for 200 ms and
 //! reconnects when a plant of that name runs again; it never replays a command. The plant ramps
@@ -31,13 +31,13 @@
 //! receipt, so a malformed or foreign peer cannot produce an invalid enum or `bool`.
 
 use std::fmt;
-use std::str::FromStr;
 use std::sync::{Once, OnceLock};
 use std::time::Duration;
 
 use iceoryx2::prelude::{Config, LogLevel, NodeName, ServiceName, set_log_level_from_env_or};
 
 use crate::PlantError;
+pub use crate::pace::{Pace, PaceError};
 #[cfg(doc)]
 use crate::{CommandKind, Plant, PlantInfo, SampleBlock};
 
@@ -56,73 +56,13 @@ pub const WATCHDOG_COMMAND_ID: u64 = u64::MAX;
 /// Longest plant name, in bytes.
 pub const MAX_NAME_LEN: usize = 64;
 
-/// How fast a served plant computes its blocks.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Pace {
-    /// One block per block duration of wall-clock time.
-    Realtime,
-    /// This many times faster than real time (`2.0`: a 10 ms block every 5 ms), at a steady rate.
-    Factor(f64),
-    /// A block only when the commanding client asks for one ("as fast as the client", `--pace
-    /// max`); a command takes effect at the same sample as in-process.
-    Lockstep,
-}
-
-impl Pace {
-    /// How many times faster than real time the plant runs (`None` for lockstep).
-    pub fn factor(self) -> Option<f64> {
-        match self {
-            Pace::Realtime => Some(1.0),
-            Pace::Factor(f) => Some(f),
-            Pace::Lockstep => None,
-        }
-    }
-
-    fn check(self) -> Result<Self, IpcError> {
-        match self {
-            Pace::Factor(f) if !(f.is_finite() && f > 0.0) => Err(IpcError::InvalidPace(format!(
-                "pace factor '{f}' is not a positive number"
-            ))),
-            pace => Ok(pace),
-        }
-    }
-}
-
-impl fmt::Display for Pace {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        match self {
-            Pace::Realtime => f.write_str("realtime"),
-            Pace::Factor(x) => write!(f, "{x}"),
-            Pace::Lockstep => f.write_str("max"),
-        }
-    }
-}
-
-impl FromStr for Pace {
-    type Err = IpcError;
-
-    /// Parses `realtime`, `max` (lockstep) or a factor such as `10`.
-    fn from_str(s: &str) -> Result<Self, IpcError> {
-        match s {
-            "realtime" => Ok(Pace::Realtime),
-            "max" => Ok(Pace::Lockstep),
-            _ => match s.parse::<f64>() {
-                Ok(f) => Pace::Factor(f).check(),
-                Err(_) => Err(IpcError::InvalidPace(format!(
-                    "pace '{s}' is not 'realtime', 'max' or a positive factor"
-                ))),
-            },
-        }
-    }
-}
-
 /// Errors of setting up the transport: serving, connecting, listing.
 #[derive(Debug, thiserror::Error)]
 pub enum IpcError {
     #[error("invalid plant name '{name}': {reason}")]
     InvalidName { name: String, reason: &'static str },
-    #[error("invalid pace: {0}")]
-    InvalidPace(String),
+    #[error("invalid pace")]
+    InvalidPace(#[from] PaceError),
     #[error("a plant named '{name}' is already running (process {pid})")]
     AlreadyRunning { name: String, pid: u32 },
     #[error("no plant named '{name}' is running")]
@@ -239,14 +179,6 @@ fn unix_ns() -> u64 {
         .map_or(0, |d| d.as_nanos() as u64)
 }
 
-/// Wall-clock duration of one block of a plant sampled at `sample_rate_hz` and run at `pace`
-/// (`None` for lockstep).
-fn block_period(sample_rate_hz: f64, pace: Pace) -> Option<Duration> {
-    let factor = pace.factor()?;
-    let s = crate::BLOCK_LEN as f64 / sample_rate_hz / factor;
-    Duration::try_from_secs_f64(s).ok()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -269,29 +201,5 @@ mod tests {
         assert_eq!(plant_of_telemetry_service("alc/plant/rig1/command"), None);
         assert_eq!(plant_of_telemetry_service("alc/plant/a/b/telemetry"), None);
         assert_eq!(plant_of_telemetry_service("other/rig1/telemetry"), None);
-    }
-
-    #[test]
-    fn paces_are_parsed() {
-        assert_eq!("realtime".parse::<Pace>().unwrap(), Pace::Realtime);
-        assert_eq!("max".parse::<Pace>().unwrap(), Pace::Lockstep);
-        assert_eq!("12.5".parse::<Pace>().unwrap(), Pace::Factor(12.5));
-        for bad in ["0", "-1", "NaN", "fast"] {
-            let err = bad.parse::<Pace>().unwrap_err().to_string();
-            assert!(err.contains(&format!("'{bad}'")), "{err}");
-        }
-    }
-
-    #[test]
-    fn block_period_follows_the_pace() {
-        assert_eq!(
-            block_period(10_000.0, Pace::Realtime),
-            Some(Duration::from_millis(10))
-        );
-        assert_eq!(
-            block_period(10_000.0, Pace::Factor(10.0)),
-            Some(Duration::from_millis(1))
-        );
-        assert_eq!(block_period(10_000.0, Pace::Lockstep), None);
     }
 }

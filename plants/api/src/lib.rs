@@ -5,22 +5,39 @@
 //! simulation used by campaigns and, in a later layer, the shared-memory transport used by the
 //! console, so every wire type is `#[repr(C)]`, `Copy` and fixed-size.
 //!
+//! The seam owns the protocol's facts, written once: the command codes and parameters
+//! ([`CommandCode`], [`CommandParams`]), how fast a served plant runs ([`Pace`]), the phase clock
+//! ([`PhaseClock`]) and the plant's limits with the one check of a test point against them
+//! ([`PlantLimits::check_test_point`]).
+//!
 //! This crate deliberately knows nothing about physics, profiles or terminals (DESIGN §4).
 //!
-//! Phase convention: every phase is the phase of `cos(ω t)`, with `t = 0` at the plant's sample 0.
+//! Phase convention: every phase is the phase of `cos(ω t)`, with `t = 0` at the plant's sample 0;
+//! the angle at sample `n` is [`angle_rad`], which the plant and the measurement share.
 //! Sign convention: global frame, z up; the cancellation shaker pushes the housing up and the
 //! excitation shaker pushes the rotor down (DESIGN §3).
 
 use std::fmt;
 use std::time::Duration;
 
+mod command;
 #[cfg(feature = "ipc")]
 pub mod ipc;
+mod limits;
+pub mod pace;
+mod phase;
+
+pub use command::{CommandCode, CommandParams, MAX_FLOAT_PARAMS, every_command_kind};
+pub use limits::{LimitError, PlantLimits};
+pub use pace::Pace;
+pub use phase::{PhaseClock, angle_rad};
 
 /// Samples per block.
 pub const BLOCK_LEN: usize = 100;
-/// Version of the block and command layout; a peer with another version is refused.
-pub const PROTOCOL_VERSION: u32 = 1;
+/// Version of the block, command and plant-description layout; a peer with another version is
+/// refused. Version 2: the plant's limits carry its frequency and static preload ranges and its
+/// design preload.
+pub const PROTOCOL_VERSION: u32 = 2;
 /// Accelerometer channels in a block (unused ones are NaN).
 pub const MAX_ACCELEROMETERS: usize = 4;
 /// Gap sensor channels (pairs A–D).
@@ -364,29 +381,12 @@ impl fmt::Display for PlantKind {
     }
 }
 
-/// Limits a plant enforces, which the engine and console respect.
-#[derive(Debug, Clone, Copy, PartialEq)]
-#[repr(C)]
-pub struct PlantLimits {
-    /// Force rating of each shaker (peak dynamic plus static), in newtons.
-    pub shaker_force_n: f64,
-    /// Maximum coil current, in amperes.
-    pub coil_current_a: f64,
-    /// Nominal air gap, in metres.
-    pub nominal_gap_m: f64,
-    /// Lower air gap at which the housing touches down, in metres.
-    pub touchdown_gap_m: f64,
-    /// Accelerometer range, in m/s².
-    pub accel_range_m_s2: f64,
-    /// Housing mass, in kilograms (sizes test forces and reports the residual force).
-    pub housing_mass_kg: f64,
-}
-
 /// What a plant says about itself.
 #[derive(Debug, Clone, PartialEq)]
 pub struct PlantInfo {
     pub name: String,
     pub kind: PlantKind,
+    /// Sample rate, in hertz (the one place it is stated; every block repeats it).
     pub sample_rate_hz: f64,
     /// Accelerometers present (their channels come first).
     pub accelerometers: usize,

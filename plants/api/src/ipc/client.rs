@@ -29,7 +29,7 @@ use iceoryx2::service::port_factory::request_response::PortFactory as RequestRes
 use super::discovery::{PlantNode, plant_node};
 use super::server::{MIN_WAIT, TELEMETRY_BUFFER};
 use super::wire::{Reply, TelemetryHeader, WireAck, WireCommand, WireInfo, event};
-use super::{IpcError, Names, Pace, block_period, iox, iox_config, unix_ns};
+use super::{IpcError, Names, Pace, iox, iox_config, unix_ns};
 use crate::{
     Ack, BLOCK_LEN, Command, PROTOCOL_VERSION, Plant, PlantError, PlantInfo, SampleBlock,
     StatusFlags,
@@ -445,7 +445,7 @@ impl Connection {
         let info = wire
             .decode()
             .map_err(|e| Attempt::Fatal(IpcError::Plant(e)))?;
-        let period = block_period(info.info.sample_rate_hz, info.pace);
+        let period = info.pace.block_period(info.info.sample_rate_hz);
         let liveness = period.map_or(config.liveness, |p| config.liveness.max(4 * p));
         let suspicion = period.map_or(SUSPICION, |p| SUSPICION.max(3 * p));
         let now = Instant::now();

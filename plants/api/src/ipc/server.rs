@@ -23,7 +23,8 @@ use iceoryx2::waitset::WaitSetRunResult;
 
 use super::discovery::{PlantNode, plant_node};
 use super::wire::{Refusal, Request, TelemetryHeader, WireAck, WireCommand, WireInfo, event};
-use super::{IpcError, Names, Pace, WATCHDOG_COMMAND_ID, block_period, iox, iox_config, unix_ns};
+use super::{IpcError, Names, Pace, WATCHDOG_COMMAND_ID, iox, iox_config, unix_ns};
+use crate::pace::Schedule;
 use crate::{
     Ack, BLOCK_LEN, Command, CommandKind, PROTOCOL_VERSION, Plant, PlantError, SampleBlock,
     StatusFlags,
@@ -37,8 +38,6 @@ const TELEMETRY_HISTORY: usize = 4;
 const HOUSEKEEPING: Duration = Duration::from_millis(20);
 /// How often dead nodes (of crashed consoles) are cleaned up.
 const CLEANUP: Duration = Duration::from_secs(1);
-/// A paced plant that falls this far behind its schedule starts a new one instead of racing.
-const RESYNC_AFTER: Duration = Duration::from_secs(1);
 /// Shorter waits are polls (a zero socket timeout would mean "forever"), or are not worth a sleep.
 pub(super) const MIN_WAIT: Duration = Duration::from_micros(10);
 
@@ -142,19 +141,6 @@ struct Lease {
     last_heard: Instant,
     /// The watchdog ramped the shakers down and no command was accepted since.
     tripped: bool,
-}
-
-/// The wall-clock schedule of a paced plant: block `count` is due at `start + count · period`.
-struct Schedule {
-    period: Duration,
-    start: Instant,
-    count: u64,
-}
-
-impl Schedule {
-    fn due(&self) -> Instant {
-        self.start + self.period.mul_f64(self.count as f64)
-    }
 }
 
 /// Lateness statistics of the current window.
@@ -304,11 +290,7 @@ impl<P: Plant> Server<P> {
             .map_err(iox("create the telemetry notifier"))?;
 
         let now = Instant::now();
-        let schedule = block_period(rate, pace).map(|period| Schedule {
-            period,
-            start: now,
-            count: 0,
-        });
+        let schedule = Schedule::new(rate, pace, now);
         Ok(Server {
             notifier,
             publisher,
@@ -364,7 +346,7 @@ impl<P: Plant> Server<P> {
         if now >= self.next_housekeeping {
             self.housekeeping(now);
         }
-        if self.schedule.as_ref().is_some_and(|s| now >= s.due()) {
+        if self.schedule.as_ref().is_some_and(|s| s.is_due(now)) {
             self.publish_paced()?;
         }
         let mut wake = self.next_housekeeping;
@@ -491,16 +473,13 @@ impl<P: Plant> Server<P> {
         let Some(schedule) = &mut self.schedule else {
             return Ok(());
         };
-        let now = Instant::now();
-        if now.duration_since(schedule.due()) > RESYNC_AFTER {
-            schedule.start = now;
-            schedule.count = 0;
+        let due = schedule.take(Instant::now());
+        let period = schedule.period();
+        if due.resynced {
             self.stats.resyncs += 1;
         }
-        let (due, period) = (schedule.due(), schedule.period);
-        schedule.count += 1;
         if self.publish_block(0)? {
-            let lateness = Instant::now().saturating_duration_since(due);
+            let lateness = Instant::now().saturating_duration_since(due.at);
             if lateness > period {
                 self.stats.late_blocks += 1;
             }

@@ -12,8 +12,9 @@ use iceoryx2::prelude::ZeroCopySend;
 
 use super::{MAX_NAME_LEN, Pace};
 use crate::{
-    Ack, BlockHeader, Command, CommandKind, ErrorValues, PROTOCOL_VERSION, PlantError, PlantInfo,
-    PlantKind, PlantLimits, REASON_LEN, SampleBlock, ShakerSettings, StatusFlags,
+    Ack, BlockHeader, Command, CommandCode, CommandKind, CommandParams, ErrorValues,
+    PROTOCOL_VERSION, PlantError, PlantInfo, PlantKind, PlantLimits, REASON_LEN, SampleBlock,
+    ShakerSettings, StatusFlags,
 };
 
 // SAFETY: `SampleBlock` is `#[repr(C)]` and, as `only_numbers` below proves at compile time,
@@ -154,6 +155,11 @@ fn only_numbers(block: &SampleBlock, errors: &ErrorValues, limits: &PlantLimits)
         touchdown_gap_m,
         accel_range_m_s2,
         housing_mass_kg,
+        freq_min_rad_s,
+        freq_max_rad_s,
+        static_min_n,
+        static_max_n,
+        design_preload_n,
     } = limits;
     for x in [
         shaker_force_n,
@@ -162,6 +168,11 @@ fn only_numbers(block: &SampleBlock, errors: &ErrorValues, limits: &PlantLimits)
         touchdown_gap_m,
         accel_range_m_s2,
         housing_mass_kg,
+        freq_min_rad_s,
+        freq_max_rad_s,
+        static_min_n,
+        static_max_n,
+        design_preload_n,
     ] {
         number(x);
     }
@@ -214,11 +225,11 @@ pub(super) struct WireCommand {
     pub token: u64,
     /// Command id (commands only).
     pub id: u64,
-    /// Command kind, see `encode`.
+    /// Command kind, its [`CommandCode`].
     pub kind: u32,
     /// `Levitate::on` as 0 or 1.
     pub flag: u32,
-    /// The kind's floats, in the order of its fields.
+    /// The kind's floats, [`CommandParams::floats`].
     pub values: [f64; 3],
     pub seed: u64,
     pub error_values: ErrorValues,
@@ -259,42 +270,12 @@ impl WireCommand {
     pub fn command(instance: u64, command: Command) -> Self {
         let mut w = Self::blank(OP_COMMAND, instance);
         w.id = command.id;
-        match command.kind {
-            CommandKind::Levitate { on } => {
-                w.kind = 1;
-                w.flag = u32::from(on);
-            }
-            CommandKind::SetFrequency { freq_rad_s } => {
-                w.kind = 2;
-                w.values[0] = freq_rad_s;
-            }
-            CommandKind::Excitation {
-                amplitude_n,
-                phase_deg,
-                static_n,
-            } => {
-                w.kind = 3;
-                w.values = [amplitude_n, phase_deg, static_n];
-            }
-            CommandKind::Cancellation {
-                amplitude_n,
-                phase_deg,
-            } => {
-                w.kind = 4;
-                w.values = [amplitude_n, phase_deg, 0.0];
-            }
-            CommandKind::AllStop => w.kind = 5,
-            CommandKind::Heartbeat => w.kind = 6,
-            CommandKind::ErrorSeed { seed } => {
-                w.kind = 7;
-                w.seed = seed;
-            }
-            CommandKind::ErrorValues { values } => {
-                w.kind = 8;
-                w.error_values = values;
-            }
-            CommandKind::Reset => w.kind = 9,
-        }
+        let p = command.kind.params();
+        w.kind = u32::from(command.kind.code().code());
+        w.flag = u32::from(p.on);
+        w.values = p.floats;
+        w.seed = p.seed;
+        w.error_values = p.error_values;
         w
     }
 
@@ -329,39 +310,31 @@ impl WireCommand {
     }
 
     fn decode_command(&self) -> Result<Command, Refusal> {
-        let [a, b, c] = self.values;
-        let kind = match self.kind {
-            1 => CommandKind::Levitate {
-                on: match self.flag {
-                    0 => false,
-                    1 => true,
-                    f => {
-                        return Err(Refusal::Malformed(format!(
-                            "levitate flag '{f}' is neither 0 nor 1"
-                        )));
-                    }
-                },
-            },
-            2 => CommandKind::SetFrequency { freq_rad_s: a },
-            3 => CommandKind::Excitation {
-                amplitude_n: a,
-                phase_deg: b,
-                static_n: c,
-            },
-            4 => CommandKind::Cancellation {
-                amplitude_n: a,
-                phase_deg: b,
-            },
-            5 => CommandKind::AllStop,
-            6 => CommandKind::Heartbeat,
-            7 => CommandKind::ErrorSeed { seed: self.seed },
-            8 => CommandKind::ErrorValues {
-                values: self.error_values,
-            },
-            9 => CommandKind::Reset,
-            k => return Err(Refusal::Malformed(format!("unknown command kind '{k}'"))),
+        let Some(code) = CommandCode::from_code(self.kind) else {
+            return Err(Refusal::Malformed(format!(
+                "unknown command kind '{}'",
+                self.kind
+            )));
         };
-        Ok(Command { id: self.id, kind })
+        let on = match (code.has_flag(), self.flag) {
+            (true, 0) | (false, _) => false,
+            (true, 1) => true,
+            (true, f) => {
+                return Err(Refusal::Malformed(format!(
+                    "levitate flag '{f}' is neither 0 nor 1"
+                )));
+            }
+        };
+        let params = CommandParams {
+            on,
+            floats: self.values,
+            seed: self.seed,
+            error_values: self.error_values,
+        };
+        Ok(Command {
+            id: self.id,
+            kind: CommandKind::from_params(code, &params),
+        })
     }
 }
 
@@ -609,42 +582,15 @@ impl WireInfo {
 mod tests {
     use super::*;
 
-    fn every_kind() -> Vec<CommandKind> {
-        vec![
-            CommandKind::Levitate { on: true },
-            CommandKind::Levitate { on: false },
-            CommandKind::SetFrequency { freq_rad_s: 314.0 },
-            CommandKind::Excitation {
-                amplitude_n: 10.0,
-                phase_deg: -30.0,
-                static_n: 5.0,
-            },
-            CommandKind::Cancellation {
-                amplitude_n: 2.0,
-                phase_deg: 90.0,
-            },
-            CommandKind::AllStop,
-            CommandKind::Heartbeat,
-            CommandKind::ErrorSeed { seed: 42 },
-            CommandKind::ErrorValues {
-                values: ErrorValues {
-                    accel_gain: 0.01,
-                    noise_seed: 7,
-                    ..ErrorValues::default()
-                },
-            },
-            CommandKind::Reset,
-        ]
-    }
-
     #[test]
     fn every_command_kind_round_trips() {
-        for (i, kind) in every_kind().into_iter().enumerate() {
+        for (i, kind) in crate::every_command_kind().into_iter().enumerate() {
             let command = Command {
                 id: i as u64 + 1,
                 kind,
             };
             let w = WireCommand::command(9, command);
+            assert_eq!(w.kind, u32::from(kind.code().code()), "{kind:?}");
             assert_eq!(w.decode(9), Ok(Request::Command(command)));
         }
         assert_eq!(
@@ -751,6 +697,11 @@ mod tests {
                 touchdown_gap_m: 0.1e-3,
                 accel_range_m_s2: 500.0,
                 housing_mass_kg: 20.0,
+                freq_min_rad_s: 10.0,
+                freq_max_rad_s: 15_707.963_267_948_966,
+                static_min_n: 0.0,
+                static_max_n: 500.0,
+                design_preload_n: 175.0,
             },
         }
     }
