@@ -837,6 +837,11 @@ fn placeholder_info() -> PlantInfo {
             touchdown_gap_m: 0.0,
             accel_range_m_s2: 0.0,
             housing_mass_kg: 0.0,
+            freq_min_rad_s: 0.0,
+            freq_max_rad_s: 0.0,
+            static_min_n: 0.0,
+            static_max_n: 0.0,
+            design_preload_n: 0.0,
         },
     }
 }

@@ -9,6 +9,10 @@
 //! heartbeat or command for the watchdog timeout, and it flags every block with
 //! [`StatusFlags::WATCHDOG_TRIPPED`] until a HELLO, heartbeat or command arrives.
 //!
+//! It refuses a command whose values are outside the plant's limits
+//! (`alc_plant::PlantLimits::check_command`) before it reaches the plant, as the real
+//! controller does.
+//!
 //! For tests it injects faults into what it sends ([`FaultConfig`]: seeded loss, reordering,
 //! delay, corruption) and can restart (a new session id and a reset plant).
 //!
@@ -26,6 +30,7 @@ use std::sync::{Arc, Mutex, mpsc};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
+use alc_plant::pace::{Pace, Schedule};
 use alc_plant::{
     Ack, BLOCK_LEN, Command, CommandKind, Plant, PlantError, SampleBlock, StatusFlags,
 };
@@ -47,36 +52,10 @@ pub const RESTART_COMMAND_ID: u64 = u64::MAX - 1;
 const MAX_WAIT: Duration = Duration::from_millis(5);
 /// Shortest socket wait (a zero socket timeout would mean "forever").
 const MIN_WAIT: Duration = Duration::from_micros(50);
-/// A paced emulator that falls this far behind starts a new schedule instead of racing.
-const RESYNC_AFTER: Duration = Duration::from_secs(1);
 /// Acknowledgements remembered for retransmitted commands.
 const ACK_MEMORY: usize = 64;
 /// Shortest interval between two BAD_FRAME faults to one address.
 const BAD_FRAME_FAULT_INTERVAL: Duration = Duration::from_millis(100);
-
-/// How fast the emulator produces blocks.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub enum Pace {
-    /// One block per block duration (10 ms at 10 kHz).
-    Realtime,
-    /// This many times faster than real time, at a steady rate.
-    Factor(f64),
-    /// One block per BLOCK_REQUEST of the bridge (`--pace max`): the plant sees the same
-    /// sequence of commands and blocks as in-process.
-    Lockstep,
-}
-
-impl Pace {
-    /// Wall-clock time between blocks of a plant sampled at `sample_rate_hz` (`None` in lockstep).
-    pub fn block_period(self, sample_rate_hz: f64) -> Option<Duration> {
-        let factor = match self {
-            Pace::Realtime => 1.0,
-            Pace::Factor(f) => f,
-            Pace::Lockstep => return None,
-        };
-        Duration::try_from_secs_f64(BLOCK_LEN as f64 / sample_rate_hz / factor).ok()
-    }
-}
 
 /// Faults the emulator injects into the datagrams it sends.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -181,6 +160,8 @@ pub struct EmulatorStats {
     pub unexpected: u64,
     /// Commands executed by the plant (each request id once).
     pub commands_executed: u64,
+    /// Commands refused before reaching the plant, for values outside the plant's limits.
+    pub limit_refusals: u64,
     /// Retransmitted commands answered from memory, without executing them again.
     pub duplicate_commands: u64,
     /// Times the watchdog ramped the shakers down.
@@ -206,19 +187,6 @@ struct Peer {
     acks: VecDeque<(u64, Ack)>,
     /// The highest block request id served.
     last_block_request: u64,
-}
-
-/// The wall-clock schedule: block `count` is due at `start + count · period`.
-struct Schedule {
-    period: Duration,
-    start: Instant,
-    count: u64,
-}
-
-impl Schedule {
-    fn due(&self) -> Instant {
-        self.start + self.period.mul_f64(self.count as f64)
-    }
 }
 
 /// The fault injector and what it holds back.
@@ -283,13 +251,10 @@ impl<P: Plant> ControllerEmulator<P> {
                 "the plant's sample rate '{rate}' is not a positive number"
             ))));
         }
-        if let Pace::Factor(f) = config.pace
-            && !(f.is_finite() && f > 0.0)
-        {
-            return Err(BridgeError::Config(format!(
-                "pace factor '{f}' is not a positive number"
-            )));
-        }
+        config
+            .pace
+            .check()
+            .map_err(|e| BridgeError::Config(e.to_string()))?;
         let socket = UdpSocket::bind(addr).map_err(io_error("bind the controller socket"))?;
         let now = Instant::now();
         let session_id = new_session_id(0);
@@ -573,15 +538,8 @@ impl<P: Plant> ControllerEmulator<P> {
                 last_block_request: 0,
             });
             self.last_block.clear();
-            self.schedule = self
-                .config
-                .pace
-                .block_period(self.plant.describe().sample_rate_hz)
-                .map(|period| Schedule {
-                    period,
-                    start: now,
-                    count: 0,
-                });
+            self.schedule =
+                Schedule::new(self.plant.describe().sample_rate_hz, self.config.pace, now);
             self.next_heartbeat = now;
         }
         self.heard(now);
@@ -629,11 +587,20 @@ impl<P: Plant> ControllerEmulator<P> {
         }
         peer.highest_request = c.request_id;
         let next_sample = self.next_sample;
-        let ack = self
-            .plant
-            .command(c.command)
-            .unwrap_or_else(|e| Ack::refused(c.command.id, next_sample, &e.to_string()));
-        self.stats.commands_executed += 1;
+        // A real controller refuses what is outside the rig's limits before it moves anything:
+        // the same check, against the limits the rig states.
+        let ack = match self.plant.describe().limits.check_command(&c.command.kind) {
+            Err(e) => {
+                self.stats.limit_refusals += 1;
+                Ack::refused(c.command.id, next_sample, &e.to_string())
+            }
+            Ok(()) => {
+                self.stats.commands_executed += 1;
+                self.plant
+                    .command(c.command)
+                    .unwrap_or_else(|e| Ack::refused(c.command.id, next_sample, &e.to_string()))
+            }
+        };
         if let Some(peer) = &mut self.peer {
             if peer.acks.len() == ACK_MEMORY {
                 peer.acks.pop_front();
@@ -671,14 +638,10 @@ impl<P: Plant> ControllerEmulator<P> {
         let Some(schedule) = &mut self.schedule else {
             return Ok(());
         };
-        if now < schedule.due() {
+        if !schedule.is_due(now) {
             return Ok(());
         }
-        if now.duration_since(schedule.due()) > RESYNC_AFTER {
-            schedule.start = now;
-            schedule.count = 0;
-        }
-        schedule.count += 1;
+        schedule.take(now);
         self.send_block()
     }
 

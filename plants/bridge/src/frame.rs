@@ -14,21 +14,23 @@
 //! This module does no I/O and knows nothing of sockets, timing or sessions.
 
 use alc_plant::{
-    Ack, BLOCK_LEN, BlockHeader, COIL_CHANNELS, Command, CommandKind, ErrorValues, GAP_CHANNELS,
-    MAX_ACCELEROMETERS, PlantLimits, REASON_LEN, REL_DISP_CHANNELS, SHAKER_CHANNELS, SampleBlock,
-    ShakerSettings, StatusFlags,
+    Ack, BLOCK_LEN, BlockHeader, COIL_CHANNELS, Command, CommandCode, CommandKind, CommandParams,
+    GAP_CHANNELS, MAX_ACCELEROMETERS, PlantLimits, REASON_LEN, REL_DISP_CHANNELS, SHAKER_CHANNELS,
+    SampleBlock, ShakerSettings, StatusFlags,
 };
 
 use crate::crc::crc32c;
 
 /// The first four bytes of every frame.
 pub const MAGIC: [u8; 4] = *b"ALCB";
-/// The protocol version this codec writes.
-pub const WIRE_VERSION: u16 = 1;
+/// The protocol version this codec writes. Version 2: HELLO_ACK appends the rig's frequency and
+/// static preload ranges and its design preload (and blocks carry `alc_plant::PROTOCOL_VERSION`
+/// 2).
+pub const WIRE_VERSION: u16 = 2;
 /// The oldest protocol version this codec reads.
-pub const MIN_WIRE_VERSION: u16 = 1;
+pub const MIN_WIRE_VERSION: u16 = 2;
 /// The newest protocol version this codec reads.
-pub const MAX_WIRE_VERSION: u16 = 1;
+pub const MAX_WIRE_VERSION: u16 = 2;
 /// Length of the frame header, in bytes.
 pub const HEADER_LEN: usize = 24;
 /// Length of the CRC trailer, in bytes.
@@ -435,6 +437,16 @@ fn encode_payload(message: &Message, out: &mut Vec<u8>) {
                 w.f64(v);
             }
             w.text(&a.name, MAX_NAME_LEN);
+            // Version 2 appends, after the name (the layout of version 1 is frozen).
+            for v in [
+                l.freq_min_rad_s,
+                l.freq_max_rad_s,
+                l.static_min_n,
+                l.static_max_n,
+                l.design_preload_n,
+            ] {
+                w.f64(v);
+            }
         }
         Message::SampleBlock(f) => {
             w.u64(f.block_seq);
@@ -467,90 +479,55 @@ fn encode_payload(message: &Message, out: &mut Vec<u8>) {
     }
 }
 
-/// Command kind codes.
-mod kind {
-    pub const LEVITATE: u8 = 1;
-    pub const SET_FREQUENCY: u8 = 2;
-    pub const EXCITATION: u8 = 3;
-    pub const CANCELLATION: u8 = 4;
-    pub const ALL_STOP: u8 = 5;
-    pub const HEARTBEAT: u8 = 6;
-    pub const ERROR_SEED: u8 = 7;
-    pub const ERROR_VALUES: u8 = 8;
-    pub const RESET: u8 = 9;
-}
-
+/// Writes a command kind: its code, then the parameters it carries, in the order of
+/// `alc_plant::CommandParams` (a flag byte, the floats, a seed, or the error values).
 fn encode_kind(k: &CommandKind, w: &mut Writer<'_>) {
-    match *k {
-        CommandKind::Levitate { on } => {
-            w.u8(kind::LEVITATE);
-            w.bool(on);
+    let code = k.code();
+    let p = k.params();
+    w.u8(code.code());
+    if code.has_flag() {
+        w.bool(p.on);
+    }
+    for x in &p.floats[..code.float_params().len()] {
+        w.f64(*x);
+    }
+    if code.has_seed() {
+        w.u64(p.seed);
+    }
+    if code.has_error_values() {
+        let v = &p.error_values;
+        for x in v
+            .gap_gain
+            .iter()
+            .chain(&v.gap_offset_m)
+            .chain(&v.gap_tilt_alpha_rad)
+            .chain(&v.gap_tilt_beta_rad)
+        {
+            w.f64(*x);
         }
-        CommandKind::SetFrequency { freq_rad_s } => {
-            w.u8(kind::SET_FREQUENCY);
-            w.f64(freq_rad_s);
+        w.f64(v.gap_noise_rms_m);
+        for x in v.actuator_offset_x_m.iter().chain(&v.actuator_offset_y_m) {
+            w.f64(*x);
         }
-        CommandKind::Excitation {
-            amplitude_n,
-            phase_deg,
-            static_n,
-        } => {
-            w.u8(kind::EXCITATION);
-            w.f64(amplitude_n);
-            w.f64(phase_deg);
-            w.f64(static_n);
+        for x in [
+            v.accel_gain,
+            v.accel_phase_lag_deg,
+            v.accel_noise_rms_m_s2,
+            v.accel_crosstalk_x,
+            v.accel_crosstalk_y,
+            v.accel_tilt_alpha_rad,
+            v.accel_tilt_beta_rad,
+        ] {
+            w.f64(x);
         }
-        CommandKind::Cancellation {
-            amplitude_n,
-            phase_deg,
-        } => {
-            w.u8(kind::CANCELLATION);
-            w.f64(amplitude_n);
-            w.f64(phase_deg);
+        for x in v.rel_disp_gain {
+            w.f64(x);
         }
-        CommandKind::AllStop => w.u8(kind::ALL_STOP),
-        CommandKind::Heartbeat => w.u8(kind::HEARTBEAT),
-        CommandKind::ErrorSeed { seed } => {
-            w.u8(kind::ERROR_SEED);
-            w.u64(seed);
+        w.f64(v.rel_disp_noise_rms_m);
+        for x in v.shaker_force_gain {
+            w.f64(x);
         }
-        CommandKind::ErrorValues { values } => {
-            w.u8(kind::ERROR_VALUES);
-            let v = &values;
-            for x in v
-                .gap_gain
-                .iter()
-                .chain(&v.gap_offset_m)
-                .chain(&v.gap_tilt_alpha_rad)
-                .chain(&v.gap_tilt_beta_rad)
-            {
-                w.f64(*x);
-            }
-            w.f64(v.gap_noise_rms_m);
-            for x in v.actuator_offset_x_m.iter().chain(&v.actuator_offset_y_m) {
-                w.f64(*x);
-            }
-            for x in [
-                v.accel_gain,
-                v.accel_phase_lag_deg,
-                v.accel_noise_rms_m_s2,
-                v.accel_crosstalk_x,
-                v.accel_crosstalk_y,
-                v.accel_tilt_alpha_rad,
-                v.accel_tilt_beta_rad,
-            ] {
-                w.f64(x);
-            }
-            for x in v.rel_disp_gain {
-                w.f64(x);
-            }
-            w.f64(v.rel_disp_noise_rms_m);
-            for x in v.shaker_force_gain {
-                w.f64(x);
-            }
-            w.u64(v.noise_seed);
-        }
-        CommandKind::Reset => w.u8(kind::RESET),
+        w.u64(v.noise_seed);
     }
 }
 
@@ -573,7 +550,7 @@ fn decode_payload(t: MessageType, payload: &[u8]) -> Result<Message, FrameError>
                 1 => HelloStatus::VersionUnsupported,
                 s => return Err(r.malformed(format!("unknown status '{s}'"))),
             };
-            let a = HelloAck {
+            let mut a = HelloAck {
                 status,
                 version: r.u16()?,
                 min_version: r.u16()?,
@@ -592,9 +569,29 @@ fn decode_payload(t: MessageType, payload: &[u8]) -> Result<Message, FrameError>
                     touchdown_gap_m: r.f64()?,
                     accel_range_m_s2: r.f64()?,
                     housing_mass_kg: r.f64()?,
+                    freq_min_rad_s: f64::NAN,
+                    freq_max_rad_s: f64::NAN,
+                    static_min_n: f64::NAN,
+                    static_max_n: f64::NAN,
+                    design_preload_n: f64::NAN,
                 },
                 name: r.text(MAX_NAME_LEN)?,
             };
+            // The fields version 2 appends: required when the controller accepts; a refusal
+            // (perhaps of a controller of version 1) may end before them, leaving them NaN.
+            if a.status == HelloStatus::Accepted || !r.at_end() {
+                let l = &mut a.limits;
+                for x in [
+                    &mut l.freq_min_rad_s,
+                    &mut l.freq_max_rad_s,
+                    &mut l.static_min_n,
+                    &mut l.static_max_n,
+                    &mut l.design_preload_n,
+                ] {
+                    *x = r.f64()?;
+                }
+            }
+            // Later versions may append fields: they are ignored.
             Message::HelloAck(a)
         }
         MessageType::SampleBlock => {
@@ -670,66 +667,60 @@ fn decode_payload(t: MessageType, payload: &[u8]) -> Result<Message, FrameError>
 }
 
 fn decode_kind(r: &mut Reader<'_>) -> Result<CommandKind, FrameError> {
-    Ok(match r.u8()? {
-        kind::LEVITATE => CommandKind::Levitate { on: r.bool()? },
-        kind::SET_FREQUENCY => CommandKind::SetFrequency {
-            freq_rad_s: r.f64()?,
-        },
-        kind::EXCITATION => CommandKind::Excitation {
-            amplitude_n: r.f64()?,
-            phase_deg: r.f64()?,
-            static_n: r.f64()?,
-        },
-        kind::CANCELLATION => CommandKind::Cancellation {
-            amplitude_n: r.f64()?,
-            phase_deg: r.f64()?,
-        },
-        kind::ALL_STOP => CommandKind::AllStop,
-        kind::HEARTBEAT => CommandKind::Heartbeat,
-        kind::ERROR_SEED => CommandKind::ErrorSeed { seed: r.u64()? },
-        kind::ERROR_VALUES => {
-            let mut v = ErrorValues::default();
-            for x in v
-                .gap_gain
-                .iter_mut()
-                .chain(&mut v.gap_offset_m)
-                .chain(&mut v.gap_tilt_alpha_rad)
-                .chain(&mut v.gap_tilt_beta_rad)
-            {
-                *x = r.f64()?;
-            }
-            v.gap_noise_rms_m = r.f64()?;
-            for x in v
-                .actuator_offset_x_m
-                .iter_mut()
-                .chain(&mut v.actuator_offset_y_m)
-            {
-                *x = r.f64()?;
-            }
-            for x in [
-                &mut v.accel_gain,
-                &mut v.accel_phase_lag_deg,
-                &mut v.accel_noise_rms_m_s2,
-                &mut v.accel_crosstalk_x,
-                &mut v.accel_crosstalk_y,
-                &mut v.accel_tilt_alpha_rad,
-                &mut v.accel_tilt_beta_rad,
-            ] {
-                *x = r.f64()?;
-            }
-            for x in &mut v.rel_disp_gain {
-                *x = r.f64()?;
-            }
-            v.rel_disp_noise_rms_m = r.f64()?;
-            for x in &mut v.shaker_force_gain {
-                *x = r.f64()?;
-            }
-            v.noise_seed = r.u64()?;
-            CommandKind::ErrorValues { values: v }
+    let k = r.u8()?;
+    let Some(code) = CommandCode::from_code(u32::from(k)) else {
+        return Err(r.malformed(format!("unknown command kind '{k}'")));
+    };
+    let mut p = CommandParams::default();
+    if code.has_flag() {
+        p.on = r.bool()?;
+    }
+    for x in &mut p.floats[..code.float_params().len()] {
+        *x = r.f64()?;
+    }
+    if code.has_seed() {
+        p.seed = r.u64()?;
+    }
+    if code.has_error_values() {
+        let v = &mut p.error_values;
+        for x in v
+            .gap_gain
+            .iter_mut()
+            .chain(&mut v.gap_offset_m)
+            .chain(&mut v.gap_tilt_alpha_rad)
+            .chain(&mut v.gap_tilt_beta_rad)
+        {
+            *x = r.f64()?;
         }
-        kind::RESET => CommandKind::Reset,
-        k => return Err(r.malformed(format!("unknown command kind '{k}'"))),
-    })
+        v.gap_noise_rms_m = r.f64()?;
+        for x in v
+            .actuator_offset_x_m
+            .iter_mut()
+            .chain(&mut v.actuator_offset_y_m)
+        {
+            *x = r.f64()?;
+        }
+        for x in [
+            &mut v.accel_gain,
+            &mut v.accel_phase_lag_deg,
+            &mut v.accel_noise_rms_m_s2,
+            &mut v.accel_crosstalk_x,
+            &mut v.accel_crosstalk_y,
+            &mut v.accel_tilt_alpha_rad,
+            &mut v.accel_tilt_beta_rad,
+        ] {
+            *x = r.f64()?;
+        }
+        for x in &mut v.rel_disp_gain {
+            *x = r.f64()?;
+        }
+        v.rel_disp_noise_rms_m = r.f64()?;
+        for x in &mut v.shaker_force_gain {
+            *x = r.f64()?;
+        }
+        v.noise_seed = r.u64()?;
+    }
+    Ok(CommandKind::from_params(code, &p))
 }
 
 /// Writes `block` in its wire layout ([`BLOCK_WIRE_LEN`] bytes): the header, then each channel's
@@ -953,6 +944,9 @@ impl<'a> Reader<'a> {
             Err(_) => Err(self.malformed("text is not UTF-8".to_string())),
         }
     }
+    fn at_end(&self) -> bool {
+        self.pos == self.buf.len()
+    }
     fn rest(&mut self) -> &'a [u8] {
         let s = &self.buf[self.pos..];
         self.pos = self.buf.len();
@@ -998,7 +992,7 @@ mod tests {
     #[test]
     fn header_fields_sit_at_their_documented_offsets() {
         let frame = Frame {
-            version: 1,
+            version: 2,
             flags: FLAG_RETRANSMIT,
             session_id: 0x0102_0304_0506_0708,
             seq: 0x0A0B_0C0D,
@@ -1006,7 +1000,7 @@ mod tests {
         };
         let b = encode(&frame);
         assert_eq!(&b[0..4], b"ALCB");
-        assert_eq!(b[4..6], [1, 0]);
+        assert_eq!(b[4..6], [2, 0]);
         assert_eq!(b[6], 8);
         assert_eq!(b[7], 1);
         assert_eq!(b[8..16], [8, 7, 6, 5, 4, 3, 2, 1]);

@@ -25,10 +25,12 @@ pub mod frame;
 pub use client::{UdpConfig, UdpPlant, UdpStats};
 pub use crc::crc32c;
 pub use emulator::{
-    ControllerEmulator, EmulatorConfig, EmulatorHandle, EmulatorStats, FaultConfig, Pace,
+    ControllerEmulator, EmulatorConfig, EmulatorHandle, EmulatorStats, FaultConfig,
     RESTART_COMMAND_ID, WATCHDOG_COMMAND_ID,
 };
 
+/// How fast the emulator produces blocks: the seam's one `Pace`.
+pub use alc_plant::Pace;
 use alc_plant::PlantError;
 
 /// Errors of setting up and running either side of the protocol.

@@ -3,7 +3,7 @@
 
 use alc_bridge::frame::{
     self, AckFrame, BlockFragment, BlockRequest, CommandFrame, FLAG_RETRANSMIT, Fault, FaultCode,
-    Frame, FrameError, Heartbeat, Hello, HelloAck, HelloStatus, Message,
+    Frame, FrameError, Heartbeat, Hello, HelloAck, HelloStatus, Message, WIRE_VERSION,
 };
 use alc_plant::{Ack, Command, CommandKind, ErrorValues, PlantLimits, SampleBlock, StatusFlags};
 
@@ -38,15 +38,15 @@ pub fn samples() -> Vec<Frame> {
     ];
     let mut messages = vec![
         Message::Hello(Hello {
-            min_version: 1,
-            max_version: 1,
+            min_version: WIRE_VERSION,
+            max_version: WIRE_VERSION,
             bridge_nonce: 0xDEAD_BEEF,
         }),
         Message::HelloAck(HelloAck {
             status: HelloStatus::Accepted,
-            version: 1,
-            min_version: 1,
-            max_version: 1,
+            version: WIRE_VERSION,
+            min_version: WIRE_VERSION,
+            max_version: WIRE_VERSION,
             bridge_nonce: 0xDEAD_BEEF,
             sample_rate_hz: 10_000.0,
             accelerometers: 4,
@@ -61,14 +61,19 @@ pub fn samples() -> Vec<Frame> {
                 touchdown_gap_m: 0.1e-3,
                 accel_range_m_s2: 500.0,
                 housing_mass_kg: 12.5,
+                freq_min_rad_s: 10.0,
+                freq_max_rad_s: 15_707.963_267_948_966,
+                static_min_n: 0.0,
+                static_max_n: 100.0,
+                design_preload_n: 25.0,
             },
             name: "rig-1 ünicode".to_string(),
         }),
         Message::HelloAck(HelloAck {
             status: HelloStatus::VersionUnsupported,
             version: 0,
-            min_version: 1,
-            max_version: 1,
+            min_version: WIRE_VERSION,
+            max_version: WIRE_VERSION,
             bridge_nonce: 1,
             sample_rate_hz: 10_000.0,
             accelerometers: 0,
@@ -83,6 +88,11 @@ pub fn samples() -> Vec<Frame> {
                 touchdown_gap_m: 0.0,
                 accel_range_m_s2: 0.0,
                 housing_mass_kg: 0.0,
+                freq_min_rad_s: 0.0,
+                freq_max_rad_s: 0.0,
+                static_min_n: 0.0,
+                static_max_n: 0.0,
+                design_preload_n: 0.0,
             },
             name: String::new(),
         }),
@@ -231,14 +241,86 @@ fn a_command_of_another_version_is_refused_but_a_hello_is_read() {
         .into_iter()
         .find(|f| matches!(f.message, Message::Command(_)))
         .unwrap();
-    f.version = 2;
+    f.version = WIRE_VERSION + 1;
     assert_eq!(
         frame::decode(&frame::encode(&f)),
-        Err(FrameError::UnsupportedVersion { version: 2 })
+        Err(FrameError::UnsupportedVersion {
+            version: WIRE_VERSION + 1
+        })
     );
     let mut hello = samples().remove(0);
-    hello.version = 2;
+    hello.version = WIRE_VERSION + 1;
     assert_eq!(frame::decode(&frame::encode(&hello)), Ok(hello));
+}
+
+#[test]
+fn every_command_kind_travels_under_the_seams_code() {
+    for (i, kind) in alc_plant::every_command_kind().into_iter().enumerate() {
+        let f = Frame::new(
+            1,
+            0,
+            Message::Command(CommandFrame {
+                request_id: i as u64 + 1,
+                command: Command { id: 7, kind },
+            }),
+        );
+        let bytes = frame::encode(&f);
+        // The kind byte follows the request id and the command id.
+        assert_eq!(
+            bytes[frame::HEADER_LEN + 16],
+            kind.code().code(),
+            "{kind:?}"
+        );
+        assert_eq!(frame::decode(&bytes), Ok(f));
+    }
+}
+
+/// The HELLO_ACK of `samples()` at index `i`, encoded, with its last `cut` payload bytes
+/// removed (and the length and CRC repaired).
+fn hello_ack_cut(i: usize, cut: usize) -> Vec<u8> {
+    let mut bytes = frame::encode(&samples()[i]);
+    let n = bytes.len() - 4 - cut;
+    bytes.truncate(n);
+    let len = (n - frame::HEADER_LEN) as u16;
+    bytes[20..22].copy_from_slice(&len.to_le_bytes());
+    let crc = alc_bridge::crc32c(&bytes);
+    bytes.extend_from_slice(&crc.to_le_bytes());
+    bytes
+}
+
+#[test]
+fn a_hello_ack_needs_the_version_2_limits_unless_it_refuses() {
+    let accepted = 1;
+    let refused = 2;
+    assert!(matches!(
+        samples()[accepted].message,
+        Message::HelloAck(HelloAck {
+            status: HelloStatus::Accepted,
+            ..
+        })
+    ));
+    // An acceptance without the ranges is malformed.
+    let err = frame::decode(&hello_ack_cut(accepted, 40)).unwrap_err();
+    assert!(
+        matches!(
+            err,
+            FrameError::Malformed {
+                what: "HELLO_ACK",
+                ..
+            }
+        ),
+        "{err}"
+    );
+    // A refusal in the layout of version 1 (no ranges) is read, the ranges unknown.
+    let Ok(Frame {
+        message: Message::HelloAck(a),
+        ..
+    }) = frame::decode(&hello_ack_cut(refused, 40))
+    else {
+        panic!("a version-1 refusal is not read")
+    };
+    assert_eq!(a.status, HelloStatus::VersionUnsupported);
+    assert!(a.limits.freq_min_rad_s.is_nan() && a.limits.design_preload_n.is_nan());
 }
 
 #[test]

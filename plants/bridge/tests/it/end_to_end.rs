@@ -134,7 +134,7 @@ fn lockstep_gives_the_blocks_and_command_samples_of_in_process() {
     assert_eq!(info.sample_rate_hz, 10_000.0);
     assert_eq!(info.accelerometers, 1);
     assert!(plant.is_lockstep());
-    assert_eq!(plant.version(), 1);
+    assert_eq!(plant.version(), alc_bridge::frame::WIRE_VERSION);
 
     let bridged = drive(&mut plant);
     assert_same_run(&direct, &bridged);
@@ -146,6 +146,36 @@ fn lockstep_gives_the_blocks_and_command_samples_of_in_process() {
     // the watchdog never fired.
     assert_eq!(log.lock().unwrap().len(), direct.1.len());
     assert_eq!(emulator.stats().watchdog_trips, 0);
+}
+
+#[test]
+fn the_controller_refuses_a_command_outside_the_rigs_limits_before_it_reaches_the_rig() {
+    let (emulator, log) = start(lockstep());
+    let mut plant = UdpPlant::connect(emulator.local_addr(), patient()).unwrap();
+    let limits = plant.describe().limits;
+    // The limits travelled in the HELLO_ACK.
+    assert_eq!(limits, MockPlant::new().describe().limits);
+    let over = CommandKind::Excitation {
+        amplitude_n: 90.0,
+        phase_deg: 0.0,
+        static_n: 20.0,
+    };
+    let ack = plant.command(Command { id: 1, kind: over }).unwrap();
+    assert!(!ack.accepted);
+    let want = limits.check_command(&over).unwrap_err().to_string();
+    assert_eq!(ack.reason(), want);
+    assert!(want.contains("shaker limit '100 N'"), "{want}");
+    let ok = CommandKind::Excitation {
+        amplitude_n: 80.0,
+        phase_deg: 0.0,
+        static_n: 20.0,
+    };
+    assert!(plant.command(Command { id: 2, kind: ok }).unwrap().accepted);
+    // Only the command within the limits reached the rig.
+    let ids: Vec<u64> = log.lock().unwrap().iter().map(|(c, _)| c.id).collect();
+    assert_eq!(ids, [2]);
+    let stats = emulator.stats();
+    assert_eq!((stats.limit_refusals, stats.commands_executed), (1, 1));
 }
 
 #[test]

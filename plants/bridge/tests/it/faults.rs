@@ -5,6 +5,7 @@ use std::time::Duration;
 
 use alc_bridge::frame::{
     BlockRequest, CommandFrame, FaultCode, Heartbeat, Hello, HelloAck, HelloStatus, Message,
+    WIRE_VERSION,
 };
 use alc_bridge::{
     EmulatorConfig, FaultConfig, Pace, RESTART_COMMAND_ID, UdpConfig, UdpPlant, WATCHDOG_COMMAND_ID,
@@ -20,8 +21,8 @@ use super::raw::{Raw, eventually};
 
 fn hello(nonce: u64) -> Message {
     Message::Hello(Hello {
-        min_version: 1,
-        max_version: 1,
+        min_version: WIRE_VERSION,
+        max_version: WIRE_VERSION,
         bridge_nonce: nonce,
     })
 }
@@ -29,9 +30,9 @@ fn hello(nonce: u64) -> Message {
 fn accept(nonce: u64) -> HelloAck {
     HelloAck {
         status: HelloStatus::Accepted,
-        version: 1,
-        min_version: 1,
-        max_version: 1,
+        version: WIRE_VERSION,
+        min_version: WIRE_VERSION,
+        max_version: WIRE_VERSION,
         bridge_nonce: nonce,
         sample_rate_hz: 10_000.0,
         accelerometers: 1,
@@ -46,6 +47,11 @@ fn accept(nonce: u64) -> HelloAck {
             touchdown_gap_m: 1.0,
             accel_range_m_s2: 1.0,
             housing_mass_kg: 1.0,
+            freq_min_rad_s: 1.0,
+            freq_max_rad_s: 1.0,
+            static_min_n: 0.0,
+            static_max_n: 1.0,
+            design_preload_n: 0.0,
         },
         name: "fake".to_string(),
     }
@@ -148,8 +154,8 @@ fn a_hello_of_foreign_versions_is_refused_with_a_fault() {
     raw.send(
         emulator.local_addr(),
         Message::Hello(Hello {
-            min_version: 2,
-            max_version: 3,
+            min_version: WIRE_VERSION + 1,
+            max_version: WIRE_VERSION + 2,
             bridge_nonce: 8,
         }),
     );
@@ -158,13 +164,17 @@ fn a_hello_of_foreign_versions_is_refused_with_a_fault() {
         _ => None,
     });
     assert_eq!(ack.status, HelloStatus::VersionUnsupported);
-    assert_eq!((ack.min_version, ack.max_version), (1, 1));
+    assert_eq!(
+        (ack.min_version, ack.max_version),
+        (WIRE_VERSION, WIRE_VERSION)
+    );
     let fault = raw.recv_where(|f| match &f.message {
         Message::Fault(fault) => Some(fault.clone()),
         _ => None,
     });
     assert_eq!(fault.code, FaultCode::VERSION_UNSUPPORTED);
-    assert!(fault.text.contains("2..=3"), "{}", fault.text);
+    let range = format!("{}..={}", WIRE_VERSION + 1, WIRE_VERSION + 2);
+    assert!(fault.text.contains(&range), "{}", fault.text);
     eventually("the refusal is counted", || {
         emulator.stats().version_refusals == 1
     });
@@ -199,7 +209,7 @@ fn the_bridge_refuses_a_controller_of_another_version() {
     assert!(msg.contains("protocol version mismatch"), "{msg}");
     assert!(matches!(
         PlantError::from(err),
-        PlantError::ProtocolMismatch { ours: 1, theirs: 5 }
+        PlantError::ProtocolMismatch { ours, theirs: 5 } if ours == u32::from(WIRE_VERSION)
     ));
 }
 

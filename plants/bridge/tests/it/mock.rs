@@ -43,6 +43,12 @@ impl MockPlant {
                     touchdown_gap_m: 0.1e-3,
                     accel_range_m_s2: 500.0,
                     housing_mass_kg: 12.5,
+                    // The mock takes any frequency, 0 included.
+                    freq_min_rad_s: 0.0,
+                    freq_max_rad_s: 15_000.0,
+                    static_min_n: 0.0,
+                    static_max_n: 100.0,
+                    design_preload_n: 25.0,
                 },
             },
             k: 0,
