@@ -9,23 +9,22 @@
 //! `arg X = φ`, together with the offset `c` and the noise floor taken from the fit residual.
 //!
 //! Time is the absolute sample index: `t = n / sample_rate_hz` with `t = 0` at the plant's sample
-//! 0, which is the phase reference of every phasor in the project. The angle `ω n / fs` is formed
-//! in double-double arithmetic and reduced modulo 2π before the sine and cosine are taken, so a
-//! fit a day into a run is as exact as one at the start.
+//! 0, which is the phase reference of every phasor in the project. The angle `ω n / fs` is the
+//! seam's phase clock (`alc_plant::PhaseClock`, the one the plant drives its shakers with):
+//! formed in double-double arithmetic and reduced modulo 2π before the sine and cosine are taken,
+//! so a fit a day into a run is as exact as one at the start.
 //!
 //! This module is deliberately not a spectrum analyser, a filter or a windowing scheme: it knows
 //! one frequency per bank, nothing of plants, blocks or profiles, and it does no I/O. The choice of
 //! how many samples to fit is [`SyncWindow`]'s, and the caller decides when to read the fit.
 
+use alc_plant::PhaseClock;
 use nalgebra::{Matrix3, Vector3};
 use std::f64::consts::TAU;
 use thiserror::Error;
 
 /// A complex phasor of the `cos ωt` reference: `A cos(ωt + φ)` is `A e^{jφ}`.
 pub type Phasor = nalgebra::Complex<f64>;
-
-/// The low part of 2π: `TAU + TAU_LO` equals 2π to about 1e-32.
-const TAU_LO: f64 = 2.449_293_598_294_706_4e-16;
 
 /// The smallest ratio of the smallest to the largest eigenvalue of the normal matrix that is still
 /// accepted as a well-posed fit.
@@ -285,10 +284,8 @@ struct BasisSums {
 pub struct SyncBank {
     freq_rad_s: f64,
     sample_rate_hz: f64,
-    /// The high part of the angle step `ω / fs`, in rad per sample.
-    step_hi_rad: f64,
-    /// The low part of the angle step, so that `step_hi_rad + step_lo_rad` is `ω / fs` to ~1e-32.
-    step_lo_rad: f64,
+    /// The angle of the test frequency at each sample.
+    clock: PhaseClock,
     basis: BasisSums,
     channels: Vec<ChannelSums>,
 }
@@ -302,14 +299,10 @@ impl SyncBank {
         channels: usize,
     ) -> Result<Self, MeasureError> {
         check_basis(freq_rad_s, sample_rate_hz)?;
-        let step_hi_rad = freq_rad_s / sample_rate_hz;
-        // The remainder of a correctly rounded quotient is exact under a fused multiply-add.
-        let step_lo_rad = (-step_hi_rad).mul_add(sample_rate_hz, freq_rad_s) / sample_rate_hz;
         Ok(Self {
             freq_rad_s,
             sample_rate_hz,
-            step_hi_rad,
-            step_lo_rad,
+            clock: PhaseClock::new(freq_rad_s, sample_rate_hz),
             basis: BasisSums::default(),
             channels: vec![ChannelSums::default(); channels],
         })
@@ -341,17 +334,13 @@ impl SyncBank {
         self.channels.fill(ChannelSums::default());
     }
 
-    /// Returns the angle `ω n / fs` of absolute sample `n`, reduced to about [−π, π], in radians.
+    /// Returns the angle `ω n / fs` of absolute sample `n`, reduced to about [−π, π], in radians:
+    /// the seam's phase clock, so the plant's phase and the measurement's are one.
     ///
     /// The product is formed in double-double arithmetic and reduced with a two-part 2π, so the
     /// error stays near 1e-16 rad for any index below 2^53.
     pub fn angle_rad(&self, sample_index: u64) -> f64 {
-        // Every index below 2^53 converts exactly.
-        let n = sample_index as f64;
-        let product = n * self.step_hi_rad;
-        let tail = n.mul_add(self.step_hi_rad, -product) + n * self.step_lo_rad;
-        let turns = (product / TAU).round();
-        (-turns).mul_add(TAU, product) - turns * TAU_LO + tail
+        self.clock.angle_rad(sample_index)
     }
 
     /// Accumulates one sample of every channel, taken at absolute sample index `sample_index`.
@@ -558,6 +547,8 @@ mod tests {
     use rand_chacha::ChaCha8Rng;
     use rand_distr::Normal;
 
+    /// The low part of 2π: `TAU + TAU_LO` equals 2π to about 1e-32.
+    const TAU_LO: f64 = 2.449_293_598_294_706_4e-16;
     const FS_HZ: f64 = 10_000.0;
     const OMEGA_RAD_S: f64 = 650.0;
     const START: u64 = 1_234_567;

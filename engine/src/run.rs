@@ -6,7 +6,7 @@
 
 use std::time::{Duration, Instant};
 
-use alc_plant::{CommandKind, Plant, PlantError, SampleBlock};
+use alc_plant::{CommandKind, LimitError, Plant, PlantError, SampleBlock};
 
 use crate::adaptive::{AdaptiveConfig, OutcomeClass, StageKind};
 use crate::link::CommandLink;
@@ -232,6 +232,48 @@ pub fn record(
     }
 }
 
+/// The record of a run whose test point the plant's limits refuse: a failure with the reason,
+/// nothing measured.
+pub fn refused_record(spec: &RunSpec, refusal: &LimitError, wall_s: f64) -> RunRecord {
+    let nan_polar = PolarForce {
+        amplitude_n: f64::NAN,
+        phase_deg: f64::NAN,
+    };
+    RunRecord {
+        bearing: spec.bearing.clone(),
+        freq_rad_s: spec.freq_rad_s,
+        excitation: Excitation {
+            amplitude_n: spec.excitation_n,
+            phase_deg: spec.excitation_phase_deg,
+            static_n: spec.static_n,
+        },
+        result: ResultClass::Failure,
+        reason: Some(format!(
+            "the test point is outside the plant's limits: {refusal}"
+        )),
+        attempts: 0,
+        iterations: 0,
+        identified_force: nan_polar,
+        true_force: None,
+        error: None,
+        residual_accel_m_s2: f64::NAN,
+        residual_force_fraction: f64::NAN,
+        relative_displacement: PolarDisplacement {
+            amplitude_m: f64::NAN,
+            phase_deg: f64::NAN,
+        },
+        coefficients: Coefficients {
+            stiffness_n_m: f64::NAN,
+            damping_n_s_m: f64::NAN,
+        },
+        simulated_s: 0.0,
+        wall_s,
+        error_seed: spec.error_seed,
+        blocks_after_gaps: 0,
+        stages: Vec::new(),
+    }
+}
+
 /// Sends the run's error realization to a simulated plant (nothing for ideal sensors).
 pub fn apply_errors(
     plant: &mut dyn Plant,
@@ -270,7 +312,15 @@ pub fn run_on_plant(
         info.limits.shaker_force_n,
         Mode::Auto,
     );
-    let mut seq = Sequence::new(cfg, &info)?;
+    let mut seq = match Sequence::new(cfg, &info) {
+        Ok(seq) => seq,
+        // A test point outside the plant's limits is refused before anything moves; the run is
+        // a failure with the reason, as when the plant refuses a command.
+        Err(SequenceError::Limits(e)) => {
+            return Ok(refused_record(spec, &e, t0.elapsed().as_secs_f64()));
+        }
+        Err(e) => return Err(e.into()),
+    };
     let mut stats = DriveStats::default();
     let report = drive_counting(plant, &mut seq, plan, link, &mut stats)?;
     // Leave the rig safe: shakers ramp to zero, levitation continues.

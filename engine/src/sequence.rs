@@ -14,7 +14,10 @@
 //! campaigns and under the console. It never reads the wall clock: time is the sample index of
 //! the blocks it is fed. It knows nothing of terminals or transports.
 
-use alc_plant::{CANCELLATION, CommandKind, EXCITATION, PlantInfo, SampleBlock, StatusFlags};
+use alc_plant::{
+    CANCELLATION, CommandKind, EXCITATION, LimitError, PlantInfo, PlantLimits, SampleBlock,
+    StatusFlags,
+};
 use nalgebra::Complex;
 
 use crate::adaptive::{
@@ -182,6 +185,9 @@ pub enum SequenceError {
     Adaptive(#[from] AdaptiveError),
     #[error("the test uses '{used}' accelerometers; the plant has {available}")]
     Accelerometers { used: usize, available: usize },
+    /// The test point is outside the plant's limits (`PlantLimits::check_test_point`).
+    #[error(transparent)]
+    Limits(#[from] LimitError),
 }
 
 /// Channels fed to the window fit: accelerometers, then these.
@@ -196,6 +202,8 @@ const EXTRA: usize = 4;
 pub struct Sequence {
     cfg: SequenceConfig,
     sample_rate_hz: f64,
+    /// The plant's limits, which every test point is checked against.
+    limits: PlantLimits,
     has_truth: bool,
     accelerometers: usize,
     stage: Stage,
@@ -219,13 +227,20 @@ pub struct Sequence {
     last_sample: u64,
 }
 
+/// Checks a test point against the plant's limits.
+fn check_point(limits: &PlantLimits, p: &TestPoint) -> Result<(), LimitError> {
+    limits.check_test_point(p.freq_rad_s, p.excitation_n, p.static_n)
+}
+
 fn phasor_to_polar(p: Phasor) -> (f64, f64) {
     (p.norm(), p.arg().to_degrees())
 }
 
 impl Sequence {
-    /// A sequence for the plant described by `info`.
+    /// A sequence for the plant described by `info`. A test point outside the plant's limits is
+    /// refused here, before anything moves.
     pub fn new(cfg: SequenceConfig, info: &PlantInfo) -> Result<Self, SequenceError> {
+        check_point(&info.limits, &cfg.point)?;
         let ctrl = AdaptiveController::try_new(cfg.adaptive.clone())?;
         let n = cfg.adaptive.sensors;
         if n == 0 || n > info.accelerometers {
@@ -240,6 +255,7 @@ impl Sequence {
             .samples;
         Ok(Sequence {
             sample_rate_hz: info.sample_rate_hz,
+            limits: info.limits,
             has_truth: info.has_truth,
             accelerometers: n,
             stage: Stage::Idle,
@@ -281,6 +297,11 @@ impl Sequence {
 
     pub fn config(&self) -> &SequenceConfig {
         &self.cfg
+    }
+
+    /// The plant's limits, which every test point is checked against.
+    pub fn limits(&self) -> &PlantLimits {
+        &self.limits
     }
 
     /// The report, once the sequence has finished.
@@ -326,7 +347,11 @@ impl Sequence {
                 vec![]
             }
             Action::SetTestPoint(point) => {
-                if matches!(self.stage, Stage::Idle | Stage::Report | Stage::Aborted) {
+                // A point outside the plant's limits is ignored, as one that gives no window;
+                // callers check it first with `PlantLimits::check_test_point`.
+                if matches!(self.stage, Stage::Idle | Stage::Report | Stage::Aborted)
+                    && check_point(&self.limits, &point).is_ok()
+                {
                     match self
                         .cfg
                         .window
