@@ -23,9 +23,9 @@ pub struct BenchResult {
     pub simulated_s: f64,
 }
 
-/// Runs `simulated_s` of the plant at 650 rad/s with 350 N excitation, a cancellation and an
-/// error realization drawn with `seed` (if the model has an error model), `repeats` times, and
-/// returns the fastest repeat (the least disturbed by other load).
+/// Runs `simulated_s` of the plant at 650 rad/s with 350 N excitation on the design preload, a
+/// cancellation and an error realization drawn with `seed` (if the model has an error model),
+/// `repeats` times, and returns the fastest repeat (the least disturbed by other load).
 pub fn plant<S: Stepper>(
     model: &Arc<RigModel>,
     simulated_s: f64,
@@ -44,7 +44,7 @@ pub fn plant<S: Stepper>(
             CommandKind::Excitation {
                 amplitude_n: 350.0,
                 phase_deg: 0.0,
-                static_n: 175.0,
+                static_n: model.rig.design_preload_n,
             },
             CommandKind::Cancellation {
                 amplitude_n: 200.0,

@@ -24,7 +24,6 @@
 //! `2 g`), and the two pole faces each pull with `B² A / (2 μ0)`, hence `F = B² A / μ0`.
 
 use std::f64::consts::PI;
-use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
 /// Vacuum permeability μ0, in henries per metre.
@@ -350,16 +349,26 @@ impl ForceTable {
         let mut gaps_m: Vec<f64> = Vec::new();
         let mut gap_lines: Vec<usize> = Vec::new();
         let mut force_n: Vec<f64> = Vec::new();
-        let mut last_line = 1;
+        // The line to blame for a short axis or a missing header: the text's last.
+        let last_line = text.lines().count().max(1);
 
-        for (index, raw) in text.lines().enumerate() {
-            let line = index + 1;
-            last_line = line;
-            let trimmed = raw.trim();
-            if trimmed.is_empty() || trimmed.starts_with('#') {
+        let mut reader = csv::ReaderBuilder::new()
+            .has_headers(false)
+            .flexible(true)
+            .comment(Some(b'#'))
+            .trim(csv::Trim::All)
+            .from_reader(text.as_bytes());
+        for record in reader.records() {
+            let record = record.map_err(|e| {
+                let line = e.position().map_or(last_line, |p| p.line() as usize);
+                err(line, format!("not CSV: {e}"))
+            })?;
+            let line = record.position().map_or(last_line, |p| p.line() as usize);
+            // A line of blanks only, or a comment after leading blanks.
+            if record.iter().all(str::is_empty) || record[0].starts_with('#') {
                 continue;
             }
-            let fields: Vec<&str> = trimmed.split(',').map(str::trim).collect();
+            let fields: Vec<&str> = record.iter().collect();
             match &header {
                 None => {
                     if fields[0] != CSV_CORNER {
@@ -433,25 +442,24 @@ impl ForceTable {
     /// Writes the table as CSV in the format described on [`ForceTable`]. Numbers are written in
     /// Rust's shortest round-trip form, so reading the text back gives an identical table.
     pub fn to_csv_string(&self) -> String {
-        let mut out = String::new();
-        // Writing to a `String` cannot fail, so the `fmt::Result`s below are ignored.
-        let _ = writeln!(
-            out,
+        let mut out = String::from(
             "# force of one actuator in newtons; rows are gaps in metres, columns are coil \
-             currents in amperes"
+             currents in amperes\n",
         );
-        out.push_str(CSV_CORNER);
-        for j in 0..self.n_current {
-            let _ = write!(out, ",{}", self.current_a(j));
-        }
-        out.push('\n');
+        let mut w = csv::Writer::from_writer(Vec::new());
+        let mut row: Vec<String> = Vec::with_capacity(self.n_current + 1);
+        row.push(CSV_CORNER.to_string());
+        row.extend((0..self.n_current).map(|j| self.current_a(j).to_string()));
+        // Writing to memory cannot fail (numbers need no quoting), so the results are ignored.
+        let _ = w.write_record(&row);
         for k in 0..self.n_gap {
-            let _ = write!(out, "{}", self.gap_m(k));
-            for j in 0..self.n_current {
-                let _ = write!(out, ",{}", self.node_force_n(k, j));
-            }
-            out.push('\n');
+            row.clear();
+            row.push(self.gap_m(k).to_string());
+            row.extend((0..self.n_current).map(|j| self.node_force_n(k, j).to_string()));
+            let _ = w.write_record(&row);
         }
+        let bytes = w.into_inner().unwrap_or_default();
+        out.push_str(&String::from_utf8_lossy(&bytes));
         out
     }
 

@@ -35,6 +35,14 @@ pub enum SimError {
     NoEquilibrium(String),
 }
 
+/// The lowest test frequency the simulated rig accepts, in rad/s.
+///
+/// A run measures about 22 windows of at least ten periods (settle, uncontrolled, two test
+/// forces, up to seven adaptive iterations, each ending when two windows agree); at 10 rad/s a
+/// window is 6.3 s and such a run about 140 s of plant time, well within the test plan's
+/// 600 s, with room for slow settling. Below it a run would not settle in reasonable time.
+pub const MIN_TEST_FREQ_RAD_S: f64 = 10.0;
+
 /// Everything about the rig that the profiles fix.
 #[derive(Debug)]
 pub struct RigModel {
@@ -248,14 +256,26 @@ impl RigModel {
     }
 
     /// The plant's limits as the seam reports them.
+    ///
+    /// Test frequencies run from [`MIN_TEST_FREQ_RAD_S`] to a quarter of the sample rate
+    /// (π·fs/2 rad/s: the notch and the exact discretization are designed for tones well below
+    /// the Nyquist frequency π·fs). The static preload runs from 0 (the excitation shaker only
+    /// pushes the rotor down) to the shaker's rating; whether the magnets carry it is the
+    /// physics' business, seen as a touchdown.
     pub fn limits(&self) -> PlantLimits {
+        let shaker_force_n = self.rig.shaker_force_limit_n;
         PlantLimits {
-            shaker_force_n: self.rig.shaker_force_limit_n,
+            shaker_force_n,
             coil_current_a: self.rig.magnets.current_limit_a,
             nominal_gap_m: self.rig.magnets.nominal_gap_m,
             touchdown_gap_m: self.rig.touchdown.clearance_m,
             accel_range_m_s2: self.rig.accel_range_m_s2,
             housing_mass_kg: self.rig.housing.mass_kg,
+            freq_min_rad_s: MIN_TEST_FREQ_RAD_S,
+            freq_max_rad_s: std::f64::consts::PI * self.rig.sample_rate_hz / 2.0,
+            static_min_n: 0.0,
+            static_max_n: shaker_force_n,
+            design_preload_n: self.rig.design_preload_n,
         }
     }
 }
@@ -701,7 +721,11 @@ impl<S: Stepper> SimRig<S> {
     }
 
     fn apply(&mut self, kind: CommandKind) -> Result<(), String> {
-        let limit = self.model.rig.shaker_force_limit_n;
+        // The one check of frequencies and shaker settings against the plant's limits.
+        self.info
+            .limits
+            .check_command(&kind)
+            .map_err(|e| e.to_string())?;
         let k = self.k;
         let len = self.ramp_len();
         match kind {
@@ -732,13 +756,6 @@ impl<S: Stepper> SimRig<S> {
                 self.levitating = on;
             }
             CommandKind::SetFrequency { freq_rad_s } => {
-                let nyquist = std::f64::consts::PI * self.model.rig.sample_rate_hz;
-                if !(freq_rad_s.is_finite() && freq_rad_s > 0.0 && freq_rad_s < nyquist / 2.0) {
-                    return Err(format!(
-                        "test frequency '{freq_rad_s}' rad/s must be in (0, {:.0})",
-                        nyquist / 2.0
-                    ));
-                }
                 self.set_frequency(freq_rad_s).map_err(|e| e.to_string())?;
             }
             CommandKind::Excitation {
@@ -746,20 +763,6 @@ impl<S: Stepper> SimRig<S> {
                 phase_deg,
                 static_n,
             } => {
-                if !(amplitude_n.is_finite()
-                    && amplitude_n >= 0.0
-                    && phase_deg.is_finite()
-                    && static_n.is_finite())
-                {
-                    return Err(
-                        "excitation values must be finite and the amplitude not negative".into(),
-                    );
-                }
-                if amplitude_n + static_n.abs() > limit {
-                    return Err(format!(
-                        "excitation '{amplitude_n} N' + static '{static_n} N' exceeds the shaker limit '{limit} N'"
-                    ));
-                }
                 let ph = phase_deg.to_radians();
                 self.ramps[EXC_A].retarget(amplitude_n * ph.cos(), k, len);
                 self.ramps[EXC_B].retarget(-amplitude_n * ph.sin(), k, len);
@@ -772,16 +775,6 @@ impl<S: Stepper> SimRig<S> {
                 amplitude_n,
                 phase_deg,
             } => {
-                if !(amplitude_n.is_finite() && amplitude_n >= 0.0 && phase_deg.is_finite()) {
-                    return Err(
-                        "cancellation values must be finite and the amplitude not negative".into(),
-                    );
-                }
-                if amplitude_n > limit {
-                    return Err(format!(
-                        "cancellation '{amplitude_n:.1} N' exceeds the shaker limit '{limit} N'"
-                    ));
-                }
                 let ph = phase_deg.to_radians();
                 self.ramps[CAN_A].retarget(amplitude_n * ph.cos(), k, len);
                 self.ramps[CAN_B].retarget(-amplitude_n * ph.sin(), k, len);

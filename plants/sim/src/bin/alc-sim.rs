@@ -12,6 +12,7 @@ use std::sync::atomic::AtomicBool;
 use anyhow::{Context, Result, bail};
 use clap::Parser;
 
+use alc_plant::Pace;
 use alc_sim::profile::resolve;
 use alc_sim::{SimRig, Start};
 
@@ -36,7 +37,7 @@ struct Args {
     errors: String,
     /// realtime, a factor N (N times real time) or max (lockstep with the commanding console).
     #[arg(long, default_value = "realtime")]
-    pace: String,
+    pace: Pace,
     /// Start levitating at the static equilibrium, or landed on the touchdown bars.
     #[arg(long, default_value = "landed", value_parser = ["levitating", "landed"])]
     start: String,
@@ -71,16 +72,9 @@ fn run() -> Result<()> {
         Start::Landed
     };
     let rig: SimRig = SimRig::new(Arc::clone(&model), &args.name, start)?;
+    let pace = args.pace;
     match args.controller_udp {
         Some(addr) => {
-            let pace = match args.pace.as_str() {
-                "realtime" => alc_bridge::Pace::Realtime,
-                "max" => alc_bridge::Pace::Lockstep,
-                n => match n.parse::<f64>() {
-                    Ok(f) if f.is_finite() && f > 0.0 => alc_bridge::Pace::Factor(f),
-                    _ => bail!("--pace '{n}': expected realtime, max or a positive factor"),
-                },
-            };
             for (flag, v) in [
                 ("--drop-fraction", args.drop_fraction),
                 ("--reorder-fraction", args.reorder_fraction),
@@ -110,10 +104,6 @@ fn run() -> Result<()> {
             emulator.run_until(&stop)?;
         }
         None => {
-            let pace: alc_plant::ipc::Pace = args
-                .pace
-                .parse()
-                .map_err(|e| anyhow::anyhow!("--pace '{}': {e}", args.pace))?;
             let config = alc_plant::ipc::ServeConfig {
                 pace,
                 ..alc_plant::ipc::ServeConfig::default()
