@@ -11,7 +11,8 @@ use anyhow::{Context, Result, bail};
 use clap::Parser;
 
 use alc::recording::ReplayPlant;
-use alc_plant::ipc::{Pace, ServeConfig, Server};
+use alc_plant::Pace;
+use alc_plant::ipc::{ServeConfig, Server};
 
 #[derive(Debug, Parser)]
 #[command(
@@ -25,7 +26,7 @@ struct Args {
     name: String,
     /// realtime, or a factor N (N times real time).
     #[arg(long, default_value = "realtime")]
-    pace: String,
+    pace: Pace,
     /// The recording directory (as written by `alc run --record DIR` or the console).
     dir: PathBuf,
 }
@@ -39,10 +40,7 @@ fn main() {
 
 fn run() -> Result<()> {
     let args = Args::parse();
-    let pace: Pace = args
-        .pace
-        .parse()
-        .map_err(|e| anyhow::anyhow!("--pace '{}': {e}", args.pace))?;
+    let pace = args.pace;
     if pace == Pace::Lockstep {
         bail!("--pace 'max': a replay is paced at real time or a factor of it");
     }

@@ -1222,6 +1222,11 @@ pub(crate) mod tests {
                 touchdown_gap_m: 1.5e-4,
                 accel_range_m_s2: 491.0,
                 housing_mass_kg: 20.87,
+                freq_min_rad_s: 10.0,
+                freq_max_rad_s: 15_707.963_267_948_966,
+                static_min_n: 0.0,
+                static_max_n: 1000.0,
+                design_preload_n: 175.0,
             },
         }
     }

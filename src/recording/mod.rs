@@ -44,8 +44,8 @@ pub use replay::ReplayPlant;
 use std::path::PathBuf;
 
 use alc_plant::{
-    BLOCK_LEN, CANCELLATION, COIL_CHANNELS, EXCITATION, GAP_CHANNELS, REL_DISP_CHANNELS,
-    SampleBlock, StatusFlags,
+    BLOCK_LEN, CANCELLATION, COIL_CHANNELS, CommandCode, EXCITATION, GAP_CHANNELS,
+    REL_DISP_CHANNELS, SampleBlock, StatusFlags,
 };
 
 /// `run::run_identification` with the run recorded: the same fresh in-process rig, wrapped in a
@@ -323,27 +323,28 @@ pub(crate) fn flag_bits_text() -> String {
     parts.join(" ")
 }
 
-/// Kind codes of `events.nc`, as the attribute `kind_codes` lists them.
-pub(crate) const KIND_CODES: [(u32, &str); 11] = [
-    (1, "levitate"),
-    (2, "set_frequency"),
-    (3, "excitation"),
-    (4, "cancellation"),
-    (5, "all_stop"),
-    (6, "heartbeat"),
-    (7, "error_seed"),
-    (8, "error_values"),
-    (9, "reset"),
-    (20, "ack"),
-    (30, "stage"),
-];
+/// Kind code of an acknowledgement in `events.nc`.
+pub(crate) const ACK_CODE: u32 = 20;
+/// Kind code of a stage mark in `events.nc`.
+pub(crate) const STAGE_CODE: u32 = 30;
+
+/// Kind codes of `events.nc`, as the attribute `kind_codes` lists them: the seam's command codes
+/// (`alc_plant::CommandCode`, with their names), then the acknowledgement and the stage mark.
+pub(crate) fn kind_codes() -> Vec<(u32, &'static str)> {
+    CommandCode::ALL
+        .iter()
+        .map(|c| (u32::from(c.code()), c.name()))
+        .chain([(ACK_CODE, "ack"), (STAGE_CODE, "stage")])
+        .collect()
+}
 
 /// The code of an event kind's name.
 pub(crate) fn kind_name(code: u32) -> &'static str {
-    KIND_CODES
-        .iter()
-        .find(|(c, _)| *c == code)
-        .map_or("unknown", |(_, n)| n)
+    match code {
+        ACK_CODE => "ack",
+        STAGE_CODE => "stage",
+        _ => CommandCode::from_code(code).map_or("unknown", CommandCode::name),
+    }
 }
 
 /// Samples per block, as f64 arithmetic needs it.

@@ -1,15 +1,17 @@
 //! The reading side: `Recording::open` and the CSV export.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
-use alc_plant::{CommandKind, PlantInfo, PlantKind, PlantLimits, SampleBlock};
+use alc_plant::{
+    CommandCode, CommandKind, CommandParams, PlantInfo, PlantKind, PlantLimits, SampleBlock,
+};
 use serde_json::Value;
 
 use super::netcdf::NcFile;
-use super::recorder::EVENT_VARS;
+use super::recorder::{EVENT_VARS, FIRST_PARAM_VAR, carried_params, command_row, param_index};
 use super::{
-    BLOCK, Channel, EVENTS_FILE, META_FILE, RESULT_FILE, RecordError, SAMPLES_FILE, kind_name,
+    ACK_CODE, BLOCK, Channel, EVENTS_FILE, META_FILE, RESULT_FILE, RecordError, SAMPLES_FILE,
+    STAGE_CODE, kind_name,
 };
 use alc_engine::record::RunRecord;
 
@@ -118,6 +120,12 @@ impl Recording {
                 touchdown_gap_m: limit("touchdown_gap_m"),
                 accel_range_m_s2: limit("accel_range_m_s2"),
                 housing_mass_kg: attr_num("housing_mass_kg")?,
+                // Recordings before these limits were kept read them as unknown.
+                freq_min_rad_s: limit("freq_min_rad_s"),
+                freq_max_rad_s: limit("freq_max_rad_s"),
+                static_min_n: limit("static_min_n"),
+                static_max_n: limit("static_max_n"),
+                design_preload_n: limit("design_preload_n"),
             },
         };
         let channels = Channel::all(accelerometers);
@@ -272,32 +280,18 @@ fn read_events(f: &NcFile, dir: &Path) -> Result<Vec<Event>, RecordError> {
         let v = |k: usize| cols[k][r];
         let code = v(0) as u32;
         let kind = match code {
-            20 => EventKind::Ack {
+            ACK_CODE => EventKind::Ack {
                 accepted: v(4) == 1.0,
                 reason: texts[r].clone(),
             },
-            30 => EventKind::Stage(texts[r].clone()),
-            _ => EventKind::Command(match code {
-                1 => Some(CommandKind::Levitate { on: v(5) == 1.0 }),
-                2 => Some(CommandKind::SetFrequency { freq_rad_s: v(6) }),
-                3 => Some(CommandKind::Excitation {
-                    amplitude_n: v(7),
-                    phase_deg: v(8),
-                    static_n: v(9),
-                }),
-                4 => Some(CommandKind::Cancellation {
-                    amplitude_n: v(7),
-                    phase_deg: v(8),
-                }),
-                5 => Some(CommandKind::AllStop),
-                6 => Some(CommandKind::Heartbeat),
-                7 => texts[r]
-                    .parse()
-                    .ok()
-                    .map(|seed| CommandKind::ErrorSeed { seed }),
-                9 => Some(CommandKind::Reset),
-                _ => None,
-            }),
+            STAGE_CODE => EventKind::Stage(texts[r].clone()),
+            _ => EventKind::Command(CommandCode::from_code(code).and_then(|c| {
+                command_of(
+                    c,
+                    |name| param_index(name).map_or(f64::NAN, |i| v(FIRST_PARAM_VAR + i)),
+                    &texts[r],
+                )
+            })),
         };
         out.push(Event {
             kind,
@@ -310,17 +304,35 @@ fn read_events(f: &NcFile, dir: &Path) -> Result<Vec<Event>, RecordError> {
     Ok(out)
 }
 
-fn csv_field(s: &str) -> String {
-    if s.contains([',', '"', '\n', '\r']) {
-        format!("\"{}\"", s.replace('"', "\"\""))
-    } else {
-        s.to_string()
+/// The command of an event of kind `code`: its parameters from the variables of their names
+/// (`var`), the seed from the text (exact where the variable is not). `None` for error values,
+/// which a recording does not keep, and for a seed that is not a number.
+pub(crate) fn command_of(code: CommandCode, var: impl Fn(&str) -> f64, text: &str) -> Option<CommandKind> {
+    if code.has_error_values() {
+        return None;
     }
+    let mut p = CommandParams::default();
+    if code.has_flag() {
+        p.on = var("levitate_on") == 1.0;
+    }
+    for (x, name) in p.floats.iter_mut().zip(code.float_params()) {
+        *x = var(name);
+    }
+    if code.has_seed() {
+        p.seed = text.parse().ok()?;
+    }
+    Some(CommandKind::from_params(code, &p))
+}
+
+/// A number in Rust's shortest exact form (`NaN` for a missing one).
+fn number(v: f64) -> String {
+    v.to_string()
 }
 
 /// Writes `samples.csv` (one row per sample, one column per channel, headers with SI unit
-/// suffixes) and `events.csv` into `out_dir`. Numbers are written in Rust's shortest exact
-/// form, so they read back bit for bit; missing values are `NaN`.
+/// suffixes) and `events.csv` into `out_dir`, with the `csv` crate (a field is quoted only when
+/// it holds a comma, a quote or a line break). Numbers are written in Rust's shortest exact
+/// form, so they read back bit for bit; missing values are `NaN` in samples and empty in events.
 pub fn export_csv(recording_dir: &Path, out_dir: &Path) -> Result<(), RecordError> {
     let rec = Recording::open(recording_dir)?;
     std::fs::create_dir_all(out_dir).map_err(|source| RecordError::Write {
@@ -328,65 +340,41 @@ pub fn export_csv(recording_dir: &Path, out_dir: &Path) -> Result<(), RecordErro
         source,
     })?;
     let spath = out_dir.join("samples.csv");
-    let werr = |path: &Path| {
-        let path = path.to_path_buf();
-        move |source| RecordError::Write { path, source }
-    };
-    let mut w = std::io::BufWriter::new(std::fs::File::create(&spath).map_err(werr(&spath))?);
-    writeln!(w, "{}", rec.channel_names().join(",")).map_err(werr(&spath))?;
-    let mut line = String::new();
+    let mut w = csv_writer(&spath)?;
+    let werr = csv_error(&spath);
+    w.write_record(rec.channel_names()).map_err(&werr)?;
+    let mut row: Vec<String> = Vec::with_capacity(rec.columns.len());
     for r in 0..rec.samples() {
-        line.clear();
-        for (k, col) in rec.columns.iter().enumerate() {
-            if k > 0 {
-                line.push(',');
-            }
-            line.push_str(&col[r].to_string());
-        }
-        line.push('\n');
-        w.write_all(line.as_bytes()).map_err(werr(&spath))?;
+        row.clear();
+        row.extend(rec.columns.iter().map(|col| number(col[r])));
+        w.write_record(&row).map_err(&werr)?;
     }
-    w.flush().map_err(werr(&spath))?;
+    w.flush().map_err(io_error(&spath))?;
+
     let epath = out_dir.join("events.csv");
-    let mut w = std::io::BufWriter::new(std::fs::File::create(&epath).map_err(werr(&epath))?);
-    writeln!(
-        w,
-        "kind,command_id,sample_index,wall_time_s,accepted,levitate_on,freq_rad_s,amplitude_n,\
-         phase_deg,static_n,seed,text"
-    )
-    .map_err(werr(&epath))?;
-    let opt = |v: Option<f64>| v.map_or(String::new(), |x| x.to_string());
+    let mut w = csv_writer(&epath)?;
+    let werr = csv_error(&epath);
+    let header: Vec<&str> = EVENT_VARS
+        .iter()
+        .map(|(name, _, _)| *name)
+        .chain(["text"])
+        .collect();
+    w.write_record(&header).map_err(&werr)?;
+    // A value that does not apply is an empty field.
+    let opt = |v: Option<f64>| v.map_or(String::new(), number);
     for e in &rec.events {
-        let (mut on, mut freq, mut amp, mut ph, mut st, mut seed) =
-            (None, None, None, None, None, None);
+        let mut params = [None; 6];
         let mut accepted = None;
         let mut text = String::new();
         match &e.kind {
-            EventKind::Command(Some(c)) => match *c {
-                CommandKind::Levitate { on: o } => on = Some(f64::from(u8::from(o))),
-                CommandKind::SetFrequency { freq_rad_s } => freq = Some(freq_rad_s),
-                CommandKind::Excitation {
-                    amplitude_n,
-                    phase_deg,
-                    static_n,
-                } => {
-                    amp = Some(amplitude_n);
-                    ph = Some(phase_deg);
-                    st = Some(static_n);
+            EventKind::Command(Some(c)) => {
+                let (_, values, t) = command_row(c);
+                for ((p, v), carried) in params.iter_mut().zip(values).zip(carried_params(c.code()))
+                {
+                    *p = carried.then_some(v);
                 }
-                CommandKind::Cancellation {
-                    amplitude_n,
-                    phase_deg,
-                } => {
-                    amp = Some(amplitude_n);
-                    ph = Some(phase_deg);
-                }
-                CommandKind::ErrorSeed { seed: s } => {
-                    seed = Some(s as f64);
-                    text = s.to_string();
-                }
-                _ => {}
-            },
+                text = t;
+            }
             EventKind::Command(None) => {}
             EventKind::Ack {
                 accepted: a,
@@ -397,23 +385,38 @@ pub fn export_csv(recording_dir: &Path, out_dir: &Path) -> Result<(), RecordErro
             }
             EventKind::Stage(label) => text = label.clone(),
         }
-        writeln!(
-            w,
-            "{},{},{},{},{},{},{},{},{},{},{},{}",
-            kind_name(e.code),
-            e.command_id,
+        let mut row = vec![
+            kind_name(e.code).to_string(),
+            e.command_id.to_string(),
             e.sample_index.map_or(String::new(), |s| s.to_string()),
-            e.wall_time_s,
+            number(e.wall_time_s),
             opt(accepted),
-            opt(on),
-            opt(freq),
-            opt(amp),
-            opt(ph),
-            opt(st),
-            opt(seed),
-            csv_field(&text)
-        )
-        .map_err(werr(&epath))?;
+        ];
+        row.extend(params.into_iter().map(opt));
+        row.push(text);
+        w.write_record(&row).map_err(&werr)?;
     }
-    w.flush().map_err(werr(&epath))
+    w.flush().map_err(io_error(&epath))
+}
+
+/// A CSV writer of a new file at `path`.
+fn csv_writer(path: &Path) -> Result<csv::Writer<std::fs::File>, RecordError> {
+    csv::Writer::from_path(path).map_err(csv_error(path))
+}
+
+/// Wraps a CSV error of the file `path` (writing fails only by I/O; `csv` keeps its error as
+/// the I/O error's inner error).
+fn csv_error(path: &Path) -> impl Fn(csv::Error) -> RecordError + '_ {
+    move |e| RecordError::Write {
+        path: path.to_path_buf(),
+        source: e.into(),
+    }
+}
+
+/// Wraps an I/O error of the file `path`.
+fn io_error(path: &Path) -> impl Fn(std::io::Error) -> RecordError + '_ {
+    move |source| RecordError::Write {
+        path: path.to_path_buf(),
+        source,
+    }
 }

@@ -7,13 +7,15 @@ use std::os::unix::fs::FileExt;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
-use alc_plant::{Ack, Command, CommandKind, Plant, PlantError, PlantInfo, SampleBlock};
+use alc_plant::{
+    Ack, Command, CommandCode, CommandKind, Plant, PlantError, PlantInfo, SampleBlock,
+};
 use serde_json::{Value, json};
 
 use super::netcdf::{Attr, MAX_RECORDS, NUMRECS_OFFSET, Schema, VarDef, VarType};
 use super::{
-    BLOCK, Channel, EVENT_TEXT_LEN, EVENTS_FILE, FORMAT_VERSION, KIND_CODES, META_FILE,
-    RESULT_FILE, RecordError, SAMPLES_FILE, flag_bits_text,
+    ACK_CODE, BLOCK, Channel, EVENT_TEXT_LEN, EVENTS_FILE, FORMAT_VERSION, META_FILE, RESULT_FILE,
+    RecordError, SAMPLES_FILE, STAGE_CODE, flag_bits_text, kind_codes,
 };
 use alc_engine::record::RunRecord;
 
@@ -146,6 +148,11 @@ pub(crate) fn plant_json(info: &PlantInfo) -> Value {
             "touchdown_gap_m": l.touchdown_gap_m,
             "accel_range_m_s2": l.accel_range_m_s2,
             "housing_mass_kg": l.housing_mass_kg,
+            "freq_min_rad_s": l.freq_min_rad_s,
+            "freq_max_rad_s": l.freq_max_rad_s,
+            "static_min_n": l.static_min_n,
+            "static_max_n": l.static_max_n,
+            "design_preload_n": l.design_preload_n,
         },
     })
 }
@@ -252,7 +259,10 @@ pub(crate) const EVENT_VARS: [(&str, &str, &str); 11] = [
 
 fn events_schema(info: &PlantInfo) -> Schema {
     let mut attrs = common_attrs(info, "ALC session recording: events");
-    let codes: Vec<String> = KIND_CODES.iter().map(|(c, n)| format!("{c}={n}")).collect();
+    let codes: Vec<String> = kind_codes()
+        .iter()
+        .map(|(c, n)| format!("{c}={n}"))
+        .collect();
     attrs.push(text_attr("kind_codes", codes.join(" ")));
     attrs.push(text_attr(
         "note",
@@ -289,33 +299,65 @@ pub(crate) struct EventRow {
     pub text: String,
 }
 
-/// The event code, parameters and text of a command.
-pub(crate) fn command_row(kind: &CommandKind) -> (u32, [f64; 6], String) {
-    let n = f64::NAN;
-    match *kind {
-        CommandKind::Levitate { on } => {
-            (1, [f64::from(u8::from(on)), n, n, n, n, n], String::new())
+/// Index in [`EVENT_VARS`] of the first of the variables that hold a command's parameters
+/// (`EventRow::params`): the flag, the floats by their seam names
+/// (`alc_plant::CommandCode::float_params`), the seed.
+pub(crate) const FIRST_PARAM_VAR: usize = 5;
+
+/// Index in `EventRow::params` of the event variable `name`.
+pub(crate) fn param_index(name: &str) -> Option<usize> {
+    EVENT_VARS[FIRST_PARAM_VAR..]
+        .iter()
+        .position(|(v, _, _)| *v == name)
+}
+
+/// Which of `EventRow::params` a command of kind `code` carries: the flag, the seam's floats by
+/// their names (`alc_plant::CommandCode::float_params`), the seed.
+pub(crate) fn carried_params(code: CommandCode) -> [bool; 6] {
+    let mut carried = [false; 6];
+    let names = code
+        .has_flag()
+        .then_some("levitate_on")
+        .into_iter()
+        .chain(code.float_params().iter().copied())
+        .chain(code.has_seed().then_some("seed"));
+    for name in names {
+        if let Some(i) = param_index(name) {
+            carried[i] = true;
         }
-        CommandKind::SetFrequency { freq_rad_s } => (2, [n, freq_rad_s, n, n, n, n], String::new()),
-        CommandKind::Excitation {
-            amplitude_n,
-            phase_deg,
-            static_n,
-        } => (
-            3,
-            [n, n, amplitude_n, phase_deg, static_n, n],
-            String::new(),
-        ),
-        CommandKind::Cancellation {
-            amplitude_n,
-            phase_deg,
-        } => (4, [n, n, amplitude_n, phase_deg, n, n], String::new()),
-        CommandKind::AllStop => (5, [n; 6], String::new()),
-        CommandKind::Heartbeat => (6, [n; 6], String::new()),
-        CommandKind::ErrorSeed { seed } => (7, [n, n, n, n, n, seed as f64], seed.to_string()),
-        CommandKind::ErrorValues { values } => (8, [n; 6], format!("{values:?}")),
-        CommandKind::Reset => (9, [n; 6], String::new()),
     }
+    carried
+}
+
+/// The event code, parameters and text of a command: each of the seam's parameters goes to the
+/// variable of its name; what the kind does not carry is NaN. The seed is also written as text
+/// (a double is exact only below 2^53), and error values, which have no variables, as text.
+pub(crate) fn command_row(kind: &CommandKind) -> (u32, [f64; 6], String) {
+    let code = kind.code();
+    let p = kind.params();
+    let mut params = [f64::NAN; 6];
+    let mut put = |name: &str, v: f64| {
+        if let Some(i) = param_index(name) {
+            params[i] = v;
+        }
+    };
+    if code.has_flag() {
+        put("levitate_on", f64::from(u8::from(p.on)));
+    }
+    for (name, v) in code.float_params().iter().zip(p.floats) {
+        put(name, v);
+    }
+    if code.has_seed() {
+        put("seed", p.seed as f64);
+    }
+    let text = if code.has_seed() {
+        p.seed.to_string()
+    } else if code.has_error_values() {
+        format!("{:?}", p.error_values)
+    } else {
+        String::new()
+    };
+    (u32::from(code.code()), params, text)
 }
 
 fn encode_event(row: &EventRow, out: &mut Vec<u8>) {
@@ -445,7 +487,7 @@ impl Recorder {
     /// Appends an acknowledgement received at `wall_time_s`.
     pub fn record_ack(&mut self, ack: &Ack, wall_time_s: f64) {
         self.event(EventRow {
-            kind: 20,
+            kind: ACK_CODE,
             command_id: ack.command_id as f64,
             sample_index: ack.effective_sample as f64,
             wall_time_s,
@@ -460,7 +502,7 @@ impl Recorder {
     pub fn record_stage(&mut self, label: &str, stage: &Value, wall_time_s: f64) {
         let sample = self.next_sample_f64();
         self.event(EventRow {
-            kind: 30,
+            kind: STAGE_CODE,
             command_id: f64::NAN,
             sample_index: sample,
             wall_time_s,
@@ -700,6 +742,11 @@ mod tests {
                 touchdown_gap_m: 2e-4,
                 accel_range_m_s2: 500.0,
                 housing_mass_kg: 24.0,
+                freq_min_rad_s: 10.0,
+                freq_max_rad_s: 15_000.0,
+                static_min_n: 0.0,
+                static_max_n: 1000.0,
+                design_preload_n: 100.0,
             },
         }
     }
@@ -711,6 +758,32 @@ mod tests {
         b.header.first_sample = seq * BLOCK as u64;
         b.accel_m_s2[0] = [seq as f64; BLOCK];
         b
+    }
+
+    #[test]
+    fn every_command_kind_is_recorded_under_the_seams_code_and_read_back() {
+        for kind in alc_plant::every_command_kind() {
+            let (code, params, text) = command_row(&kind);
+            assert_eq!(code, u32::from(kind.code().code()), "{kind:?}");
+            assert_eq!(super::super::kind_name(code), kind.code().name());
+            let carried = carried_params(kind.code());
+            for (v, c) in params.iter().zip(carried) {
+                assert_eq!(v.is_nan(), !c, "{kind:?}: {params:?}");
+            }
+            let var = |name: &str| param_index(name).map_or(f64::NAN, |i| params[i]);
+            let back = super::super::reader::command_of(kind.code(), var, &text);
+            if kind.code().has_error_values() {
+                // A recording keeps error values as text only.
+                assert_eq!(back, None);
+                assert!(text.contains("accel_gain: 0.01"), "{text}");
+            } else {
+                assert_eq!(back, Some(kind));
+            }
+        }
+        let codes = super::super::kind_codes();
+        assert_eq!(codes.len(), 11);
+        assert_eq!(codes[1], (2, "set_frequency"));
+        assert_eq!(codes[9], (20, "ack"));
     }
 
     #[test]
