@@ -337,3 +337,125 @@ pub fn run_on_plant(
     r.blocks_after_gaps = stats.blocks_after_gaps;
     Ok(r)
 }
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+    use alc_plant::{Ack, Command, PlantInfo, PlantKind, PlantLimits};
+
+    /// A plant that counts the commands it gets and has no blocks.
+    struct Counting {
+        info: PlantInfo,
+        commands: Vec<Command>,
+    }
+
+    impl Plant for Counting {
+        fn describe(&self) -> &PlantInfo {
+            &self.info
+        }
+        fn command(&mut self, command: Command) -> Result<Ack, PlantError> {
+            self.commands.push(command);
+            Ok(Ack::accepted(command.id, 0))
+        }
+        fn next_block(&mut self, _: &mut SampleBlock, t: Duration) -> Result<(), PlantError> {
+            Err(PlantError::Timeout(t))
+        }
+    }
+
+    fn plant() -> Counting {
+        Counting {
+            info: PlantInfo {
+                name: "counting".into(),
+                kind: PlantKind::Sim,
+                sample_rate_hz: 10_000.0,
+                accelerometers: 1,
+                has_truth: false,
+                limits: PlantLimits {
+                    shaker_force_n: 1110.0,
+                    coil_current_a: 10.0,
+                    nominal_gap_m: 5e-4,
+                    touchdown_gap_m: 1.5e-4,
+                    accel_range_m_s2: 500.0,
+                    housing_mass_kg: 20.87,
+                    freq_min_rad_s: 10.0,
+                    freq_max_rad_s: 15_707.963_267_948_966,
+                    static_min_n: 0.0,
+                    static_max_n: 1110.0,
+                    design_preload_n: 175.0,
+                },
+            },
+            commands: Vec::new(),
+        }
+    }
+
+    fn spec(freq_rad_s: f64, excitation_n: f64, static_n: f64) -> RunSpec {
+        RunSpec {
+            bearing: "soft".into(),
+            freq_rad_s,
+            excitation_n,
+            excitation_phase_deg: 0.0,
+            static_n,
+            error_seed: None,
+        }
+    }
+
+    #[test]
+    fn a_test_point_outside_the_limits_fails_before_anything_moves() {
+        for (s, reason) in [
+            (spec(650.0, 1000.0, 175.0), "shaker limit '1110 N'"),
+            (spec(20_000.0, 350.0, 175.0), "test frequency '20000 rad/s'"),
+            (spec(650.0, 350.0, -1.0), "static preload '-1 N'"),
+            (spec(f64::NAN, 350.0, 175.0), "not a finite number"),
+        ] {
+            let mut p = plant();
+            let r = run_on_plant(
+                &mut p,
+                &s,
+                &TestPlan::default(),
+                &mut CommandLink::new(),
+                Instant::now(),
+            )
+            .unwrap();
+            assert_eq!(r.result, ResultClass::Failure);
+            let got = r.reason.unwrap_or_default();
+            assert!(
+                got.starts_with("the test point is outside the plant's limits: ")
+                    && got.contains(reason),
+                "{got}"
+            );
+            assert!(p.commands.is_empty(), "{:?}", p.commands);
+        }
+    }
+
+    #[test]
+    fn the_sequence_refuses_such_a_point_with_the_typed_error() {
+        let p = plant();
+        let point = TestPoint {
+            freq_rad_s: 650.0,
+            excitation_n: 1000.0,
+            excitation_phase_deg: 0.0,
+            static_n: 175.0,
+        };
+        let cfg = TestPlan::default().sequence_config(point, 20.87, 1110.0, Mode::Auto);
+        let err = Sequence::new(cfg.clone(), &p.info).unwrap_err();
+        assert!(matches!(
+            err,
+            SequenceError::Limits(LimitError::ExcitationAboveShakerLimit { .. })
+        ));
+        // A good point, then a bad one is ignored between runs: the good one stays.
+        let good = TestPoint {
+            excitation_n: 350.0,
+            ..point
+        };
+        let mut seq = Sequence::new(SequenceConfig { point: good, ..cfg }, &p.info).unwrap();
+        assert_eq!(seq.action(Action::SetTestPoint(point)), vec![]);
+        assert_eq!(seq.point(), good);
+        let other = TestPoint {
+            freq_rad_s: 440.0,
+            ..good
+        };
+        seq.action(Action::SetTestPoint(other));
+        assert_eq!(seq.point(), other);
+    }
+}

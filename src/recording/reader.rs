@@ -307,7 +307,11 @@ fn read_events(f: &NcFile, dir: &Path) -> Result<Vec<Event>, RecordError> {
 /// The command of an event of kind `code`: its parameters from the variables of their names
 /// (`var`), the seed from the text (exact where the variable is not). `None` for error values,
 /// which a recording does not keep, and for a seed that is not a number.
-pub(crate) fn command_of(code: CommandCode, var: impl Fn(&str) -> f64, text: &str) -> Option<CommandKind> {
+pub(crate) fn command_of(
+    code: CommandCode,
+    var: impl Fn(&str) -> f64,
+    text: &str,
+) -> Option<CommandKind> {
     if code.has_error_values() {
         return None;
     }

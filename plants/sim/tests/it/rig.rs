@@ -414,3 +414,55 @@ fn the_block_stepper_agrees_with_the_dense_reference() {
     }
     assert!(worst < 1e-9, "fast vs dense differ by {worst:e} of range");
 }
+
+#[test]
+fn the_rig_states_its_limits_from_the_profile_and_refuses_by_them() {
+    use alc_plant::{Command, Plant};
+    let mut r = rig("soft");
+    let rc = r.model().rig.clone();
+    let l = r.describe().limits;
+    assert_eq!(l.design_preload_n, rc.design_preload_n);
+    assert_eq!(l.shaker_force_n, rc.shaker_force_limit_n);
+    assert_eq!(l.freq_min_rad_s, alc_sim::rig::MIN_TEST_FREQ_RAD_S);
+    assert_eq!(
+        l.freq_max_rad_s,
+        std::f64::consts::PI * rc.sample_rate_hz / 2.0
+    );
+    assert_eq!(
+        (l.static_min_n, l.static_max_n),
+        (0.0, rc.shaker_force_limit_n)
+    );
+    for (kind, want) in [
+        (
+            CommandKind::SetFrequency { freq_rad_s: 5.0 },
+            "test frequency '5 rad/s' is outside the plant's range 10 to 15708 rad/s",
+        ),
+        (
+            CommandKind::Excitation {
+                amplitude_n: 100.0,
+                phase_deg: 0.0,
+                static_n: -10.0,
+            },
+            "static preload '-10 N' is outside the plant's range 0 to 1110 N",
+        ),
+        (
+            CommandKind::Excitation {
+                amplitude_n: 1000.0,
+                phase_deg: 0.0,
+                static_n: 175.0,
+            },
+            "excitation '1000 N' + static '175 N' exceeds the shaker limit '1110 N'",
+        ),
+    ] {
+        let ack = r.command(Command { id: 9, kind }).unwrap();
+        assert!(!ack.accepted, "{kind:?}");
+        assert_eq!(ack.reason(), want);
+        assert_eq!(
+            ack.reason(),
+            l.check_command(&kind).unwrap_err().to_string()
+        );
+    }
+    // Nothing of it took effect.
+    let b = run(&mut r, 0.01);
+    assert_eq!(b.header.last_command_id, 0);
+}
