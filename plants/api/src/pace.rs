@@ -1,6 +1,6 @@
 //! How fast a served plant computes its blocks, and the wall-clock schedule of a paced one.
 //!
-//! Both servers of a plant use these: the iceoryx2 server of [`crate::ipc`] and the UDP
+//! Both servers of a plant use these: the iceoryx2 server of `alc_plant::ipc` and the UDP
 //! controller emulator of `alc-bridge`. [`Pace::Realtime`] and [`Pace::Factor`] compute blocks at
 //! a steady rate against the wall clock, on a [`Schedule`]; [`Pace::Lockstep`] computes a block
 //! only when the commanding client asks for one, so that the plant sees exactly the sequence of
