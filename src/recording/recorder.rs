@@ -761,6 +761,18 @@ mod tests {
     }
 
     #[test]
+    fn json_numbers_read_back_bit_for_bit() {
+        // A value the default serde_json parser reads one ulp off (an identified force of a run).
+        let x = 510.143_372_022_068_04_f64;
+        let text = serde_json::to_string(&json!({ "amplitude_n": x })).unwrap();
+        let back: Value = serde_json::from_str(&text).unwrap();
+        assert_eq!(
+            back["amplitude_n"].as_f64().map(f64::to_bits),
+            Some(x.to_bits())
+        );
+    }
+
+    #[test]
     fn every_command_kind_is_recorded_under_the_seams_code_and_read_back() {
         for kind in alc_plant::every_command_kind() {
             let (code, params, text) = command_row(&kind);
