@@ -416,7 +416,7 @@ mod tests {
         assert!(
             matches!(
                 e,
-                SequenceError::Measure(alc_engine::measure::MeasureError::InvalidFrequency { .. })
+                SequenceError::Limits(alc_plant::LimitError::Frequency { .. })
             ),
             "{e:?}"
         );

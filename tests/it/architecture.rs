@@ -116,8 +116,10 @@ fn rust_files(dir: &Path) -> Vec<(String, String)> {
     out
 }
 
-/// Code lines only: doc and line comments do not count as naming a crate.
+/// Code lines only, up to the unit tests (`#[cfg(test)]`, at the end of a file by convention):
+/// doc and line comments do not count as naming a crate, and tests may build what they like.
 fn code(text: &str) -> String {
+    let text = text.split("#[cfg(test)]").next().unwrap_or_default();
     text.lines()
         .filter(|l| !l.trim_start().starts_with("//"))
         .collect::<Vec<_>>()
@@ -189,4 +191,36 @@ fn the_engine_depends_on_the_seam_nalgebra_serde_and_thiserror_only() {
         plant.get("features").is_none(),
         "the engine takes alc-plant without its iceoryx2 feature"
     );
+}
+
+#[test]
+fn campaigns_do_not_import_reports() {
+    for (path, text) in rust_files(Path::new("src/campaign")) {
+        let text = code(&text);
+        assert!(
+            !text.contains("crate::report") && !text.contains("alc::report"),
+            "'{path}' imports the report; the CLI writes it after the campaign"
+        );
+    }
+}
+
+#[test]
+fn every_command_is_numbered_by_the_command_link() {
+    // A `Command { id, kind }` is built in one place of the engine and the tools; plants, the
+    // transports and the recorders only pass commands on.
+    for dir in ["src", "engine/src"] {
+        for (path, text) in rust_files(Path::new(dir)) {
+            if path == "engine/src/link.rs" {
+                continue;
+            }
+            for line in code(&text).lines() {
+                let builds = line.contains("Command {") && !line.contains("enum Command");
+                assert!(
+                    !builds,
+                    "'{path}' builds a command itself ('{}'); send it through CommandLink",
+                    line.trim()
+                );
+            }
+        }
+    }
 }

@@ -241,6 +241,11 @@ pub fn plant_info(accelerometers: usize) -> PlantInfo {
             touchdown_gap_m: 0.1e-3,
             accel_range_m_s2: 500.0,
             housing_mass_kg: HOUSING_MASS_KG,
+            freq_min_rad_s: 1.0,
+            freq_max_rad_s: std::f64::consts::PI * SAMPLE_RATE_HZ / 2.0,
+            static_min_n: 0.0,
+            static_max_n: SHAKER_LIMIT_N,
+            design_preload_n: 0.0,
         },
     }
 }
