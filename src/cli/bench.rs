@@ -40,7 +40,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         freq_rad_s: 650.0,
         excitation_n: 350.0,
         excitation_phase_deg: 0.0,
-        static_n: 175.0,
+        static_n: m.rig.design_preload_n,
         error_seed: Some(1),
     };
     let mut best = f64::INFINITY;
@@ -132,7 +132,7 @@ fn bench_ipc() -> Result<()> {
     let blocks_per_s = n as f64 / t0.elapsed().as_secs_f64();
     println!(
         "alc-sim --pace max with one subscriber: {blocks_per_s:.0} blocks/s = {:.0}x real time",
-        blocks_per_s * alc_plant::BLOCK_LEN as f64 / 10_000.0
+        blocks_per_s * alc_plant::BLOCK_LEN as f64 / p.describe().sample_rate_hz
     );
     Ok(())
 }

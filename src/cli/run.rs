@@ -30,7 +30,7 @@ pub struct RunArgs {
     /// Excitation amplitude, in newtons.
     #[arg(long)]
     force_n: f64,
-    /// Static preload, in newtons (default: the rig's design preload, 175 N).
+    /// Static preload, in newtons (default: the plant's design preload).
     #[arg(long)]
     static_n: Option<f64>,
     /// Excitation phase of cos(wt), in degrees.
@@ -53,13 +53,16 @@ pub struct RunArgs {
     record: Option<PathBuf>,
 }
 
-fn spec_of(a: &RunArgs, bearing_name: &str, static_n: f64) -> Result<RunSpec> {
-    if !(a.freq_rad_s.is_finite() && a.freq_rad_s > 0.0) {
-        bail!("--freq-rad-s '{}' must be a positive number", a.freq_rad_s);
+/// The run's spec, its test point checked against the plant's limits before anything moves
+/// (the same check the sequence and the plant make).
+fn spec_of(a: &RunArgs, bearing_name: &str, limits: &alc_plant::PlantLimits) -> Result<RunSpec> {
+    let static_n = a.static_n.unwrap_or(limits.design_preload_n);
+    if !a.phase_deg.is_finite() {
+        bail!("--phase-deg '{}' is not a finite number", a.phase_deg);
     }
-    if !(a.force_n.is_finite() && a.force_n >= 0.0) {
-        bail!("--force-n '{}' must not be negative", a.force_n);
-    }
+    limits
+        .check_test_point(a.freq_rad_s, a.force_n, static_n)
+        .context("the test point is refused")?;
     let error_seed = match (a.errors.as_str(), a.seed) {
         ("none", None) => None,
         ("none", Some(_)) => bail!("--seed needs --errors PATH"),
@@ -171,11 +174,8 @@ fn finish_recording(mut rec: alc::recording::Recorder, record: &RunRecord) -> Re
 fn run_in_process(a: &RunArgs, plan: &TestPlan) -> Result<RunRecord> {
     let errors = (a.errors != "none").then_some(a.errors.as_str());
     let m = model(&a.rig, &a.bearing, errors)?;
-    let spec = spec_of(
-        a,
-        &m.bearing.name,
-        a.static_n.unwrap_or(m.rig.design_preload_n),
-    )?;
+    let limits = alc::in_process::new_rig(&m)?.describe().limits;
+    let spec = spec_of(a, &m.bearing.name, &limits)?;
     match &a.record {
         None => Ok(run_identification(&m, &spec, plan)?),
         Some(dir) => {
@@ -197,7 +197,8 @@ fn run_on_plant_process(a: &RunArgs, name: &str, plan: &TestPlan) -> Result<RunR
     if !plant.holds_lease() && !plant.take_lease() {
         bail!("plant '{name}': another console holds the control lease");
     }
-    let spec = spec_of(a, &a.bearing, a.static_n.unwrap_or(175.0))?;
+    let limits = plant.describe().limits;
+    let spec = spec_of(a, &a.bearing, &limits)?;
     let failed = || format!("the run on plant '{name}' failed");
     let mut id = CommandLink::new();
     match &a.record {

@@ -57,12 +57,11 @@ pub enum FormError {
     /// No window of whole periods at this frequency and the plant's sample rate.
     #[error(transparent)]
     Frequency(#[from] MeasureError),
-    #[error("{what} '{value_n}' N must be between 0 and {limit_n:.0} N")]
-    OutOfRange {
-        what: &'static str,
-        value_n: f64,
-        limit_n: f64,
-    },
+    /// Outside the plant's limits.
+    #[error(transparent)]
+    Limits(#[from] alc_plant::LimitError),
+    #[error("{what} '{value_n} N' must not be negative")]
+    Negative { what: &'static str, value_n: f64 },
 }
 
 /// What a key did to the form.
@@ -184,16 +183,19 @@ impl Form {
         let freq = num(&self.freq, "frequency")?;
         let force = num(&self.force, "force")?;
         let st = num(&self.static_n, "static load")?;
-        let rate = info.map_or(10_000.0, |i| i.sample_rate_hz);
-        SyncWindow::default().length(freq, rate)?;
-        let limit_n = info.map_or(f64::INFINITY, |i| i.limits.shaker_force_n);
-        for (what, value_n) in [("force", force), ("static load", st)] {
-            if !(0.0..=limit_n).contains(&value_n) {
-                return Err(FormError::OutOfRange {
-                    what,
-                    value_n,
-                    limit_n,
-                });
+        // The plant's limits, the same check the sequence and the plant make; with no plant
+        // yet, only what holds for any plant.
+        match info {
+            Some(i) => {
+                i.limits.check_test_point(freq, force, st)?;
+                SyncWindow::default().length(freq, i.sample_rate_hz)?;
+            }
+            None => {
+                for (what, value_n) in [("force", force), ("static load", st)] {
+                    if value_n < 0.0 {
+                        return Err(FormError::Negative { what, value_n });
+                    }
+                }
             }
         }
         Ok(TestPoint {
@@ -269,23 +271,30 @@ mod tests {
         f.force = "1200".into();
         assert_eq!(
             f.test_point(Some(&info()), 0.0).unwrap_err().to_string(),
-            "force '1200' N must be between 0 and 1000 N"
+            "excitation '1200 N' + static '175 N' exceeds the shaker limit '1000 N'"
         );
+        f.force = "900".into();
+        assert!(matches!(
+            f.test_point(Some(&info()), 0.0),
+            Err(FormError::Limits(_))
+        ));
+        f.force = "800".into();
         // Without a plant there is no shaker limit.
         assert!(f.test_point(None, 0.0).is_ok());
         f.static_n = "-1".into();
         assert!(matches!(
             f.test_point(None, 0.0),
-            Err(FormError::OutOfRange {
+            Err(FormError::Negative {
                 what: "static load",
                 ..
             })
         ));
+        f.static_n = "175".into();
+        // The plant's frequency range, in the seam's words.
         f.freq = "40000".into();
-        assert!(matches!(
-            f.test_point(Some(&info()), 0.0),
-            Err(FormError::Frequency(_))
-        ));
+        let e = f.test_point(Some(&info()), 0.0).unwrap_err();
+        assert!(matches!(e, FormError::Limits(_)), "{e:?}");
+        assert!(e.to_string().contains("10 to 15708 rad/s"), "{e}");
     }
 
     #[test]
@@ -333,12 +342,13 @@ mod tests {
         update(&mut app, key_msg('0'));
         update(&mut app, code(KeyCode::BackTab));
         update(&mut app, key_msg('6'));
+        update(&mut app, key_msg('0'));
         assert!(update(&mut app, code(KeyCode::Enter)).is_empty());
         let Overlay::Form(f) = &app.overlay else {
             panic!("form closed")
         };
         let e = f.error.as_ref().unwrap().to_string();
-        assert!(e.contains("force '5000'"), "{e}");
+        assert!(e.contains("excitation '5000 N'"), "{e}");
         update(&mut app, code(KeyCode::Esc));
         assert_eq!(app.overlay, Overlay::None);
         assert_eq!(app.point, default_point());

@@ -290,3 +290,34 @@ fn an_abort_at_any_stage_yields_an_all_stop() {
     // Even after the report, all-stop is always available.
     assert_eq!(seq.action(Action::Abort), vec![CommandKind::AllStop]);
 }
+
+/// `alc run --freq-rad-s 20000` used to pass the CLI and fail later as a refused run: the CLI
+/// now checks the test point against the plant's limits, before anything moves (issue 11).
+#[test]
+fn the_cli_refuses_a_test_point_outside_the_plants_limits_before_any_command() {
+    for (args, needle) in [
+        (
+            ["--freq-rad-s", "20000", "--force-n", "350"],
+            "outside the plant's range 10 to 15708 rad/s",
+        ),
+        (
+            ["--freq-rad-s", "650", "--force-n", "1000"],
+            "exceeds the shaker limit",
+        ),
+        (
+            ["--freq-rad-s", "NaN", "--force-n", "350"],
+            "not a finite number",
+        ),
+    ] {
+        let out = std::process::Command::new(env!("CARGO_BIN_EXE_alc"))
+            .arg("run")
+            .args(args)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} was accepted");
+        assert!(err.contains("the test point is refused"), "{err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+        assert!(out.stdout.is_empty(), "{args:?} printed a result");
+    }
+}
