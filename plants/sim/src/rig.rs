@@ -9,8 +9,8 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use alc_plant::{
-    Ack, BLOCK_LEN, Command, CommandKind, ErrorValues, Plant, PlantError, PlantInfo, PlantKind,
-    PlantLimits, SampleBlock, ShakerSettings, StatusFlags,
+    Ack, BLOCK_LEN, Command, CommandKind, ErrorValues, PhaseClock, Plant, PlantError, PlantInfo,
+    PlantKind, PlantLimits, SampleBlock, ShakerSettings, StatusFlags,
 };
 use nalgebra::DMatrix;
 use rand::SeedableRng;
@@ -374,7 +374,9 @@ pub struct SimRig<S: Stepper = BlockStepper> {
     seq: u64,
     freq_rad_s: f64,
     notch: NotchChoice,
-    osc_step: (f64, f64),
+    /// The angle of the test frequency at each sample: the seam's phase clock, the one the
+    /// measurement fits against.
+    clock: PhaseClock,
     ramps: [Ramp; 5],
     settings: ShakerSettings,
     levitating: bool,
@@ -422,7 +424,7 @@ impl<S: Stepper> SimRig<S> {
             seq: 0,
             freq_rad_s: 0.0,
             notch: NotchChoice::none(),
-            osc_step: (1.0, 0.0),
+            clock: PhaseClock::new(0.0, model.rig.sample_rate_hz),
             ramps: [Ramp::default(); 5],
             settings: ShakerSettings::default(),
             levitating: false,
@@ -695,7 +697,7 @@ impl<S: Stepper> SimRig<S> {
             .set_frequency(&self.model.a, &self.model.b, freq_rad_s, dt);
         self.freq_rad_s = freq_rad_s;
         self.notch = notch;
-        self.osc_step = ((freq_rad_s * dt).cos(), (freq_rad_s * dt).sin());
+        self.clock = PhaseClock::new(freq_rad_s, self.model.rig.sample_rate_hz);
         let c = &self.model.rig.control;
         for (n, amp) in self.ctrl.notch.iter_mut().zip(&self.ctrl.amp) {
             // Keep the control current continuous: start the new filter in the steady state of
@@ -814,20 +816,17 @@ impl<S: Stepper> SimRig<S> {
     pub fn run_block(&mut self, out: &mut SampleBlock) {
         let m = Arc::clone(&self.model);
         let rig = &m.rig;
-        let dt = rig.dt_s();
         let mut flags = StatusFlags::default();
         flags.set(StatusFlags::TRUTH_VALID);
         let first = self.k;
-        // Re-anchor the oscillator exactly at each block; rotate within it.
-        let th = (self.freq_rad_s * (first as f64 * dt)).rem_euclid(std::f64::consts::TAU);
-        let (mut c, mut s) = (th.cos(), th.sin());
-        let (cs, ss) = self.osc_step;
         let n_acc = self.derived.accel_rows.len();
         let range = rig.accel_range_m_s2;
         let exc_gain = 1.0 + self.errors.shaker_force_gain[0];
         let can_gain = 1.0 + self.errors.shaker_force_gain[1];
         for n in 0..BLOCK_LEN {
             let k = self.k;
+            // The shakers' phase at this sample, exactly as the measurement computes it.
+            let (s, c) = self.clock.angle_rad(k).sin_cos();
             let hq: [f64; 6] = std::array::from_fn(|i| self.stepper.get(6 + i));
             let hv: [f64; 6] = std::array::from_fn(|i| self.stepper.get(18 + i));
             let rq: [f64; 6] = std::array::from_fn(|i| self.stepper.get(i));
@@ -934,9 +933,6 @@ impl<S: Stepper> SimRig<S> {
             out.truth_housing_accel_m_s2[n] = truth_accel;
             self.stepper.step(&u);
             self.k += 1;
-            let c2 = c * cs - s * ss;
-            s = s * cs + c * ss;
-            c = c2;
         }
         out.header = alc_plant::BlockHeader {
             protocol_version: alc_plant::PROTOCOL_VERSION,

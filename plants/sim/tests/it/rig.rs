@@ -466,3 +466,31 @@ fn the_rig_states_its_limits_from_the_profile_and_refuses_by_them() {
     let b = run(&mut r, 0.01);
     assert_eq!(b.header.last_command_id, 0);
 }
+
+#[test]
+fn the_shakers_phase_is_the_seams_phase_clock_bit_for_bit() {
+    let mut r = rig("soft");
+    let (w, amp, ph) = (650.0, 350.0, 30.0_f64);
+    send(&mut r, 1, CommandKind::SetFrequency { freq_rad_s: w });
+    send(
+        &mut r,
+        2,
+        CommandKind::Excitation {
+            amplitude_n: amp,
+            phase_deg: ph,
+            static_n: 0.0,
+        },
+    );
+    // Past the 20 ms ramp.
+    let b = run(&mut r, 0.5);
+    let clock = alc_plant::PhaseClock::new(w, b.header.sample_rate_hz);
+    let (a, bq) = (amp * ph.to_radians().cos(), -amp * ph.to_radians().sin());
+    for (i, f) in b.shaker_force_n[alc_plant::EXCITATION].iter().enumerate() {
+        let (s, c) = clock.angle_rad(b.header.first_sample + i as u64).sin_cos();
+        assert_eq!(
+            f.to_bits(),
+            (0.0 + (a * c + bq * s)).to_bits(),
+            "sample {i}"
+        );
+    }
+}
