@@ -45,7 +45,7 @@ pub enum ConsoleError {
     CurrentExe(#[source] std::io::Error),
     #[error("the executable '{}' has no folder", .exe.display())]
     NoFolder { exe: PathBuf },
-    #[error("'alc-sim' is not beside '{}': build it with `cargo build -p alc-sim`", .exe.display())]
+    #[error("'alc-sim' is not beside '{}': build it with `cargo build -p alc-sim --features bin`", .exe.display())]
     SimMissing { exe: PathBuf },
     #[error("cannot start '{}'", .path.display())]
     SpawnSim {

@@ -32,6 +32,7 @@
 
 mod analyze;
 mod netcdf;
+pub use netcdf::NcError;
 mod reader;
 mod recorder;
 mod replay;
@@ -82,16 +83,18 @@ pub const EVENT_TEXT_LEN: u32 = 256;
 /// Why a recording could not be written or read.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordError {
-    #[error("cannot write '{path}': {source}")]
+    #[error("cannot write '{path}'")]
     Write {
         path: PathBuf,
         source: std::io::Error,
     },
-    #[error("cannot read '{path}': {source}")]
+    #[error("cannot read '{path}'")]
     Read {
         path: PathBuf,
         source: std::io::Error,
     },
+    #[error("'{path}' is not a readable recording")]
+    Netcdf { path: PathBuf, source: NcError },
     #[error("'{path}' is not a readable recording: {reason}")]
     Format { path: PathBuf, reason: String },
     #[error("cannot analyze the recording: {0}")]

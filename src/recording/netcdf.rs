@@ -216,43 +216,63 @@ pub(crate) struct NcFile {
     data: Vec<u8>,
 }
 
+/// Why bytes are not a NetCDF-3 classic file of the kind this project writes.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum NcError {
+    #[error("the header ends early")]
+    HeaderEndsEarly,
+    #[error("it does not start with the NetCDF-3 classic magic 'CDF\\x01'")]
+    NotNetcdf3Classic,
+    #[error("expected {list} list, found tag '{tag}'")]
+    UnexpectedTag { list: &'static str, tag: u32 },
+    #[error("attribute '{name}' has unknown type '{ty}'")]
+    UnknownAttributeType { name: String, ty: u32 },
+    #[error("variable '{name}' is not a record variable")]
+    NotARecordVariable { name: String },
+    #[error("variable '{name}' has an unsupported type or shape")]
+    UnsupportedVariable { name: String },
+}
+
 struct Cursor<'a> {
     bytes: &'a [u8],
     pos: usize,
 }
 
 impl Cursor<'_> {
-    fn u32(&mut self) -> Result<u32, String> {
+    fn u32(&mut self) -> Result<u32, NcError> {
         let b = self
             .bytes
             .get(self.pos..self.pos + 4)
-            .ok_or("the header ends early")?;
+            .ok_or(NcError::HeaderEndsEarly)?;
         self.pos += 4;
         Ok(u32::from_be_bytes([b[0], b[1], b[2], b[3]]))
     }
 
-    fn bytes(&mut self, n: usize) -> Result<&[u8], String> {
+    fn bytes(&mut self, n: usize) -> Result<&[u8], NcError> {
         let b = self
             .bytes
             .get(self.pos..self.pos + n)
-            .ok_or("the header ends early")?;
+            .ok_or(NcError::HeaderEndsEarly)?;
         self.pos = pad4(self.pos + n);
         Ok(b)
     }
 
-    fn name(&mut self) -> Result<String, String> {
+    fn name(&mut self) -> Result<String, NcError> {
         let n = self.u32()? as usize;
         Ok(String::from_utf8_lossy(self.bytes(n)?).into_owned())
     }
 
-    fn attrs(&mut self) -> Result<Vec<(String, Attr)>, String> {
+    fn attrs(&mut self) -> Result<Vec<(String, Attr)>, NcError> {
         let tag = self.u32()?;
         let n = self.u32()? as usize;
         if tag == 0 {
             return Ok(Vec::new());
         }
         if tag != NC_ATTRIBUTE {
-            return Err(format!("expected an attribute list, found tag '{tag}'"));
+            return Err(NcError::UnexpectedTag {
+                list: "an attribute",
+                tag,
+            });
         }
         let mut out = Vec::with_capacity(n.min(1024));
         for _ in 0..n {
@@ -264,7 +284,7 @@ impl Cursor<'_> {
                 3 => 2,
                 4 | 5 => 4,
                 6 => 8,
-                _ => return Err(format!("attribute '{name}' has unknown type '{ty}'")),
+                _ => return Err(NcError::UnknownAttributeType { name, ty }),
             };
             let raw = self.bytes(count * size)?;
             let value = match ty {
@@ -293,19 +313,22 @@ fn be_f64(c: &[u8]) -> f64 {
 impl NcFile {
     /// Parses a file's bytes. Complete records past the file's end are not counted, so a file
     /// whose last record is partly written reads as if that record were not there.
-    pub(crate) fn parse(bytes: Vec<u8>) -> Result<NcFile, String> {
+    pub(crate) fn parse(bytes: Vec<u8>) -> Result<NcFile, NcError> {
         let mut c = Cursor {
             bytes: &bytes,
             pos: 0,
         };
         if c.bytes(4)? != b"CDF\x01" {
-            return Err("it does not start with the NetCDF-3 classic magic 'CDF\\x01'".into());
+            return Err(NcError::NotNetcdf3Classic);
         }
         let numrecs = c.u32()?;
         let dim_tag = c.u32()?;
         let ndims = c.u32()? as usize;
         if dim_tag != NC_DIMENSION && !(dim_tag == 0 && ndims == 0) {
-            return Err(format!("expected a dimension list, found tag '{dim_tag}'"));
+            return Err(NcError::UnexpectedTag {
+                list: "a dimension",
+                tag: dim_tag,
+            });
         }
         let mut dims = Vec::with_capacity(ndims.min(1024));
         for _ in 0..ndims {
@@ -316,7 +339,10 @@ impl NcFile {
         let var_tag = c.u32()?;
         let nvars = c.u32()? as usize;
         if var_tag != NC_VARIABLE && !(var_tag == 0 && nvars == 0) {
-            return Err(format!("expected a variable list, found tag '{var_tag}'"));
+            return Err(NcError::UnexpectedTag {
+                list: "a variable",
+                tag: var_tag,
+            });
         }
         let mut vars = Vec::with_capacity(nvars.min(1024));
         for _ in 0..nvars {
@@ -332,15 +358,13 @@ impl NcFile {
             let begin = c.u32()? as usize;
             let is_record = dimids.first().and_then(|&d| dims.get(d)).map(|d| d.1) == Some(0);
             if !is_record {
-                return Err(format!("variable '{name}' is not a record variable"));
+                return Err(NcError::NotARecordVariable { name });
             }
             let vty = match (ty, nd) {
                 (NC_DOUBLE, 1) => VarType::Double,
                 (NC_CHAR, 2) => VarType::Char(dims.get(dimids[1]).map_or(0, |d| d.1)),
                 _ => {
-                    return Err(format!(
-                        "variable '{name}' has an unsupported type or shape"
-                    ));
+                    return Err(NcError::UnsupportedVariable { name });
                 }
             };
             vars.push((

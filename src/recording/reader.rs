@@ -62,9 +62,9 @@ fn read_nc(path: &Path) -> Result<NcFile, RecordError> {
         path: path.to_path_buf(),
         source,
     })?;
-    NcFile::parse(bytes).map_err(|reason| RecordError::Format {
+    NcFile::parse(bytes).map_err(|source| RecordError::Netcdf {
         path: path.to_path_buf(),
-        reason,
+        source,
     })
 }
 

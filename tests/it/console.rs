@@ -21,7 +21,7 @@ fn alc_sim() -> PathBuf {
     let p = PathBuf::from(env!("CARGO_BIN_EXE_alc")).with_file_name("alc-sim");
     assert!(
         p.exists(),
-        "'{}' is missing: build it with `cargo build -p alc-sim --bins`",
+        "'{}' is missing: build it with `cargo build -p alc-sim --features bin`",
         p.display()
     );
     p

@@ -19,7 +19,7 @@ use alc_engine::run::{self, EngineError, TestPlan};
 use alc_engine::sequence::{
     Action, Mode, Sequence, SequenceError, SequenceReport, Stage, TestPoint,
 };
-use alc_plant::{BLOCK_LEN, Command, CommandKind, Plant, SampleBlock};
+use alc_plant::{BLOCK_LEN, Command, CommandKind, LimitError, Plant, SampleBlock};
 
 use crate::synthetic::{
     Drift, HOUSING_MASS_KG, Model, SAMPLE_RATE_HZ, SHAKER_LIMIT_N, Synthetic, plant_info,
@@ -942,6 +942,24 @@ fn a_test_point_whose_window_cannot_be_formed_is_rejected() {
         };
         let cfg = plan.sequence_config(bad, HOUSING_MASS_KG, SHAKER_LIMIT_N, Mode::Auto);
         let err = Sequence::new(cfg, &info).unwrap_err();
+        // The plant's limits refuse it first, in the seam's words.
+        assert!(
+            matches!(err, SequenceError::Limits(LimitError::Frequency { .. }))
+                || matches!(err, SequenceError::Limits(LimitError::NotFinite { .. })),
+            "{freq_rad_s}: {err:?}"
+        );
+    }
+    // A plant that claims a range up to the Nyquist frequency and beyond: the window still
+    // cannot be formed there, and the measurement says why.
+    let mut wide = plant_info(1);
+    wide.limits.freq_max_rad_s = 4.0 * nyquist_rad_s;
+    for freq_rad_s in [nyquist_rad_s, 2.0 * nyquist_rad_s] {
+        let bad = TestPoint {
+            freq_rad_s,
+            ..point()
+        };
+        let cfg = plan.sequence_config(bad, HOUSING_MASS_KG, SHAKER_LIMIT_N, Mode::Auto);
+        let err = Sequence::new(cfg, &wide).unwrap_err();
         assert!(
             matches!(
                 err,

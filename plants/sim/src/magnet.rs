@@ -383,7 +383,9 @@ impl ForceTable {
                     }
                     let mut currents_a = Vec::with_capacity(fields.len() - 1);
                     for field in &fields[1..] {
-                        currents_a.push(parse_number(field, "current").map_err(|r| err(line, r))?);
+                        currents_a.push(
+                            parse_number(field, "current").map_err(|r| err(line, r.to_string()))?,
+                        );
                     }
                     header = Some((line, currents_a));
                 }
@@ -398,9 +400,11 @@ impl ForceTable {
                             ),
                         ));
                     }
-                    let gap_m = parse_number(fields[0], "gap").map_err(|r| err(line, r))?;
+                    let gap_m =
+                        parse_number(fields[0], "gap").map_err(|r| err(line, r.to_string()))?;
                     for (field, current_a) in fields[1..].iter().zip(currents_a) {
-                        let value_n = parse_number(field, "force").map_err(|r| err(line, r))?;
+                        let value_n =
+                            parse_number(field, "force").map_err(|r| err(line, r.to_string()))?;
                         if value_n < 0.0 {
                             return Err(err(
                                 line,
@@ -590,29 +594,32 @@ impl ForceTable {
     /// Checks that the table covers an operating range: gaps from `gap_min_m` to `gap_max_m`, in
     /// metres, and currents from 0 to `current_max_a`, in amperes. The message names the axis
     /// that is too short and both ranges.
-    pub fn covers(&self, gap_min_m: f64, gap_max_m: f64, current_max_a: f64) -> Result<(), String> {
+    pub fn covers(
+        &self,
+        gap_min_m: f64,
+        gap_max_m: f64,
+        current_max_a: f64,
+    ) -> Result<(), CoverageError> {
         // The gap comparison is negated, and the current one tests for NaN, so that a NaN bound
         // fails the check.
         if !(gap_min_m >= self.gap_min_m && gap_max_m <= self.gap_max_m) {
-            return Err(format!(
-                "the force table's gap axis spans '{}' to '{}' m, but the operating range needs \
-                 '{gap_min_m}' to '{gap_max_m}' m",
-                self.gap_min_m, self.gap_max_m
-            ));
+            return Err(CoverageError::Gap {
+                table_min_m: self.gap_min_m,
+                table_max_m: self.gap_max_m,
+                needed_min_m: gap_min_m,
+                needed_max_m: gap_max_m,
+            });
         }
         if self.current_min_a > 0.0 {
-            return Err(format!(
-                "the force table's current axis starts at '{}' A, but the coil currents go down \
-                 to 0 A",
-                self.current_min_a
-            ));
+            return Err(CoverageError::CurrentStart {
+                table_min_a: self.current_min_a,
+            });
         }
         if current_max_a.is_nan() || current_max_a > self.current_max_a {
-            return Err(format!(
-                "the force table's current axis ends at '{}' A, but the operating range needs \
-                 '{current_max_a}' A",
-                self.current_max_a
-            ));
+            return Err(CoverageError::CurrentEnd {
+                table_max_a: self.current_max_a,
+                needed_max_a: current_max_a,
+            });
         }
         Ok(())
     }
@@ -663,12 +670,49 @@ impl ForceTable {
     }
 }
 
-/// Parses one CSV field as a finite number; the error is a message naming the field.
-fn parse_number(field: &str, what: &str) -> Result<f64, String> {
+/// Why a force table does not cover an operating range.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum CoverageError {
+    #[error(
+        "the force table's gap axis spans '{table_min_m}' to '{table_max_m}' m, but the operating range needs '{needed_min_m}' to '{needed_max_m}' m"
+    )]
+    Gap {
+        table_min_m: f64,
+        table_max_m: f64,
+        needed_min_m: f64,
+        needed_max_m: f64,
+    },
+    #[error(
+        "the force table's current axis starts at '{table_min_a}' A, but the coil currents go down to 0 A"
+    )]
+    CurrentStart { table_min_a: f64 },
+    #[error(
+        "the force table's current axis ends at '{table_max_a}' A, but the operating range needs '{needed_max_a}' A"
+    )]
+    CurrentEnd { table_max_a: f64, needed_max_a: f64 },
+}
+
+/// A CSV field that is not a finite number.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+enum NumberError {
+    #[error("{what} '{field}' is not finite")]
+    NotFinite { what: &'static str, field: String },
+    #[error("{what} '{field}' is not a number")]
+    NotANumber { what: &'static str, field: String },
+}
+
+/// Parses one CSV field as a finite number.
+fn parse_number(field: &str, what: &'static str) -> Result<f64, NumberError> {
     match field.parse::<f64>() {
         Ok(value) if value.is_finite() => Ok(value),
-        Ok(_) => Err(format!("{what} '{field}' is not finite")),
-        Err(_) => Err(format!("{what} '{field}' is not a number")),
+        Ok(_) => Err(NumberError::NotFinite {
+            what,
+            field: field.to_string(),
+        }),
+        Err(_) => Err(NumberError::NotANumber {
+            what,
+            field: field.to_string(),
+        }),
     }
 }
 
@@ -1323,13 +1367,13 @@ mod tests {
         let table = fine_table();
         assert_eq!(table.covers(1e-4, 1e-3, 8.0), Ok(()));
         assert_eq!(table.covers(2e-4, 9e-4, 5.0), Ok(()));
-        let short_gap = table.covers(5e-5, 1e-3, 8.0).err().unwrap_or_default();
+        let short_gap = table.covers(5e-5, 1e-3, 8.0).unwrap_err().to_string();
         assert!(
             short_gap.contains("gap axis spans '0.0001' to '0.001' m"),
             "{short_gap}"
         );
         assert!(short_gap.contains("'0.00005' to '0.001' m"), "{short_gap}");
-        let short_current = table.covers(1e-4, 1e-3, 10.0).err().unwrap_or_default();
+        let short_current = table.covers(1e-4, 1e-3, 10.0).unwrap_err().to_string();
         assert!(
             short_current.contains("current axis ends at '8' A"),
             "{short_current}"
