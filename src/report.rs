@@ -940,8 +940,23 @@ pub fn report(dir: &Path, opts: &ReportOptions) -> Result<Vec<PathBuf>, ReportEr
     let run = convergence_run(&rows, opts);
     out.write("convergence-run.svg", &convergence_run_figure(run))?;
 
+    // A partial merge says so on the report's first line (`campaign::PARTIAL_FILE`).
+    let partial_path = dir.join(crate::campaign::PARTIAL_FILE);
+    let title = match std::fs::read_to_string(&partial_path) {
+        Ok(note) => format!(
+            "# Campaign report: {}",
+            note.lines().next().unwrap_or("partial")
+        ),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => "# Campaign report".to_string(),
+        Err(source) => {
+            return Err(ReportError::Io {
+                path: partial_path,
+                source,
+            });
+        }
+    };
     let mut index = format!(
-        "# Campaign report\n\n{} runs from `runs.csv`. Every cell reads `ours / thesis`; the \
+        "{title}\n\n{} runs from `runs.csv`. Every cell reads `ours / thesis`; the \
          thesis's values come from its Appendix B and Tables 6–10 and 12. Errors are absolute \
          values, over strong and weak runs; intervals are the {:.0} % confidence intervals of the \
          median by order statistics.\n\n",

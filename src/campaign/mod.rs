@@ -488,6 +488,7 @@ where
             });
         }
     } else {
+        refuse_foreign_files(dir)?;
         std::fs::write(&stored, &profile.text).map_err(io_err(&stored))?;
     }
     // Models: one per bearing, shared by its runs.
@@ -739,6 +740,29 @@ pub fn compensation_path(dir: &Path, bearing: &str) -> PathBuf {
     dir.join(format!("compensation-{bearing}.csv"))
 }
 
+/// Refuses a directory that holds anything but compensation tables (`compensation-*.csv`,
+/// which a campaign may be given ahead of its runs): without a `campaign.toml` it is not a
+/// campaign, and a campaign must not write its files among someone else's.
+fn refuse_foreign_files(dir: &Path) -> Result<(), CampaignError> {
+    let entries = std::fs::read_dir(dir).map_err(io_err(dir))?;
+    for e in entries {
+        let e = e.map_err(io_err(dir))?;
+        let name = e.file_name();
+        let name = name.to_string_lossy();
+        let table = name.starts_with("compensation-") && name.ends_with(".csv");
+        if !table {
+            return Err(CampaignError::Mismatch {
+                path: dir.to_path_buf(),
+                reason: format!(
+                    "the directory is not empty ('{name}') and holds no campaign.toml; \
+                     use a new or empty --out directory"
+                ),
+            });
+        }
+    }
+    Ok(())
+}
+
 /// Loads `DIR/compensation-<bearing>.csv` if it covers every frequency, else computes and
 /// saves it.
 fn compensation_table(
@@ -794,6 +818,28 @@ pub struct MergeSummary {
 /// order, and copies `campaign.toml`, the compensation tables (which must agree) and the
 /// `runs/` and `series/` files. `out_dir` must not hold a `runs.csv` yet.
 pub fn merge(dirs: &[PathBuf], out_dir: &Path) -> Result<MergeSummary, CampaignError> {
+    merge_with(dirs, out_dir, MergeOptions::default())
+}
+
+/// How `merge_with` treats an incomplete set of shards.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct MergeOptions {
+    /// Merge even if runs of the campaign are missing; the merged directory then holds a
+    /// `PARTIAL` file saying how many (see `PARTIAL_FILE`).
+    pub partial: bool,
+}
+
+/// The file in a merged directory that marks it as partial: its first line says how many runs
+/// of the campaign are missing.
+pub const PARTIAL_FILE: &str = "PARTIAL";
+
+/// `merge`, with the options: an incomplete set of shards is refused (naming how many runs are
+/// missing and the first of them) unless `opts.partial`.
+pub fn merge_with(
+    dirs: &[PathBuf],
+    out_dir: &Path,
+    opts: MergeOptions,
+) -> Result<MergeSummary, CampaignError> {
     let first = dirs.first().ok_or_else(|| CampaignError::Mismatch {
         path: out_dir.to_path_buf(),
         reason: "no directories to merge".into(),
@@ -844,6 +890,24 @@ pub fn merge(dirs: &[PathBuf], out_dir: &Path) -> Result<MergeSummary, CampaignE
             }
         }
     }
+    let missing: Vec<RunKey> = plan(&profile)
+        .into_iter()
+        .map(|p| p.key)
+        .filter(|k| !seen.contains_key(&key_id(k)))
+        .collect();
+    if !missing.is_empty() && !opts.partial {
+        let first: Vec<String> = missing.iter().take(3).map(|k| format!("'{k}'")).collect();
+        return Err(CampaignError::Mismatch {
+            path: out_dir.to_path_buf(),
+            reason: format!(
+                "the shards are incomplete: {} of {} runs are missing (first {}); \
+                 give every shard, or --partial to merge them anyway",
+                missing.len(),
+                profile.total_runs(),
+                first.join(", ")
+            ),
+        });
+    }
     std::fs::create_dir_all(out_dir).map_err(io_err(out_dir))?;
     let out_runs = out_dir.join("runs.csv");
     if out_runs.exists() {
@@ -875,10 +939,19 @@ pub fn merge(dirs: &[PathBuf], out_dir: &Path) -> Result<MergeSummary, CampaignE
     }
     let text = render_runs(&rows, &out_runs)?;
     std::fs::write(&out_runs, text).map_err(io_err(&out_runs))?;
+    if !missing.is_empty() {
+        let p = out_dir.join(PARTIAL_FILE);
+        let note = format!(
+            "partial campaign: {} of {} runs are missing\n",
+            missing.len(),
+            profile.total_runs()
+        );
+        std::fs::write(&p, note).map_err(io_err(&p))?;
+    }
     Ok(MergeSummary {
         out_dir: out_dir.to_path_buf(),
         rows: rows.len(),
-        missing: profile.total_runs().saturating_sub(rows.len()),
+        missing: missing.len(),
     })
 }
 
