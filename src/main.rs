@@ -1,15 +1,18 @@
 //! `alc`: the command-line tool of the Active Load Cell test rig.
 //!
 //! This file only parses the arguments (clap) and dispatches to the command's room in `cli/`;
-//! an error is printed once with its whole chain (`{:#}`) and gives exit code 1.
+//! an error is printed once with its whole chain (`{:#}`) and gives the exit code of its kind
+//! (see `EXIT_CODES`); a closed output pipe ends the command quietly with 0.
 
 mod cli;
 
 use std::path::PathBuf;
+use std::process::ExitCode;
 
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
+use cli::Exit;
 use cli::bench::BenchArgs;
 use cli::campaign::CampaignArgs;
 use cli::check::CheckArgs;
@@ -19,11 +22,24 @@ use cli::design::DesignCmd;
 use cli::run::RunArgs;
 use cli::simulate::SimulateArgs;
 
+/// The exit codes, as `alc --help` prints them (and the README lists them).
+const EXIT_CODES: &str = "\
+Exit codes:
+  0  success; for `alc run`, a strong result
+  1  any other error
+  2  bad input: usage, a profile, a test point outside the plant's limits
+  3  `alc run`: a weak result
+  4  `alc run`: a failure result
+  5  a plant that is lost, cannot be reached or refuses a command
+
+Negative values go with `=`: `--phase-deg=-30`.";
+
 #[derive(Debug, Parser)]
 #[command(
     name = "alc",
     version,
-    about = "Active Load Cell test rig: simulation, identification, campaigns, console"
+    about = "Active Load Cell test rig: simulation, identification, campaigns, console",
+    after_help = EXIT_CODES
 )]
 struct Cli {
     #[command(subcommand)]
@@ -75,20 +91,32 @@ enum Cmd {
     },
 }
 
-fn main() {
+fn main() -> ExitCode {
     let cli = Cli::parse();
-    if let Err(e) = dispatch(cli.command) {
-        eprintln!("alc: error: {e:#}");
-        std::process::exit(1);
+    match dispatch(cli.command) {
+        Ok(code) => code.into(),
+        Err(e) if cli::is_broken_pipe(&e) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("alc: error: {e:#}");
+            cli::exit_code_of(&e).into()
+        }
     }
 }
 
-fn dispatch(cmd: Cmd) -> Result<()> {
+fn dispatch(cmd: Cmd) -> Result<Exit> {
+    let done = |r: Result<()>| r.map(|()| Exit::Ok);
+    match cmd {
+        Cmd::Run(a) => cli::run::run(a),
+        other => done(dispatch_other(other)),
+    }
+}
+
+fn dispatch_other(cmd: Cmd) -> Result<()> {
     match cmd {
         Cmd::Console(a) => cli::console::console(a),
         Cmd::Check(a) => cli::check::check(a),
         Cmd::Simulate(a) => cli::simulate::simulate(a),
-        Cmd::Run(a) => cli::run::run(a),
+        Cmd::Run(a) => cli::run::run(a).map(|_| ()),
         Cmd::Plants => cli::plants::plants(),
         Cmd::Bench(a) => cli::bench::bench(a),
         Cmd::Campaign(a) => cli::campaign::campaign(a),

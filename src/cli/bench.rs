@@ -15,7 +15,7 @@ use super::model;
 
 #[derive(Debug, Args)]
 pub struct BenchArgs {
-    /// Simulated seconds per repeat.
+    /// Simulated seconds per repeat, in (0, 60].
     #[arg(long, default_value_t = 10.0)]
     seconds: f64,
     /// Also measure the transport across processes: block latency and the highest lockstep pace.
@@ -24,16 +24,21 @@ pub struct BenchArgs {
 }
 
 pub fn bench(a: BenchArgs) -> Result<()> {
+    if !(a.seconds.is_finite() && a.seconds > 0.0 && a.seconds <= 60.0) {
+        bad_input!("--seconds '{}' is outside (0, 60]", a.seconds);
+    }
     let m = model("alctr-2017", "soft", Some("thesis-table2"))?;
     let fast = alc_sim::bench::plant::<alc_sim::model::BlockStepper>(&m, a.seconds, 5, 1)?;
-    println!(
+    outln!(
         "plant (full, 10 kHz, one core): {:.0}x real time, {:.1} ns/step",
-        fast.real_time_factor, fast.ns_per_step
+        fast.real_time_factor,
+        fast.ns_per_step
     );
     let dense = alc_sim::bench::plant::<alc_sim::model::DenseStepper>(&m, a.seconds, 3, 1)?;
-    println!(
+    outln!(
         "plant with the dense reference stepper: {:.0}x real time, {:.1} ns/step",
-        dense.real_time_factor, dense.ns_per_step
+        dense.real_time_factor,
+        dense.ns_per_step
     );
     let spec = RunSpec {
         bearing: "soft".into(),
@@ -50,7 +55,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         best = best.min(r.wall_s);
         sim = r.simulated_s;
     }
-    println!(
+    outln!(
         "one identification at 650 rad/s, 350 N, Table 2 errors: {best:.4} s wall for {sim:.2} s of plant time"
     );
     if a.ipc {
@@ -111,7 +116,7 @@ fn bench_ipc() -> Result<()> {
     }
     lat.sort_by(f64::total_cmp);
     let q = |f: f64| lat[((lat.len() - 1) as f64 * f).round() as usize] * 1e6;
-    println!(
+    outln!(
         "block publish -> receive across processes (500 blocks at 100/s): median {:.1} us, p99 {:.1} us",
         q(0.5),
         q(0.99)
@@ -130,7 +135,7 @@ fn bench_ipc() -> Result<()> {
         p.next_block(&mut b, Duration::from_millis(500))?;
     }
     let blocks_per_s = n as f64 / t0.elapsed().as_secs_f64();
-    println!(
+    outln!(
         "alc-sim --pace max with one subscriber: {blocks_per_s:.0} blocks/s = {:.0}x real time",
         blocks_per_s * alc_plant::BLOCK_LEN as f64 / p.describe().sample_rate_hz
     );

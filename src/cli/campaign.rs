@@ -13,7 +13,6 @@ use alc::recording::series::{SeriesPlant, SeriesWriter, campaign_columns};
 use alc_engine::link::CommandLink;
 use alc_engine::record::RunRecord;
 use alc_engine::run::{TestPlan, apply_errors, run_on_plant};
-use alc_sim::profile::resolve;
 
 #[derive(Debug, Args)]
 pub struct CampaignArgs {
@@ -36,16 +35,39 @@ pub struct CampaignArgs {
     /// Skip the report at the end.
     #[arg(long)]
     no_report: bool,
+    /// With `merge`: merge an incomplete set of shards (the merged directory is marked partial).
+    #[arg(long)]
+    partial: bool,
+}
+
+/// The worker threads asked for, bounded to 1..=4 × the available cores.
+fn threads(asked: Option<usize>) -> Result<Option<usize>> {
+    let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
+    match asked {
+        Some(n) if !(1..=4 * cores).contains(&n) => {
+            bad_input!(
+                "--threads '{n}' is outside 1..={} (4 x the {cores} cores)",
+                4 * cores
+            )
+        }
+        other => Ok(other),
+    }
 }
 
 fn merge(a: &CampaignArgs) -> Result<()> {
-    let s = alc::campaign::merge(&a.dirs, &a.out)?;
-    println!(
-        "merged {} runs into '{}' ({} missing)",
-        s.rows,
-        s.out_dir.display(),
-        s.missing
-    );
+    let opts = alc::campaign::MergeOptions { partial: a.partial };
+    let s = alc::campaign::merge_with(&a.dirs, &a.out, opts)?;
+    if s.missing == 0 {
+        outln!("merged {} runs into '{}'", s.rows, s.out_dir.display());
+    } else {
+        outln!(
+            "merged {} runs into '{}': partial, {} missing (marked in '{}')",
+            s.rows,
+            s.out_dir.display(),
+            s.missing,
+            alc::campaign::PARTIAL_FILE
+        );
+    }
     Ok(())
 }
 
@@ -75,7 +97,7 @@ pub fn campaign(a: CampaignArgs) -> Result<()> {
     if a.profile == "merge" {
         return merge(&a);
     }
-    let path = resolve("campaigns", &a.profile);
+    let path = super::profile_path("campaigns", &a.profile)?;
     let profile = alc::campaign::CampaignProfile::load(&path)?;
     let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
     let mut record_series = Vec::new();
@@ -83,13 +105,15 @@ pub fn campaign(a: CampaignArgs) -> Result<()> {
         match RunKey::parse(k) {
             Some(key) => record_series.push(key),
             None => {
-                bail!("--record '{k}': expected bearing/load/freq_rad_s/run, e.g. soft/350/650/0")
+                bad_input!(
+                    "--record '{k}': expected bearing/load/freq_rad_s/run, e.g. soft/350/650/0"
+                )
             }
         }
     }
     let opts = CampaignOptions {
         out_dir: a.out,
-        threads: a.threads,
+        threads: threads(a.threads)?,
         shard,
         progress: Progress::Auto,
         record_series,
@@ -99,7 +123,7 @@ pub fn campaign(a: CampaignArgs) -> Result<()> {
     if !a.no_report {
         super::report::write_report(&opts.out_dir)?;
     }
-    println!(
+    outln!(
         "campaign '{}': {} runs planned, {} already done, {} ran, {} failed to run, {:.1} s wall",
         profile.name,
         s.planned,

@@ -3,11 +3,11 @@
 
 use std::path::{Path, PathBuf};
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Args;
 
 use alc_sim::RigModel;
-use alc_sim::profile::{BearingConfig, ErrorModel, RigConfig, resolve};
+use alc_sim::profile::{BearingConfig, ErrorModel, RigConfig};
 
 use super::THESIS_FREQS;
 
@@ -67,21 +67,24 @@ fn kind_of(path: &Path) -> &'static str {
 fn check_rig(p: &Path, bearings: &[String]) -> Result<()> {
     let rig = RigConfig::load(p)?;
     for b in bearings {
-        let bearing = BearingConfig::load(&resolve("bearings", b))?;
+        let bearing = BearingConfig::load(&super::profile_path("bearings", b)?)?;
         let m = RigModel::new(rig.clone(), bearing, None)?;
-        println!(
+        outln!(
             "{}: rig '{}' with bearing '{b}': bias {:.3} A top, {:.3} A bottom",
             p.display(),
             m.rig.name,
             m.bias_top_a,
             m.bias_bottom_a
         );
-        println!("  freq_rad_s  notch_depth  slowest_pole_1_s  at_rad_s  near_w_pole_1_s");
+        outln!("  freq_rad_s  notch_depth  slowest_pole_1_s  at_rad_s  near_w_pole_1_s");
         for w in THESIS_FREQS {
             let c = m.notch_for(w)?;
-            println!(
+            outln!(
                 "  {w:>10.0}  {:>11.2}  {:>16.2}  {:>8.0}  {:>15.2}",
-                c.depth, c.slowest_decay_1_s, c.slowest_freq_rad_s, c.near_decay_1_s
+                c.depth,
+                c.slowest_decay_1_s,
+                c.slowest_freq_rad_s,
+                c.near_decay_1_s
             );
         }
     }
@@ -94,7 +97,7 @@ fn check_one(p: &Path, bearings: &[String]) -> Result<()> {
         "rig" => check_rig(p, bearings)?,
         "bearing" => {
             let b = BearingConfig::load(p)?;
-            println!(
+            outln!(
                 "{}: bearing '{}': kzz {:.3e} N/m, czz {:.3e} N s/m",
                 p.display(),
                 b.name,
@@ -104,11 +107,11 @@ fn check_one(p: &Path, bearings: &[String]) -> Result<()> {
         }
         "errors" => {
             let e = ErrorModel::load(p)?;
-            println!("{}: error model '{}' ok", p.display(), e.name);
+            outln!("{}: error model '{}' ok", p.display(), e.name);
         }
         _ => {
             let c = alc::campaign::CampaignProfile::load(p)?;
-            println!(
+            outln!(
                 "{}: campaign '{}': {} runs",
                 p.display(),
                 c.name,
@@ -128,13 +131,16 @@ pub fn check(a: CheckArgs) -> Result<()> {
     let mut failed = 0;
     for p in &profiles {
         if let Err(e) = check_one(p, &a.bearing) {
+            if super::is_broken_pipe(&e) {
+                return Err(e);
+            }
             failed += 1;
             eprintln!("alc: refused: {e:#}");
         }
     }
     if failed > 0 {
-        bail!("{failed} of {} profiles refused", profiles.len());
+        bad_input!("{failed} of {} profiles refused", profiles.len());
     }
-    println!("{} profiles ok", profiles.len());
+    outln!("{} profiles ok", profiles.len());
     Ok(())
 }

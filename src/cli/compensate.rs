@@ -29,11 +29,13 @@ pub fn compensate(a: CompensateArgs) -> Result<()> {
     let t = alc::compensate::compensate(&m, &THESIS_FREQS, &opts)?;
     t.save(&a.out)?;
     for p in &t.points {
-        println!(
+        outln!(
             "{:>6.0} rad/s: {:>8.2} N -> {:.4e} m",
-            p.freq_rad_s, p.excitation_n, p.rel_disp_m
+            p.freq_rad_s,
+            p.excitation_n,
+            p.rel_disp_m
         );
     }
-    println!("wrote '{}'", a.out.display());
+    outln!("wrote '{}'", a.out.display());
     Ok(())
 }

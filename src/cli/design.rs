@@ -19,11 +19,14 @@ pub enum DesignCmd {
     },
     /// Match bearing stiffness between rigs by natural frequency (eq. 5.1, Tables 3-4).
     Stiffness {
-        #[arg(long, value_delimiter = ',', num_args = 2)]
+        /// The masses of the rig measured on, in kg: housing,shaft (`60,50` or `60 50`).
+        #[arg(long, required = true, value_delimiter = ',', num_args = 1..=2)]
         from_masses_kg: Vec<f64>,
+        /// The bearing stiffness measured on that rig, in N/m.
         #[arg(long)]
         stiffness_n_m: f64,
-        #[arg(long, value_delimiter = ',', num_args = 2)]
+        /// The masses of the rig to match, in kg: housing,shaft.
+        #[arg(long, required = true, value_delimiter = ',', num_args = 1..=2)]
         to_masses_kg: Vec<f64>,
     },
 }
@@ -41,12 +44,23 @@ fn magnets(profile: Option<&str>, out: &PathBuf) -> Result<()> {
         let p = out.join(name);
         std::fs::write(&p, text).with_context(|| format!("cannot write '{}'", p.display()))?;
     }
-    println!("{}", design.markdown);
-    println!(
+    outln!("{}", design.markdown);
+    outln!(
         "wrote magnets.md, magnets.svg and force-table.csv into '{}'",
         out.display()
     );
     Ok(())
+}
+
+/// The two masses of a `--…-masses-kg` flag.
+fn pair(flag: &str, v: &[f64]) -> Result<(f64, f64)> {
+    match v {
+        [a, b] => Ok((*a, *b)),
+        _ => bad_input!(
+            "{flag} takes two masses in kg (housing,shaft), e.g. '60,50'; got {}",
+            v.len()
+        ),
+    }
 }
 
 pub fn design(d: DesignCmd) -> Result<()> {
@@ -57,12 +71,10 @@ pub fn design(d: DesignCmd) -> Result<()> {
             stiffness_n_m,
             to_masses_kg,
         } => {
-            let (wn, k) = alc::design::design_stiffness(
-                (from_masses_kg[0], from_masses_kg[1]),
-                stiffness_n_m,
-                (to_masses_kg[0], to_masses_kg[1]),
-            )?;
-            println!("natural frequency {wn:.0} rad/s; equivalent stiffness {k:.3e} N/m");
+            let from = pair("--from-masses-kg", &from_masses_kg)?;
+            let to = pair("--to-masses-kg", &to_masses_kg)?;
+            let (wn, k) = alc::design::design_stiffness(from, stiffness_n_m, to)?;
+            outln!("natural frequency {wn:.0} rad/s; equivalent stiffness {k:.3e} N/m");
             Ok(())
         }
     }

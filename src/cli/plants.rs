@@ -5,10 +5,10 @@ use anyhow::Result;
 pub fn plants() -> Result<()> {
     let list = alc_plant::ipc::list_plants()?;
     if list.is_empty() {
-        println!("no plant is running");
+        outln!("no plant is running");
     }
     for p in list {
-        println!(
+        outln!(
             "{:<24} {:<9} {:>8.0} Hz  pace {:<10} {}  pid {}",
             p.name,
             p.kind.to_string(),

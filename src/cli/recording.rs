@@ -7,7 +7,7 @@ use anyhow::Result;
 
 pub fn export(recording: &Path, csv: &Path) -> Result<()> {
     alc::recording::export_csv(recording, csv)?;
-    println!("wrote samples.csv and events.csv into '{}'", csv.display());
+    outln!("wrote samples.csv and events.csv into '{}'", csv.display());
     Ok(())
 }
 
@@ -21,6 +21,6 @@ pub fn analyze(recording: &Path, min_periods: Option<u32>, min_seconds: Option<f
         window.min_seconds = s;
     }
     let analysis = alc::recording::analyze(recording, window)?;
-    print!("{}", analysis.report());
+    out!("{}", analysis.report());
     Ok(())
 }

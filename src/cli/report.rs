@@ -15,6 +15,6 @@ pub fn write_report(dir: &Path) -> Result<Vec<PathBuf>> {
 
 pub fn report(dir: &Path) -> Result<()> {
     let paths = write_report(dir)?;
-    println!("wrote {} files into '{}'", paths.len(), dir.display());
+    outln!("wrote {} files into '{}'", paths.len(), dir.display());
     Ok(())
 }

@@ -4,17 +4,18 @@
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
-use anyhow::{Context, Result, bail};
+use anyhow::{Context, Result};
 use clap::Args;
 
 use alc::in_process::run_identification;
 use alc_engine::link::CommandLink;
-use alc_engine::record::{RunRecord, RunSpec};
+use alc_engine::record::{ResultClass, RunRecord, RunSpec};
 use alc_engine::run::{TestPlan, apply_errors, run_on_plant};
 use alc_plant::Plant;
 use alc_sim::profile::resolve;
 
 use super::model;
+use super::{Exit, Fault};
 
 #[derive(Debug, Args)]
 pub struct RunArgs {
@@ -58,14 +59,15 @@ pub struct RunArgs {
 fn spec_of(a: &RunArgs, bearing_name: &str, limits: &alc_plant::PlantLimits) -> Result<RunSpec> {
     let static_n = a.static_n.unwrap_or(limits.design_preload_n);
     if !a.phase_deg.is_finite() {
-        bail!("--phase-deg '{}' is not a finite number", a.phase_deg);
+        bad_input!("--phase-deg '{}' is not a finite number", a.phase_deg);
     }
     limits
         .check_test_point(a.freq_rad_s, a.force_n, static_n)
-        .context("the test point is refused")?;
+        .context("the test point is refused")
+        .map_err(Fault::BadInput)?;
     let error_seed = match (a.errors.as_str(), a.seed) {
         ("none", None) => None,
-        ("none", Some(_)) => bail!("--seed needs --errors PATH"),
+        ("none", Some(_)) => bad_input!("--seed needs --errors PATH"),
         (_, s) => Some(s.unwrap_or(0)),
     };
     Ok(RunSpec {
@@ -81,10 +83,10 @@ fn spec_of(a: &RunArgs, bearing_name: &str, limits: &alc_plant::PlantLimits) -> 
 /// Prints a run's record: as JSON, or as the lines an operator reads.
 pub fn print_record(r: &RunRecord, json: bool) -> Result<()> {
     if json {
-        println!("{}", serde_json::to_string(r)?);
+        outln!("{}", serde_json::to_string(r)?);
         return Ok(());
     }
-    println!(
+    outln!(
         "bearing {}, {} rad/s, excitation {} N at {} deg, static {} N",
         r.bearing,
         r.freq_rad_s,
@@ -92,7 +94,7 @@ pub fn print_record(r: &RunRecord, json: bool) -> Result<()> {
         r.excitation.phase_deg,
         r.excitation.static_n
     );
-    println!(
+    outln!(
         "result: {}{}",
         r.result.as_str(),
         r.reason
@@ -100,39 +102,46 @@ pub fn print_record(r: &RunRecord, json: bool) -> Result<()> {
             .map(|x| format!(" ({x})"))
             .unwrap_or_default()
     );
-    println!(
+    outln!(
         "attempts {}, iterations {}, residual accel {:.3e} m/s^2 ({:.2e} of the force)",
-        r.attempts, r.iterations, r.residual_accel_m_s2, r.residual_force_fraction
+        r.attempts,
+        r.iterations,
+        r.residual_accel_m_s2,
+        r.residual_force_fraction
     );
-    println!(
+    outln!(
         "identified force: {:.6} N at {:.6} deg",
-        r.identified_force.amplitude_n, r.identified_force.phase_deg
+        r.identified_force.amplitude_n,
+        r.identified_force.phase_deg
     );
     if let (Some(t), Some(e)) = (r.true_force, r.error) {
-        println!(
+        outln!(
             "true force:       {:.6} N at {:.6} deg",
-            t.amplitude_n, t.phase_deg
+            t.amplitude_n,
+            t.phase_deg
         );
-        println!(
+        outln!(
             "error:            {:+.3e} % amplitude, {:+.3e} deg phase",
-            e.amplitude_pct, e.phase_deg
+            e.amplitude_pct,
+            e.phase_deg
         );
     }
-    println!(
+    outln!(
         "coefficients: k {:.6e} N/m, c {:.6e} N s/m (relative displacement {:.3e} m)",
         r.coefficients.stiffness_n_m,
         r.coefficients.damping_n_s_m,
         r.relative_displacement.amplitude_m
     );
     if r.blocks_after_gaps > 0 {
-        println!(
+        outln!(
             "transport: {} blocks followed lost blocks (gaps are flagged, never interpolated)",
             r.blocks_after_gaps
         );
     }
-    println!(
+    outln!(
         "plant time {:.2} s, wall time {:.3} s",
-        r.simulated_s, r.wall_s
+        r.simulated_s,
+        r.wall_s
     );
     Ok(())
 }
@@ -195,7 +204,10 @@ fn run_on_plant_process(a: &RunArgs, name: &str, plan: &TestPlan) -> Result<RunR
         alc_plant::ipc::IpcPlant::connect(name, alc_plant::ipc::ClientConfig::default())
             .with_context(|| format!("cannot connect to plant '{name}'"))?;
     if !plant.holds_lease() && !plant.take_lease() {
-        bail!("plant '{name}': another console holds the control lease");
+        return Err(Fault::Plant(anyhow::anyhow!(
+            "plant '{name}': another console holds the control lease"
+        ))
+        .into());
     }
     let limits = plant.describe().limits;
     let spec = spec_of(a, &a.bearing, &limits)?;
@@ -219,11 +231,29 @@ fn run_on_plant_process(a: &RunArgs, name: &str, plan: &TestPlan) -> Result<RunR
     }
 }
 
-pub fn run(a: RunArgs) -> Result<()> {
+/// The exit code of a finished run: its result's, or 5 when the plant refused a command.
+fn exit_of(r: &RunRecord) -> Exit {
+    let refused = r
+        .reason
+        .as_deref()
+        .is_some_and(|x| x.starts_with(REFUSED_PREFIX));
+    if refused && r.result == ResultClass::Failure {
+        Exit::Plant
+    } else {
+        Exit::of_result(r.result)
+    }
+}
+
+/// How the sequence's reason begins when the plant refused a command (`Sequence::refused`).
+const REFUSED_PREFIX: &str = "the plant refused a command";
+
+/// Runs, prints the record, and returns the run's exit code (see `Exit`).
+pub fn run(a: RunArgs) -> Result<Exit> {
     let plan = TestPlan::default();
     let record = match &a.plant {
         None => run_in_process(&a, &plan)?,
         Some(name) => run_on_plant_process(&a, name, &plan)?,
     };
-    print_record(&record, a.json)
+    print_record(&record, a.json)?;
+    Ok(exit_of(&record))
 }

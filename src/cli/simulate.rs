@@ -146,7 +146,7 @@ pub fn simulate(a: SimulateArgs) -> Result<()> {
     let svg_path = a.out.join("housing-motion.svg");
     std::fs::write(&svg_path, motion_svg(&title, ts, zs, accs))
         .with_context(|| format!("cannot write '{}'", svg_path.display()))?;
-    println!(
+    outln!(
         "wrote '{}' and '{}'",
         csv_path.display(),
         svg_path.display()

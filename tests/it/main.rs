@@ -5,6 +5,7 @@
 mod architecture;
 mod bridge;
 mod campaign;
+mod cli;
 mod common;
 mod console;
 mod engine;

@@ -1,0 +1,366 @@
+//! The `alc` command line as a user meets it: the real binary on broken pipes, missing and bad
+//! values, the documented exit codes, campaign directories and shard merges (issue 17 item 2,
+//! issue 12 item 4).
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output, Stdio};
+
+use crate::common::profiles;
+
+fn alc() -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_alc"));
+    c.env("ALC_PROFILES", profiles());
+    c
+}
+
+/// Runs `alc ARGS` to the end.
+fn run(args: &[&str]) -> Output {
+    alc().args(args).output().expect("run alc")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn stdout(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout).into_owned()
+}
+
+/// Asserts the exit code and that nothing panicked.
+fn assert_code(o: &Output, code: i32, what: &str) {
+    let err = stderr(o);
+    assert!(!err.contains("panicked"), "{what}: a panic: {err}");
+    assert_eq!(
+        o.status.code(),
+        Some(code),
+        "{what}: stdout {} stderr {err}",
+        stdout(o)
+    );
+}
+
+/// A fresh scratch directory for one test.
+fn scratch(name: &str) -> PathBuf {
+    let base = std::env::var_os("CARGO_TARGET_TMPDIR")
+        .map(PathBuf::from)
+        .unwrap_or_else(std::env::temp_dir);
+    let d = base.join(format!("alc-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// Starts `alc ARGS` with its stdout a pipe whose reader has gone, and waits for it.
+fn with_closed_stdout(args: &[&str]) -> Output {
+    let mut child = alc()
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    child.wait_with_output().unwrap()
+}
+
+#[test]
+fn a_closed_output_pipe_ends_each_command_quietly() {
+    for args in [
+        &["check", "--bearing", "soft"][..],
+        &["plants"][..],
+        &["run", "--freq-rad-s", "650", "--force-n", "350"][..],
+        &["design", "magnets", "--out"][..],
+    ] {
+        let out_s = scratch("pipe-design").display().to_string();
+        let mut args = args.to_vec();
+        if args.last() == Some(&"--out") {
+            args.push(&out_s);
+        }
+        let o = with_closed_stdout(&args);
+        assert_code(&o, 0, &format!("alc {}", args.join(" ")));
+        assert!(stderr(&o).is_empty(), "{args:?}: {}", stderr(&o));
+    }
+}
+
+#[test]
+fn reading_one_line_and_closing_the_pipe_is_not_an_error() {
+    // `alc check | head -1`: the reader takes the first line and goes.
+    use std::io::BufRead;
+    let mut child = alc()
+        .arg("check")
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    std::io::BufReader::new(child.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    assert!(first.contains("rig '"), "{first}");
+    let o = child.wait_with_output().unwrap();
+    assert_code(&o, 0, "alc check | head -1");
+}
+
+#[test]
+fn design_stiffness_takes_the_readme_form_and_names_a_missing_flag() {
+    let o = run(&[
+        "design",
+        "stiffness",
+        "--from-masses-kg",
+        "60,50",
+        "--stiffness-n-m",
+        "7e7",
+        "--to-masses-kg",
+        "22.319,20.870",
+    ]);
+    assert_code(&o, 0, "the README's form");
+    assert!(
+        stdout(&o).contains("equivalent stiffness"),
+        "{}",
+        stdout(&o)
+    );
+    let spaced = run(&[
+        "design",
+        "stiffness",
+        "--from-masses-kg",
+        "60",
+        "50",
+        "--stiffness-n-m",
+        "7e7",
+        "--to-masses-kg",
+        "22.319",
+        "20.870",
+    ]);
+    assert_code(&spaced, 0, "masses as two values");
+    assert_eq!(stdout(&spaced), stdout(&o));
+    let o = run(&["design", "stiffness", "--stiffness-n-m", "7e7"]);
+    assert_code(&o, 2, "missing masses");
+    assert!(stderr(&o).contains("--from-masses-kg"), "{}", stderr(&o));
+    let o = run(&[
+        "design",
+        "stiffness",
+        "--from-masses-kg",
+        "60",
+        "--stiffness-n-m",
+        "7e7",
+        "--to-masses-kg",
+        "22.319,20.870",
+    ]);
+    assert_code(&o, 2, "one mass");
+    assert!(stderr(&o).contains("--from-masses-kg"), "{}", stderr(&o));
+}
+
+#[test]
+fn help_lists_the_exit_codes() {
+    let o = run(&["--help"]);
+    assert_code(&o, 0, "alc --help");
+    let help = stdout(&o);
+    for line in [
+        "Exit codes:",
+        "  2  bad input",
+        "  3  ",
+        "  4  ",
+        "  5  a plant",
+    ] {
+        assert!(help.contains(line), "'{line}' missing from {help}");
+    }
+}
+
+#[test]
+fn a_strong_run_exits_0_and_a_failure_4() {
+    let o = run(&["run", "--freq-rad-s", "650", "--force-n", "350"]);
+    assert_code(&o, 0, "a strong run");
+    assert!(stdout(&o).contains("result: strong"), "{}", stdout(&o));
+    // At 1280 rad/s the soft bearing's cancellation needs more than the shaker's 1110 N.
+    let args = [
+        "run",
+        "--freq-rad-s",
+        "1280",
+        "--force-n",
+        "350",
+        "--bearing",
+        "soft",
+    ];
+    let o = run(&args);
+    assert_code(&o, 4, "a failure");
+    assert!(stdout(&o).contains("result: failure"), "{}", stdout(&o));
+    let mut json = args.to_vec();
+    json.push("--json");
+    let o = run(&json);
+    assert_code(&o, 4, "a failure, --json");
+    assert!(
+        stdout(&o).contains(r#""result":"failure""#),
+        "{}",
+        stdout(&o)
+    );
+}
+
+#[test]
+fn bad_input_exits_2_before_anything_runs() {
+    for (args, says) in [
+        (
+            &["run", "--freq-rad-s", "5", "--force-n", "350"][..],
+            "refused",
+        ),
+        (
+            &["run", "--freq-rad-s", "nan", "--force-n", "350"][..],
+            "finite",
+        ),
+        (&["run", "--force-n", "350"][..], "--freq-rad-s"),
+        (
+            &[
+                "run",
+                "--freq-rad-s",
+                "650",
+                "--force-n",
+                "350",
+                "--seed",
+                "3",
+            ][..],
+            "--seed",
+        ),
+        (&["bench", "--seconds", "1e12"][..], "(0, 60]"),
+        (&["bench", "--seconds", "0"][..], "(0, 60]"),
+    ] {
+        let o = run(args);
+        assert_code(&o, 2, &args.join(" "));
+        assert!(stderr(&o).contains(says), "{args:?}: {}", stderr(&o));
+    }
+}
+
+#[test]
+fn an_unknown_profile_name_lists_the_valid_ones() {
+    let o = run(&[
+        "run",
+        "--bearing",
+        "sofft",
+        "--freq-rad-s",
+        "650",
+        "--force-n",
+        "350",
+    ]);
+    assert_code(&o, 2, "--bearing sofft");
+    let err = stderr(&o);
+    assert!(
+        err.contains("'sofft'") && err.contains("soft, stiff"),
+        "{err}"
+    );
+    let o = run(&["campaign", "quik", "--out", "never-written"]);
+    assert_code(&o, 2, "campaign quik");
+    assert!(stderr(&o).contains("quick"), "{}", stderr(&o));
+    assert!(!Path::new("never-written").exists());
+}
+
+#[test]
+fn a_plant_that_is_not_running_exits_5() {
+    let name = crate::common::unique("absent");
+    let o = run(&[
+        "run",
+        "--plant",
+        &name,
+        "--freq-rad-s",
+        "650",
+        "--force-n",
+        "350",
+    ]);
+    assert_code(&o, 5, "--plant of no running plant");
+    assert!(stderr(&o).contains(&name), "{}", stderr(&o));
+}
+
+#[test]
+fn campaign_out_refuses_a_foreign_directory_and_threads_are_bounded() {
+    let dir = scratch("foreign");
+    std::fs::write(dir.join("notes.txt"), "mine\n").unwrap();
+    let d = dir.display().to_string();
+    let o = run(&["campaign", "quick", "--out", &d, "--no-report"]);
+    assert_code(&o, 2, "a non-empty directory");
+    assert!(stderr(&o).contains("not empty"), "{}", stderr(&o));
+    assert!(!dir.join("campaign.toml").exists());
+    assert!(!dir.join("runs.csv").exists());
+    let empty = scratch("threads");
+    let e = empty.display().to_string();
+    for t in ["0", "100000"] {
+        let o = run(&["campaign", "quick", "--out", &e, "--threads", t]);
+        assert_code(&o, 2, &format!("--threads {t}"));
+        assert!(stderr(&o).contains("outside 1..="), "{}", stderr(&o));
+    }
+    assert_eq!(std::fs::read_dir(&empty).unwrap().count(), 0);
+    let _ = std::fs::remove_dir_all(&dir);
+    let _ = std::fs::remove_dir_all(&empty);
+}
+
+/// A campaign of two runs at one test point, without errors or compensation.
+fn tiny_campaign(dir: &Path) -> PathBuf {
+    let p = profiles();
+    let text = format!(
+        r#"name = "tiny"
+seed = 5
+rig = "{rig}"
+runs_per_cell = 2
+static_n = 175.0
+excitation_phase_deg = 0.0
+freqs_rad_s = [650.0]
+[[bearings]]
+name = "soft"
+profile = "{soft}"
+[loads]
+compensated = false
+fixed_amplitudes_n = [350.0]
+"#,
+        rig = p.join("rig/alctr-2017.toml").display(),
+        soft = p.join("bearings/soft.toml").display(),
+    );
+    let path = dir.join("tiny.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn merge_refuses_missing_shards_unless_partial() {
+    let root = scratch("merge");
+    let profile = tiny_campaign(&root);
+    let profile = profile.display().to_string();
+    let shard = |k: u32| {
+        let d = root.join(format!("s{k}")).display().to_string();
+        let o = run(&[
+            "campaign",
+            &profile,
+            "--out",
+            &d,
+            "--shard",
+            &format!("{k}/2"),
+            "--threads",
+            "1",
+            "--no-report",
+        ]);
+        assert_code(&o, 0, &format!("shard {k}/2"));
+        d
+    };
+    let s1 = shard(1);
+    let half = root.join("half").display().to_string();
+    let o = run(&["campaign", "merge", &s1, "--out", &half]);
+    assert_code(&o, 2, "merge of 1 of 2 shards");
+    assert!(
+        stderr(&o).contains("1 of 2 runs are missing"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!Path::new(&half).join("runs.csv").exists());
+    let o = run(&["campaign", "merge", &s1, "--out", &half, "--partial"]);
+    assert_code(&o, 0, "merge --partial");
+    assert!(stdout(&o).contains("partial, 1 missing"), "{}", stdout(&o));
+    let marker = std::fs::read_to_string(Path::new(&half).join("PARTIAL")).unwrap();
+    assert!(marker.starts_with("partial campaign: 1 of 2"), "{marker}");
+    let o = run(&["report", &half]);
+    assert_code(&o, 0, "report of a partial campaign");
+    let report = std::fs::read_to_string(Path::new(&half).join("report.md")).unwrap();
+    let first = report.lines().next().unwrap();
+    assert!(
+        first.contains("partial campaign: 1 of 2 runs are missing"),
+        "{first}"
+    );
+    let s2 = shard(2);
+    let all = root.join("all").display().to_string();
+    let o = run(&["campaign", "merge", &s1, &s2, "--out", &all]);
+    assert_code(&o, 0, "merge of every shard");
+    assert!(!Path::new(&all).join("PARTIAL").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
