@@ -11,6 +11,10 @@ use nalgebra::{DMatrix, DVector};
 use crate::model::{DOF, Input, STATES, Stepper};
 use crate::rig::{SimError, SimRig};
 
+/// Iteration cap of the Newton solve: from the initial guess the shipped rigs converge in
+/// under ten iterations, so 30 without convergence means there is no nearby solution.
+pub const NEWTON_MAX_ITERATIONS: usize = 30;
+
 /// A static solution: the state, the integral terms and the steady gap errors.
 pub(crate) type Statics = ([f64; STATES], [f64; 4], [f64; 4]);
 
@@ -85,9 +89,17 @@ pub(crate) fn solve<S: Stepper>(rig: &SimRig<S>, preload_n: f64) -> Result<Stati
     let kzz = model.bearing.kzz_n_m();
     y[2] = -(cfg.rotor.mass_kg * cfg.gravity_m_s2 + preload_n) / kzz;
     let mut r = residual(&y);
-    for _ in 0..30 {
+    let not_converged = |iterations: usize, residual: f64| SimError::EquilibriumNotConverged {
+        path: cfg.source.clone(),
+        iterations,
+        residual,
+    };
+    for iteration in 0..NEWTON_MAX_ITERATIONS {
         if r.norm() < 1e-9 {
             break;
+        }
+        if !r.norm().is_finite() {
+            return Err(not_converged(iteration, r.norm()));
         }
         let mut jac = DMatrix::zeros(n, n);
         for j in 0..n {
@@ -108,10 +120,7 @@ pub(crate) fn solve<S: Stepper>(rig: &SimRig<S>, preload_n: f64) -> Result<Stati
         r = residual(&y);
     }
     if r.norm().is_nan() || r.norm() >= 1e-6 {
-        return Err(SimError::NoEquilibrium(format!(
-            "Newton's method did not converge (residual '{:.3e}')",
-            r.norm()
-        )));
+        return Err(not_converged(NEWTON_MAX_ITERATIONS, r.norm()));
     }
     let mut x = [0.0; STATES];
     for i in 0..DOF {

@@ -5,6 +5,7 @@
 //! campaign); [`SimRig`] is one running rig. The step loop allocates nothing.
 
 use std::collections::HashMap;
+use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
@@ -33,6 +34,29 @@ pub enum SimError {
     Unstable(String),
     #[error("no static equilibrium: {0}")]
     NoEquilibrium(String),
+    /// Newton's method on the levitated statics stopped without a solution.
+    #[error(
+        "{}: the static equilibrium did not converge in {iterations} Newton iterations (residual '{residual:.3e}'); check control.kp_a_m, control.ki_a_m_s, the magnets and the bearing's stiffness_n_m",
+        path.display()
+    )]
+    EquilibriumNotConverged {
+        path: PathBuf,
+        iterations: usize,
+        residual: f64,
+    },
+    /// The stability analysis could not compute the closed loop's eigenvalues.
+    #[error(
+        "{}: the levitation loop's closed-loop eigenvalues did not converge for frequency '{freq_rad_s}' rad/s (notch depth '{depth}', bearing '{bearing}'); check control.kp_a_m, control.ki_a_m_s, control.kd_a_s_m and the stiffnesses of the rig and bearing profiles",
+        path.display()
+    )]
+    Eigenvalues {
+        path: PathBuf,
+        bearing: String,
+        freq_rad_s: f64,
+        depth: f64,
+        #[source]
+        source: stability::EigenError,
+    },
 }
 
 /// The lowest test frequency the simulated rig accepts, in rad/s.

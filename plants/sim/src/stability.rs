@@ -6,6 +6,7 @@
 //! stiffness per pair); the controller matrices are read off the implementation itself by
 //! probing [`PairControllers::step_linear`], so the analysis cannot drift from the code that runs.
 
+use nalgebra::linalg::Schur;
 use nalgebra::{Complex, DMatrix};
 
 use crate::control::{CONTROLLER_STATES, PairControllers};
@@ -45,8 +46,96 @@ pub struct Pole {
     pub freq_rad_s: f64,
 }
 
+/// Iteration cap of the Schur decomposition behind [`eigenvalues`]: the shifted QR iteration
+/// needs a few iterations per eigenvalue (the closed loop here has 42), so 10 000 in all is
+/// generous, and it bounds the time an ill-conditioned matrix can take.
+pub const EIGEN_MAX_ITERATIONS: usize = 10_000;
+
+/// The largest entry [`eigenvalues`] accepts: the decomposition's Householder reflections square
+/// entries, which stay finite below about 1e154. Real closed loops have entries near 1.
+pub const EIGEN_MAX_ENTRY: f64 = 1e150;
+
+/// The largest one-norm of the continuous model times the sample period that is discretized:
+/// the matrix exponential squares once per doubling of it (about 65 squarings here), and an
+/// overflowing norm would make it square without end. Validated profiles stay below 1e15.
+pub const EXP_MAX_NORM: f64 = 1e20;
+
+/// Why the eigenvalues of a matrix could not be computed.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum EigenError {
+    #[error("the matrix has a non-finite entry '{value}' at row {row}, column {col}")]
+    NonFinite { row: usize, col: usize, value: f64 },
+    #[error("the matrix has an entry '{value:e}' at row {row}, column {col}, beyond '{limit:e}'")]
+    TooLarge {
+        row: usize,
+        col: usize,
+        value: f64,
+        limit: f64,
+    },
+    #[error("the Schur decomposition did not converge within {max_iterations} iterations")]
+    NotConverged { max_iterations: usize },
+    #[error(
+        "the continuous model's norm times the sample period '{norm:e}' is beyond '{limit:e}', too large for an exact discretization"
+    )]
+    ExpNorm { norm: f64, limit: f64 },
+}
+
+/// The eigenvalues of a square matrix, by the Schur decomposition with an iteration cap.
+///
+/// nalgebra's plain `complex_eigenvalues` iterates without limit and never ends on some
+/// non-finite or badly scaled matrices; this refuses non-finite entries and entries beyond
+/// [`EIGEN_MAX_ENTRY`] up front and stops after [`EIGEN_MAX_ITERATIONS`].
+pub fn eigenvalues(m: &DMatrix<f64>) -> Result<Vec<Complex<f64>>, EigenError> {
+    if let Some((i, v)) = m.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+        return Err(EigenError::NonFinite {
+            row: i % m.nrows(),
+            col: i / m.nrows(),
+            value: *v,
+        });
+    }
+    if let Some((i, v)) = m
+        .iter()
+        .enumerate()
+        .find(|(_, v)| v.abs() > EIGEN_MAX_ENTRY)
+    {
+        return Err(EigenError::TooLarge {
+            row: i % m.nrows(),
+            col: i / m.nrows(),
+            value: *v,
+            limit: EIGEN_MAX_ENTRY,
+        });
+    }
+    let schur = Schur::try_new(m.clone(), f64::EPSILON, EIGEN_MAX_ITERATIONS).ok_or(
+        EigenError::NotConverged {
+            max_iterations: EIGEN_MAX_ITERATIONS,
+        },
+    )?;
+    let eig: Vec<Complex<f64>> = schur.complex_eigenvalues().iter().copied().collect();
+    // A finite matrix can still overflow inside the iteration.
+    if eig.iter().any(|z| !z.re.is_finite() || !z.im.is_finite()) {
+        return Err(EigenError::NotConverged {
+            max_iterations: EIGEN_MAX_ITERATIONS,
+        });
+    }
+    Ok(eig)
+}
+
+fn eigen_error(model: &RigModel, freq_rad_s: f64, depth: f64, source: EigenError) -> SimError {
+    SimError::Eigenvalues {
+        path: model.rig.source.clone(),
+        bearing: model.bearing.name.clone(),
+        freq_rad_s,
+        depth,
+        source,
+    }
+}
+
 /// The closed-loop poles at `freq_rad_s` with a notch of `depth`, for ideal sensors.
-pub fn closed_loop_poles(model: &RigModel, freq_rad_s: f64, depth: f64) -> Vec<Pole> {
+pub fn closed_loop_poles(
+    model: &RigModel,
+    freq_rad_s: f64,
+    depth: f64,
+) -> Result<Vec<Pole>, SimError> {
     closed_loop_poles_with(model, freq_rad_s, depth, &alc_plant::ErrorValues::default())
 }
 
@@ -57,9 +146,50 @@ pub fn closed_loop_poles_with(
     freq_rad_s: f64,
     depth: f64,
     errors: &alc_plant::ErrorValues,
-) -> Vec<Pole> {
+) -> Result<Vec<Pole>, SimError> {
     let rig = &model.rig;
     let dt = rig.dt_s();
+    // The matrix exponential squares once per doubling of the norm: an infinite norm would
+    // never end, so a non-finite continuous model (or frequency) stops here.
+    if !freq_rad_s.is_finite() {
+        return Err(eigen_error(
+            model,
+            freq_rad_s,
+            depth,
+            EigenError::NonFinite {
+                row: 0,
+                col: 0,
+                value: freq_rad_s,
+            },
+        ));
+    }
+    for m in [&model.a, &model.b] {
+        if let Some((i, v)) = m.iter().enumerate().find(|(_, v)| !v.is_finite()) {
+            return Err(eigen_error(
+                model,
+                freq_rad_s,
+                depth,
+                EigenError::NonFinite {
+                    row: i % m.nrows(),
+                    col: i / m.nrows(),
+                    value: *v,
+                },
+            ));
+        }
+    }
+    let norm = (model.a.abs().row_sum().max() + model.b.abs().row_sum().max()) * dt
+        + freq_rad_s.abs() * dt;
+    if norm.is_nan() || norm > EXP_MAX_NORM {
+        return Err(eigen_error(
+            model,
+            freq_rad_s,
+            depth,
+            EigenError::ExpNorm {
+                norm,
+                limit: EXP_MAX_NORM,
+            },
+        ));
+    }
     let (phi, gam) = discretize(&model.a, &model.b, 0.0, dt);
     let n = phi.nrows();
     // Magnet linearization per pair at the nominal gap and bias currents.
@@ -153,14 +283,15 @@ pub fn closed_loop_poles_with(
     m.view_mut((0, n), (n, nc)).copy_from(&top_right);
     m.view_mut((n, 0), (nc, n)).copy_from(&bottom_left);
     m.view_mut((n, n), (nc, nc)).copy_from(&ac);
-    let eig: Vec<Complex<f64>> = m.complex_eigenvalues().iter().copied().collect();
-    eig.into_iter()
+    let eig = eigenvalues(&m).map_err(|e| eigen_error(model, freq_rad_s, depth, e))?;
+    Ok(eig
+        .into_iter()
         .filter(|z| z.norm() > 1e-12)
         .map(|z| Pole {
             decay_1_s: -z.norm().ln() / dt,
             freq_rad_s: z.arg().abs() / dt,
         })
-        .collect()
+        .collect())
 }
 
 fn summarize(poles: &[Pole], freq_rad_s: f64, depth: f64) -> NotchChoice {
@@ -190,7 +321,7 @@ pub fn choose_notch(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoice, Si
     let margin = model.rig.control.stability_margin_1_s;
     // Poles near ω ring into the synchronous measurement: the notch must not make them slower
     // than the near margin, or than they are without a notch.
-    let bare = summarize(&closed_loop_poles(model, freq_rad_s, 1.0), freq_rad_s, 1.0);
+    let bare = summarize(&closed_loop_poles(model, freq_rad_s, 1.0)?, freq_rad_s, 1.0);
     let near_margin = model
         .rig
         .control
@@ -203,7 +334,7 @@ pub fn choose_notch(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoice, Si
     let mut best: Option<NotchChoice> = None;
     let mut last = None;
     for d in candidates {
-        let choice = summarize(&closed_loop_poles(model, freq_rad_s, d), freq_rad_s, d);
+        let choice = summarize(&closed_loop_poles(model, freq_rad_s, d)?, freq_rad_s, d);
         last = Some(choice);
         if choice.slowest_decay_1_s >= margin
             && (choice.depth >= 1.0 || choice.near_decay_1_s >= near_margin)
