@@ -8,7 +8,7 @@
 use std::fmt;
 use std::path::{Path, PathBuf};
 
-use serde::Deserialize;
+use serde::{Deserialize, Deserializer};
 
 /// A profile that cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -57,6 +57,35 @@ pub fn parse_toml<T: for<'de> Deserialize<'de>>(
         path: path.to_path_buf(),
         message: e.to_string().trim_end().replace('\n', " | "),
     })
+}
+
+/// An array that must have exactly `N` entries. serde's fixed-size arrays read the first `N`
+/// entries of a TOML array and silently drop the rest; a profile with four inertias where three
+/// are expected is a mistake, so every raw array goes through this.
+struct Exact<T, const N: usize>([T; N]);
+
+impl<'de, T: Deserialize<'de>, const N: usize> Deserialize<'de> for Exact<T, N> {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        let v = Vec::<T>::deserialize(d)?;
+        let len = v.len();
+        v.try_into().map(Exact).map_err(|_| {
+            serde::de::Error::invalid_length(len, &format!("an array of {N} entries").as_str())
+        })
+    }
+}
+
+fn exact<'de, D: Deserializer<'de>, const N: usize>(d: D) -> Result<[f64; N], D::Error> {
+    Exact::<f64, N>::deserialize(d).map(|e| e.0)
+}
+
+fn exact2<'de, D: Deserializer<'de>, const M: usize, const N: usize>(
+    d: D,
+) -> Result<[[f64; M]; N], D::Error> {
+    Exact::<Exact<f64, M>, N>::deserialize(d).map(|e| e.0.map(|row| row.0))
+}
+
+fn exact_vec<'de, D: Deserializer<'de>, const N: usize>(d: D) -> Result<Vec<[f64; N]>, D::Error> {
+    Vec::<Exact<f64, N>>::deserialize(d).map(|v| v.into_iter().map(|e| e.0).collect())
 }
 
 /// A small checker that names the file and the key in every message.
@@ -155,6 +184,45 @@ impl Check<'_> {
         })
     }
 
+    /// `v` within `[low, high]` (see [`bounds`]); the message gives the range with its unit.
+    pub fn bounded(
+        &self,
+        key: &str,
+        v: f64,
+        (low, high): (f64, f64),
+        unit: &str,
+    ) -> Result<f64, ProfileError> {
+        self.finite(key, v)?;
+        if (low..=high).contains(&v) {
+            Ok(v)
+        } else {
+            Err(ProfileError::invalid(
+                self.path,
+                key,
+                format!(
+                    "'{}' is outside the allowed range [{}, {}] {unit}",
+                    num(v),
+                    num(low),
+                    num(high)
+                ),
+            ))
+        }
+    }
+
+    /// Every entry of `v` within `[low, high]`.
+    pub fn all_bounded<const N: usize>(
+        &self,
+        key: &str,
+        v: [f64; N],
+        range: (f64, f64),
+        unit: &str,
+    ) -> Result<[f64; N], ProfileError> {
+        for (i, x) in v.iter().enumerate() {
+            self.bounded(&format!("{key}[{i}]"), *x, range, unit)?;
+        }
+        Ok(v)
+    }
+
     pub fn within(&self, key: &str, v: f64, low: f64, high: f64) -> Result<f64, ProfileError> {
         self.finite(key, v)?;
         if (low..=high).contains(&v) {
@@ -167,6 +235,75 @@ impl Check<'_> {
             ))
         }
     }
+}
+
+/// A number for a message: plain when moderate, in exponent form when large or small.
+fn num(x: f64) -> String {
+    if x != 0.0 && !(1e-2..1e5).contains(&x.abs()) {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
+}
+
+/// The physically meaningful ranges of the rig and bearing profiles' magnitudes.
+///
+/// They are generous (a factor of 100 or more beyond the shipped profiles) and exist to keep
+/// every numeric step finite and bounded: a gain of 1e12 A/m or a stiffness of 1e300 N/m is a
+/// typo, and would otherwise reach the eigenvalue and matrix exponential computations as
+/// overflowing numbers. Each rejection names the file, the key, the value and the range.
+pub mod bounds {
+    /// Rotor and housing mass, in kg (shipped: about 21 kg each).
+    pub const MASS_KG: (f64, f64) = (0.1, 1000.0);
+    /// Principal moments of inertia, in kg m² (shipped: 0.05 to 0.21).
+    pub const INERTIA_KG_M2: (f64, f64) = (1e-5, 100.0);
+    /// Products of inertia, in kg m².
+    pub const INERTIA_PRODUCT_KG_M2: (f64, f64) = (-100.0, 100.0);
+    /// Translational stiffness of rails, flexures, touchdown bars and the bearing (every entry
+    /// of its matrix, cross-coupled terms included), in N/m (shipped: up to 1e8).
+    pub const STIFFNESS_N_M: (f64, f64) = (-1e10, 1e10);
+    /// Rotational stiffness, in N m/rad (shipped: up to 1e8).
+    pub const ROTATIONAL_STIFFNESS_N_M_RAD: (f64, f64) = (-1e10, 1e10);
+    /// Translational damping, in N s/m (shipped: up to 7000).
+    pub const DAMPING_N_S_M: (f64, f64) = (-1e7, 1e7);
+    /// Rotational damping, in N m s/rad (shipped: up to 100).
+    pub const ROTATIONAL_DAMPING_N_M_S_RAD: (f64, f64) = (-1e7, 1e7);
+    /// Proportional gain, in A/m (shipped: 2.75e4).
+    pub const KP_A_M: (f64, f64) = (0.0, 1e7);
+    /// Integral gain, in A/(m s) (shipped: 2.5e6).
+    pub const KI_A_M_S: (f64, f64) = (0.0, 1e10);
+    /// Derivative gain, in A s/m (shipped: 35).
+    pub const KD_A_S_M: (f64, f64) = (0.0, 1e4);
+    /// Filter corners (derivative filter, amplifier bandwidth), in rad/s; they must also stay
+    /// below the Nyquist frequency.
+    pub const FILTER_RAD_S: (f64, f64) = (1.0, 1e7);
+    /// Stability margins, in 1/s (shipped: 0.5 and 10).
+    pub const MARGIN_1_S: (f64, f64) = (0.0, 1e4);
+    /// Coil current limit, in A (shipped: 8).
+    pub const CURRENT_A: (f64, f64) = (0.0, 1000.0);
+    /// Amplifier slew limit, in A/s (shipped: 2e4).
+    pub const SLEW_A_S: (f64, f64) = (1.0, 1e9);
+    /// Air gaps: nominal gap, touchdown clearance, force table range, in m (shipped: 0.05 to
+    /// 0.95 mm).
+    pub const GAP_M: (f64, f64) = (1e-6, 0.05);
+    /// Shaker command ramp, in s (shipped: 0.02).
+    pub const SHAKER_RAMP_S: (f64, f64) = (0.0, 10.0);
+    /// Levitation gap reference ramp, in s (shipped: 0.3).
+    pub const LEVITATE_RAMP_S: (f64, f64) = (1e-3, 60.0);
+    /// Shaker force rating and design preload, in N (shipped: 1110 and 175).
+    pub const FORCE_N: (f64, f64) = (0.0, 1e5);
+    /// Coil turns (shipped: 200).
+    pub const TURNS: (f64, f64) = (1.0, 1e5);
+    /// Pole area, in m² (shipped: 4e-4).
+    pub const POLE_AREA_M2: (f64, f64) = (1e-6, 1.0);
+    /// Saturation flux density, in T (shipped: 1.5).
+    pub const SATURATION_T: (f64, f64) = (0.0, 10.0);
+    /// Gravity, in m/s².
+    pub const GRAVITY_M_S2: (f64, f64) = (0.0, 100.0);
+    /// Accelerometer range, in m/s² (shipped: 491).
+    pub const ACCEL_RANGE_M_S2: (f64, f64) = (0.0, 1e6);
+    /// Every coordinate of a point on a body, from its CG, in m.
+    pub const POINT_M: (f64, f64) = (-10.0, 10.0);
 }
 
 /// A closed interval from which an error source is drawn uniformly.
@@ -200,11 +337,17 @@ struct RawRig {
 #[serde(deny_unknown_fields)]
 struct RawRotor {
     mass_kg: f64,
+    #[serde(deserialize_with = "exact")]
     inertia_kg_m2: [f64; 3],
+    #[serde(deserialize_with = "exact")]
     inertia_products_kg_m2: [f64; 3],
+    #[serde(deserialize_with = "exact")]
     rail_stiffness_n_m: [f64; 3],
+    #[serde(deserialize_with = "exact")]
     rail_stiffness_n_m_rad: [f64; 3],
+    #[serde(deserialize_with = "exact")]
     rail_damping_n_s_m: [f64; 3],
+    #[serde(deserialize_with = "exact")]
     rail_damping_n_m_s_rad: [f64; 3],
 }
 
@@ -212,25 +355,40 @@ struct RawRotor {
 #[serde(deny_unknown_fields)]
 struct RawHousing {
     mass_kg: f64,
+    #[serde(deserialize_with = "exact")]
     inertia_kg_m2: [f64; 3],
+    #[serde(deserialize_with = "exact")]
     inertia_products_kg_m2: [f64; 3],
+    #[serde(deserialize_with = "exact")]
     flexure_stiffness_n_m: [f64; 3],
+    #[serde(deserialize_with = "exact")]
     flexure_stiffness_n_m_rad: [f64; 3],
+    #[serde(deserialize_with = "exact")]
     flexure_damping_n_s_m: [f64; 3],
+    #[serde(deserialize_with = "exact")]
     flexure_damping_n_m_s_rad: [f64; 3],
 }
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawPoints {
+    #[serde(deserialize_with = "exact")]
     bearing_on_rotor_m: [f64; 3],
+    #[serde(deserialize_with = "exact")]
     bearing_on_housing_m: [f64; 3],
+    #[serde(deserialize_with = "exact2")]
     gap_sensors_m: [[f64; 3]; 4],
+    #[serde(deserialize_with = "exact2")]
     actuators_m: [[f64; 3]; 4],
+    #[serde(deserialize_with = "exact2")]
     rel_disp_targets_m: [[f64; 3]; 2],
+    #[serde(deserialize_with = "exact2")]
     rel_disp_probes_m: [[f64; 3]; 2],
+    #[serde(deserialize_with = "exact")]
     excitation_shaker_m: [f64; 3],
+    #[serde(deserialize_with = "exact")]
     cancellation_shaker_m: [f64; 3],
+    #[serde(deserialize_with = "exact_vec")]
     accelerometers_m: Vec<[f64; 3]>,
 }
 
@@ -437,9 +595,14 @@ fn body(
     names: [&str; 4],
 ) -> Result<Body, ProfileError> {
     let [stiff_t, stiff_r, damp_t, damp_r] = supports;
-    let mass_kg = c.positive(&format!("{prefix}.mass_kg"), mass_kg)?;
-    let i = c.all_positive(&format!("{prefix}.inertia_kg_m2"), inertia)?;
-    let p = c.all_finite(&format!("{prefix}.inertia_products_kg_m2"), products)?;
+    let key = format!("{prefix}.mass_kg");
+    let mass_kg = c.positive(&key, mass_kg)?;
+    c.bounded(&key, mass_kg, bounds::MASS_KG, "kg")?;
+    let key = format!("{prefix}.inertia_kg_m2");
+    let i = c.all_positive(&key, inertia)?;
+    c.all_bounded(&key, i, bounds::INERTIA_KG_M2, "kg m²")?;
+    let key = format!("{prefix}.inertia_products_kg_m2");
+    let p = c.all_bounded(&key, products, bounds::INERTIA_PRODUCT_KG_M2, "kg m²")?;
     let inertia_kg_m2 = [[i[0], p[0], p[1]], [p[0], i[1], p[2]], [p[1], p[2], i[2]]];
     let m = nalgebra::Matrix3::from_fn(|r, k| inertia_kg_m2[r][k]);
     if m.cholesky().is_none() {
@@ -449,10 +612,15 @@ fn body(
             "the inertia tensor is not positive definite",
         ));
     }
-    let ks = c.all_non_negative(&format!("{prefix}.{}", names[0]), stiff_t)?;
-    let kr = c.all_non_negative(&format!("{prefix}.{}", names[1]), stiff_r)?;
-    let cs = c.all_non_negative(&format!("{prefix}.{}", names[2]), damp_t)?;
-    let cr = c.all_non_negative(&format!("{prefix}.{}", names[3]), damp_r)?;
+    let support = |i: usize, v: [f64; 3], range: (f64, f64), unit: &str| {
+        let key = format!("{prefix}.{}", names[i]);
+        c.all_non_negative(&key, v)?;
+        c.all_bounded(&key, v, range, unit)
+    };
+    let ks = support(0, stiff_t, bounds::STIFFNESS_N_M, "N/m")?;
+    let kr = support(1, stiff_r, bounds::ROTATIONAL_STIFFNESS_N_M_RAD, "N m/rad")?;
+    let cs = support(2, damp_t, bounds::DAMPING_N_S_M, "N s/m")?;
+    let cr = support(3, damp_r, bounds::ROTATIONAL_DAMPING_N_M_S_RAD, "N m s/rad")?;
     Ok(Body {
         mass_kg,
         inertia_kg_m2,
@@ -478,7 +646,12 @@ impl RigConfig {
     fn validate(raw: RawRig, path: &Path) -> Result<Self, ProfileError> {
         let c = Check { path };
         let sample_rate_hz = c.within("sample_rate_hz", raw.sample_rate_hz, 1000.0, 100_000.0)?;
-        let gravity_m_s2 = c.non_negative("gravity_m_s2", raw.gravity_m_s2)?;
+        let gravity_m_s2 = c.bounded(
+            "gravity_m_s2",
+            raw.gravity_m_s2,
+            bounds::GRAVITY_M_S2,
+            "m/s²",
+        )?;
         let r = raw.rotor;
         let rotor = body(
             &c,
@@ -520,16 +693,18 @@ impl RigConfig {
             ],
         )?;
         let p = raw.points;
-        let pt = |key: &str, v: [f64; 3]| c.all_finite(&format!("points.{key}"), v);
+        let pt = |key: &str, v: [f64; 3]| {
+            c.all_bounded(&format!("points.{key}"), v, bounds::POINT_M, "m")
+        };
         let pts4 = |key: &str, v: [[f64; 3]; 4]| -> Result<[[f64; 3]; 4], ProfileError> {
             for (i, x) in v.iter().enumerate() {
-                c.all_finite(&format!("points.{key}[{i}]"), *x)?;
+                c.all_bounded(&format!("points.{key}[{i}]"), *x, bounds::POINT_M, "m")?;
             }
             Ok(v)
         };
         let pts2 = |key: &str, v: [[f64; 3]; 2]| -> Result<[[f64; 3]; 2], ProfileError> {
             for (i, x) in v.iter().enumerate() {
-                c.all_finite(&format!("points.{key}[{i}]"), *x)?;
+                c.all_bounded(&format!("points.{key}[{i}]"), *x, bounds::POINT_M, "m")?;
             }
             Ok(v)
         };
@@ -546,11 +721,17 @@ impl RigConfig {
             ));
         }
         for (i, a) in p.accelerometers_m.iter().enumerate() {
-            c.all_finite(&format!("points.accelerometers_m[{i}]"), *a)?;
+            c.all_bounded(
+                &format!("points.accelerometers_m[{i}]"),
+                *a,
+                bounds::POINT_M,
+                "m",
+            )?;
         }
         let s = raw.shakers;
         let m = raw.magnets;
-        let nominal_gap_m = c.positive("magnets.nominal_gap_m", m.nominal_gap_m)?;
+        let nominal_gap_m =
+            c.bounded("magnets.nominal_gap_m", m.nominal_gap_m, bounds::GAP_M, "m")?;
         let table_csv = m.table_csv.map(|t| {
             let t = PathBuf::from(t);
             if t.is_relative() {
@@ -562,10 +743,17 @@ impl RigConfig {
         let magnets = MagnetConfig {
             enabled: m.enabled,
             nominal_gap_m,
-            turns: c.positive("magnets.turns", m.turns)?,
-            pole_area_m2: c.positive("magnets.pole_area_m2", m.pole_area_m2)?,
+            turns: c.bounded("magnets.turns", m.turns, bounds::TURNS, "turns")?,
+            pole_area_m2: c.bounded(
+                "magnets.pole_area_m2",
+                m.pole_area_m2,
+                bounds::POLE_AREA_M2,
+                "m²",
+            )?,
             fringing: c.within("magnets.fringing", m.fringing, 0.1, 1.0)?,
-            saturation_t: c.positive("magnets.saturation_t", m.saturation_t)?,
+            saturation_t: c
+                .positive("magnets.saturation_t", m.saturation_t)
+                .and_then(|v| c.bounded("magnets.saturation_t", v, bounds::SATURATION_T, "T"))?,
             saturation_sharpness: c.within(
                 "magnets.saturation_sharpness",
                 m.saturation_sharpness,
@@ -574,16 +762,35 @@ impl RigConfig {
             )?,
             bias_ratio: c.within("magnets.bias_ratio", m.bias_ratio, 0.0, 0.99)?,
             table_csv,
-            table_gap_min_m: c.positive("magnets.table_gap_min_m", m.table_gap_min_m)?,
-            table_gap_max_m: c.positive("magnets.table_gap_max_m", m.table_gap_max_m)?,
+            table_gap_min_m: c.bounded(
+                "magnets.table_gap_min_m",
+                m.table_gap_min_m,
+                bounds::GAP_M,
+                "m",
+            )?,
+            table_gap_max_m: c.bounded(
+                "magnets.table_gap_max_m",
+                m.table_gap_max_m,
+                bounds::GAP_M,
+                "m",
+            )?,
             table_gap_points: m.table_gap_points,
             table_current_points: m.table_current_points,
-            current_limit_a: c.positive("magnets.current_limit_a", m.current_limit_a)?,
-            amplifier_bandwidth_rad_s: c.positive(
+            current_limit_a: c
+                .positive("magnets.current_limit_a", m.current_limit_a)
+                .and_then(|v| c.bounded("magnets.current_limit_a", v, bounds::CURRENT_A, "A"))?,
+            amplifier_bandwidth_rad_s: c.bounded(
                 "magnets.amplifier_bandwidth_rad_s",
                 m.amplifier_bandwidth_rad_s,
+                bounds::FILTER_RAD_S,
+                "rad/s",
             )?,
-            amplifier_slew_a_s: c.positive("magnets.amplifier_slew_a_s", m.amplifier_slew_a_s)?,
+            amplifier_slew_a_s: c.bounded(
+                "magnets.amplifier_slew_a_s",
+                m.amplifier_slew_a_s,
+                bounds::SLEW_A_S,
+                "A/s",
+            )?,
         };
         for (key, n) in [
             ("magnets.table_gap_points", magnets.table_gap_points),
@@ -630,25 +837,52 @@ impl RigConfig {
             }
         };
         let control = ControlConfig {
-            kp_a_m: c.positive("control.kp_a_m", k.kp_a_m)?,
-            ki_a_m_s: c.non_negative("control.ki_a_m_s", k.ki_a_m_s)?,
-            kd_a_s_m: c.non_negative("control.kd_a_s_m", k.kd_a_s_m)?,
-            derivative_filter_rad_s: c
-                .positive("control.derivative_filter_rad_s", k.derivative_filter_rad_s)?,
+            kp_a_m: c
+                .positive("control.kp_a_m", k.kp_a_m)
+                .and_then(|v| c.bounded("control.kp_a_m", v, bounds::KP_A_M, "A/m"))?,
+            ki_a_m_s: c.bounded("control.ki_a_m_s", k.ki_a_m_s, bounds::KI_A_M_S, "A/(m s)")?,
+            kd_a_s_m: c.bounded("control.kd_a_s_m", k.kd_a_s_m, bounds::KD_A_S_M, "A s/m")?,
+            derivative_filter_rad_s: c.bounded(
+                "control.derivative_filter_rad_s",
+                k.derivative_filter_rad_s,
+                bounds::FILTER_RAD_S,
+                "rad/s",
+            )?,
             notch_width: c.within("control.notch_width", k.notch_width, 0.01, 2.0)?,
             notch_depth,
-            stability_margin_1_s: c
-                .non_negative("control.stability_margin_1_s", k.stability_margin_1_s)?,
-            notch_pole_margin_1_s: c
-                .non_negative("control.notch_pole_margin_1_s", k.notch_pole_margin_1_s)?,
-            levitate_ramp_s: c.positive("control.levitate_ramp_s", k.levitate_ramp_s)?,
+            stability_margin_1_s: c.bounded(
+                "control.stability_margin_1_s",
+                k.stability_margin_1_s,
+                bounds::MARGIN_1_S,
+                "1/s",
+            )?,
+            notch_pole_margin_1_s: c.bounded(
+                "control.notch_pole_margin_1_s",
+                k.notch_pole_margin_1_s,
+                bounds::MARGIN_1_S,
+                "1/s",
+            )?,
+            levitate_ramp_s: c.bounded(
+                "control.levitate_ramp_s",
+                k.levitate_ramp_s,
+                bounds::LEVITATE_RAMP_S,
+                "s",
+            )?,
         };
         let t = raw.touchdown;
         let touchdown = TouchdownConfig {
             enabled: t.enabled,
-            clearance_m: c.positive("touchdown.clearance_m", t.clearance_m)?,
-            stiffness_n_m: c.positive("touchdown.stiffness_n_m", t.stiffness_n_m)?,
-            damping_n_s_m: c.non_negative("touchdown.damping_n_s_m", t.damping_n_s_m)?,
+            clearance_m: c.bounded("touchdown.clearance_m", t.clearance_m, bounds::GAP_M, "m")?,
+            stiffness_n_m: c
+                .positive("touchdown.stiffness_n_m", t.stiffness_n_m)
+                .and_then(|v| {
+                    c.bounded("touchdown.stiffness_n_m", v, bounds::STIFFNESS_N_M, "N/m")
+                })?,
+            damping_n_s_m: c
+                .non_negative("touchdown.damping_n_s_m", t.damping_n_s_m)
+                .and_then(|v| {
+                    c.bounded("touchdown.damping_n_s_m", v, bounds::DAMPING_N_S_M, "N s/m")
+                })?,
         };
         if touchdown.clearance_m >= nominal_gap_m {
             return Err(ProfileError::invalid(
@@ -685,14 +919,29 @@ impl RigConfig {
             excitation_shaker_m: pt("excitation_shaker_m", p.excitation_shaker_m)?,
             cancellation_shaker_m: pt("cancellation_shaker_m", p.cancellation_shaker_m)?,
             accelerometers_m: p.accelerometers_m,
-            shaker_force_limit_n: c.positive("shakers.force_limit_n", s.force_limit_n)?,
-            shaker_ramp_s: c.non_negative("shakers.ramp_s", s.ramp_s)?,
-            design_preload_n: c.non_negative("shakers.design_preload_n", s.design_preload_n)?,
+            shaker_force_limit_n: c
+                .positive("shakers.force_limit_n", s.force_limit_n)
+                .and_then(|v| c.bounded("shakers.force_limit_n", v, bounds::FORCE_N, "N"))?,
+            shaker_ramp_s: c.bounded("shakers.ramp_s", s.ramp_s, bounds::SHAKER_RAMP_S, "s")?,
+            design_preload_n: c.bounded(
+                "shakers.design_preload_n",
+                s.design_preload_n,
+                bounds::FORCE_N,
+                "N",
+            )?,
             magnets,
             control,
             touchdown,
             accel_range_m_s2: c
-                .positive("sensors.accel_range_m_s2", raw.sensors.accel_range_m_s2)?,
+                .positive("sensors.accel_range_m_s2", raw.sensors.accel_range_m_s2)
+                .and_then(|v| {
+                    c.bounded(
+                        "sensors.accel_range_m_s2",
+                        v,
+                        bounds::ACCEL_RANGE_M_S2,
+                        "m/s²",
+                    )
+                })?,
         })
     }
 
@@ -710,9 +959,13 @@ impl RigConfig {
 #[serde(deny_unknown_fields)]
 struct RawBearing {
     name: String,
+    #[serde(deserialize_with = "exact2")]
     stiffness_n_m: [[f64; 3]; 3],
+    #[serde(deserialize_with = "exact")]
     rotational_stiffness_n_m_rad: [f64; 3],
+    #[serde(deserialize_with = "exact2")]
     damping_n_s_m: [[f64; 3]; 3],
+    #[serde(deserialize_with = "exact")]
     rotational_damping_n_m_s_rad: [f64; 3],
 }
 
@@ -746,16 +999,43 @@ impl BearingConfig {
 
     fn validate(raw: RawBearing, path: &Path) -> Result<Self, ProfileError> {
         let c = Check { path };
-        for (name, m) in [
-            ("stiffness_n_m", raw.stiffness_n_m),
-            ("damping_n_s_m", raw.damping_n_s_m),
+        for (name, m, range, unit) in [
+            (
+                "stiffness_n_m",
+                raw.stiffness_n_m,
+                bounds::STIFFNESS_N_M,
+                "N/m",
+            ),
+            (
+                "damping_n_s_m",
+                raw.damping_n_s_m,
+                bounds::DAMPING_N_S_M,
+                "N s/m",
+            ),
         ] {
             for (i, row) in m.iter().enumerate() {
                 c.all_finite(&format!("{name}[{i}]"), *row)?;
                 c.non_negative(&format!("{name}[{i}][{i}]"), row[i])?;
+                c.all_bounded(&format!("{name}[{i}]"), *row, range, unit)?;
             }
         }
         c.positive("stiffness_n_m[2][2]", raw.stiffness_n_m[2][2])?;
+        for (name, v, range, unit) in [
+            (
+                "rotational_stiffness_n_m_rad",
+                raw.rotational_stiffness_n_m_rad,
+                bounds::ROTATIONAL_STIFFNESS_N_M_RAD,
+                "N m/rad",
+            ),
+            (
+                "rotational_damping_n_m_s_rad",
+                raw.rotational_damping_n_m_s_rad,
+                bounds::ROTATIONAL_DAMPING_N_M_S_RAD,
+                "N m s/rad",
+            ),
+        ] {
+            c.all_bounded(name, v, range, unit)?;
+        }
         Ok(BearingConfig {
             name: raw.name,
             stiffness_n_m: raw.stiffness_n_m,
@@ -800,8 +1080,11 @@ struct RawErrors {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawGapErrors {
+    #[serde(deserialize_with = "exact")]
     gain: [f64; 2],
+    #[serde(deserialize_with = "exact")]
     offset_m: [f64; 2],
+    #[serde(deserialize_with = "exact")]
     tilt_deg: [f64; 2],
     noise_rms_m: f64,
 }
@@ -809,22 +1092,28 @@ struct RawGapErrors {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawActuatorErrors {
+    #[serde(deserialize_with = "exact")]
     offset_m: [f64; 2],
 }
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawAccelErrors {
+    #[serde(deserialize_with = "exact")]
     gain: [f64; 2],
+    #[serde(deserialize_with = "exact")]
     phase_lag_deg: [f64; 2],
     noise_rms_m_s2: f64,
+    #[serde(deserialize_with = "exact")]
     crosstalk: [f64; 2],
+    #[serde(deserialize_with = "exact")]
     tilt_deg: [f64; 2],
 }
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawRelDispErrors {
+    #[serde(deserialize_with = "exact")]
     gain: [f64; 2],
     noise_rms_m: f64,
 }
@@ -832,6 +1121,7 @@ struct RawRelDispErrors {
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawShakerErrors {
+    #[serde(deserialize_with = "exact")]
     force_gain: [f64; 2],
 }
 
