@@ -44,19 +44,25 @@ pub enum SimError {
         iterations: usize,
         residual: f64,
     },
-    /// The stability analysis could not compute the closed loop's eigenvalues.
-    #[error(
-        "{}: the levitation loop's closed-loop eigenvalues did not converge for frequency '{freq_rad_s}' rad/s (notch depth '{depth}', bearing '{bearing}'); check control.kp_a_m, control.ki_a_m_s, control.kd_a_s_m and the stiffnesses of the rig and bearing profiles",
-        path.display()
-    )]
-    Eigenvalues {
-        path: PathBuf,
-        bearing: String,
-        freq_rad_s: f64,
-        depth: f64,
-        #[source]
-        source: stability::EigenError,
-    },
+    /// The stability analysis could not compute the closed loop's eigenvalues (boxed: it is
+    /// the largest variant).
+    #[error(transparent)]
+    Eigenvalues(#[from] Box<EigenvaluesError>),
+}
+
+/// The closed-loop eigenvalues of the levitation loop could not be computed.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "{}: the levitation loop's closed-loop eigenvalues did not converge for frequency '{freq_rad_s}' rad/s (notch depth '{depth}', bearing '{bearing}'); check control.kp_a_m, control.ki_a_m_s, control.kd_a_s_m and the stiffnesses of the rig and bearing profiles",
+    path.display()
+)]
+pub struct EigenvaluesError {
+    pub path: PathBuf,
+    pub bearing: String,
+    pub freq_rad_s: f64,
+    pub depth: f64,
+    #[source]
+    pub source: stability::EigenError,
 }
 
 /// The lowest test frequency the simulated rig accepts, in rad/s.

@@ -12,7 +12,7 @@ use nalgebra::{Complex, DMatrix};
 use crate::control::{CONTROLLER_STATES, PairControllers};
 use crate::model::{Input, discretize, z_row};
 use crate::profile::{NOTCH_LADDER, NotchDepth};
-use crate::rig::{RigModel, SimError};
+use crate::rig::{EigenvaluesError, RigModel, SimError};
 use crate::sensors::gap_sensor;
 
 /// The notch chosen for a test frequency and the closed loop it gives.
@@ -121,13 +121,13 @@ pub fn eigenvalues(m: &DMatrix<f64>) -> Result<Vec<Complex<f64>>, EigenError> {
 }
 
 fn eigen_error(model: &RigModel, freq_rad_s: f64, depth: f64, source: EigenError) -> SimError {
-    SimError::Eigenvalues {
+    SimError::Eigenvalues(Box::new(EigenvaluesError {
         path: model.rig.source.clone(),
         bearing: model.bearing.name.clone(),
         freq_rad_s,
         depth,
         source,
-    }
+    }))
 }
 
 /// The closed-loop poles at `freq_rad_s` with a notch of `depth`, for ideal sensors.
