@@ -49,6 +49,11 @@ pub struct TestPlan {
     pub max_plant_s: f64,
     /// How long to wait for a block, in milliseconds.
     pub block_timeout_ms: u64,
+    /// Read one block before `Start`, so that the sequence knows whether the plant levitates
+    /// and, on a landed plant, levitates first and excites only once the housing floats. For a
+    /// plant that runs on its own (a plant process, hardware); a fresh in-process rig computes
+    /// its blocks on demand and starts levitating, so it leaves this off and keeps its timing.
+    pub observe_before_start: bool,
 }
 
 impl Default for TestPlan {
@@ -62,6 +67,7 @@ impl Default for TestPlan {
             accelerometers: 1,
             max_plant_s: 600.0,
             block_timeout_ms: 1000,
+            observe_before_start: false,
         }
     }
 }
@@ -120,6 +126,17 @@ pub fn drive_counting(
     let timeout = Duration::from_millis(plan.block_timeout_ms);
     let rate = plant.describe().sample_rate_hz;
     let mut block = SampleBlock::empty();
+    if plan.observe_before_start {
+        plant.next_block(&mut block, timeout)?;
+        block.validate()?;
+        stats.blocks += 1;
+        if block.header.flags.has(alc_plant::StatusFlags::GAP_BEFORE) {
+            stats.blocks_after_gaps += 1;
+        }
+        // An idle sequence only notes the plant's state; it sends nothing.
+        let cmds = seq.block(&block);
+        link.send_for(plant, seq, cmds, |_, _| {})?;
+    }
     let cmds = seq.action(Action::Start);
     link.send_for(plant, seq, cmds, |_, _| {})?;
     let mut start: Option<u64> = None;
@@ -224,7 +241,8 @@ pub fn record(
             stiffness_n_m: kc.re,
             damping_n_s_m: kc.im / p.freq_rad_s,
         },
-        simulated_s: report.end_sample as f64 / sample_rate_hz,
+        // Plant time from the run's start (its first block), not from the plant's sample 0.
+        simulated_s: report.duration_s(sample_rate_hz),
         wall_s,
         error_seed,
         blocks_after_gaps: 0,

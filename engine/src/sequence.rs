@@ -7,16 +7,27 @@
 //!   └──── set test point ◀── Report / Aborted ◀── abort (all-stop) ◀──────┘
 //! ```
 //!
+//! On a plant that is landed at the start, `Settle` begins with its lift-off part: levitate,
+//! wait until the housing floats, then excite.
+//!
 //! Every stage ends with a measurement: consecutive windows of whole periods are fitted
 //! synchronously (see `measure`), and the stage's measurement is the first window that agrees
 //! with the one before it within the settle tolerance. So the wait after each change is as long
-//! as the transient needs and no longer. The same machine runs headless (`alc run`), in
+//! as the transient needs and no longer.
+//!
+//! Every block's status is read (issue 12): a window that holds a block after a transport gap
+//! or with shaker settings other than those commanded is not a measurement;
+//! it is dropped and the stage measures again, and if that persists the run fails naming the
+//! cause. A tripped command watchdog, a touchdown or lost levitation end the run at once. Times
+//! count from the run's start, the first block after `Start`. A start on a landed plant
+//! levitates first and sends the excitation only once the housing floats (the lift-off part of
+//! `Settle`, see [`Sequence::lifting_off`]). The same machine runs headless (`alc run`), in
 //! campaigns and under the console. It never reads the wall clock: time is the sample index of
 //! the blocks it is fed. It knows nothing of terminals or transports.
 
 use alc_plant::{
     CANCELLATION, CommandKind, EXCITATION, LimitError, PlantInfo, PlantLimits, SampleBlock,
-    StatusFlags,
+    ShakerSettings, StatusFlags,
 };
 use nalgebra::Complex;
 
@@ -58,9 +69,19 @@ pub struct SettleConfig {
     pub noise_factor: f64,
     /// Windows after which a stage that has not settled fails.
     pub max_windows: u32,
-    /// Plant time allowed for the housing to lift off and float after `Start`, in seconds. A
-    /// touchdown after it, or at any later stage, ends the run as a failure.
+    /// Plant time allowed for the housing to lift off and float after `Start` (counted from the
+    /// run's first block), in seconds. A touchdown after it, or at any later stage, ends the run
+    /// as a failure.
     pub lift_off_s: f64,
+    /// On a landed plant, how long the housing must float without a touchdown before the
+    /// excitation is sent, in seconds.
+    pub float_before_excitation_s: f64,
+    /// The plant's shaker ramp allowed after a command's effective sample before its blocks must
+    /// carry the commanded settings, in seconds.
+    pub command_ramp_s: f64,
+    /// Windows' worth of spoiled blocks (gap, other settings) after which a stage
+    /// that has not measured fails, naming the cause.
+    pub max_spoiled_windows: u32,
 }
 
 impl Default for SettleConfig {
@@ -70,6 +91,9 @@ impl Default for SettleConfig {
             noise_factor: 3.0,
             max_windows: 200,
             lift_off_s: 3.0,
+            float_before_excitation_s: 0.5,
+            command_ramp_s: 0.05,
+            max_spoiled_windows: 10,
         }
     }
 }
@@ -88,7 +112,9 @@ pub struct SequenceConfig {
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Stage {
     Idle,
-    /// Levitating and waiting for the excitation's transient to decay.
+    /// Levitating and waiting for the excitation's transient to decay. On a landed plant it
+    /// begins with the lift-off (see [`Sequence::lifting_off`]): the housing lifts off and floats
+    /// before the excitation is sent.
     Settle,
     Uncontrolled,
     /// Test force `step` of `of`.
@@ -172,8 +198,15 @@ pub struct SequenceReport {
     pub stages: Vec<(Stage, Measurement)>,
     /// Index of the plant sample at which the run ended.
     pub end_sample: u64,
-    /// Index of the plant sample at which it started.
+    /// Index of the plant sample at which it started (the first block after `Start`).
     pub start_sample: u64,
+}
+
+impl SequenceReport {
+    /// Plant time from the run's start to its end, in seconds.
+    pub fn duration_s(&self, sample_rate_hz: f64) -> f64 {
+        self.end_sample.saturating_sub(self.start_sample) as f64 / sample_rate_hz
+    }
 }
 
 /// Why a sequence cannot be set up, or why a stage could not be measured.
@@ -224,7 +257,91 @@ pub struct Sequence {
     stages: Vec<(Stage, Measurement)>,
     uncontrolled: Option<Measurement>,
     start_sample: u64,
+    /// `Start` was acted on and no block has come since: the next block starts the run's clock.
+    start_pending: bool,
     last_sample: u64,
+    /// Whether the housing floated in the last block seen (None before any).
+    last_floating: Option<bool>,
+    /// The shaker settings the sequence has commanded, which measured blocks must carry.
+    commanded: ShakerSettings,
+    /// Blocks from this sample on must carry the commanded settings (effective sample plus the
+    /// plant's ramp).
+    settings_from: u64,
+    /// Samples of this stage's blocks spoiled by a gap or other settings.
+    spoiled_samples: u64,
+    /// Lift-off on a landed plant: the excitation waits until the housing floats.
+    lift_off: Option<LiftOff>,
+}
+
+/// The lift-off part of `Settle` on a plant that was landed at the start.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct LiftOff {
+    /// First sample of the current stretch of floating blocks.
+    floating_since: Option<u64>,
+}
+
+/// Two values agree within 1e-6 of their size (or 1e-6 absolute).
+fn close(a: f64, b: f64) -> bool {
+    (a - b).abs() <= 1e-6 * a.abs().max(b.abs()) + 1e-6
+}
+
+/// Two amplitude/phase pairs (N, degrees) are the same phasor within 1e-6 of their size.
+fn same_phasor(a_n: f64, a_deg: f64, b_n: f64, b_deg: f64) -> bool {
+    let a = Complex::from_polar(a_n, a_deg.to_radians());
+    let b = Complex::from_polar(b_n, b_deg.to_radians());
+    (a - b).norm() <= 1e-6 * a_n.abs().max(b_n.abs()) + 1e-6
+}
+
+/// Whether the settings a block carries are the commanded ones.
+fn settings_match(have: &ShakerSettings, want: &ShakerSettings) -> bool {
+    close(have.freq_rad_s, want.freq_rad_s)
+        && same_phasor(
+            have.excitation_amplitude_n,
+            have.excitation_phase_deg,
+            want.excitation_amplitude_n,
+            want.excitation_phase_deg,
+        )
+        && close(have.static_n, want.static_n)
+        && same_phasor(
+            have.cancellation_amplitude_n,
+            have.cancellation_phase_deg,
+            want.cancellation_amplitude_n,
+            want.cancellation_phase_deg,
+        )
+}
+
+/// The first setting that differs, for a failure's reason.
+fn settings_difference(have: &ShakerSettings, want: &ShakerSettings) -> String {
+    if !close(have.freq_rad_s, want.freq_rad_s) {
+        format!(
+            "frequency '{:.6} rad/s' instead of '{:.6} rad/s'",
+            have.freq_rad_s, want.freq_rad_s
+        )
+    } else if !same_phasor(
+        have.excitation_amplitude_n,
+        have.excitation_phase_deg,
+        want.excitation_amplitude_n,
+        want.excitation_phase_deg,
+    ) || !close(have.static_n, want.static_n)
+    {
+        format!(
+            "excitation '{:.3} N at {:.2}° static {:.3} N' instead of '{:.3} N at {:.2}° static {:.3} N'",
+            have.excitation_amplitude_n,
+            have.excitation_phase_deg,
+            have.static_n,
+            want.excitation_amplitude_n,
+            want.excitation_phase_deg,
+            want.static_n
+        )
+    } else {
+        format!(
+            "cancellation '{:.3} N at {:.2}°' instead of '{:.3} N at {:.2}°'",
+            have.cancellation_amplitude_n,
+            have.cancellation_phase_deg,
+            want.cancellation_amplitude_n,
+            want.cancellation_phase_deg
+        )
+    }
 }
 
 /// Checks a test point against the plant's limits.
@@ -273,7 +390,13 @@ impl Sequence {
             stages: Vec::new(),
             uncontrolled: None,
             start_sample: 0,
+            start_pending: false,
             last_sample: 0,
+            last_floating: None,
+            commanded: ShakerSettings::default(),
+            settings_from: 0,
+            spoiled_samples: 0,
+            lift_off: None,
             cfg,
         })
     }
@@ -317,6 +440,35 @@ impl Sequence {
     /// The adaptive controller (for its influence matrix and history).
     pub fn controller(&self) -> &AdaptiveController {
         &self.ctrl
+    }
+
+    /// Whether the run is in the lift-off part of `Settle`: the plant was landed at the start,
+    /// and the excitation waits until the housing floats.
+    pub fn lifting_off(&self) -> bool {
+        self.lift_off.is_some() && self.stage == Stage::Settle
+    }
+
+    /// The stage's name for logs and screens: the stage's label, or "lift-off" while lifting
+    /// off.
+    pub fn stage_label(&self) -> String {
+        if self.lifting_off() {
+            "lift-off".into()
+        } else {
+            self.stage.label()
+        }
+    }
+
+    /// Plant time since the run's start at sample `n`, in seconds.
+    fn since_start_s(&self, n: u64) -> f64 {
+        n.saturating_sub(self.start_sample) as f64 / self.sample_rate_hz
+    }
+
+    /// Ends the run as a failure with `reason` and returns the all-stop.
+    fn fail(&mut self, reason: String) -> Vec<CommandKind> {
+        self.finish(OutcomeClass::Failure, Some(reason), None);
+        self.stage = Stage::Aborted;
+        self.lift_off = None;
+        vec![CommandKind::AllStop]
     }
 
     /// Whether the sequence has finished (report or aborted).
@@ -377,24 +529,40 @@ impl Sequence {
                 self.uncontrolled = None;
                 self.report = None;
                 self.holding = false;
+                // The run's clock starts at the first block after this.
                 self.start_sample = self.last_sample;
+                self.start_pending = true;
                 self.begin_stage(Stage::Settle, f64::INFINITY);
+                self.changed();
                 let p = self.cfg.point;
-                vec![
+                self.commanded = ShakerSettings {
+                    freq_rad_s: p.freq_rad_s,
+                    excitation_amplitude_n: p.excitation_n,
+                    excitation_phase_deg: p.excitation_phase_deg,
+                    static_n: p.static_n,
+                    cancellation_amplitude_n: 0.0,
+                    cancellation_phase_deg: 0.0,
+                };
+                let mut cmds = vec![
                     CommandKind::Levitate { on: true },
                     CommandKind::SetFrequency {
                         freq_rad_s: p.freq_rad_s,
-                    },
-                    CommandKind::Excitation {
-                        amplitude_n: p.excitation_n,
-                        phase_deg: p.excitation_phase_deg,
-                        static_n: p.static_n,
                     },
                     CommandKind::Cancellation {
                         amplitude_n: 0.0,
                         phase_deg: 0.0,
                     },
-                ]
+                ];
+                if self.last_floating == Some(false) {
+                    // A landed plant: levitate first, excite once the housing floats.
+                    self.lift_off = Some(LiftOff {
+                        floating_since: None,
+                    });
+                } else {
+                    self.lift_off = None;
+                    cmds.insert(2, self.excitation_command());
+                }
+                cmds
             }
             Action::Next => {
                 if !self.holding {
@@ -422,10 +590,29 @@ impl Sequence {
         }
     }
 
+    /// The excitation of the test point.
+    fn excitation_command(&self) -> CommandKind {
+        let p = self.cfg.point;
+        CommandKind::Excitation {
+            amplitude_n: p.excitation_n,
+            phase_deg: p.excitation_phase_deg,
+            static_n: p.static_n,
+        }
+    }
+
+    /// The plant's ramp allowance, in samples.
+    fn ramp_samples(&self) -> u64 {
+        (self.cfg.settle.command_ramp_s.max(0.0) * self.sample_rate_hz).ceil() as u64
+    }
+
     /// Tells the sequence that the commands it returned take effect at `effective_sample`:
-    /// blocks before it are not measured.
+    /// blocks before it are not measured, and blocks from it plus the plant's ramp on must
+    /// carry the commanded settings.
     pub fn commands_effective(&mut self, effective_sample: u64) {
         self.measure_from = self.measure_from.max(effective_sample);
+        self.settings_from = self
+            .settings_from
+            .max(effective_sample + self.ramp_samples());
     }
 
     /// Tells the sequence that the plant refused a command: the run ends as a failure.
@@ -445,28 +632,43 @@ impl Sequence {
     /// Feeds one block and returns the commands to send.
     pub fn block(&mut self, b: &SampleBlock) -> Vec<CommandKind> {
         let first = b.header.first_sample;
-        self.last_sample = first + alc_plant::BLOCK_LEN as u64;
-        if self.holding || matches!(self.stage, Stage::Idle | Stage::Report | Stage::Aborted) {
+        let flags = b.header.flags;
+        let len = alc_plant::BLOCK_LEN as u64;
+        self.last_sample = first + len;
+        let floating = flags.has(StatusFlags::LEVITATING) && !flags.has(StatusFlags::TOUCHDOWN);
+        self.last_floating = Some(floating);
+        if matches!(self.stage, Stage::Idle | Stage::Report | Stage::Aborted) {
             return vec![];
         }
-        let floating = b.header.flags.has(StatusFlags::LEVITATING)
-            && !b.header.flags.has(StatusFlags::TOUCHDOWN);
+        if self.start_pending {
+            self.start_pending = false;
+            self.start_sample = first;
+        }
+        let since_start_s = self.since_start_s(first);
+        if flags.has(StatusFlags::WATCHDOG_TRIPPED) {
+            // Never recoverable within a run: the shakers are down and stay so.
+            return self.fail(format!(
+                "the plant's command watchdog ramped the shakers down at stage {} ({since_start_s:.2} s after the start)",
+                self.stage_label()
+            ));
+        }
+        if self.holding {
+            return vec![];
+        }
+        if let Some(lift) = self.lift_off {
+            return self.lift_off_block(lift, floating, first);
+        }
         if !floating {
-            let since_start_s =
-                first.saturating_sub(self.start_sample) as f64 / self.sample_rate_hz;
             if self.stage != Stage::Settle || since_start_s > self.cfg.settle.lift_off_s {
-                let what = if b.header.flags.has(StatusFlags::LEVITATING) {
+                let what = if flags.has(StatusFlags::LEVITATING) {
                     "the housing touched down"
                 } else {
                     "levitation is off"
                 };
-                let reason = format!(
+                return self.fail(format!(
                     "{what} at stage {} ({since_start_s:.2} s after the start)",
-                    self.stage.label()
-                );
-                self.finish(OutcomeClass::Failure, Some(reason), None);
-                self.stage = Stage::Aborted;
-                return vec![CommandKind::AllStop];
+                    self.stage_label()
+                ));
             }
             // Still lifting off: nothing to measure.
             self.measure_from = self.measure_from.max(self.last_sample);
@@ -474,11 +676,43 @@ impl Sequence {
             self.prev_window = None;
             return vec![];
         }
-        let len = alc_plant::BLOCK_LEN as u64;
-        let mut offset = 0u64;
         if first + len <= self.measure_from {
             return vec![];
         }
+        // A block that is not a measurement spoils the window it falls in. Other settings
+        // within the plant's ramp after a command are waited out without counting.
+        // `CURRENT_SATURATED` does not spoil a window: the simulated rig also sets it when an
+        // amplifier is slew-limited, which with sensor noise happens in every block of a run
+        // that measures well (issue 12 leaves the flag's split to the plants).
+        let ramping = first < self.settings_from;
+        let spoiled = if flags.has(StatusFlags::GAP_BEFORE) {
+            Some(("blocks were lost in transport".to_string(), true))
+        } else if !settings_match(&b.header.settings, &self.commanded) {
+            let cause = format!(
+                "the plant's shaker settings differ from those commanded: {}",
+                settings_difference(&b.header.settings, &self.commanded)
+            );
+            Some((cause, !ramping))
+        } else {
+            None
+        };
+        if let Some((cause, counts)) = spoiled {
+            self.bank = None;
+            self.prev_window = None;
+            if counts {
+                self.spoiled_samples += len;
+                let limit = u64::from(self.cfg.settle.max_spoiled_windows) * self.window_len;
+                if self.spoiled_samples >= limit {
+                    return self.fail(format!(
+                        "no measurement at stage {} for {} windows ({since_start_s:.2} s after the start): {cause}",
+                        self.stage_label(),
+                        self.cfg.settle.max_spoiled_windows
+                    ));
+                }
+            }
+            return vec![];
+        }
+        let mut offset = 0u64;
         if first < self.measure_from {
             offset = self.measure_from - first;
         }
@@ -534,10 +768,38 @@ impl Sequence {
         out
     }
 
+    /// A block of the lift-off on a landed plant: the excitation is sent once the housing has
+    /// floated for `float_before_excitation_s`, within the lift-off allowance.
+    fn lift_off_block(&mut self, lift: LiftOff, floating: bool, first: u64) -> Vec<CommandKind> {
+        let since_start_s = self.since_start_s(first);
+        let since = match (floating, lift.floating_since) {
+            (false, _) => None,
+            (true, None) => Some(first),
+            (true, Some(s)) => Some(s),
+        };
+        let floated_s = since.map_or(0.0, |s| {
+            self.last_sample.saturating_sub(s) as f64 / self.sample_rate_hz
+        });
+        if floated_s >= self.cfg.settle.float_before_excitation_s {
+            self.lift_off = None;
+            self.begin_stage(Stage::Settle, f64::INFINITY);
+            self.changed();
+            return vec![self.excitation_command()];
+        }
+        if since_start_s > self.cfg.settle.lift_off_s {
+            return self.fail(format!(
+                "the housing did not lift off within {:.1} s",
+                self.cfg.settle.lift_off_s
+            ));
+        }
+        self.lift_off = Some(LiftOff {
+            floating_since: since,
+        });
+        vec![]
+    }
+
     fn fail_measure(&mut self, e: SequenceError) -> Vec<CommandKind> {
-        self.finish(OutcomeClass::Failure, Some(e.to_string()), None);
-        self.stage = Stage::Aborted;
-        vec![CommandKind::AllStop]
+        self.fail(e.to_string())
     }
 
     /// The scale against which the settle tolerance is taken: the larger of the window's |x|
@@ -554,6 +816,7 @@ impl Sequence {
     fn begin_stage(&mut self, stage: Stage, change_scale_m_s2: f64) {
         self.stage = stage;
         self.windows_in_stage = 0;
+        self.spoiled_samples = 0;
         self.change_scale_m_s2 = change_scale_m_s2;
         self.bank = None;
     }
@@ -619,7 +882,7 @@ impl Sequence {
                     OutcomeClass::Failure,
                     Some(format!(
                         "the response did not settle within {secs:.1} s at stage {}",
-                        self.stage.label()
+                        self.stage_label()
                     )),
                     None,
                 );
@@ -708,6 +971,8 @@ impl Sequence {
                 self.changed();
                 let phasors = real_to_phasors(&u);
                 let (amp, ph) = phasor_to_polar(phasors.first().copied().unwrap_or_default());
+                self.commanded.cancellation_amplitude_n = amp;
+                self.commanded.cancellation_phase_deg = ph;
                 vec![CommandKind::Cancellation {
                     amplitude_n: amp,
                     phase_deg: ph,
