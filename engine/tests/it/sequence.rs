@@ -81,6 +81,8 @@ struct Scenario {
     script: Vec<(When, Do)>,
     /// Manual mode: blocks fed while holding before the hold ends.
     hold_blocks: u32,
+    /// Blocks fed to the idle sequence before `Start` (a run started late).
+    blocks_before_start: u32,
 }
 
 impl Default for Scenario {
@@ -93,6 +95,7 @@ impl Default for Scenario {
             driver: Driver::ByHand,
             script: Vec::new(),
             hold_blocks: 30,
+            blocks_before_start: 0,
         }
     }
 }
@@ -170,6 +173,14 @@ fn check(sc: &Scenario) -> Trace {
         sc.mode,
     );
     let mut seq = Sequence::new(cfg, &info).unwrap();
+    let mut block = SampleBlock::empty();
+    for _ in 0..sc.blocks_before_start {
+        plant.next_block(&mut block, Duration::ZERO).unwrap();
+        assert!(
+            seq.block(&block).is_empty(),
+            "an idle sequence sends nothing"
+        );
+    }
     let mut trace = match sc.driver {
         Driver::Headless => {
             assert!(sc.script.is_empty(), "the headless driver takes no script");
@@ -1053,4 +1064,331 @@ fn a_noise_free_plant_with_a_slow_transient_is_not_a_failure_to_identify() {
         );
         assert_cancels(&t, 1e-6, "noise-free");
     }
+}
+
+/// The effective samples of the cancellations the plant accepted in the default auto run
+/// (0: the start's zero, 1–2: the test forces, 3…: the adaptations).
+fn default_cancellation_samples() -> Vec<u64> {
+    let t = check(&Scenario::default());
+    t.plant
+        .log
+        .iter()
+        .filter(|r| r.ack.accepted && matches!(r.command.kind, CommandKind::Cancellation { .. }))
+        .map(|r| r.ack.effective_sample)
+        .collect()
+}
+
+/// Whether a stage's window holds any sample of `range`.
+fn window_touches(r: &SequenceReport, range: std::ops::Range<u64>) -> Option<Stage> {
+    r.stages
+        .iter()
+        .find(|(_, m)| m.first_sample < range.end && range.start < m.first_sample + m.samples)
+        .map(|(s, _)| *s)
+}
+
+#[test]
+fn a_watchdog_trip_mid_adaptation_ends_the_run_naming_the_watchdog() {
+    let adapt_1 = default_cancellation_samples()[3];
+    let trip = adapt_1 + 500;
+    for driver in [Driver::Headless, Driver::ByHand] {
+        let case = format!("{driver:?}");
+        let t = check(&Scenario {
+            model: Model {
+                watchdog_at: Some(trip),
+                ..Model::default()
+            },
+            driver,
+            ..Scenario::default()
+        });
+        let r = t.report();
+        assert_ne!(r.class, OutcomeClass::Strong, "{case}");
+        assert_failed_safe(
+            &t,
+            "the plant's command watchdog ramped the shakers down at stage adapt 1 (",
+            &case,
+        );
+        // Nothing after the trip but the all-stop.
+        let after: Vec<CommandKind> = t
+            .plant
+            .log
+            .iter()
+            .filter(|l| l.ack.effective_sample >= trip)
+            .map(|l| l.command.kind)
+            .collect();
+        assert_eq!(after, vec![CommandKind::AllStop], "{case}");
+        // No measurement holds a block of the tripped plant.
+        assert_eq!(window_touches(r, trip..u64::MAX), None, "{case}");
+        assert!(r.outcome.is_none(), "{case}: {:?}", r.outcome);
+    }
+    // After the trip, nothing but a new start commands the shakers again.
+    let mut t = check(&Scenario {
+        model: Model {
+            watchdog_at: Some(trip),
+            ..Model::default()
+        },
+        ..Scenario::default()
+    });
+    for action in [
+        Action::Next,
+        Action::Reidentify,
+        Action::SetMode(Mode::Auto),
+    ] {
+        assert_eq!(t.seq.action(action), vec![], "{action:?}");
+    }
+    let mut block = SampleBlock::empty();
+    for _ in 0..50 {
+        t.plant.next_block(&mut block, Duration::ZERO).unwrap();
+        assert_eq!(t.seq.block(&block), vec![]);
+    }
+    assert!(matches!(
+        t.seq.action(Action::Start)[..],
+        [CommandKind::Levitate { on: true }, ..]
+    ));
+}
+
+#[test]
+fn a_gap_inside_a_window_is_measured_again_and_the_run_converges() {
+    let c = default_cancellation_samples();
+    // A block lost 0.1 s into the first identification and one into the first adaptation.
+    let lost = vec![c[1] + 1000, c[3] + 1000];
+    for driver in [Driver::Headless, Driver::ByHand] {
+        let case = format!("{driver:?}");
+        let t = check(&Scenario {
+            model: Model {
+                lost_blocks: lost.clone(),
+                ..Model::default()
+            },
+            driver,
+            ..Scenario::default()
+        });
+        let r = t.report();
+        assert_eq!(r.class, OutcomeClass::Strong, "{case}: {:?}", r.reason);
+        for &at in &lost {
+            // Neither the lost block nor the one flagged after it is in a measurement.
+            let flagged = at..at + 2 * BLOCK_LEN as u64;
+            assert_eq!(window_touches(r, flagged), None, "{case}: gap at {at}");
+        }
+        // The first identification was measured after its gap, not before it.
+        let (_, m) = r.stages.iter().find(|(s, _)| *s == identify(1)).unwrap();
+        assert!(m.first_sample >= lost[0] + 2 * BLOCK_LEN as u64, "{case}");
+        assert_cancels(&t, REL_TOL, &case);
+    }
+}
+
+#[test]
+fn blocks_with_other_shaker_settings_are_not_measured() {
+    let c = default_cancellation_samples();
+    // The plant reports another cancellation for 0.3 s of the first identification.
+    let off = c[1] + 500..c[1] + 3500;
+    let t = check(&Scenario {
+        model: Model {
+            settings_off: Some(off.clone()),
+            ..Model::default()
+        },
+        ..Scenario::default()
+    });
+    let r = t.report();
+    assert_eq!(r.class, OutcomeClass::Strong, "{:?}", r.reason);
+    let blocks = off.start..off.end + BLOCK_LEN as u64;
+    assert_eq!(window_touches(r, blocks), None);
+    assert_cancels(&t, REL_TOL, "settings off for a while");
+
+    // Settings that are never restored end the run, naming them.
+    let t = check(&Scenario {
+        model: Model {
+            settings_off: Some(c[1] + 500..u64::MAX),
+            ..Model::default()
+        },
+        driver: Driver::Headless,
+        ..Scenario::default()
+    });
+    assert_failed_safe(
+        &t,
+        "no measurement at stage identify 1/2 for 10 windows",
+        "never restored",
+    );
+    let reason = t.report().reason.clone().unwrap();
+    let (amplitude_n, phase_deg) = t
+        .plant
+        .log
+        .iter()
+        .find_map(|l| match l.command.kind {
+            CommandKind::Cancellation {
+                amplitude_n,
+                phase_deg,
+            } if amplitude_n > 0.0 => Some((amplitude_n, phase_deg)),
+            _ => None,
+        })
+        .unwrap();
+    let want = format!(
+        "the plant's shaker settings differ from those commanded: cancellation '{:.3} N at \
+         {phase_deg:.2}°' instead of '{amplitude_n:.3} N at {phase_deg:.2}°'",
+        amplitude_n + 1.0
+    );
+    assert!(reason.ends_with(&want), "{reason}");
+    assert_eq!(window_touches(t.report(), c[1] + 500..u64::MAX), None);
+
+    // Within the plant's ramp after a command, other settings are waited out, not counted: with
+    // a 0.3 s ramp, 0.29 s of them (more than one window) do not end the run; with the default
+    // 0.05 s ramp they do.
+    for (ramp_s, ends) in [(0.3, false), (0.05, true)] {
+        let mut plan = TestPlan::default();
+        plan.settle.max_spoiled_windows = 1;
+        plan.settle.command_ramp_s = ramp_s;
+        let t = check(&Scenario {
+            model: Model {
+                settings_off: Some(c[1]..c[1] + 2900),
+                ..Model::default()
+            },
+            plan,
+            ..Scenario::default()
+        });
+        let r = t.report();
+        if ends {
+            assert_failed_safe(&t, "shaker settings differ", "ramp 0.05 s");
+        } else {
+            assert_eq!(r.class, OutcomeClass::Strong, "{:?}", r.reason);
+            assert_eq!(window_touches(r, c[1]..c[1] + 2900), None);
+        }
+    }
+}
+
+#[test]
+fn a_run_started_late_on_a_landed_plant_lifts_off_then_excites() {
+    // Five seconds of a landed plant's blocks before the start.
+    let late = 500;
+    let start = late as u64 * BLOCK_LEN as u64;
+    let mut first_force = None;
+    for driver in [Driver::Headless, Driver::ByHand] {
+        let case = format!("{driver:?}");
+        let t = check(&Scenario {
+            driver,
+            blocks_before_start: late,
+            ..Scenario::default()
+        });
+        let r = t.report();
+        assert_eq!(r.class, OutcomeClass::Strong, "{case}: {:?}", r.reason);
+        assert_eq!(r.start_sample, start, "{case}");
+        assert!(r.duration_s(SAMPLE_RATE_HZ) < (r.end_sample as f64 / SAMPLE_RATE_HZ) - 4.9);
+        // The start levitates and sets the frequency; the excitation waits for the lift-off and
+        // half a second of floating.
+        let kinds = t.accepted();
+        assert!(
+            matches!(
+                kinds[..3],
+                [
+                    CommandKind::Levitate { on: true },
+                    CommandKind::SetFrequency { .. },
+                    CommandKind::Cancellation { .. }
+                ]
+            ),
+            "{case}: {kinds:?}"
+        );
+        let excitation = t
+            .plant
+            .log
+            .iter()
+            .find(|l| matches!(l.command.kind, CommandKind::Excitation { .. }))
+            .unwrap();
+        let lifted = t.plant.lifted_off_at().unwrap();
+        assert!(lifted > start, "{case}");
+        assert!(
+            excitation.ack.effective_sample >= lifted + 5000,
+            "{case}: excited at {} before lift-off at {lifted} plus 0.5 s",
+            excitation.ack.effective_sample
+        );
+        assert!(r.stages[0].1.first_sample >= excitation.ack.effective_sample);
+        assert_cancels(&t, REL_TOL, &case);
+        first_force = t
+            .plant
+            .log
+            .iter()
+            .filter(|l| matches!(l.command.kind, CommandKind::Cancellation { amplitude_n, .. } if amplitude_n > 0.0))
+            .map(|l| l.ack.effective_sample)
+            .next();
+    }
+    // The headless driver that looks at one block before the start does the same on a plant
+    // it has not seen before.
+    let t = check(&Scenario {
+        plan: TestPlan {
+            observe_before_start: true,
+            ..TestPlan::default()
+        },
+        driver: Driver::Headless,
+        ..Scenario::default()
+    });
+    let r = t.report();
+    assert_eq!(r.class, OutcomeClass::Strong, "{:?}", r.reason);
+    assert_eq!(r.start_sample, BLOCK_LEN as u64);
+    let excitation = t
+        .plant
+        .log
+        .iter()
+        .find(|l| matches!(l.command.kind, CommandKind::Excitation { .. }))
+        .unwrap();
+    assert!(excitation.ack.effective_sample >= t.plant.lifted_off_at().unwrap() + 5000);
+    assert_cancels(&t, REL_TOL, "observed before the start");
+
+    // Messages name plant time from the run's start.
+    let lost = first_force.unwrap() + 500;
+    let t = check(&Scenario {
+        model: Model {
+            levitation_lost_at: Some(lost),
+            ..Model::default()
+        },
+        blocks_before_start: late,
+        ..Scenario::default()
+    });
+    let want = format!(
+        "levitation is off at stage identify 1/2 ({:.2} s after the start)",
+        (lost - start) as f64 / SAMPLE_RATE_HZ
+    );
+    assert_failed_safe(&t, &want, "levitation lost late");
+    // A housing that does not lift off within the allowance: no excitation was ever sent.
+    let t = check(&Scenario {
+        model: Model {
+            lift_off_s: 10.0,
+            ..Model::default()
+        },
+        blocks_before_start: late,
+        driver: Driver::Headless,
+        ..Scenario::default()
+    });
+    assert_failed_safe(
+        &t,
+        "the housing did not lift off within 3.0 s",
+        "no lift-off",
+    );
+    assert!(
+        !t.accepted()
+            .iter()
+            .any(|k| matches!(k, CommandKind::Excitation { .. })),
+        "{:?}",
+        t.accepted()
+    );
+    let r = t.report();
+    let waited_s = r.duration_s(SAMPLE_RATE_HZ);
+    assert!((3.0..3.05).contains(&waited_s), "{waited_s}");
+}
+
+#[test]
+fn the_lift_off_is_a_part_of_settle_with_its_own_label() {
+    let info = plant_info(1);
+    let plan = TestPlan::default();
+    let cfg = plan.sequence_config(point(), HOUSING_MASS_KG, SHAKER_LIMIT_N, Mode::Auto);
+    let mut plant = Synthetic::new(Model::default());
+    let mut seq = Sequence::new(cfg, &info).unwrap();
+    let mut block = SampleBlock::empty();
+    plant.next_block(&mut block, Duration::ZERO).unwrap();
+    seq.block(&block);
+    let cmds = seq.action(Action::Start);
+    assert!(
+        !cmds
+            .iter()
+            .any(|k| matches!(k, CommandKind::Excitation { .. })),
+        "{cmds:?}"
+    );
+    assert_eq!(seq.stage(), Stage::Settle);
+    assert!(seq.lifting_off());
+    assert_eq!(seq.stage_label(), "lift-off");
 }

@@ -7,7 +7,10 @@
 //! X_ss) e^{−(t − t_c)/τ}`. Optional white noise comes from a seeded ChaCha8 generator, so every
 //! run is reproducible. The plant can also misbehave on purpose: rest on the touchdown bars for a
 //! while after `Levitate`, touch down or drop levitation at given samples, let its phasor drift
-//! so that it never settles, or refuse cancellations above a rating.
+//! so that it never settles, refuse cancellations above a rating, trip its command watchdog
+//! (ramp both shakers to zero and flag `WATCHDOG_TRIPPED` until the next command), lose blocks
+//! in transport (the next block is flagged `GAP_BEFORE`), or report shaker settings other than
+//! those it was commanded.
 //!
 //! What it deliberately is not: a rig. It has no magnets, no rotor and no truth channels
 //! (`has_truth` is false), and it knows nothing of the sequence it serves except the seam.
@@ -62,6 +65,13 @@ pub struct Model {
     pub drift: Option<Drift>,
     /// Cancellation amplitudes above this are refused, in newtons.
     pub cancellation_rating_n: f64,
+    /// From the first block at or after this sample, the command watchdog trips: both shakers
+    /// go to zero and blocks are flagged `WATCHDOG_TRIPPED` until a command is accepted.
+    pub watchdog_at: Option<u64>,
+    /// First samples of blocks lost in transport (computed, never delivered).
+    pub lost_blocks: Vec<u64>,
+    /// Blocks starting in this range report a cancellation 1 N larger than the one in effect.
+    pub settings_off: Option<Range<u64>>,
 }
 
 impl Default for Model {
@@ -80,6 +90,9 @@ impl Default for Model {
             levitation_lost_at: None,
             drift: None,
             cancellation_rating_n: f64::INFINITY,
+            watchdog_at: None,
+            lost_blocks: Vec::new(),
+            settings_off: None,
         }
     }
 }
@@ -110,6 +123,8 @@ pub struct Synthetic {
     changed_at: u64,
     rng: ChaCha8Rng,
     noise: Normal<f64>,
+    /// The watchdog has tripped (once) and no command was accepted since.
+    tripped: Option<bool>,
     /// Every command received, in order.
     pub log: Vec<Received>,
 }
@@ -134,6 +149,7 @@ impl Synthetic {
             changed_at: 0,
             rng: ChaCha8Rng::seed_from_u64(model.noise_seed),
             noise,
+            tripped: None,
             log: Vec::new(),
             model,
         }
@@ -214,15 +230,35 @@ impl Synthetic {
         }
     }
 
-    fn settings(&self) -> ShakerSettings {
+    fn settings(&self, first: u64) -> ShakerSettings {
+        let off = self
+            .model
+            .settings_off
+            .as_ref()
+            .is_some_and(|r| r.contains(&first));
         ShakerSettings {
             freq_rad_s: self.freq_rad_s,
             excitation_amplitude_n: self.excitation.norm(),
             excitation_phase_deg: self.excitation.arg().to_degrees(),
             static_n: self.static_n,
-            cancellation_amplitude_n: self.cancellation.norm(),
+            cancellation_amplitude_n: self.cancellation.norm() + if off { 1.0 } else { 0.0 },
             cancellation_phase_deg: self.cancellation.arg().to_degrees(),
         }
+    }
+
+    /// Whether the watchdog has tripped and no command was accepted since.
+    pub fn tripped(&self) -> bool {
+        self.tripped == Some(true)
+    }
+
+    /// Both shakers to zero, as an all-stop does.
+    fn shakers_off(&mut self) {
+        let now = self.next_sample;
+        self.from = self.response_at(now);
+        self.changed_at = now;
+        self.excitation = Phasor::new(0.0, 0.0);
+        self.static_n = 0.0;
+        self.cancellation = Phasor::new(0.0, 0.0);
     }
 }
 
@@ -310,6 +346,9 @@ impl Plant for Synthetic {
                     }
                 }
                 self.last_command_id = command.id;
+                if self.tripped() {
+                    self.tripped = Some(false);
+                }
                 Ack::accepted(command.id, now)
             }
         };
@@ -318,6 +357,31 @@ impl Plant for Synthetic {
     }
 
     fn next_block(&mut self, out: &mut SampleBlock, _timeout: Duration) -> Result<(), PlantError> {
+        let mut lost = false;
+        while self.model.lost_blocks.contains(&self.next_sample) {
+            self.compute_block(out);
+            lost = true;
+        }
+        self.compute_block(out);
+        if lost {
+            out.header.flags.set(StatusFlags::GAP_BEFORE);
+        }
+        Ok(())
+    }
+}
+
+impl Synthetic {
+    /// Computes the next block, delivered or not.
+    fn compute_block(&mut self, out: &mut SampleBlock) {
+        if self.tripped.is_none()
+            && self
+                .model
+                .watchdog_at
+                .is_some_and(|at| self.next_sample >= at)
+        {
+            self.tripped = Some(true);
+            self.shakers_off();
+        }
         *out = SampleBlock::empty();
         let first = self.next_sample;
         let mut flags = StatusFlags::default();
@@ -352,14 +416,16 @@ impl Plant for Synthetic {
             out.shaker_force_n[EXCITATION][i] = (self.excitation * carrier).re + self.static_n;
             out.shaker_force_n[CANCELLATION][i] = (self.cancellation * carrier).re;
         }
+        if self.tripped() {
+            flags.set(StatusFlags::WATCHDOG_TRIPPED);
+        }
         out.header.flags = flags;
         out.header.seq = self.seq;
         out.header.first_sample = first;
         out.header.sample_rate_hz = SAMPLE_RATE_HZ;
         out.header.last_command_id = self.last_command_id;
-        out.header.settings = self.settings();
+        out.header.settings = self.settings(first);
         self.seq += 1;
         self.next_sample += BLOCK_LEN as u64;
-        Ok(())
     }
 }
