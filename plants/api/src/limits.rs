@@ -124,8 +124,15 @@ fn rounded(value: f64) -> String {
 }
 
 /// `value` as given (Rust's shortest exact form), with its unit.
+/// `value` exactly (its shortest round-trip form) with its unit: plain where that is short,
+/// in exponent form for the very small and the very large (`5e-324 rad/s`, not 324 digits).
 fn with_unit(value: f64, unit: &str) -> String {
-    format!("{value} {unit}")
+    let magnitude = value.abs();
+    if value == 0.0 || !value.is_finite() || (1e-4..1e15).contains(&magnitude) {
+        format!("{value} {unit}")
+    } else {
+        format!("{value:e} {unit}")
+    }
 }
 
 fn finite(quantity: &'static str, value: f64, unit: &'static str) -> Result<(), LimitError> {
@@ -244,6 +251,24 @@ impl PlantLimits {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn an_extreme_value_is_named_exactly_and_briefly() {
+        let e = LimitError::Frequency {
+            freq_rad_s: 5e-324,
+            min_rad_s: 10.0,
+            max_rad_s: 15_707.963_267_948_966,
+        }
+        .to_string();
+        assert_eq!(
+            e,
+            "test frequency '5e-324 rad/s' is outside the plant's range 10 to 15708 rad/s"
+        );
+        // Short enough for an acknowledgement's reason, with the range and the units.
+        assert!(e.len() <= crate::REASON_LEN, "{}", e.len());
+        assert_eq!(with_unit(1e300, "N"), "1e300 N");
+        assert_eq!(with_unit(1110.5, "N"), "1110.5 N");
+    }
+
     use super::*;
     use crate::CommandKind;
 
