@@ -184,7 +184,8 @@ impl Check<'_> {
         })
     }
 
-    /// `v` within `[low, high]` (see [`bounds`]); the message gives the range with its unit.
+    /// `v` within `[low, high]` (see [`bounds`]); the message gives the range with its unit
+    /// (none for a dimensionless ratio: pass "").
     pub fn bounded(
         &self,
         key: &str,
@@ -200,10 +201,11 @@ impl Check<'_> {
                 self.path,
                 key,
                 format!(
-                    "'{}' is outside the allowed range [{}, {}] {unit}",
+                    "'{}' is outside the allowed range [{}, {}]{}{unit}",
                     num(v),
                     num(low),
-                    num(high)
+                    num(high),
+                    if unit.is_empty() { "" } else { " " }
                 ),
             ))
         }
@@ -221,19 +223,6 @@ impl Check<'_> {
             self.bounded(&format!("{key}[{i}]"), *x, range, unit)?;
         }
         Ok(v)
-    }
-
-    pub fn within(&self, key: &str, v: f64, low: f64, high: f64) -> Result<f64, ProfileError> {
-        self.finite(key, v)?;
-        if (low..=high).contains(&v) {
-            Ok(v)
-        } else {
-            Err(ProfileError::invalid(
-                self.path,
-                key,
-                format!("'{v}' is outside the allowed range [{low}, {high}]"),
-            ))
-        }
     }
 }
 
@@ -645,7 +634,12 @@ impl RigConfig {
 
     fn validate(raw: RawRig, path: &Path) -> Result<Self, ProfileError> {
         let c = Check { path };
-        let sample_rate_hz = c.within("sample_rate_hz", raw.sample_rate_hz, 1000.0, 100_000.0)?;
+        let sample_rate_hz = c.bounded(
+            "sample_rate_hz",
+            raw.sample_rate_hz,
+            (1000.0, 100_000.0),
+            "Hz",
+        )?;
         let gravity_m_s2 = c.bounded(
             "gravity_m_s2",
             raw.gravity_m_s2,
@@ -750,17 +744,17 @@ impl RigConfig {
                 bounds::POLE_AREA_M2,
                 "m²",
             )?,
-            fringing: c.within("magnets.fringing", m.fringing, 0.1, 1.0)?,
+            fringing: c.bounded("magnets.fringing", m.fringing, (0.1, 1.0), "")?,
             saturation_t: c
                 .positive("magnets.saturation_t", m.saturation_t)
                 .and_then(|v| c.bounded("magnets.saturation_t", v, bounds::SATURATION_T, "T"))?,
-            saturation_sharpness: c.within(
+            saturation_sharpness: c.bounded(
                 "magnets.saturation_sharpness",
                 m.saturation_sharpness,
-                1.0,
-                50.0,
+                (1.0, 50.0),
+                "",
             )?,
-            bias_ratio: c.within("magnets.bias_ratio", m.bias_ratio, 0.0, 0.99)?,
+            bias_ratio: c.bounded("magnets.bias_ratio", m.bias_ratio, (0.0, 0.99), "")?,
             table_csv,
             table_gap_min_m: c.bounded(
                 "magnets.table_gap_min_m",
@@ -848,7 +842,7 @@ impl RigConfig {
                 bounds::FILTER_RAD_S,
                 "rad/s",
             )?,
-            notch_width: c.within("control.notch_width", k.notch_width, 0.01, 2.0)?,
+            notch_width: c.bounded("control.notch_width", k.notch_width, (0.01, 2.0), "")?,
             notch_depth,
             stability_margin_1_s: c.bounded(
                 "control.stability_margin_1_s",
