@@ -63,7 +63,7 @@ impl StatusFlags {
     pub const LEVITATING: u32 = 1 << 0;
     /// The housing touches a touchdown bar.
     pub const TOUCHDOWN: u32 = 1 << 1;
-    /// A coil current hit its amplifier limit.
+    /// A coil current reached its amplifier's current limit (or the magnet saturated).
     pub const CURRENT_SATURATED: u32 = 1 << 2;
     /// An accelerometer reading was clipped at its range.
     pub const ACCEL_CLIPPED: u32 = 1 << 3;
@@ -77,6 +77,9 @@ impl StatusFlags {
     pub const SHAKER_LIMITED: u32 = 1 << 7;
     /// One or more blocks before this one were lost in transport.
     pub const GAP_BEFORE: u32 = 1 << 8;
+    /// A coil amplifier limited the rate of change of its current (slew); the current itself
+    /// stayed within its limit.
+    pub const AMPLIFIER_SLEW_LIMITED: u32 = 1 << 9;
 
     /// Whether every bit of `bit` is set.
     pub fn has(self, bit: u32) -> bool {
@@ -90,7 +93,7 @@ impl StatusFlags {
 
     /// Names of the set bits, for logs and reports.
     pub fn names(self) -> Vec<&'static str> {
-        const NAMES: [(u32, &str); 9] = [
+        const NAMES: [(u32, &str); 10] = [
             (StatusFlags::LEVITATING, "levitating"),
             (StatusFlags::TOUCHDOWN, "touchdown"),
             (StatusFlags::CURRENT_SATURATED, "current-saturated"),
@@ -100,6 +103,10 @@ impl StatusFlags {
             (StatusFlags::TRUTH_VALID, "truth-valid"),
             (StatusFlags::SHAKER_LIMITED, "shaker-limited"),
             (StatusFlags::GAP_BEFORE, "gap-before"),
+            (
+                StatusFlags::AMPLIFIER_SLEW_LIMITED,
+                "amplifier-slew-limited",
+            ),
         ];
         NAMES
             .iter()

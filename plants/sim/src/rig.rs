@@ -653,7 +653,11 @@ impl<S: Stepper> SimRig<S> {
             let bot_cmd = m.bias_bottom_a - ic[i];
             let top = top_cmd.clamp(0.0, imax);
             let bot = bot_cmd.clamp(0.0, imax);
-            sat |= top != top_cmd || bot != bot_cmd;
+            // Saturated: a coil asks for more than its amplifier's current limit. A coil held
+            // at 0 A (its bias and control current cancel, for part of a cycle) is the
+            // unipolar amplifier's normal floor, not saturation: with the shipped 1.6 A bottom
+            // bias it happens in nearly every block of a 350 N test.
+            sat |= top_cmd > imax || bot_cmd > imax;
             let (ft, ct) = m.table.force_n(g0 - z, top);
             let (fb, cb) = m.table.force_n(g0 + z, bot);
             clamped |= ct | cb;
@@ -873,7 +877,7 @@ impl<S: Stepper> SimRig<S> {
                 let e = std::array::from_fn(|i| r - gaps[i]);
                 let (ic, slewed) = self.ctrl.step(e);
                 if slewed {
-                    flags.set(StatusFlags::CURRENT_SATURATED);
+                    flags.set(StatusFlags::AMPLIFIER_SLEW_LIMITED);
                 }
                 flags.set(StatusFlags::LEVITATING);
                 ic

@@ -494,3 +494,66 @@ fn the_shakers_phase_is_the_seams_phase_clock_bit_for_bit() {
         );
     }
 }
+
+/// `CURRENT_SATURATED` means a coil asked for more than its amplifier's current limit, and
+/// only that; slew limiting is `AMPLIFIER_SLEW_LIMITED` (issue 12). A coil at its 0 A floor
+/// (bias and control current cancel for part of a cycle, in nearly every block of a 350 N test
+/// with the shipped 1.6 A bottom bias) is neither.
+#[test]
+fn saturation_and_slew_limiting_are_flagged_apart() {
+    let excite = |r: &mut SimRig, amplitude_n: f64| {
+        send(r, 1, CommandKind::ErrorSeed { seed: 7 });
+        send(r, 2, CommandKind::SetFrequency { freq_rad_s: 650.0 });
+        send(
+            r,
+            3,
+            CommandKind::Excitation {
+                amplitude_n,
+                phase_deg: 0.0,
+                static_n: 175.0,
+            },
+        );
+    };
+    // Count blocks flagged saturated, slew-limited, and with a coil at its 0 A floor; the
+    // peak coil current.
+    let watch = |r: &mut SimRig| {
+        let (mut sat, mut slew, mut floor, mut peak) = (0, 0, 0, 0.0f64);
+        for _ in 0..100 {
+            let b = run(r, 0.01);
+            sat += usize::from(b.header.flags.has(StatusFlags::CURRENT_SATURATED));
+            slew += usize::from(b.header.flags.has(StatusFlags::AMPLIFIER_SLEW_LIMITED));
+            floor += usize::from(b.coil_current_a.iter().flatten().any(|i| *i == 0.0));
+            peak = b
+                .coil_current_a
+                .iter()
+                .flatten()
+                .fold(peak, |m, i| m.max(*i));
+        }
+        (sat, slew, floor, peak)
+    };
+    let mut r = rig("soft");
+    let imax = r.model().rig.magnets.current_limit_a;
+    excite(&mut r, 350.0);
+    run(&mut r, 0.5);
+    let (sat, slew, floor, peak) = watch(&mut r);
+    assert!(floor > 90, "a coil at 0 A in {floor} of 100 blocks");
+    assert!(peak < 0.8 * imax, "peak {peak} A");
+    assert_eq!((sat, slew), (0, 0));
+    // 900 N drives the coils to their 8 A limit: saturated.
+    let mut r = rig("soft");
+    excite(&mut r, 900.0);
+    run(&mut r, 0.5);
+    let (sat_900, slew_900, _, peak) = watch(&mut r);
+    assert!(sat_900 > 50, "saturated in {sat_900} of 100 blocks");
+    assert_eq!(slew_900, 0, "saturation is not slew limiting");
+    assert_eq!(peak, imax);
+    // An amplifier with a slow slew rate (500 A/s) is slew-limited.
+    let mut rc = rig_config();
+    rc.magnets.amplifier_slew_a_s = 500.0;
+    let m = Arc::new(RigModel::new(rc, bearing("soft"), Some(error_model())).unwrap());
+    let mut r: SimRig = SimRig::new(m, "t", Start::Levitating).unwrap();
+    excite(&mut r, 350.0);
+    run(&mut r, 0.5);
+    let (_, slew, _, _) = watch(&mut r);
+    assert!(slew > 50, "slew-limited in {slew} of 100 blocks");
+}
