@@ -16,7 +16,8 @@ use crate::record::{
     RunSpec, StageName, StageRecord, wrap_deg,
 };
 use crate::sequence::{
-    Action, Mode, Sequence, SequenceConfig, SequenceError, SequenceReport, SettleConfig, TestPoint,
+    AbortCause, Action, Mode, Sequence, SequenceConfig, SequenceError, SequenceReport,
+    SettleConfig, TestPoint,
 };
 
 /// Why a run could not be carried out (a failed identification is a result, not an error).
@@ -113,6 +114,30 @@ pub struct DriveStats {
     pub blocks: u64,
     /// Blocks that followed lost ones (flagged `GAP_BEFORE`; never interpolated).
     pub blocks_after_gaps: u64,
+    /// The plant was lost, went stale or restarted during the run, which ended as a failure
+    /// saying so ([`AbortCause::Plant`]); nothing more was sent to it.
+    pub plant_gone: bool,
+}
+
+/// A plant that is gone ends the run as a failure naming it, and is sent nothing more; any
+/// other plant error is the caller's.
+fn end_if_gone(
+    seq: &mut Sequence,
+    stats: &mut DriveStats,
+    e: PlantError,
+) -> Result<(), EngineError> {
+    if !plant_gone(&e) {
+        return Err(e.into());
+    }
+    stats.plant_gone = true;
+    seq.abort(AbortCause::Plant(e.to_string()));
+    Ok(())
+}
+
+/// Whether a plant error means the plant is gone for this run: lost or restarted (a new
+/// instance), or stale (no block within the timeout).
+fn plant_gone(e: &PlantError) -> bool {
+    matches!(e, PlantError::Lost(_) | PlantError::Timeout(_))
 }
 
 /// As [`drive`], counting blocks and transport gaps into `stats`.
@@ -141,7 +166,10 @@ pub fn drive_counting(
     link.send_for(plant, seq, cmds, |_, _| {})?;
     let mut start: Option<u64> = None;
     while !seq.finished() {
-        plant.next_block(&mut block, timeout)?;
+        if let Err(e) = plant.next_block(&mut block, timeout) {
+            end_if_gone(seq, stats, e)?;
+            break;
+        }
         block.validate()?;
         stats.blocks += 1;
         if block.header.flags.has(alc_plant::StatusFlags::GAP_BEFORE) {
@@ -149,7 +177,10 @@ pub fn drive_counting(
         }
         let first = *start.get_or_insert(block.header.first_sample);
         let cmds = seq.block(&block);
-        link.send_for(plant, seq, cmds, |_, _| {})?;
+        if let Err(e) = link.send_for(plant, seq, cmds, |_, _| {}) {
+            end_if_gone(seq, stats, e)?;
+            break;
+        }
         let elapsed_s = (block.header.first_sample - first) as f64 / rate;
         if !seq.finished() && elapsed_s > plan.max_plant_s {
             // Best effort: the run is abandoned either way, and the caller reports why.
@@ -341,8 +372,11 @@ pub fn run_on_plant(
     };
     let mut stats = DriveStats::default();
     let report = drive_counting(plant, &mut seq, plan, link, &mut stats)?;
-    // Leave the rig safe: shakers ramp to zero, levitation continues.
-    link.send(plant, CommandKind::AllStop)?;
+    // Leave the rig safe: shakers ramp to zero, levitation continues (a plant that is gone is
+    // sent nothing).
+    if !stats.plant_gone {
+        link.send(plant, CommandKind::AllStop)?;
+    }
     let mut r = record(
         &spec.bearing,
         &report,

@@ -16,9 +16,14 @@
 //! as the transient needs and no longer.
 //!
 //! Every block's status is read (issue 12): a window that holds a block with shaker settings
-//! other than those commanded is not a measurement;
-//! it is dropped and the stage measures again, and if that persists the run fails naming the
-//! cause. A tripped command watchdog, a touchdown or lost levitation end the run at once. Times
+//! other than those commanded, or a coil current at its amplifier's limit (`CURRENT_SATURATED`),
+//! is not a measurement; it is dropped and the stage measures again, and if that persists the
+//! run fails naming the cause. A window never spans a transport gap: at a block flagged
+//! `GAP_BEFORE` the window being summed starts again, and a link that cuts
+//! [`SettleConfig::max_gap_windows`] windows in a row ends the run naming the link. A tripped
+//! command watchdog, a touchdown past the lift-off allowance or lost levitation end the run at
+//! once; so does a plant that is lost, stale or restarted ([`AbortCause::Plant`], sending
+//! nothing more). Every early end says who caused it ([`AbortCause`]). Times
 //! count from the run's start, the first block after `Start`. A start on a landed plant
 //! levitates first and sends the excitation only once the housing floats (the lift-off part of
 //! `Settle`, see [`Sequence::lifting_off`]). The same machine runs headless (`alc run`), in
@@ -83,6 +88,10 @@ pub struct SettleConfig {
     /// after which a stage
     /// that has not measured fails, naming the cause.
     pub max_spoiled_windows: u32,
+    /// Consecutive windows cut short by a transport gap (a block flagged `GAP_BEFORE` while a
+    /// window was being summed), with no whole window between them, after which a stage that
+    /// has not measured fails: "the link lost blocks in N consecutive windows".
+    pub max_gap_windows: u32,
 }
 
 impl Default for SettleConfig {
@@ -95,9 +104,17 @@ impl Default for SettleConfig {
             float_before_excitation_s: 0.5,
             command_ramp_s: 0.05,
             max_spoiled_windows: 10,
+            max_gap_windows: GAP_WINDOWS_DEFAULT,
         }
     }
 }
+
+/// Default of [`SettleConfig::max_gap_windows`]. A link that loses a quarter of its blocks (the
+/// bridge test's link, 5 % of datagrams lost) cuts a 650 rad/s window of 11 blocks about 16
+/// times before one comes through whole, and 200 times in a row with odds of about 4e-6; a link
+/// that lets no window through (a longer window on that link, 53 blocks at 120 rad/s) ends the
+/// run after 200 cuts, a few seconds of plant time.
+pub const GAP_WINDOWS_DEFAULT: u32 = 200;
 
 /// Everything the sequence needs to know.
 #[derive(Debug, Clone, PartialEq)]
@@ -161,6 +178,25 @@ pub enum Action {
     SetTestPoint(TestPoint),
     SetMode(Mode),
 }
+
+/// Who or what ended a run before its report, for the run's reason.
+#[derive(Debug, Clone, PartialEq)]
+pub enum AbortCause {
+    /// The operator (or a script) asked for the all-stop.
+    Operator,
+    /// An alarm reached its abort level; the text names its trigger (a flag, a coil current, an
+    /// acceleration level).
+    Alarm(String),
+    /// The plant was lost, went stale (no block arrives) or restarted as a new instance; the
+    /// text says how. Nothing more is sent to it.
+    Plant(String),
+}
+
+/// How a run's reason begins when the plant refused a command ([`Sequence::refused`]).
+pub const REFUSED_REASON: &str = "the plant refused a command";
+/// How a run's reason begins when the plant was lost, stale or restarted
+/// ([`AbortCause::Plant`]).
+pub const PLANT_LOST_REASON: &str = "the plant was lost";
 
 /// The phasors of one settled window.
 #[derive(Debug, Clone, PartialEq)]
@@ -270,8 +306,15 @@ pub struct Sequence {
     settings_from: u64,
     /// Samples of blocks with other settings since this stage's last whole window.
     spoiled_samples: u64,
+    /// Windows cut short by a transport gap since this stage's last whole window.
+    gap_cut_windows: u32,
     /// Lift-off on a landed plant: the excitation waits until the housing floats.
     lift_off: Option<LiftOff>,
+    /// The start's commands take effect at this sample: blocks before it describe the plant
+    /// before the run.
+    run_from: u64,
+    /// `Start` was acted on and its commands' effective sample is not known yet.
+    start_effective_pending: bool,
 }
 
 /// The lift-off part of `Settle` on a plant that was landed at the start.
@@ -397,7 +440,10 @@ impl Sequence {
             commanded: ShakerSettings::default(),
             settings_from: 0,
             spoiled_samples: 0,
+            gap_cut_windows: 0,
             lift_off: None,
+            run_from: 0,
+            start_effective_pending: false,
             cfg,
         })
     }
@@ -480,18 +526,7 @@ impl Sequence {
     /// Handles an operator action and returns the commands to send.
     pub fn action(&mut self, action: Action) -> Vec<CommandKind> {
         match action {
-            Action::Abort => {
-                if !self.finished() {
-                    self.finish(
-                        OutcomeClass::Failure,
-                        Some("aborted by the operator".into()),
-                        None,
-                    );
-                    self.stage = Stage::Aborted;
-                }
-                self.holding = false;
-                vec![CommandKind::AllStop]
-            }
+            Action::Abort => self.abort(AbortCause::Operator),
             Action::SetMode(mode) => {
                 self.cfg.mode = mode;
                 if mode == Mode::Auto && self.holding {
@@ -533,6 +568,8 @@ impl Sequence {
                 // The run's clock starts at the first block after this.
                 self.start_sample = self.last_sample;
                 self.start_pending = true;
+                self.run_from = self.last_sample;
+                self.start_effective_pending = true;
                 self.begin_stage(Stage::Settle, f64::INFINITY);
                 self.changed();
                 let p = self.cfg.point;
@@ -591,6 +628,33 @@ impl Sequence {
         }
     }
 
+    /// Ends the run before its report, saying who or what caused it. The all-stop is returned
+    /// (whatever the stage) unless the plant is gone: then nothing more is sent.
+    pub fn abort(&mut self, cause: AbortCause) -> Vec<CommandKind> {
+        if !self.finished() {
+            let since_start_s = self.since_start_s(self.last_sample);
+            let reason = match &cause {
+                AbortCause::Operator => "aborted by the operator".to_string(),
+                AbortCause::Alarm(trigger) => format!(
+                    "aborted by an alarm at stage {}: {trigger}",
+                    self.stage_label()
+                ),
+                AbortCause::Plant(why) => format!(
+                    "{PLANT_LOST_REASON} at stage {} ({since_start_s:.2} s after the start): {why}",
+                    self.stage_label()
+                ),
+            };
+            self.finish(OutcomeClass::Failure, Some(reason), None);
+            self.stage = Stage::Aborted;
+            self.lift_off = None;
+        }
+        self.holding = false;
+        match cause {
+            AbortCause::Plant(_) => vec![],
+            AbortCause::Operator | AbortCause::Alarm(_) => vec![CommandKind::AllStop],
+        }
+    }
+
     /// The excitation of the test point.
     fn excitation_command(&self) -> CommandKind {
         let p = self.cfg.point;
@@ -610,6 +674,9 @@ impl Sequence {
     /// blocks before it are not measured, and blocks from it plus the plant's ramp on must
     /// carry the commanded settings.
     pub fn commands_effective(&mut self, effective_sample: u64) {
+        if std::mem::take(&mut self.start_effective_pending) {
+            self.run_from = self.run_from.max(effective_sample);
+        }
         self.measure_from = self.measure_from.max(effective_sample);
         self.settings_from = self
             .settings_from
@@ -623,7 +690,7 @@ impl Sequence {
         }
         self.finish(
             OutcomeClass::Failure,
-            Some(format!("the plant refused a command: {reason}")),
+            Some(format!("{REFUSED_REASON}: {reason}")),
             None,
         );
         self.stage = Stage::Aborted;
@@ -646,7 +713,10 @@ impl Sequence {
             self.start_sample = first;
         }
         let since_start_s = self.since_start_s(first);
-        if flags.has(StatusFlags::WATCHDOG_TRIPPED) {
+        // A block from before the start's commands took effect may still carry the trip of
+        // the lease before (a plant whose last commander left): the start's commands clear it.
+        // Any later trip ends the run, even when a later command has cleared the flag since.
+        if flags.has(StatusFlags::WATCHDOG_TRIPPED) && first >= self.run_from {
             // Never recoverable within a run: the shakers are down and stay so.
             return self.fail(format!(
                 "the plant's command watchdog ramped the shakers down at stage {} ({since_start_s:.2} s after the start)",
@@ -680,19 +750,26 @@ impl Sequence {
         if first + len <= self.measure_from {
             return vec![];
         }
-        // A block that is not a measurement spoils the window it falls in. Blocks with other
-        // shaker settings are dropped, and the settle
-        // comparison starts again; within the plant's ramp after a command they are waited out
-        // without counting. `CURRENT_SATURATED` does not spoil a window: the simulated rig also
-        // sets it when an amplifier is slew-limited, which with sensor noise happens in every
-        // block of a run that measures well (issue 12 leaves the flag's split to the plants).
+        // A block that is not a measurement spoils the window it falls in: one with shaker
+        // settings other than those commanded, or one in which a coil current reached its
+        // amplifier's limit (`CURRENT_SATURATED`: the rig is not linear there; slew limiting
+        // alone, `AMPLIFIER_SLEW_LIMITED`, happens with sensor noise in every block of a run
+        // that measures well and spoils nothing). Such a block is dropped and the settle
+        // comparison starts again; within the plant's ramp after a command it is waited out
+        // without counting. (A touchdown past the lift-off allowance has ended the run above.)
         let ramping = first < self.settings_from;
         let limit = u64::from(self.cfg.settle.max_spoiled_windows) * self.window_len;
-        if !settings_match(&b.header.settings, &self.commanded) {
-            let cause = format!(
+        let spoiled = if !settings_match(&b.header.settings, &self.commanded) {
+            Some(format!(
                 "the plant's shaker settings differ from those commanded: {}",
                 settings_difference(&b.header.settings, &self.commanded)
-            );
+            ))
+        } else if flags.has(StatusFlags::CURRENT_SATURATED) {
+            Some("a coil current is at its amplifier's limit (current-saturated)".to_string())
+        } else {
+            None
+        };
+        if let Some(cause) = spoiled {
             self.bank = None;
             self.prev_window = None;
             if !ramping {
@@ -707,9 +784,22 @@ impl Sequence {
             }
             return vec![];
         }
-        // `GAP_BEFORE` does not drop the window: the fit places every sample by its absolute
-        // index, so lost blocks only shorten it, and dropping windows with gaps made a link
-        // with 5 % loss never finish (tests/it/bridge.rs).
+        // Blocks were lost just before this one: the window being summed ends at the gap (its
+        // running sums start again at this block), so no measurement spans lost samples, whose
+        // flags and settings nobody saw. The settled window before the gap still counts for the
+        // settle comparison: a gap loses samples, it changes nothing on the rig.
+        if flags.has(StatusFlags::GAP_BEFORE) && self.bank.as_ref().is_some_and(|b| b.samples() > 0)
+        {
+            self.bank = None;
+            self.gap_cut_windows += 1;
+            if self.gap_cut_windows >= self.cfg.settle.max_gap_windows {
+                return self.fail(format!(
+                    "no measurement at stage {} ({since_start_s:.2} s after the start): the link lost blocks in {} consecutive windows",
+                    self.stage_label(),
+                    self.gap_cut_windows
+                ));
+            }
+        }
         let mut offset = 0u64;
         if first < self.measure_from {
             offset = self.measure_from - first;
@@ -815,6 +905,7 @@ impl Sequence {
         self.stage = stage;
         self.windows_in_stage = 0;
         self.spoiled_samples = 0;
+        self.gap_cut_windows = 0;
         self.change_scale_m_s2 = change_scale_m_s2;
         self.bank = None;
     }
@@ -856,6 +947,7 @@ impl Sequence {
         self.windows_in_stage += 1;
         // A whole window came through: what spoiled the ones before did not persist.
         self.spoiled_samples = 0;
+        self.gap_cut_windows = 0;
         let settled = match &self.prev_window {
             Some(prev) => {
                 let diff: f64 = m

@@ -19,7 +19,7 @@ use alc_engine::run::{self, EngineError, TestPlan};
 use alc_engine::sequence::{
     Action, Mode, Sequence, SequenceError, SequenceReport, Stage, TestPoint,
 };
-use alc_plant::{BLOCK_LEN, Command, CommandKind, LimitError, Plant, SampleBlock};
+use alc_plant::{BLOCK_LEN, Command, CommandKind, LimitError, Plant, SampleBlock, StatusFlags};
 
 use crate::synthetic::{
     Drift, HOUSING_MASS_KG, Model, SAMPLE_RATE_HZ, SHAKER_LIMIT_N, Synthetic, plant_info,
@@ -1163,9 +1163,46 @@ fn lost_blocks_inside_windows_still_converge_to_the_closed_form() {
         });
         let r = t.report();
         assert_eq!(r.class, OutcomeClass::Strong, "{case}: {:?}", r.reason);
-        // The lost blocks were flagged; the fit places samples by their absolute index.
-        assert!(r.stages.len() >= 4, "{case}");
+        // No measurement spans a gap: the window being summed ended at it, and the stage
+        // measured again from the block after it.
+        for &at in &lost {
+            assert_eq!(
+                window_touches(r, at..at + BLOCK_LEN as u64),
+                None,
+                "{case}: gap at {at}"
+            );
+        }
+        let (_, m) = r.stages.iter().find(|(s, _)| *s == identify(1)).unwrap();
+        assert!(m.first_sample >= lost[0] + BLOCK_LEN as u64, "{case}");
         assert_cancels(&t, REL_TOL, &case);
+    }
+}
+
+#[test]
+fn a_link_that_loses_blocks_in_every_window_ends_the_run_naming_the_link() {
+    let c = default_cancellation_samples();
+    // From the first identification on, every fourth block is lost: no window is ever whole.
+    let lost: Vec<u64> = (0..2000u64).map(|k| c[1] + 400 * k).collect();
+    let mut plan = TestPlan::default();
+    plan.settle.max_gap_windows = 5;
+    for driver in [Driver::Headless, Driver::ByHand] {
+        let case = format!("{driver:?}");
+        let t = check(&Scenario {
+            model: Model {
+                lost_blocks: lost.clone(),
+                ..Model::default()
+            },
+            plan: plan.clone(),
+            driver,
+            ..Scenario::default()
+        });
+        assert_failed_safe(&t, "no measurement at stage identify 1/2", &case);
+        let reason = t.report().reason.clone().unwrap();
+        assert!(
+            reason.ends_with("the link lost blocks in 5 consecutive windows"),
+            "{case}: {reason}"
+        );
+        assert_eq!(window_touches(t.report(), c[1]..u64::MAX), None, "{case}");
     }
 }
 
@@ -1385,4 +1422,79 @@ fn the_lift_off_is_a_part_of_settle_with_its_own_label() {
     assert_eq!(seq.stage(), Stage::Settle);
     assert!(seq.lifting_off());
     assert_eq!(seq.stage_label(), "lift-off");
+}
+
+#[test]
+fn a_window_with_a_coil_current_at_its_limit_is_measured_again() {
+    let c = default_cancellation_samples();
+    // A coil current is at its limit for 0.2 s of the first identification.
+    let sat = c[1] + 600..c[1] + 2600;
+    let t = check(&Scenario {
+        model: Model {
+            saturated: Some(sat.clone()),
+            ..Model::default()
+        },
+        ..Scenario::default()
+    });
+    let r = t.report();
+    assert_eq!(r.class, OutcomeClass::Strong, "{:?}", r.reason);
+    assert_eq!(
+        window_touches(r, sat.start..sat.end + BLOCK_LEN as u64),
+        None
+    );
+    assert_cancels(&t, REL_TOL, "saturated for a while");
+
+    // A current that stays at its limit ends the run, naming the flag.
+    let t = check(&Scenario {
+        model: Model {
+            saturated: Some(c[1] + 600..u64::MAX),
+            ..Model::default()
+        },
+        driver: Driver::Headless,
+        ..Scenario::default()
+    });
+    assert_failed_safe(
+        &t,
+        "no measurement at stage identify 1/2 for 10 windows",
+        "saturated for good",
+    );
+    let reason = t.report().reason.clone().unwrap();
+    assert!(
+        reason.ends_with("a coil current is at its amplifier's limit (current-saturated)"),
+        "{reason}"
+    );
+    assert_eq!(window_touches(t.report(), c[1] + 600..u64::MAX), None);
+}
+
+/// A plant whose last commander left carries `WATCHDOG_TRIPPED` until the next command: the
+/// blocks computed before the start's commands took effect still say so, and do not end the
+/// run; a trip after them does.
+#[test]
+fn a_trip_from_before_the_start_does_not_end_the_run() {
+    let info = plant_info(1);
+    let cfg = TestPlan::default().sequence_config(
+        point(),
+        info.limits.housing_mass_kg,
+        info.limits.shaker_force_n,
+        Mode::Auto,
+    );
+    let mut seq = Sequence::new(cfg, &info).unwrap();
+    let mut b = SampleBlock::empty();
+    b.header.sample_rate_hz = SAMPLE_RATE_HZ;
+    b.header.flags = StatusFlags(StatusFlags::LEVITATING | StatusFlags::WATCHDOG_TRIPPED);
+    b.header.first_sample = 0;
+    assert!(seq.block(&b).is_empty());
+    assert!(!seq.action(Action::Start).is_empty());
+    // The commands take effect three blocks on (a plant process computes ahead).
+    let len = BLOCK_LEN as u64;
+    seq.commands_effective(4 * len);
+    for k in 1..4 {
+        b.header.first_sample = k * len;
+        assert!(seq.block(&b).is_empty(), "block {k}");
+        assert!(!seq.finished(), "block {k}: {:?}", seq.report());
+    }
+    b.header.first_sample = 4 * len;
+    assert_eq!(seq.block(&b), vec![CommandKind::AllStop]);
+    let reason = seq.report().unwrap().reason.clone().unwrap();
+    assert!(reason.contains("command watchdog"), "{reason}");
 }

@@ -9,8 +9,8 @@
 //! while after `Levitate`, touch down or drop levitation at given samples, let its phasor drift
 //! so that it never settles, refuse cancellations above a rating, trip its command watchdog
 //! (ramp both shakers to zero and flag `WATCHDOG_TRIPPED` until the next command), lose blocks
-//! in transport (the next block is flagged `GAP_BEFORE`), or report shaker settings other than
-//! those it was commanded.
+//! in transport (the next block is flagged `GAP_BEFORE`), report shaker settings other than
+//! those it was commanded, or flag a coil current at its limit (`CURRENT_SATURATED`).
 //!
 //! What it deliberately is not: a rig. It has no magnets, no rotor and no truth channels
 //! (`has_truth` is false), and it knows nothing of the sequence it serves except the seam.
@@ -72,6 +72,8 @@ pub struct Model {
     pub lost_blocks: Vec<u64>,
     /// Blocks starting in this range report a cancellation 1 N larger than the one in effect.
     pub settings_off: Option<Range<u64>>,
+    /// Samples at which a coil current is at its amplifier's limit (`CURRENT_SATURATED`).
+    pub saturated: Option<Range<u64>>,
 }
 
 impl Default for Model {
@@ -93,6 +95,7 @@ impl Default for Model {
             watchdog_at: None,
             lost_blocks: Vec::new(),
             settings_off: None,
+            saturated: None,
         }
     }
 }
@@ -223,11 +226,19 @@ impl Synthetic {
             .touchdown
             .as_ref()
             .is_some_and(|r| r.contains(&n));
+        let saturated = self
+            .model
+            .saturated
+            .as_ref()
+            .is_some_and(|r| r.contains(&n));
+        let mut flags = StatusFlags::LEVITATING;
         if lifting || bumped {
-            StatusFlags::LEVITATING | StatusFlags::TOUCHDOWN
-        } else {
-            StatusFlags::LEVITATING
+            flags |= StatusFlags::TOUCHDOWN;
         }
+        if saturated {
+            flags |= StatusFlags::CURRENT_SATURATED;
+        }
+        flags
     }
 
     fn settings(&self, first: u64) -> ShakerSettings {
