@@ -30,7 +30,7 @@ Exit codes:
   2  bad input: usage, a profile, a test point outside the plant's limits
   3  `alc run`: a weak result
   4  `alc run`: a failure result
-  5  a plant that is lost, cannot be reached or refuses a command
+  5  a plant that is lost (before or during a run), cannot be reached or refuses a command
 
 Negative values go with `=`: `--phase-deg=-30`.";
 

@@ -11,6 +11,7 @@ use alc::in_process::run_identification;
 use alc_engine::link::CommandLink;
 use alc_engine::record::{ResultClass, RunRecord, RunSpec};
 use alc_engine::run::{TestPlan, apply_errors, run_on_plant};
+use alc_engine::sequence::{PLANT_LOST_REASON, REFUSED_REASON};
 use alc_plant::Plant;
 use alc_sim::profile::resolve;
 
@@ -231,28 +232,34 @@ fn run_on_plant_process(a: &RunArgs, name: &str, plan: &TestPlan) -> Result<RunR
     }
 }
 
-/// The exit code of a finished run: its result's, or 5 when the plant refused a command.
+/// The exit code of a finished run: its result's, or 5 when the plant refused a command or
+/// was lost, stale or restarted during the run.
 fn exit_of(r: &RunRecord) -> Exit {
-    let refused = r
+    let plant = r
         .reason
         .as_deref()
-        .is_some_and(|x| x.starts_with(REFUSED_PREFIX));
-    if refused && r.result == ResultClass::Failure {
+        .is_some_and(|x| x.starts_with(REFUSED_REASON) || x.starts_with(PLANT_LOST_REASON));
+    if plant && r.result == ResultClass::Failure {
         Exit::Plant
     } else {
         Exit::of_result(r.result)
     }
 }
 
-/// How the sequence's reason begins when the plant refused a command (`Sequence::refused`).
-const REFUSED_PREFIX: &str = "the plant refused a command";
-
 /// Runs, prints the record, and returns the run's exit code (see `Exit`).
 pub fn run(a: RunArgs) -> Result<Exit> {
     let plan = TestPlan::default();
     let record = match &a.plant {
         None => run_in_process(&a, &plan)?,
-        Some(name) => run_on_plant_process(&a, name, &plan)?,
+        // A plant process's state is unknown until its first block: one that has landed is
+        // levitated, and excited only once the housing floats (`observe_before_start`).
+        Some(name) => {
+            let plan = TestPlan {
+                observe_before_start: true,
+                ..plan
+            };
+            run_on_plant_process(&a, name, &plan)?
+        }
     };
     print_record(&record, a.json)?;
     Ok(exit_of(&record))

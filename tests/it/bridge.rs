@@ -68,12 +68,10 @@ fn through_the_bridge_the_identification_equals_the_in_process_one() {
     assert_eq!(r["blocks_after_gaps"], 0);
 }
 
-#[test]
-fn with_five_percent_loss_and_reordering_the_identification_completes_and_counts_gaps() {
-    let (_c, _b, name) = chain(
-        "4",
-        &["--drop-fraction", "0.05", "--reorder-fraction", "0.05"],
-    );
+/// `alc run` on the chain with these controller faults, to its end: the JSON record and the exit
+/// code.
+fn run_with_faults(faults: &[&str]) -> (serde_json::Value, Option<i32>) {
+    let (_c, _b, name) = chain("4", faults);
     let out = alc(&[
         "run",
         "--plant",
@@ -84,17 +82,37 @@ fn with_five_percent_loss_and_reordering_the_identification_completes_and_counts
         "350",
         "--json",
     ]);
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r = json(&out);
-    assert!(r["result"] == "strong" || r["result"] == "weak", "{r}");
+    (json(&out), out.status.code())
+}
+
+/// A window never spans lost blocks: at a block flagged `GAP_BEFORE` the window being summed
+/// starts again. With 1 % of the datagrams lost (a block is 13 datagrams, so about 12 % of the
+/// blocks) and 5 % reordered, whole windows still come through and the force is right.
+#[test]
+fn with_one_percent_loss_and_reordering_the_identification_completes_and_counts_gaps() {
+    let (r, code) = run_with_faults(&["--drop-fraction", "0.01", "--reorder-fraction", "0.05"]);
+    assert_eq!(code, Some(0), "{r}");
+    assert_eq!(r["result"], "strong", "{r}");
     assert!(
         r["blocks_after_gaps"].as_u64().unwrap() > 0,
         "no gaps were counted: {r}"
     );
     let err = r["error"]["amplitude_pct"].as_f64().unwrap().abs();
     assert!(err < 0.1, "amplitude error {err} %");
+}
+
+/// With 5 % of the datagrams lost about half the blocks are: hardly a window of 11 blocks
+/// arrives whole, so nothing is measured, and the run ends as a failure naming the link (exit
+/// code 4), never as a result measured over lost samples.
+#[test]
+fn with_five_percent_loss_the_run_fails_naming_the_link() {
+    let (r, code) = run_with_faults(&["--drop-fraction", "0.05", "--reorder-fraction", "0.05"]);
+    assert_eq!(code, Some(4), "{r}");
+    assert_eq!(r["result"], "failure", "{r}");
+    let reason = r["reason"].as_str().unwrap();
+    assert!(
+        reason.ends_with("the link lost blocks in 200 consecutive windows"),
+        "{reason}"
+    );
+    assert!(r["blocks_after_gaps"].as_u64().unwrap() > 100, "{r}");
 }

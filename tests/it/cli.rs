@@ -217,6 +217,61 @@ fn bad_input_exits_2_before_anything_runs() {
             ][..],
             "--seed",
         ),
+        (
+            &["run", "--freq-rad-s", "5e-324", "--force-n", "350"][..],
+            "test frequency '5e-324 rad/s' is outside the plant's range 10 to 15708 rad/s",
+        ),
+        (
+            &["run", "--freq-rad-s", "5", "--force-n", "350"][..],
+            "test frequency '5 rad/s' is outside the plant's range 10 to 15708 rad/s",
+        ),
+        (
+            &["run", "--freq-rad-s", "650", "--force-n", "1000"][..],
+            "excitation '1000 N' + static '175 N' exceeds the shaker limit '1110 N'",
+        ),
+        (
+            &[
+                "run",
+                "--freq-rad-s",
+                "650",
+                "--force-n",
+                "350",
+                "--static-n=-1",
+            ][..],
+            "static preload '-1 N' is outside the plant's range 0 to 1110 N",
+        ),
+        (
+            &["run", "--freq-rad-s", "650", "--force-n", "inf"][..],
+            "excitation amplitude 'inf N' is not a finite number",
+        ),
+        (
+            &[
+                "run",
+                "--freq-rad-s",
+                "650",
+                "--force-n",
+                "350",
+                "--static-n",
+                "NaN",
+            ][..],
+            "static preload 'NaN N' is not a finite number",
+        ),
+        (
+            &["run", "--freq-rad-s", "inf", "--force-n", "350"][..],
+            "test frequency 'inf rad/s' is not a finite number",
+        ),
+        (
+            &[
+                "run",
+                "--freq-rad-s",
+                "650",
+                "--force-n",
+                "350",
+                "--phase-deg",
+                "nan",
+            ][..],
+            "--phase-deg 'NaN' is not a finite number",
+        ),
         (&["bench", "--seconds", "1e12"][..], "(0, 60]"),
         (&["bench", "--seconds", "0"][..], "(0, 60]"),
     ] {

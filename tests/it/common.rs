@@ -76,9 +76,11 @@ pub fn json(out: &std::process::Output) -> serde_json::Value {
 
 /// Runs the same seeded identification (650 rad/s, 350 N, Table 2 errors, seed 7) on plant
 /// `name` and in-process, requires the identified force to agree to `rel_tol`, and returns both
-/// JSON records (plant, in-process).
+/// JSON records (plant, in-process). `alc run --plant` reads one block before its start (to
+/// know whether the plant has landed, `TestPlan::observe_before_start`), so the in-process run
+/// it is compared with does the same.
 pub fn same_identification(name: &str, rel_tol: f64) -> (serde_json::Value, serde_json::Value) {
-    let common = [
+    let remote = alc(&[
         "run",
         "--freq-rad-s",
         "650",
@@ -89,20 +91,32 @@ pub fn same_identification(name: &str, rel_tol: f64) -> (serde_json::Value, serd
         "--seed",
         "7",
         "--json",
-    ];
-    let remote = alc(&[&common[..], &["--plant", name]].concat());
+        "--plant",
+        name,
+    ]);
     assert!(
         remote.status.success(),
         "{}",
         String::from_utf8_lossy(&remote.stderr)
     );
-    let local = alc(&common);
-    assert!(
-        local.status.success(),
-        "{}",
-        String::from_utf8_lossy(&local.stderr)
+    let m = model("soft", true);
+    let spec = alc_engine::record::RunSpec {
+        bearing: "soft".into(),
+        freq_rad_s: 650.0,
+        excitation_n: 350.0,
+        excitation_phase_deg: 0.0,
+        static_n: m.rig.design_preload_n,
+        error_seed: Some(7),
+    };
+    let plan = alc_engine::run::TestPlan {
+        observe_before_start: true,
+        ..alc_engine::run::TestPlan::default()
+    };
+    let local = alc::in_process::run_identification(&m, &spec, &plan).expect("in-process run");
+    let (r, l) = (
+        json(&remote),
+        serde_json::to_value(&local).expect("record as JSON"),
     );
-    let (r, l) = (json(&remote), json(&local));
     for key in ["amplitude_n", "phase_deg"] {
         let a = r["identified_force"][key].as_f64().unwrap();
         let b = l["identified_force"][key].as_f64().unwrap();

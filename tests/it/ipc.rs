@@ -11,8 +11,13 @@ use alc_plant::ipc::{ClientConfig, IpcPlant, list_plants};
 use alc_plant::{CommandKind, Plant, SampleBlock, StatusFlags};
 
 fn start_sim(name: &str, pace: &str) -> Proc {
+    start_sim_from(name, pace, "levitating")
+}
+
+/// A plant process started `levitating` or `landed`, once it is listed.
+fn start_sim_from(name: &str, pace: &str, start: &str) -> Proc {
     let child = Command::new(sibling_bin("alc-sim"))
-        .args(["--name", name, "--pace", pace, "--start", "levitating"])
+        .args(["--name", name, "--pace", pace, "--start", start])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .spawn()
@@ -46,17 +51,7 @@ fn a_run_against_a_plant_process_in_lockstep_matches_the_in_process_run() {
 fn a_killed_plant_is_reported_lost_and_a_new_one_of_that_name_is_used() {
     let name = unique("kill");
     let mut sim = start_sim(&name, "realtime");
-    let mut run = Command::new(env!("CARGO_BIN_EXE_alc"))
-        .args([
-            "run",
-            "--plant",
-            &name,
-            "--freq-rad-s",
-            "650",
-            "--force-n",
-            "350",
-            "--json",
-        ])
+    let mut run = run_on(&name)
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
         .spawn()
@@ -82,11 +77,14 @@ fn a_killed_plant_is_reported_lost_and_a_new_one_of_that_name_is_used() {
     };
     let after = killed.elapsed();
     let out = run.wait_with_output().unwrap();
-    let stderr = String::from_utf8_lossy(&out.stderr);
-    assert!(!status.success(), "alc run succeeded without its plant");
+    // The run ends as a failure naming the plant (exit code 5), with its record.
+    assert_eq!(status.code(), Some(5), "{status:?}");
+    let r = json(&out);
+    assert_eq!(r["result"], "failure", "{r}");
+    let reason = r["reason"].as_str().unwrap();
     assert!(
-        stderr.contains("lost") || stderr.contains("died"),
-        "{stderr}"
+        reason.starts_with("the plant was lost at stage "),
+        "{reason}"
     );
     // The liveness deadline is 200 ms; allow for process exit on a loaded machine.
     assert!(after < Duration::from_secs(2), "reported after {after:?}");
@@ -131,18 +129,7 @@ fn a_second_client_observes_until_the_commander_dies_and_the_plant_ramps_down() 
         .spawn()
         .expect("start the first client");
     // Connect only once the first client holds the lease, or this one could take it first.
-    let t0 = Instant::now();
-    while !list_plants()
-        .unwrap_or_default()
-        .iter()
-        .any(|p| p.name == name && p.controlled)
-    {
-        assert!(
-            t0.elapsed() < Duration::from_secs(30),
-            "the first client never took control"
-        );
-        std::thread::sleep(Duration::from_millis(10));
-    }
+    wait_controlled(&name);
     let mut second = IpcPlant::connect(&name, ClientConfig::default()).expect("connect");
     let mut b = SampleBlock::empty();
     // Wait until the first client has the excitation on.
@@ -217,4 +204,147 @@ fn alc_plants_lists_a_running_plant() {
             .any(|l| l.starts_with(&name) && l.contains("sim")),
         "{text}"
     );
+}
+
+/// Waits until a client holds the lease of plant `name`.
+fn wait_controlled(name: &str) {
+    let t0 = Instant::now();
+    while !list_plants()
+        .unwrap_or_default()
+        .iter()
+        .any(|p| p.name == name && p.controlled)
+    {
+        assert!(
+            t0.elapsed() < Duration::from_secs(30),
+            "no client took control of '{name}'"
+        );
+        std::thread::sleep(Duration::from_millis(10));
+    }
+}
+
+/// `alc run --plant name` at 650 rad/s and 350 N, printing JSON, as a command to spawn.
+fn run_on(name: &str) -> Command {
+    let mut c = Command::new(env!("CARGO_BIN_EXE_alc"));
+    c.args([
+        "run",
+        "--plant",
+        name,
+        "--freq-rad-s",
+        "650",
+        "--force-n",
+        "350",
+        "--json",
+    ]);
+    c
+}
+
+/// Waits until the plant process `name` has sat landed and idle for `plant_s` of its time.
+fn wait_landed(name: &str, plant_s: f64) {
+    let mut watch = IpcPlant::connect(name, ClientConfig::default()).expect("connect");
+    let mut b = SampleBlock::empty();
+    let t0 = Instant::now();
+    loop {
+        watch
+            .next_block(&mut b, Duration::from_millis(500))
+            .unwrap();
+        let landed = b.header.flags.has(StatusFlags::TOUCHDOWN)
+            && !b.header.flags.has(StatusFlags::LEVITATING);
+        if landed && b.header.first_sample as f64 / b.header.sample_rate_hz >= plant_s {
+            return;
+        }
+        assert!(
+            t0.elapsed() < Duration::from_secs(60),
+            "plant '{name}' never sat landed"
+        );
+    }
+}
+
+/// Issue 12's landed-plant drill: a plant process that has sat landed for longer than the
+/// lift-off allowance (counted from the run's start, not the plant's sample 0) is levitated,
+/// floats, is excited and measured: "strong", exit code 0.
+#[test]
+fn a_run_on_a_plant_process_that_sat_landed_lifts_off_and_is_strong() {
+    let name = unique("landed");
+    let _sim = start_sim_from(&name, "4", "landed");
+    wait_landed(&name, 4.0);
+    let out = run_on(&name).output().expect("run alc");
+    let r = json(&out);
+    assert_eq!(out.status.code(), Some(0), "{r}");
+    assert_eq!(r["result"], "strong", "{r}");
+    // Plant time counts from the run's start: the lift-off, the settling and the stages.
+    let s = r["simulated_s"].as_f64().unwrap();
+    assert!(s > 0.5 && s < 30.0, "simulated_s {s}");
+}
+
+/// Issue 12's lease-lapse drill: the run is paused (SIGSTOP) for longer than the plant's
+/// lease, the plant's watchdog ramps the shakers down and flags its blocks; after SIGCONT the
+/// run ends as a failure naming the watchdog (exit code 4), never "strong".
+#[test]
+fn a_run_paused_past_its_lease_fails_naming_the_watchdog() {
+    let name = unique("lapse");
+    let _sim = start_sim(&name, "realtime");
+    let run = run_on(&name)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("start alc run");
+    let pid = run.id().to_string();
+    // Pause once the run commands the plant.
+    wait_controlled(&name);
+    std::thread::sleep(Duration::from_millis(1300));
+    let signal = |sig: &str| {
+        let ok = Command::new("kill")
+            .args([sig, &pid])
+            .status()
+            .expect("kill")
+            .success();
+        assert!(ok, "kill {sig} {pid}");
+    };
+    signal("-STOP");
+    std::thread::sleep(Duration::from_millis(800));
+    signal("-CONT");
+    let out = run.wait_with_output().unwrap();
+    let r = json(&out);
+    assert_ne!(r["result"], "strong", "{r}");
+    assert_eq!(r["result"], "failure", "{r}");
+    assert_eq!(out.status.code(), Some(4), "{r}");
+    let reason = r["reason"].as_str().unwrap();
+    assert!(reason.contains("watchdog"), "{reason}");
+}
+
+/// A test frequency that no run can settle in (`5e-324` rad/s) is refused before anything is
+/// sent, at once: exit code 2, the plant's range in the message, and the plant still serves a
+/// later run.
+#[test]
+fn a_subnormal_frequency_is_refused_promptly_and_the_plant_still_answers() {
+    let name = unique("tiny");
+    let _sim = start_sim(&name, "max");
+    let t0 = Instant::now();
+    let out = alc(&[
+        "run",
+        "--plant",
+        &name,
+        "--freq-rad-s",
+        "5e-324",
+        "--force-n",
+        "350",
+        "--json",
+    ]);
+    let took = t0.elapsed();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{stderr}");
+    assert!(
+        stderr.contains("'5e-324 rad/s'") && stderr.contains("10 to 15708 rad/s"),
+        "{stderr}"
+    );
+    // Generous for a loaded machine; the hang it guards against never returned.
+    assert!(took < Duration::from_secs(20), "refused after {took:?}");
+    let ok = run_on(&name).output().expect("run alc");
+    assert_eq!(
+        ok.status.code(),
+        Some(0),
+        "{}",
+        String::from_utf8_lossy(&ok.stderr)
+    );
+    assert_eq!(json(&ok)["result"], "strong");
 }
