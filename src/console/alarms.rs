@@ -117,24 +117,29 @@ pub fn assess(
         .copied()
         .enumerate()
         .fold((0, 0.0), |acc, (i, v)| if v > acc.1 { (i, v) } else { acc });
-    let mut lvl = current_level(peak, limits, th);
+    // A flag is its own trigger, named as such: the readings beside it may look harmless.
     if s.flags.has(StatusFlags::CURRENT_SATURATED) {
-        lvl = Level::Abort;
+        push(
+            Level::Abort,
+            "current-saturated flag: a coil current is at its amplifier's limit".into(),
+        );
     }
     push(
-        lvl,
+        current_level(peak, limits, th),
         format!("coil {} {:.2} A near the limit", coil_name(i), peak),
     );
-    let mut lvl = level(
-        s.accel_peak_m_s2 / limits.accel_range_m_s2,
-        th.accel_warn,
-        th.accel_abort,
-    );
     if s.flags.has(StatusFlags::ACCEL_CLIPPED) {
-        lvl = Level::Abort;
+        push(
+            Level::Abort,
+            "accel-clipped flag: an accelerometer reading is clipped at its range".into(),
+        );
     }
     push(
-        lvl,
+        level(
+            s.accel_peak_m_s2 / limits.accel_range_m_s2,
+            th.accel_warn,
+            th.accel_abort,
+        ),
         format!("acceleration {:.0} m/s² near the range", s.accel_peak_m_s2),
     );
     push(
@@ -164,7 +169,12 @@ mod tests {
     use super::*;
     use crate::console::app::{Effect, Msg, Overlay, Pending, update};
     use crate::console::fixtures::{key_msg, live, running, summary};
-    use alc_engine::sequence::{Action, Stage};
+    use alc_engine::sequence::{AbortCause, Stage};
+
+    /// The effects of an alarm abort whose trigger text contains `needle`.
+    fn alarm_abort(effects: &[Effect], needle: &str) -> bool {
+        matches!(effects, [Effect::Abort(AbortCause::Alarm(t))] if t.contains(needle))
+    }
 
     #[test]
     fn an_abort_level_stops_the_run_and_latches_until_rearmed() {
@@ -172,10 +182,8 @@ mod tests {
         running(&mut app, Stage::Identify { step: 1, of: 2 }, false);
         let mut s = summary(40, true);
         s.coil_peak_a[3] = 7.9;
-        assert_eq!(
-            update(&mut app, Msg::Block(Box::new(s.clone()))),
-            vec![Effect::Engine(Action::Abort)]
-        );
+        let effects = update(&mut app, Msg::Block(Box::new(s.clone())));
+        assert!(alarm_abort(&effects, "coil Bb 7.90 A"), "{effects:?}");
         assert!(app.latched.as_ref().unwrap().contains("coil Bb"));
         // Latched: once only, and start/next/re-identify are refused.
         assert!(update(&mut app, Msg::Block(Box::new(s))).is_empty());
@@ -203,10 +211,8 @@ mod tests {
         assert_eq!(app.alarms[0].level, Level::Abort);
         s.settings.excitation_amplitude_n = 350.0;
         s.shaker_peak_n = 990.0;
-        assert_eq!(
-            update(&mut app, Msg::Block(Box::new(s))),
-            vec![Effect::Engine(Action::Abort)]
-        );
+        let effects = update(&mut app, Msg::Block(Box::new(s)));
+        assert!(alarm_abort(&effects, "acceleration 480"), "{effects:?}");
         assert!(app.latched.is_some());
     }
 
@@ -219,10 +225,32 @@ mod tests {
         // Floating for 0.05 s only: lift-off passes near touchdown.
         assert!(update(&mut app, Msg::Block(Box::new(s.clone()))).is_empty());
         s.first_sample += 20_000;
-        assert_eq!(
-            update(&mut app, Msg::Block(Box::new(s))),
-            vec![Effect::Engine(Action::Abort)]
-        );
+        let effects = update(&mut app, Msg::Block(Box::new(s)));
+        assert!(alarm_abort(&effects, "gap C"), "{effects:?}");
         assert!(app.latched.as_ref().unwrap().contains("gap C"));
+    }
+
+    /// A saturated coil aborts naming the flag, not a coil reading that looks harmless.
+    #[test]
+    fn a_saturation_flag_aborts_naming_the_flag() {
+        let mut app = live();
+        running(&mut app, Stage::Adapt { iteration: 1 }, false);
+        let mut s = summary(40, true);
+        s.flags.set(StatusFlags::CURRENT_SATURATED);
+        let effects = update(&mut app, Msg::Block(Box::new(s)));
+        assert!(
+            alarm_abort(&effects, "current-saturated flag"),
+            "{effects:?}"
+        );
+        let latched = app.latched.clone().unwrap();
+        assert!(latched.contains("current-saturated"), "{latched}");
+        assert!(!latched.contains("near the limit"), "{latched}");
+        // Slew limiting alone is no alarm.
+        let mut app = live();
+        running(&mut app, Stage::Adapt { iteration: 1 }, false);
+        let mut s = summary(40, true);
+        s.flags.set(StatusFlags::AMPLIFIER_SLEW_LIMITED);
+        assert!(update(&mut app, Msg::Block(Box::new(s))).is_empty());
+        assert!(app.alarms.is_empty(), "{:?}", app.alarms);
     }
 }

@@ -19,7 +19,7 @@ use super::keymap::{self, Command, Context, KeyState};
 use super::picker::{Picker, PickerInput, PlantList};
 use super::ring::Ring;
 use super::summary::{BlockSummary, EngineView, InfluenceView};
-use alc_engine::sequence::{Action, Mode, Stage, TestPoint};
+use alc_engine::sequence::{AbortCause, Action, Mode, Stage, TestPoint};
 
 /// Capacity of the acceleration trace, in samples (0.2 s at 10 kHz).
 pub const TRACE_LEN: usize = 2048;
@@ -86,6 +86,9 @@ pub enum Effect {
     Command(CommandKind),
     /// Hand an action to the engine.
     Engine(Action),
+    /// End the run for an alarm (naming its trigger) or a plant that is gone; the engine sends
+    /// the all-stop for an alarm and nothing to a plant that is gone.
+    Abort(AbortCause),
     /// Stop the run and ramp both shakers to zero, at once (the reason is logged).
     AllStop(&'static str),
     /// List the running plants (answered by [`Msg::PlantList`]).
@@ -310,6 +313,30 @@ impl App {
         vec![]
     }
 
+    /// The plant is lost or stale: a run going on ends as a failure naming it (the engine
+    /// sends nothing more), and what the panels show is frozen and marked stale.
+    fn plant_gone(&mut self, why: String) -> Vec<Effect> {
+        self.conn = Conn::Lost(why.clone());
+        if self.last.is_some() || self.engine.running() {
+            self.stale = Some(format!("plant lost ({why}): the panels show its last data"));
+        }
+        if !self.engine.running() {
+            return vec![];
+        }
+        self.end_run(format!("the plant was lost: {why}"));
+        vec![Effect::Abort(AbortCause::Plant(why))]
+    }
+
+    /// Shows the run as ended at once, before the engine's own view says so.
+    fn end_run(&mut self, reason: String) {
+        if self.engine.running() {
+            self.log(Level::Warn, format!("run ended: {reason}"));
+            self.engine.stage = Stage::Aborted;
+            self.engine.holding = false;
+            self.engine.result = Some(("failure".into(), Some(reason)));
+        }
+    }
+
     fn all_stop(&mut self, why: &'static str) -> Vec<Effect> {
         self.log(Level::Warn, format!("ALL-STOP ({why})"));
         vec![Effect::AllStop(why)]
@@ -329,8 +356,8 @@ pub fn update(app: &mut App, msg: Msg) -> Vec<Effect> {
                 if silent > STALL_MS {
                     let why = format!("no block for {:.1} s", silent as f64 / 1e3);
                     app.log(Level::Abort, format!("plant lost: {why}"));
-                    app.conn = Conn::Lost(why);
                     app.dirty = true;
+                    return app.plant_gone(why);
                 }
             }
             // Live panels change with every block; the frame rate bounds the redraws.
@@ -442,8 +469,7 @@ pub fn update(app: &mut App, msg: Msg) -> Vec<Effect> {
             if !matches!(app.conn, Conn::Lost(_)) {
                 app.log(Level::Abort, format!("plant lost: {why}"));
             }
-            app.conn = Conn::Lost(why);
-            vec![]
+            app.plant_gone(why)
         }
         Msg::Reconnected(why) => {
             app.log(Level::Warn, format!("plant reconnected: {why}"));
@@ -455,7 +481,10 @@ pub fn update(app: &mut App, msg: Msg) -> Vec<Effect> {
             app.last_block_ms = app.now_ms;
             app.influence = None;
             app.stale = Some("plant reconnected: a fresh identification is required".into());
-            vec![Effect::Engine(Action::Abort)]
+            // The plant thread has ended the run (sending nothing to the new instance) and
+            // made a fresh engine.
+            app.end_run(format!("the plant restarted: {why}"));
+            vec![]
         }
         Msg::PlantList(list) => {
             if let Overlay::Picker(p) = &mut app.overlay {
@@ -529,7 +558,7 @@ fn block(app: &mut App, s: BlockSummary) -> Vec<Effect> {
             let text = format!("ABORT: {}", a.text);
             app.log(Level::Abort, text.clone());
             app.latched = Some(text);
-            effects.push(Effect::Engine(Action::Abort));
+            effects.push(Effect::Abort(AbortCause::Alarm(a.text.clone())));
         }
         for a in &alarms {
             if !app.alarms.iter().any(|b| {
@@ -639,7 +668,7 @@ fn command(app: &mut App, cmd: Command) -> Vec<Effect> {
             Err(why) => app.refuse("start", why),
         },
         Command::Next => {
-            if let Err(why) = app.armed() {
+            if let Err(why) = app.armed().and_then(|()| app.can_command()) {
                 return app.refuse("next", why);
             }
             if !app.engine.holding {
@@ -939,11 +968,12 @@ mod tests {
     fn a_reconnection_aborts_and_asks_for_a_fresh_identification() {
         let mut app = live();
         running(&mut app, Stage::Adapt { iteration: 2 }, false);
-        assert_eq!(
-            update(&mut app, Msg::Reconnected("stale".into())),
-            vec![Effect::Engine(Action::Abort)]
-        );
+        // The plant thread has ended the run already: nothing more is asked of the engine.
+        assert_eq!(update(&mut app, Msg::Reconnected("stale".into())), vec![]);
         assert!(app.stale.is_some());
+        assert_eq!(app.engine.stage, Stage::Aborted);
+        let (_, reason) = app.engine.result.clone().unwrap();
+        assert!(reason.unwrap().contains("the plant restarted"));
         let idle = EngineView::idle(app.point, app.mode);
         update(&mut app, Msg::Engine(Box::new(idle)));
         update(&mut app, key_msg('s'));
@@ -1003,5 +1033,65 @@ mod tests {
         );
         assert_eq!(app.trace.len(), TRACE_LEN);
         assert_eq!(app.sync_accel_m_s2, Some(2.0));
+    }
+
+    /// A plant lost during a run ends it: the stage leaves ADAPT, the engine is asked to end the
+    /// run without sending anything, `n` sends nothing, and the frozen data is marked stale.
+    #[test]
+    fn a_lost_plant_ends_the_run_and_next_sends_nothing() {
+        let why = "plant 'sim-1': no block for 200 ms".to_string();
+        let mut app = live();
+        running(&mut app, Stage::Adapt { iteration: 1 }, true);
+        assert_eq!(
+            update(&mut app, Msg::PlantLost(why.clone())),
+            vec![Effect::Abort(AbortCause::Plant(why.clone()))]
+        );
+        assert_eq!(app.engine.stage, Stage::Aborted);
+        assert!(!app.engine.holding && !app.engine.running());
+        let (class, reason) = app.engine.result.clone().unwrap();
+        assert_eq!(class, "failure");
+        assert!(reason.unwrap().contains(&why));
+        assert!(app.stale.as_ref().unwrap().contains("plant lost"));
+        for k in ['n', 'i', 's', 'l'] {
+            assert!(update(&mut app, key_msg(k)).is_empty(), "{k}");
+        }
+        assert_eq!(app.overlay, Overlay::None);
+        // The all-stop is still the operator's to send: the shell decides what there is.
+        assert_eq!(
+            update(&mut app, key_msg('x')),
+            vec![Effect::AllStop("operator")]
+        );
+        // Even a `Next` that slipped through is refused on a lost plant.
+        running(&mut app, Stage::Adapt { iteration: 1 }, true);
+        assert!(update(&mut app, key_msg('n')).is_empty());
+        assert!(app.log.back().unwrap().text.contains("the plant is lost"));
+
+        // A plant that only went silent (the plant thread is stuck) ends the run the same way.
+        let mut app = live();
+        running(&mut app, Stage::Identify { step: 1, of: 2 }, false);
+        let t = app.last_block_ms + STALL_MS + 100;
+        let effects = update(&mut app, Msg::Tick { now_ms: t });
+        assert!(
+            matches!(&effects[..], [Effect::Abort(AbortCause::Plant(w))] if w.contains("no block")),
+            "{effects:?}"
+        );
+        assert_eq!(app.engine.stage, Stage::Aborted);
+        // Idle, a lost plant ends nothing.
+        let mut app = live();
+        assert!(update(&mut app, Msg::PlantLost(why)).is_empty());
+        assert_eq!(app.engine.stage, Stage::Idle);
+    }
+
+    #[test]
+    fn the_footer_says_levitate_first_on_a_landed_plant_between_runs() {
+        let mut app = live();
+        for (n, levitating, label) in [(31, false, "levitate first"), (32, true, "land")] {
+            update(&mut app, Msg::Block(Box::new(summary(n, levitating))));
+            let labels: Vec<_> = keymap::footer(&app.key_state())
+                .into_iter()
+                .map(|k| k.label)
+                .collect();
+            assert!(labels.contains(&label), "{labels:?}");
+        }
     }
 }

@@ -18,7 +18,7 @@ use super::summary::{BlockSummary, EngineView, ForceView, InfluenceView};
 use alc_engine::link::CommandLink;
 use alc_engine::measure::{SyncBank, SyncWindow};
 use alc_engine::run::TestPlan;
-use alc_engine::sequence::{Action, Mode, Sequence, SequenceError, Stage, TestPoint};
+use alc_engine::sequence::{AbortCause, Action, Mode, Sequence, SequenceError, Stage, TestPoint};
 
 /// The synchronous amplitude of the first accelerometer over consecutive windows of whole
 /// periods (each window is fitted when it is full, then the next one starts).
@@ -238,9 +238,31 @@ impl EngineCore {
         out: &mut Vec<Msg>,
     ) -> Result<(), PlantError> {
         let cmds = self.seq.action(action);
+        self.send_and_show(plant, cmds, out)
+    }
+
+    /// Sends the sequence's commands, then pushes the engine view.
+    fn send_and_show(
+        &mut self,
+        plant: &mut dyn Plant,
+        cmds: Vec<CommandKind>,
+        out: &mut Vec<Msg>,
+    ) -> Result<(), PlantError> {
         let r = self.send(plant, cmds, out);
         self.push_view(out);
         r
+    }
+
+    /// Ends the run, saying who or what caused it: for the operator or an alarm the all-stop is
+    /// sent; a plant that is lost, stale or restarted is sent nothing more.
+    pub fn abort(
+        &mut self,
+        plant: &mut dyn Plant,
+        cause: AbortCause,
+        out: &mut Vec<Msg>,
+    ) -> Result<(), PlantError> {
+        let cmds = self.seq.abort(cause);
+        self.send_and_show(plant, cmds, out)
     }
 
     /// The all-stop: the run ends, and both shakers ramp to zero whatever the stage.
@@ -250,9 +272,7 @@ impl EngineCore {
         out: &mut Vec<Msg>,
     ) -> Result<(), PlantError> {
         let _ = self.seq.action(Action::Abort);
-        let r = self.send(plant, vec![CommandKind::AllStop], out);
-        self.push_view(out);
-        r
+        self.send_and_show(plant, vec![CommandKind::AllStop], out)
     }
 
     /// One block: the sequence first (its commands go out at once), then the summary.
@@ -352,6 +372,11 @@ mod tests {
     use std::time::Duration;
 
     fn sim() -> SimRig {
+        sim_from(Start::Levitating)
+    }
+
+    /// The shipped rig with the soft bearing, started levitating or landed.
+    fn sim_from(start: Start) -> SimRig {
         let p = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("profiles");
         let model = alc_sim::load_model(
             &p.join("rig/alctr-2017.toml"),
@@ -359,7 +384,7 @@ mod tests {
             None,
         )
         .unwrap();
-        SimRig::new(model, "sim-test", Start::Levitating).unwrap()
+        SimRig::new(model, "sim-test", start).unwrap()
     }
 
     /// The console's engine, stepped by hand as the operator would, identifies the force on the
@@ -400,6 +425,128 @@ mod tests {
             out.iter()
                 .any(|m| matches!(m, Msg::Ack { accepted: true, .. }))
         );
+    }
+
+    /// `s`, `y` on a landed plant (no `l` first): the console's engine levitates, waits until
+    /// the housing floats, then excites, and the run reaches a strong report with the console's
+    /// alarms watching every block (the lift-off latches no abort).
+    #[test]
+    fn a_start_on_a_landed_plant_lifts_off_then_excites_and_reports() {
+        use crate::console::app::{App, Effect, update};
+        let mut plant = sim_from(Start::Landed);
+        let info = plant.describe().clone();
+        let mut app = App::new();
+        update(
+            &mut app,
+            Msg::Connected {
+                info: info.clone(),
+                lease: true,
+                sim_bearing: None,
+            },
+        );
+        let point = crate::console::app::default_point();
+        let mut core = EngineCore::new(&info, point, Mode::Auto).unwrap();
+        let mut out = Vec::new();
+        let mut b = SampleBlock::empty();
+        // The plant sits landed for a while before the operator starts.
+        for n in 0..50u64 {
+            plant.next_block(&mut b, Duration::from_secs(1)).unwrap();
+            let s = core.block(&mut plant, &b, n, true, &mut out);
+            update(&mut app, Msg::Block(Box::new(s)));
+        }
+        assert!(!app.levitating());
+        update(
+            &mut app,
+            Msg::Key(crossterm::event::KeyEvent::from(
+                crossterm::event::KeyCode::Char('s'),
+            )),
+        );
+        let effects = update(
+            &mut app,
+            Msg::Key(crossterm::event::KeyEvent::from(
+                crossterm::event::KeyCode::Char('y'),
+            )),
+        );
+        assert_eq!(effects, vec![Effect::Engine(Action::Start)]);
+        core.action(&mut plant, Action::Start, &mut out).unwrap();
+        let mut floating_from = None;
+        let mut excited_at = None;
+        for n in 50..200_000u64 {
+            plant.next_block(&mut b, Duration::from_secs(1)).unwrap();
+            let floating = b.header.flags.has(alc_plant::StatusFlags::LEVITATING)
+                && !b.header.flags.has(alc_plant::StatusFlags::TOUCHDOWN);
+            if floating {
+                floating_from.get_or_insert(b.header.first_sample);
+            }
+            let s = core.block(&mut plant, &b, n, true, &mut out);
+            for m in out.drain(..) {
+                if let Msg::Ack {
+                    what,
+                    effective_sample,
+                    ..
+                } = &m
+                    && what.starts_with("excitation")
+                {
+                    excited_at.get_or_insert(*effective_sample);
+                }
+                update(&mut app, m);
+            }
+            for e in update(&mut app, Msg::Block(Box::new(s))) {
+                if let Effect::Abort(cause) = e {
+                    core.abort(&mut plant, cause, &mut out).unwrap();
+                }
+            }
+            if core.sequence().finished() {
+                break;
+            }
+        }
+        let v = core.view();
+        assert_eq!(v.stage, Stage::Report, "{:?}", v.result);
+        assert_eq!(v.result.as_ref().map(|r| r.0.as_str()), Some("strong"));
+        assert!(app.latched.is_none(), "{:?}", app.latched);
+        let (lifted, excited) = (floating_from.unwrap(), excited_at.unwrap());
+        assert!(
+            excited > lifted,
+            "excited at {excited}, floating from {lifted}"
+        );
+    }
+
+    /// A plant lost during ADAPT: the run ends as a failure naming the plant, and nothing more
+    /// is sent.
+    #[test]
+    fn a_lost_plant_ends_the_run_and_nothing_more_is_sent() {
+        let mut plant = sim();
+        let info = plant.describe().clone();
+        let point = crate::console::app::default_point();
+        let mut core = EngineCore::new(&info, point, Mode::Auto).unwrap();
+        let mut out = Vec::new();
+        core.action(&mut plant, Action::Start, &mut out).unwrap();
+        let mut b = SampleBlock::empty();
+        while !matches!(core.sequence().stage(), Stage::Adapt { .. }) {
+            plant.next_block(&mut b, Duration::from_secs(1)).unwrap();
+            core.block(&mut plant, &b, 0, true, &mut out);
+        }
+        out.clear();
+        let why = "plant 'sim-test': no block for 200 ms".to_string();
+        core.abort(&mut plant, AbortCause::Plant(why.clone()), &mut out)
+            .unwrap();
+        assert!(!out.iter().any(|m| matches!(m, Msg::Ack { .. })), "{out:?}");
+        let v = core.view();
+        assert_eq!(v.stage, Stage::Aborted);
+        let (class, reason) = v.result.unwrap();
+        assert_eq!(class, "failure");
+        let reason = reason.unwrap();
+        assert!(
+            reason.starts_with("the plant was lost at stage adapt") && reason.ends_with(&why),
+            "{reason}"
+        );
+        // Later blocks and actions send nothing either.
+        for _ in 0..20 {
+            plant.next_block(&mut b, Duration::from_secs(1)).unwrap();
+            core.block(&mut plant, &b, 0, true, &mut out);
+        }
+        core.action(&mut plant, Action::Next, &mut out).unwrap();
+        assert!(!out.iter().any(|m| matches!(m, Msg::Ack { .. })), "{out:?}");
     }
 
     /// A test point or plant the sequence cannot run says why, as the sequence's own error.

@@ -297,6 +297,63 @@ mod tests {
         assert!(e.to_string().contains("10 to 15708 rad/s"), "{e}");
     }
 
+    /// Every refusal of issue 12 item 5 names the plant's limit, rounded, with units; NaN and
+    /// infinity are refused in every field.
+    #[test]
+    fn each_refusal_names_the_plants_limit_with_units() {
+        let cases: [(&str, &str, &str, &str); 5] = [
+            (
+                "5e-324",
+                "350",
+                "175",
+                "test frequency '5e-324 rad/s' is outside the plant's range 10 to 15708 rad/s",
+            ),
+            (
+                "5",
+                "350",
+                "175",
+                "test frequency '5 rad/s' is outside the plant's range 10 to 15708 rad/s",
+            ),
+            (
+                "650",
+                "900",
+                "175",
+                "excitation '900 N' + static '175 N' exceeds the shaker limit '1000 N'",
+            ),
+            (
+                "650",
+                "350",
+                "-1",
+                "static preload '-1 N' is outside the plant's range 0 to 1000 N",
+            ),
+            (
+                "650",
+                "350",
+                "1200",
+                "static preload '1200 N' is outside the plant's range 0 to 1000 N",
+            ),
+        ];
+        for (freq, force, st, want) in cases {
+            let mut f = Form::new(&default_point(), None);
+            (f.freq, f.force, f.static_n) = (freq.into(), force.into(), st.into());
+            let e = f.test_point(Some(&info()), 0.0).unwrap_err();
+            assert_eq!(e.to_string(), want);
+        }
+        for bad in ["NaN", "inf", "-inf"] {
+            for field in 0..3 {
+                let mut f = Form::new(&default_point(), None);
+                let (what, slot) = match field {
+                    0 => ("frequency", &mut f.freq),
+                    1 => ("force", &mut f.force),
+                    _ => ("static load", &mut f.static_n),
+                };
+                *slot = bad.into();
+                let e = f.test_point(Some(&info()), 0.0).unwrap_err();
+                assert_eq!(e.to_string(), format!("{what} '{bad}' is not a number"));
+            }
+        }
+    }
+
     #[test]
     fn the_form_sets_the_test_point() {
         let mut app = live();

@@ -110,7 +110,8 @@ pub enum Label {
     /// Not in the footer (the key belongs to an overlay).
     Hidden,
     Text(&'static str),
-    /// `land` while the housing levitates, else `levitate`.
+    /// `land` while the housing levitates, `levitate first` while it is landed between runs,
+    /// else `levitate`.
     Levitation,
     /// The mode the key switches to.
     OtherMode,
@@ -146,7 +147,12 @@ impl Label {
         match self {
             Label::Hidden => None,
             Label::Text(t) => Some(t),
-            Label::Levitation => Some(if s.levitating { "land" } else { "levitate" }),
+            // Landed between runs, levitating is the next step (a start lifts off first too).
+            Label::Levitation => Some(match (s.levitating, s.running) {
+                (true, _) => "land",
+                (false, false) => "levitate first",
+                (false, true) => "levitate",
+            }),
             Label::OtherMode => Some(match s.mode {
                 Mode::Manual => "auto",
                 Mode::Auto => "manual",
@@ -350,9 +356,12 @@ mod tests {
 
     /// The footer's keys, read off the screen's last line: `x STOP  l land …` → [x, l, …].
     fn footer_keys(app: &App) -> Vec<String> {
+        // Entries are separated by two spaces; a label may have more than one word.
         let last = screen(app).pop().unwrap();
-        let toks: Vec<&str> = last.split_whitespace().collect();
-        toks.chunks(2).map(|c| c[0].to_string()).collect()
+        last.split("  ")
+            .filter_map(|e| e.split_whitespace().next())
+            .map(str::to_string)
+            .collect()
     }
 
     #[test]
@@ -426,7 +435,7 @@ mod tests {
         assert!(shown(5).contains(" a "), "latched: {}", shown(5));
         let last = screen(&states[6].1).pop().unwrap();
         assert!(
-            last.contains("l levitate") && last.contains("m manual"),
+            last.contains("l levitate first") && last.contains("m manual"),
             "{last}"
         );
     }

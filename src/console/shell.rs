@@ -36,7 +36,7 @@ use super::form::Bearing;
 use super::picker::PlantList;
 use super::view::{Theme, view};
 use crate::recording::{Recorder, RecordingPlant, wall_clock_s};
-use alc_engine::sequence::{Action, Mode};
+use alc_engine::sequence::{AbortCause, Action, Mode};
 
 /// What can keep the console from running, or end it.
 #[derive(Debug, thiserror::Error)]
@@ -92,6 +92,8 @@ enum PlantCmd {
     Connect(String),
     AllStop(&'static str),
     Engine(Action),
+    /// End the run for an alarm or a lost plant (see `EngineCore::abort`).
+    Abort(AbortCause),
     Command(CommandKind),
     Shutdown(&'static str),
 }
@@ -379,6 +381,9 @@ fn event_loop(
                 Effect::Engine(a) => {
                     let _ = plant_tx.send(PlantCmd::Engine(a));
                 }
+                Effect::Abort(cause) => {
+                    let _ = plant_tx.send(PlantCmd::Abort(cause));
+                }
                 Effect::Connect(name) => {
                     let _ = plant_tx.send(PlantCmd::Connect(name));
                 }
@@ -536,6 +541,11 @@ fn plant_thread(
                         let _ = c.action(p.dyn_plant(), a, &mut out);
                     }
                 }
+                PlantCmd::Abort(cause) => {
+                    if let (Some(p), Some(c)) = (plant.as_mut(), core.as_mut()) {
+                        let _ = c.abort(p.dyn_plant(), cause, &mut out);
+                    }
+                }
                 PlantCmd::Command(k) => {
                     if let (Some(p), Some(c)) = (plant.as_mut(), core.as_mut()) {
                         let _ = c.send(p.dyn_plant(), vec![k], &mut out);
@@ -626,8 +636,10 @@ fn plant_thread(
                 Err(PlantError::Lost(why)) => {
                     if p.ipc().reconnections() > reconnections {
                         reconnections = p.ipc().reconnections();
-                        // Another instance: what was identified is stale. A fresh engine.
-                        let _ = c.action(p.dyn_plant(), Action::Abort, &mut out);
+                        // Another instance: what was identified is stale, the run ends and
+                        // nothing more of it is sent. A fresh engine.
+                        let cause = AbortCause::Plant(format!("it restarted: {why}"));
+                        let _ = c.abort(p.dyn_plant(), cause, &mut out);
                         if let Ok(fresh) = EngineCore::new(p.ipc().describe(), point, mode) {
                             *c = fresh;
                         }
@@ -635,6 +647,9 @@ fn plant_thread(
                         push(&tx, &mut outbox, Msg::Reconnected(why));
                     } else if !lost_reported {
                         lost_reported = true;
+                        // The run ends as a failure naming the plant; nothing more is sent.
+                        let _ = c.abort(p.dyn_plant(), AbortCause::Plant(why.clone()), &mut out);
+                        outbox.extend(out.drain(..));
                         push(&tx, &mut outbox, Msg::PlantLost(why));
                     }
                 }

@@ -76,10 +76,31 @@ impl Theme {
     }
 }
 
-fn panel<'a>(title: &'a str, t: &Theme) -> Block<'a> {
-    Block::bordered()
-        .title(Span::styled(title, t.title))
-        .border_style(t.dim)
+/// A bordered panel. A stale one (its data frozen: the plant is lost, or the run it shows
+/// belongs to a plant instance or run that is gone) is grey and its title begins with "stale"
+/// (first, so that a narrow screen that cuts the title still shows it).
+fn panel<'a>(title: &str, stale: bool, t: &Theme) -> Block<'a> {
+    if stale {
+        Block::bordered()
+            .title(Span::styled(format!("stale · {title}"), t.dim))
+            .border_style(t.dim)
+            .style(t.dim)
+    } else {
+        Block::bordered()
+            .title(Span::styled(title.to_string(), t.title))
+            .border_style(t.dim)
+    }
+}
+
+/// Whether the plant's readings on screen are frozen: the plant is lost.
+fn readings_stale(app: &App) -> bool {
+    matches!(app.conn, Conn::Lost(_)) && app.last.is_some()
+}
+
+/// Whether the run's results on screen are frozen: the plant is lost, or they belong to a
+/// plant instance or run that is gone (until the next start).
+fn results_stale(app: &App) -> bool {
+    readings_stale(app) || app.stale.is_some()
 }
 
 fn fmt(x: f64, prec: usize) -> String {
@@ -292,7 +313,10 @@ fn gaps_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
         };
         lines.push(Line::styled(lev.to_string(), t.accent));
     }
-    f.render_widget(Paragraph::new(lines).block(panel("gaps mm", t)), area);
+    f.render_widget(
+        Paragraph::new(lines).block(panel("gaps mm", readings_stale(app), t)),
+        area,
+    );
 }
 
 /// ```text
@@ -330,7 +354,10 @@ fn coils_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
     } else {
         title = "coils A".into();
     }
-    f.render_widget(Paragraph::new(lines).block(panel(&title, t)), area);
+    f.render_widget(
+        Paragraph::new(lines).block(panel(&title, readings_stale(app), t)),
+        area,
+    );
 }
 
 /// ```text
@@ -365,7 +392,7 @@ fn accel_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
         .style(t.accent)
         .data(&pts);
     let chart = Chart::new(vec![ds])
-        .block(panel(&title, t))
+        .block(panel(&title, readings_stale(app), t))
         .x_axis(Axis::default().bounds([0.0, span]))
         .y_axis(
             Axis::default()
@@ -437,7 +464,10 @@ fn force_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
         lines.push(Line::raw(format!("static     {:.0} N", p.static_n)));
         lines.push(Line::styled("no measurement yet", t.dim));
     }
-    f.render_widget(Paragraph::new(lines).block(panel(title, t)), area);
+    f.render_widget(
+        Paragraph::new(lines).block(panel(title, results_stale(app), t)),
+        area,
+    );
 }
 
 /// ```text
@@ -477,7 +507,7 @@ fn convergence_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
         .style(t.accent)
         .data(&pts);
     let chart = Chart::new(vec![ds])
-        .block(panel(&title, t))
+        .block(panel(&title, results_stale(app), t))
         .x_axis(Axis::default().bounds([0.0, n - 1.0]))
         .y_axis(
             Axis::default()
@@ -524,7 +554,10 @@ fn influence_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
         }
         None => lines.push(Line::styled("not identified", t.dim)),
     }
-    f.render_widget(Paragraph::new(lines).block(panel("influence T̂", t)), area);
+    f.render_widget(
+        Paragraph::new(lines).block(panel("influence T̂", results_stale(app), t)),
+        area,
+    );
 }
 
 /// ```text
@@ -555,7 +588,7 @@ fn events_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
     } else {
         "events".into()
     };
-    f.render_widget(Paragraph::new(lines).block(panel(&title, t)), area);
+    f.render_widget(Paragraph::new(lines).block(panel(&title, false, t)), area);
 }
 
 /// ```text
@@ -613,7 +646,7 @@ fn help(f: &mut Frame, area: Rect, t: &Theme) {
     // Borders and a margin on the right.
     let w = lines.iter().map(Line::width).max().unwrap_or(0) as u16 + 3;
     let r = popup(f, area, w.max(66), lines.len() as u16 + 2);
-    f.render_widget(Paragraph::new(lines).block(panel("help", t)), r);
+    f.render_widget(Paragraph::new(lines).block(panel("help", false, t)), r);
 }
 
 /// ```text
@@ -640,7 +673,7 @@ fn confirm(f: &mut Frame, area: Rect, app: &App, p: &Pending, t: &Theme) {
     f.render_widget(
         Paragraph::new(lines)
             .wrap(Wrap { trim: true })
-            .block(panel("confirm", t)),
+            .block(panel("confirm", false, t)),
         r,
     );
 }
@@ -692,7 +725,7 @@ fn form(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
     f.render_widget(
         Paragraph::new(lines)
             .wrap(Wrap { trim: true })
-            .block(panel("test point", t)),
+            .block(panel("test point", false, t)),
         r,
     );
 }
@@ -739,7 +772,7 @@ fn picker(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
     }
     lines.push(Line::styled(picker::HINT, t.dim));
     let r = popup(f, area, 66, lines.len() as u16 + 2);
-    f.render_widget(Paragraph::new(lines).block(panel("plants", t)), r);
+    f.render_widget(Paragraph::new(lines).block(panel("plants", false, t)), r);
 }
 
 #[cfg(test)]
@@ -864,6 +897,39 @@ mod tests {
             "latched_80x24",
             render(&app, 80, 24, &Theme::color()).backend()
         );
+    }
+
+    /// A plant lost while adapting: every frozen panel is grey and says "stale"; the events
+    /// go on.
+    #[test]
+    fn a_lost_plant_marks_the_frozen_panels_stale() {
+        let mut app = staged(Stage::Adapt { iteration: 2 });
+        let text = render(&app, 120, 40, &Theme::color()).backend().to_string();
+        assert!(!text.contains("stale"), "{text}");
+        update(&mut app, Msg::PlantLost("no block for 200 ms".into()));
+        let term = render(&app, 120, 40, &Theme::color());
+        let text = term.backend().to_string();
+        for title in [
+            "stale · gaps mm",
+            "stale · coils A ≤8.0",
+            "stale · accel m/s²",
+            "stale · force · last stage",
+            "stale · |x| adapt 1 3.1e-3",
+            "stale · influence T̂",
+        ] {
+            assert!(text.contains(title), "no '{title}' in:\n{text}");
+        }
+        assert!(!text.contains("stale · events"), "{text}");
+        // Grey: the gap panel's title is drawn in the dim style.
+        let buf = term.backend().buffer();
+        let (w, h) = (buf.area.width, buf.area.height);
+        let title_fg = (0..h).find_map(|y| {
+            let row: String = (0..w).map(|x| buf[(x, y)].symbol()).collect();
+            let col = row.find("stale · gaps mm")?;
+            let x = row[..col].chars().count() as u16;
+            Some(buf[(x, y)].fg)
+        });
+        assert_eq!(title_fg, Some(Color::DarkGray));
     }
 
     #[test]

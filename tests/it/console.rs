@@ -415,3 +415,41 @@ fn a_console_on_a_replay_shows_the_recording_and_its_commands_are_refused() {
         .expect("the console did not quit");
     assert!(st.success(), "{st:?}");
 }
+
+/// Issue 12 in the console: a start on a landed plant (`s`, `y`, no `l`; the footer says
+/// "levitate first") lifts off before it excites and runs; the plant killed during the run
+/// ends it there: the stage leaves the run (ABORTED), `n` sends nothing, and the frozen panels
+/// say "stale".
+#[test]
+fn a_killed_plant_ends_the_console_run_and_marks_the_panels_stale() {
+    let name = format!("e2e-k-{}", std::process::id());
+    let log = tmp("killed.log");
+    let mut tui = Tui::start(&name, &log);
+    tui.wait_for("● LIVE");
+    tui.wait_for("levitate first");
+    tui.press("m");
+    tui.wait_for("mode auto");
+    tui.press("s");
+    tui.wait_for("Start the run");
+    tui.press("y");
+    let stage = |s: &str| s.lines().nth(1).unwrap_or_default().to_string();
+    tui.wait_until("identify or adapt", |s| {
+        let st = stage(s);
+        assert!(!st.contains("ABORTED"), "the run aborted:\n{s}");
+        st.contains("IDENTIFY") || st.contains("ADAPT")
+    });
+    let plants = alc_plant::ipc::list_plants().unwrap_or_default();
+    let sim_pid = plants.iter().find(|e| e.name == name).unwrap().pid;
+    signal(sim_pid, "-KILL");
+    tui.wait_until("the run to end", |s| stage(s).contains("ABORTED"));
+    let s = tui.wait_for("stale · gaps mm");
+    assert!(s.contains("stale · force"), "{s}");
+    tui.press("n");
+    let s = tui.wait_for("next: the plant is lost");
+    assert!(stage(&s).contains("ABORTED"), "{s}");
+    tui.press("q");
+    let (st, _) = tui
+        .wait_exit(Duration::from_secs(10))
+        .expect("the console did not quit");
+    assert!(st.success(), "{st:?}");
+}
