@@ -52,8 +52,9 @@ pub struct TestPlan {
     pub block_timeout_ms: u64,
     /// Read one block before `Start`, so that the sequence knows whether the plant levitates
     /// and, on a landed plant, levitates first and excites only once the housing floats. For a
-    /// plant that runs on its own (a plant process, hardware); a fresh in-process rig computes
-    /// its blocks on demand and starts levitating, so it leaves this off and keeps its timing.
+    /// plant that runs on its own (a plant process, hardware: `alc run --plant` turns it on); a
+    /// fresh in-process rig computes its blocks on demand and starts levitating, so it leaves
+    /// this off and keeps its timing (and the golden campaign its rows).
     pub observe_before_start: bool,
 }
 
