@@ -15,6 +15,11 @@
 //! - `coefficients`: the same for the absolute stiffness and damping errors, per bearing and
 //!   frequency, over every load of the campaign (Table 12 pools "compensated" and 350 N, the
 //!   loads of the coefficient campaign).
+//! - `uncertainty`: per cell, the coverage of the runs' 95 % intervals (issue 12): the share
+//!   of strong and weak runs whose true amplitude, phase, stiffness and damping lie inside the
+//!   run's own interval, in percent, with the median half-widths and a note where a coverage is
+//!   below 90 %. The intervals cover noise and the measured residual, not calibration bias (see
+//!   `alc_engine::uncertainty`), so a cell dominated by bias shows it here.
 //!
 //! Every table has the thesis's value next to ours (`thesis_…` CSV columns, `ours / thesis`
 //! Markdown cells), read from the reference CSVs shipped in `profiles/reference/` (compiled in;
@@ -792,6 +797,119 @@ fn coefficients_table(coefficients: &[(&str, Vec<CellCoefficients>)]) -> Table {
     t
 }
 
+/// Coverage below this share, in percent, is noted in the `uncertainty` table (issue 12: the
+/// true value must lie inside the 95 % interval in at least 90 % of a cell's runs).
+const COVERAGE_NOTE_BELOW_PCT: f64 = 90.0;
+
+/// Whether a signed error `err_pct` (in percent of the true value) lies inside a half-width
+/// `u_pct` given in percent of the identified value `true·(1 + err/100)`.
+fn relative_inside(err_pct: f64, u_pct: f64) -> bool {
+    err_pct.abs() <= u_pct * (1.0 + err_pct / 100.0).abs()
+}
+
+/// Whether run `r`'s interval of quantity `i` (amplitude, phase, stiffness, damping) holds the
+/// true value, with its half-width; `None` without an interval or a true value.
+fn covers(r: &RunRow, i: usize) -> Option<(bool, f64)> {
+    let u = &r.uncertainty;
+    let finite = |e: f64| e.is_finite().then_some(e);
+    match i {
+        0 => u
+            .amplitude_pct
+            .zip(r.amp_err_pct)
+            .map(|(u, e)| (relative_inside(e, u), u)),
+        1 => u
+            .phase_deg
+            .zip(r.phase_err_deg)
+            .map(|(u, e)| (e.abs() <= u, u)),
+        2 => u
+            .stiffness_pct
+            .zip(finite(r.stiffness_err_pct))
+            .map(|(u, e)| (relative_inside(e, u), u)),
+        _ => u
+            .damping_pct
+            .zip(finite(r.damping_err_pct))
+            .map(|(u, e)| (relative_inside(e, u), u)),
+    }
+}
+
+/// One cell's coverage of its 95 % intervals: the share of runs whose true value lies inside,
+/// for amplitude, phase, stiffness and damping, in percent, with the runs counted and the
+/// median half-widths.
+fn cell_coverage(v: &[&RunRow]) -> (usize, [f64; 4], [f64; 4]) {
+    let good: Vec<&&RunRow> = v.iter().filter(|r| counted(r)).collect();
+    let mut coverage = [f64::NAN; 4];
+    let mut widths = [f64::NAN; 4];
+    let mut n = 0;
+    for i in 0..4 {
+        let seen: Vec<(bool, f64)> = good.iter().filter_map(|r| covers(r, i)).collect();
+        n = n.max(seen.len());
+        coverage[i] = pct(seen.iter().filter(|(ok, _)| *ok).count(), seen.len());
+        if !seen.is_empty() {
+            widths[i] = median(&seen.iter().map(|(_, u)| *u).collect::<Vec<_>>());
+        }
+    }
+    (n, coverage, widths)
+}
+
+/// Table `uncertainty`: per cell, how often the true value lies inside the run's 95 % interval
+/// (coverage, over strong and weak runs with a true value), and the median half-widths; a note
+/// names the quantities covered in fewer than 90 % of the runs.
+fn uncertainty_table(cells: &Cells<'_>) -> Table {
+    let mut t = Table::new(
+        "Coverage of the 95 % intervals (issue 12): runs whose true value lies inside, in percent",
+        vec![
+            Column::csv_only("bearing"),
+            Column::csv_only("load"),
+            Column::new("freq_rad_s", "freq (rad/s)"),
+            Column::new("n", "n"),
+            Column::new("amplitude_coverage_pct", "amplitude (%)"),
+            Column::new("phase_coverage_pct", "phase (%)"),
+            Column::new("stiffness_coverage_pct", "k (%)"),
+            Column::new("damping_coverage_pct", "c (%)"),
+            Column::new("median_u95_amplitude_pct", "± amplitude (%)"),
+            Column::new("median_u95_phase_deg", "± phase (°)"),
+            Column::new("median_u95_stiffness_pct", "± k (%)"),
+            Column::new("median_u95_damping_pct", "± c (%)"),
+            Column::new("note", "note"),
+        ],
+    );
+    let names = ["amplitude", "phase", "k", "c"];
+    for (b, l) in bearing_loads(cells) {
+        let rows = cells
+            .of(b, l)
+            .into_iter()
+            .map(|(f, v)| {
+                let (n, coverage, widths) = cell_coverage(v);
+                let low: Vec<&str> = names
+                    .iter()
+                    .zip(coverage)
+                    .filter(|(_, c)| *c < COVERAGE_NOTE_BELOW_PCT)
+                    .map(|(name, _)| *name)
+                    .collect();
+                let note = if low.is_empty() {
+                    String::new()
+                } else {
+                    format!("below 90 %: {}", low.join(", "))
+                };
+                let mut row = vec![
+                    Cell::Text(b.into()),
+                    Cell::Text(l.into()),
+                    Cell::Key(f),
+                    Cell::Count(n),
+                ];
+                row.extend(coverage.iter().chain(&widths).map(|x| Cell::Value(*x)));
+                row.push(Cell::Text(note));
+                row
+            })
+            .collect();
+        t.sections.push(Section {
+            heading: Some(format!("Bearing {b}, load {l}")),
+            rows,
+        });
+    }
+    t
+}
+
 /// Figure `coefficients-<bearing>.svg` (Figures 5.21–5.22).
 fn coefficients_figure(b: &str, list: &[CellCoefficients]) -> String {
     let freqs: Vec<f64> = list.iter().map(|e| e.freq_rad_s).collect();
@@ -936,6 +1054,7 @@ pub fn report(dir: &Path, opts: &ReportOptions) -> Result<Vec<PathBuf>, ReportEr
         )?;
     }
     sections.push(out.table("coefficients", &coefficients_table(&coefficients))?);
+    sections.push(out.table("uncertainty", &uncertainty_table(&cells))?);
 
     let run = convergence_run(&rows, opts);
     out.write("convergence-run.svg", &convergence_run_figure(run))?;

@@ -78,6 +78,18 @@ pub struct Coefficients {
     pub damping_n_s_m: f64,
 }
 
+/// 95 % half-widths of the identification's uncertainty (see `uncertainty`): amplitude,
+/// stiffness and damping in percent of the identified value, the phase in degrees. They cover
+/// the measured noise and residual, not calibration bias; `None` (JSON `null`) where nothing
+/// was measured.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct Uncertainty {
+    pub amplitude_pct: Option<f64>,
+    pub phase_deg: Option<f64>,
+    pub stiffness_pct: Option<f64>,
+    pub damping_pct: Option<f64>,
+}
+
 /// Which stage a measurement belongs to.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
@@ -96,7 +108,8 @@ pub struct StageRecord {
     pub x: [f64; 2],
 }
 
-/// The result of one run.
+/// The result of one run. A quantity the run did not measure (a refused test point, a failure
+/// before the first measurement) is `None`, which JSON prints as `null`: never NaN.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct RunRecord {
     pub bearing: String,
@@ -108,15 +121,18 @@ pub struct RunRecord {
     pub attempts: u32,
     /// Adaptive iterations done.
     pub iterations: u32,
-    pub identified_force: PolarForce,
+    pub identified_force: Option<PolarForce>,
     pub true_force: Option<PolarForce>,
     pub error: Option<ForceError>,
     /// Amplitude of the accelerometer phasor at the end, in m/s².
-    pub residual_accel_m_s2: f64,
+    pub residual_accel_m_s2: Option<f64>,
     /// The force the residual acceleration stands for, `m_h |a_res|`, over the identified force.
-    pub residual_force_fraction: f64,
-    pub relative_displacement: PolarDisplacement,
-    pub coefficients: Coefficients,
+    pub residual_force_fraction: Option<f64>,
+    pub relative_displacement: Option<PolarDisplacement>,
+    pub coefficients: Option<Coefficients>,
+    /// 95 % half-widths of the identified values (absent in records written before issue 12).
+    #[serde(default)]
+    pub uncertainty: Uncertainty,
     /// Simulated (plant) time the run took, in seconds.
     pub simulated_s: f64,
     /// Wall-clock time the run took, in seconds.

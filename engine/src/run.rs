@@ -13,11 +13,12 @@ use crate::link::CommandLink;
 use crate::measure::{Phasor, SyncWindow};
 use crate::record::{
     Coefficients, Excitation, ForceError, PolarDisplacement, PolarForce, ResultClass, RunRecord,
-    RunSpec, StageName, StageRecord, wrap_deg,
+    RunSpec, StageName, StageRecord, Uncertainty, wrap_deg,
 };
 use crate::sequence::{
     Action, Mode, Sequence, SequenceConfig, SequenceError, SequenceReport, SettleConfig, TestPoint,
 };
+use crate::uncertainty::{self, CalibrationBounds};
 
 /// Why a run could not be carried out (a failed identification is a result, not an error).
 #[derive(Debug, thiserror::Error)]
@@ -54,6 +55,13 @@ pub struct TestPlan {
     /// plant that runs on its own (a plant process, hardware); a fresh in-process rig computes
     /// its blocks on demand and starts levitating, so it leaves this off and keeps its timing.
     pub observe_before_start: bool,
+    /// "Strong" also needs the identified force amplitude's 95 % half-width at or below this,
+    /// in percent (issue 12; campaign profile key `strong_max_amplitude_pct`, `alc run
+    /// --strong-max-amplitude-pct`).
+    pub strong_max_amplitude_pct: f64,
+    /// Calibration tolerances added to the uncertainty as bias terms (none by default: the
+    /// interval covers the measured noise and residual; see `uncertainty`).
+    pub calibration: CalibrationBounds,
 }
 
 impl Default for TestPlan {
@@ -68,6 +76,8 @@ impl Default for TestPlan {
             max_plant_s: 600.0,
             block_timeout_ms: 1000,
             observe_before_start: false,
+            strong_max_amplitude_pct: 1.0,
+            calibration: CalibrationBounds::default(),
         }
     }
 }
@@ -167,7 +177,10 @@ fn polar(p: Phasor) -> PolarForce {
     }
 }
 
-/// Builds the run record from a sequence report.
+/// Builds the run record from a sequence report. A run that measured nothing has `None` for
+/// every measured quantity; a "strong" run whose amplitude interval exceeds the plan's bound
+/// is "weak" (see [`grade`]).
+#[allow(clippy::too_many_arguments)]
 pub fn record(
     bearing: &str,
     report: &SequenceReport,
@@ -176,21 +189,28 @@ pub fn record(
     sample_rate_hz: f64,
     wall_s: f64,
     error_seed: Option<u64>,
+    plan: &TestPlan,
 ) -> RunRecord {
     let p = report.point;
-    let nan = Phasor::new(f64::NAN, f64::NAN);
     let last = report.last.as_ref();
-    let identified = last.map_or(nan, |m| -m.cancellation);
+    let identified = last.map(|m| -m.cancellation);
     let truth = last.map(|m| m.truth_force).filter(|t| t.re.is_finite());
-    let residual = last.map_or(f64::NAN, |m| {
-        m.accel.iter().map(|a| a.norm_sqr()).sum::<f64>().sqrt()
+    let residual = last.map(|m| m.accel.iter().map(|a| a.norm_sqr()).sum::<f64>().sqrt());
+    let rel = last.map(|m| m.rel_disp);
+    let error = identified.zip(truth).map(|(f, t)| ForceError {
+        amplitude_pct: (f.norm() - t.norm()) / t.norm() * 100.0,
+        phase_deg: wrap_deg((f.arg() - t.arg()).to_degrees()),
     });
-    let rel = last.map_or(nan, |m| m.rel_disp);
-    let kc = identified / rel;
-    let error = truth.map(|t| ForceError {
-        amplitude_pct: (identified.norm() - t.norm()) / t.norm() * 100.0,
-        phase_deg: wrap_deg((identified.arg() - t.arg()).to_degrees()),
+    let coefficients = identified.zip(rel).map(|(f, x)| {
+        let kc = f / x;
+        Coefficients {
+            stiffness_n_m: kc.re,
+            damping_n_s_m: kc.im / p.freq_rad_s,
+        }
     });
+    let uncertainty = last
+        .map(|m| uncertainty::of_measurement(m, housing_mass_kg, &plan.calibration))
+        .unwrap_or_default();
     let stages = seq
         .controller()
         .history()
@@ -212,6 +232,12 @@ pub fn record(
         })
         .collect();
     let outcome = report.outcome.as_ref();
+    let (result, reason) = grade(
+        report.class,
+        report.reason.clone(),
+        &uncertainty,
+        plan.strong_max_amplitude_pct,
+    );
     RunRecord {
         bearing: bearing.to_string(),
         freq_rad_s: p.freq_rad_s,
@@ -220,27 +246,23 @@ pub fn record(
             phase_deg: p.excitation_phase_deg,
             static_n: p.static_n,
         },
-        result: match report.class {
-            OutcomeClass::Strong => ResultClass::Strong,
-            OutcomeClass::Weak => ResultClass::Weak,
-            OutcomeClass::Failure => ResultClass::Failure,
-        },
-        reason: report.reason.clone(),
+        result,
+        reason,
         attempts: outcome.map_or(0, |o| o.attempts),
         iterations: outcome.map_or(0, |o| o.iterations),
-        identified_force: polar(identified),
+        identified_force: identified.map(polar),
         true_force: truth.map(polar),
         error,
         residual_accel_m_s2: residual,
-        residual_force_fraction: housing_mass_kg * residual / identified.norm(),
-        relative_displacement: PolarDisplacement {
-            amplitude_m: rel.norm(),
-            phase_deg: rel.arg().to_degrees(),
-        },
-        coefficients: Coefficients {
-            stiffness_n_m: kc.re,
-            damping_n_s_m: kc.im / p.freq_rad_s,
-        },
+        residual_force_fraction: residual
+            .zip(identified)
+            .map(|(a, f)| housing_mass_kg * a / f.norm()),
+        relative_displacement: rel.map(|x| PolarDisplacement {
+            amplitude_m: x.norm(),
+            phase_deg: x.arg().to_degrees(),
+        }),
+        coefficients,
+        uncertainty,
         // Plant time from the run's start (its first block), not from the plant's sample 0.
         simulated_s: report.duration_s(sample_rate_hz),
         wall_s,
@@ -250,13 +272,41 @@ pub fn record(
     }
 }
 
+/// The result class of a finished sequence given its uncertainty: "strong" also needs the
+/// force amplitude's 95 % half-width at or below `strong_max_amplitude_pct` (issue 12); above
+/// it, or with no interval at all, the run is "weak" and the reason says why.
+pub fn grade(
+    class: OutcomeClass,
+    reason: Option<String>,
+    uncertainty: &Uncertainty,
+    strong_max_amplitude_pct: f64,
+) -> (ResultClass, Option<String>) {
+    match class {
+        OutcomeClass::Strong => match uncertainty.amplitude_pct {
+            Some(u) if u <= strong_max_amplitude_pct => (ResultClass::Strong, reason),
+            u => {
+                let why = match u {
+                    Some(u) => format!(
+                        "the force amplitude's 95 % interval '±{u:.3} %' is above the bound for \
+                         strong '{strong_max_amplitude_pct} %'"
+                    ),
+                    None => "the force amplitude's 95 % interval is unknown".to_string(),
+                };
+                let reason = match reason {
+                    Some(r) => format!("{r}; {why}"),
+                    None => why,
+                };
+                (ResultClass::Weak, Some(reason))
+            }
+        },
+        OutcomeClass::Weak => (ResultClass::Weak, reason),
+        OutcomeClass::Failure => (ResultClass::Failure, reason),
+    }
+}
+
 /// The record of a run whose test point the plant's limits refuse: a failure with the reason,
 /// nothing measured.
 pub fn refused_record(spec: &RunSpec, refusal: &LimitError, wall_s: f64) -> RunRecord {
-    let nan_polar = PolarForce {
-        amplitude_n: f64::NAN,
-        phase_deg: f64::NAN,
-    };
     RunRecord {
         bearing: spec.bearing.clone(),
         freq_rad_s: spec.freq_rad_s,
@@ -271,19 +321,14 @@ pub fn refused_record(spec: &RunSpec, refusal: &LimitError, wall_s: f64) -> RunR
         )),
         attempts: 0,
         iterations: 0,
-        identified_force: nan_polar,
+        identified_force: None,
         true_force: None,
         error: None,
-        residual_accel_m_s2: f64::NAN,
-        residual_force_fraction: f64::NAN,
-        relative_displacement: PolarDisplacement {
-            amplitude_m: f64::NAN,
-            phase_deg: f64::NAN,
-        },
-        coefficients: Coefficients {
-            stiffness_n_m: f64::NAN,
-            damping_n_s_m: f64::NAN,
-        },
+        residual_accel_m_s2: None,
+        residual_force_fraction: None,
+        relative_displacement: None,
+        coefficients: None,
+        uncertainty: Uncertainty::default(),
         simulated_s: 0.0,
         wall_s,
         error_seed: spec.error_seed,
@@ -351,6 +396,7 @@ pub fn run_on_plant(
         info.sample_rate_hz,
         t0.elapsed().as_secs_f64(),
         spec.error_seed,
+        plan,
     );
     r.blocks_after_gaps = stats.blocks_after_gaps;
     Ok(r)
@@ -444,6 +490,34 @@ mod tests {
             );
             assert!(p.commands.is_empty(), "{:?}", p.commands);
         }
+    }
+
+    #[test]
+    fn strong_needs_the_amplitude_interval_within_the_bound() {
+        let u = |a: Option<f64>| Uncertainty {
+            amplitude_pct: a,
+            ..Uncertainty::default()
+        };
+        assert_eq!(
+            grade(OutcomeClass::Strong, None, &u(Some(0.5)), 1.0),
+            (ResultClass::Strong, None)
+        );
+        let (class, reason) = grade(OutcomeClass::Strong, None, &u(Some(1.5)), 1.0);
+        assert_eq!(class, ResultClass::Weak);
+        let reason = reason.unwrap_or_default();
+        assert!(
+            reason.contains("'±1.500 %' is above the bound for strong '1 %'"),
+            "{reason}"
+        );
+        assert_eq!(
+            grade(OutcomeClass::Strong, None, &u(None), 1.0).0,
+            ResultClass::Weak
+        );
+        // Weak and failure stay as they are.
+        let kept = grade(OutcomeClass::Failure, Some("x".into()), &u(Some(9.0)), 1.0);
+        assert_eq!(kept, (ResultClass::Failure, Some("x".into())));
+        // TestPlan's default bound is 1 %.
+        assert_eq!(TestPlan::default().strong_max_amplitude_pct, 1.0);
     }
 
     #[test]

@@ -172,10 +172,14 @@ pub struct Measurement {
     pub accel_noise_m_s2: f64,
     /// Cancellation force phasor as its channel reports it, in newtons.
     pub cancellation: Phasor,
+    /// Noise of each part of `cancellation` (`SyncFit::sensor_noise_floor`), in newtons.
+    pub cancellation_noise_n: f64,
     /// Excitation force phasor, in newtons.
     pub excitation: Phasor,
     /// Mean relative displacement phasor, in metres.
     pub rel_disp: Phasor,
+    /// Noise of each part of `rel_disp` (`SyncFit::sensor_noise_floor`), in metres.
+    pub rel_disp_noise_m: f64,
     /// True bearing force phasor (NaN where the plant has no truth), in newtons.
     pub truth_force: Phasor,
     /// Index of the window's first sample.
@@ -847,8 +851,10 @@ impl Sequence {
             accel,
             accel_noise_m_s2: noise,
             cancellation: fits[n + CH_CANCEL].phasor,
+            cancellation_noise_n: fits[n + CH_CANCEL].sensor_noise_floor,
             excitation: fits[n + CH_EXC].phasor,
             rel_disp: fits[n + CH_REL].phasor,
+            rel_disp_noise_m: fits[n + CH_REL].sensor_noise_floor,
             truth_force: truth,
             first_sample: self.window_start,
             samples: fits[0].samples,

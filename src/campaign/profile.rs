@@ -25,6 +25,7 @@ struct RawCampaign {
     bearings: Vec<RawBearing>,
     loads: RawLoads,
     compensation: Option<RawCompensation>,
+    strong_max_amplitude_pct: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -116,6 +117,9 @@ pub struct CampaignProfile {
     pub loads: Vec<Load>,
     /// Present when a load is compensated.
     pub compensation: Option<CompensationSettings>,
+    /// "Strong" also needs the force amplitude's 95 % half-width at or below this, in percent
+    /// (key `strong_max_amplitude_pct`, default the engine's `TestPlan`'s 1 %).
+    pub strong_max_amplitude_pct: f64,
 }
 
 /// The TOML parser's error, shown on one line (its snippet lines joined by ` | `) so that a
@@ -224,6 +228,10 @@ impl CampaignProfile {
                 ),
             ));
         }
+        let strong_max_amplitude_pct = match raw.strong_max_amplitude_pct {
+            Some(x) => positive(path, "strong_max_amplitude_pct", x)?,
+            None => alc_engine::run::TestPlan::default().strong_max_amplitude_pct,
+        };
         if raw.freqs_rad_s.is_empty() {
             return Err(invalid(
                 path,
@@ -321,6 +329,7 @@ impl CampaignProfile {
             bearings,
             loads,
             compensation,
+            strong_max_amplitude_pct,
         })
     }
 

@@ -19,9 +19,9 @@ use std::fmt;
 
 use alc_plant::ErrorValues;
 
-use alc_engine::record::{ResultClass, RunRecord, StageName};
+use alc_engine::record::{ResultClass, RunRecord, StageName, Uncertainty};
 
-use crate::table::{float, opt_float};
+use crate::table::{finite_float, float, opt_float};
 
 /// Why one line of `runs.csv` cannot be read.
 #[derive(Debug, thiserror::Error)]
@@ -146,6 +146,8 @@ pub struct RunRow {
     pub simulated_s: f64,
     /// Accelerometer phasor magnitude of every stage, in m/s², with the stage.
     pub stages: Vec<(StageName, f64)>,
+    /// The run's 95 % half-widths (`RunRecord::uncertainty`); the last four columns.
+    pub uncertainty: Uncertainty,
 }
 
 const PAIRS: [&str; 4] = ["a", "b", "c", "d"];
@@ -216,6 +218,10 @@ pub fn header_fields() -> Vec<String> {
         "rel_disp_phase_deg",
         "simulated_s",
         "stage_accel_m_s2",
+        "u95_amplitude_pct",
+        "u95_phase_deg",
+        "u95_stiffness_pct",
+        "u95_damping_pct",
     ] {
         h.push(s.into());
     }
@@ -258,6 +264,10 @@ impl RunRow {
         kzz_n_m: f64,
         czz_n_s_m: f64,
     ) -> RunRow {
+        // Not measured: NaN in the row, an empty cell in the file.
+        let none = |x: Option<f64>| x.unwrap_or(f64::NAN);
+        let k = record.coefficients.map(|c| c.stiffness_n_m);
+        let c = record.coefficients.map(|c| c.damping_n_s_m);
         RunRow {
             key,
             seed,
@@ -269,26 +279,27 @@ impl RunRow {
             iterations: record.iterations,
             result: record.result,
             reason: record.reason.as_deref().map(sanitize).unwrap_or_default(),
-            identified_amplitude_n: record.identified_force.amplitude_n,
-            identified_phase_deg: record.identified_force.phase_deg,
+            identified_amplitude_n: none(record.identified_force.map(|f| f.amplitude_n)),
+            identified_phase_deg: none(record.identified_force.map(|f| f.phase_deg)),
             true_amplitude_n: record.true_force.map(|f| f.amplitude_n),
             true_phase_deg: record.true_force.map(|f| f.phase_deg),
             amp_err_pct: record.error.map(|e| e.amplitude_pct),
             phase_err_deg: record.error.map(|e| e.phase_deg),
-            stiffness_n_m: record.coefficients.stiffness_n_m,
-            damping_n_s_m: record.coefficients.damping_n_s_m,
-            stiffness_err_pct: 100.0 * (record.coefficients.stiffness_n_m / kzz_n_m - 1.0),
-            damping_err_pct: 100.0 * (record.coefficients.damping_n_s_m / czz_n_s_m - 1.0),
-            residual_accel_m_s2: record.residual_accel_m_s2,
-            residual_force_frac: record.residual_force_fraction,
-            rel_disp_amplitude_m: record.relative_displacement.amplitude_m,
-            rel_disp_phase_deg: record.relative_displacement.phase_deg,
+            stiffness_n_m: none(k),
+            damping_n_s_m: none(c),
+            stiffness_err_pct: none(k.map(|k| 100.0 * (k / kzz_n_m - 1.0))),
+            damping_err_pct: none(c.map(|c| 100.0 * (c / czz_n_s_m - 1.0))),
+            residual_accel_m_s2: none(record.residual_accel_m_s2),
+            residual_force_frac: none(record.residual_force_fraction),
+            rel_disp_amplitude_m: none(record.relative_displacement.map(|x| x.amplitude_m)),
+            rel_disp_phase_deg: none(record.relative_displacement.map(|x| x.phase_deg)),
             simulated_s: record.simulated_s,
             stages: record
                 .stages
                 .iter()
                 .map(|s| (s.stage, s.x[0].hypot(s.x[1])))
                 .collect(),
+            uncertainty: record.uncertainty,
         }
     }
 
@@ -345,8 +356,10 @@ impl RunRow {
         c.push(self.iterations.to_string());
         c.push(self.result.as_str().to_string());
         c.push(sanitize(&self.reason));
+        // A value the run did not measure (NaN in the row) is an empty cell.
+        let m = finite_float;
         for x in [self.identified_amplitude_n, self.identified_phase_deg] {
-            c.push(f(x));
+            c.push(m(x));
         }
         for x in [
             self.true_amplitude_n,
@@ -365,10 +378,10 @@ impl RunRow {
             self.residual_force_frac,
             self.rel_disp_amplitude_m,
             self.rel_disp_phase_deg,
-            self.simulated_s,
         ] {
-            c.push(f(x));
+            c.push(m(x));
         }
+        c.push(f(self.simulated_s));
         c.push(
             self.stages
                 .iter()
@@ -376,6 +389,10 @@ impl RunRow {
                 .collect::<Vec<_>>()
                 .join(";"),
         );
+        let u = &self.uncertainty;
+        for x in [u.amplitude_pct, u.phase_deg, u.stiffness_pct, u.damping_pct] {
+            c.push(o(x));
+        }
         c
     }
 
@@ -491,16 +508,20 @@ impl RunRow {
             }
         };
         let reason = next().0.to_string();
-        let identified_amplitude_n = float(next())?;
-        let identified_phase_deg = float(next())?;
+        // An empty cell is a value the run did not measure (older files wrote NaN).
+        let measured =
+            |cell: (&str, &str)| -> Result<f64, RowError> { Ok(opt(cell)?.unwrap_or(f64::NAN)) };
+        let identified_amplitude_n = measured(next())?;
+        let identified_phase_deg = measured(next())?;
         let true_amplitude_n = opt(next())?;
         let true_phase_deg = opt(next())?;
         let amp_err_pct = opt(next())?;
         let phase_err_deg = opt(next())?;
         let mut v = [0.0; 9];
-        for x in &mut v {
-            *x = float(next())?;
+        for x in &mut v[..8] {
+            *x = measured(next())?;
         }
+        v[8] = float(next())?;
         let (cell, name) = next();
         let mut stages = Vec::new();
         for part in cell.split(';').filter(|p| !p.is_empty()) {
@@ -521,6 +542,12 @@ impl RunRow {
             };
             stages.push((stage, float((x, name))?));
         }
+        let uncertainty = Uncertainty {
+            amplitude_pct: opt(next())?,
+            phase_deg: opt(next())?,
+            stiffness_pct: opt(next())?,
+            damping_pct: opt(next())?,
+        };
         Ok(RunRow {
             key,
             seed,
@@ -548,6 +575,7 @@ impl RunRow {
             rel_disp_phase_deg: v[7],
             simulated_s: v[8],
             stages,
+            uncertainty,
         })
     }
 
@@ -599,6 +627,12 @@ mod tests {
             rel_disp_phase_deg: 12.0,
             simulated_s: 4.2,
             stages: vec![(StageName::Uncontrolled, 10.0), (StageName::Adapt, 0.01)],
+            uncertainty: Uncertainty {
+                amplitude_pct: Some(1.5e-3),
+                phase_deg: Some(8.6e-4),
+                stiffness_pct: Some(0.01),
+                damping_pct: None,
+            },
         }
     }
 
@@ -611,6 +645,8 @@ mod tests {
         let back = RunRow::parse(&line).unwrap();
         assert_eq!(back.to_line().unwrap(), line);
         assert!(back.damping_err_pct.is_nan());
+        assert_eq!(back.uncertainty, r.uncertainty);
+        assert!(!line.contains("NaN"), "{line}");
         assert_eq!(back.errors.gap_gain[3].to_bits(), (1.0f64 / 3.0).to_bits());
         assert_eq!(back.true_phase_deg, None);
         assert_eq!(back.stages, r.stages);

@@ -9,7 +9,7 @@ use clap::Args;
 
 use alc::in_process::run_identification;
 use alc_engine::link::CommandLink;
-use alc_engine::record::{ResultClass, RunRecord, RunSpec};
+use alc_engine::record::{PolarForce, ResultClass, RunRecord, RunSpec};
 use alc_engine::run::{TestPlan, apply_errors, run_on_plant};
 use alc_plant::Plant;
 use alc_sim::profile::resolve;
@@ -52,6 +52,10 @@ pub struct RunArgs {
     /// Record every block, command and acknowledgement into this directory (NetCDF-3).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// "Strong" also needs the identified force amplitude's 95 % interval at or below this
+    /// half-width, in percent.
+    #[arg(long, default_value_t = TestPlan::default().strong_max_amplitude_pct)]
+    strong_max_amplitude_pct: f64,
 }
 
 /// The run's spec, its test point checked against the plant's limits before anything moves
@@ -84,66 +88,103 @@ fn spec_of(a: &RunArgs, bearing_name: &str, limits: &alc_plant::PlantLimits) -> 
 pub fn print_record(r: &RunRecord, json: bool) -> Result<()> {
     if json {
         outln!("{}", serde_json::to_string(r)?);
-        return Ok(());
+    } else {
+        out!("{}", text_of(r));
     }
-    outln!(
-        "bearing {}, {} rad/s, excitation {} N at {} deg, static {} N",
-        r.bearing,
-        r.freq_rad_s,
-        r.excitation.amplitude_n,
-        r.excitation.phase_deg,
-        r.excitation.static_n
-    );
-    outln!(
-        "result: {}{}",
-        r.result.as_str(),
-        r.reason
-            .as_ref()
-            .map(|x| format!(" ({x})"))
-            .unwrap_or_default()
-    );
-    outln!(
-        "attempts {}, iterations {}, residual accel {:.3e} m/s^2 ({:.2e} of the force)",
-        r.attempts,
-        r.iterations,
-        r.residual_accel_m_s2,
-        r.residual_force_fraction
-    );
-    outln!(
-        "identified force: {:.6} N at {:.6} deg",
-        r.identified_force.amplitude_n,
-        r.identified_force.phase_deg
-    );
-    if let (Some(t), Some(e)) = (r.true_force, r.error) {
-        outln!(
-            "true force:       {:.6} N at {:.6} deg",
-            t.amplitude_n,
-            t.phase_deg
-        );
-        outln!(
-            "error:            {:+.3e} % amplitude, {:+.3e} deg phase",
-            e.amplitude_pct,
-            e.phase_deg
-        );
+    Ok(())
+}
+
+/// The lines an operator reads. A quantity the run did not measure is left out or shown as
+/// "none", never as NaN.
+fn text_of(r: &RunRecord) -> String {
+    let mut lines = vec![
+        format!(
+            "bearing {}, {} rad/s, excitation {} N at {} deg, static {} N",
+            r.bearing,
+            r.freq_rad_s,
+            r.excitation.amplitude_n,
+            r.excitation.phase_deg,
+            r.excitation.static_n
+        ),
+        format!(
+            "result: {}{}",
+            r.result.as_str(),
+            r.reason
+                .as_ref()
+                .map(|x| format!(" ({x})"))
+                .unwrap_or_default()
+        ),
+        format!("attempts {}, iterations {}", r.attempts, r.iterations),
+    ];
+    match (r.identified_force, r.residual_accel_m_s2) {
+        (Some(f), Some(a)) => measured_lines(r, f, a, &mut lines),
+        _ => lines.push("nothing was measured".to_string()),
     }
-    outln!(
-        "coefficients: k {:.6e} N/m, c {:.6e} N s/m (relative displacement {:.3e} m)",
-        r.coefficients.stiffness_n_m,
-        r.coefficients.damping_n_s_m,
-        r.relative_displacement.amplitude_m
-    );
     if r.blocks_after_gaps > 0 {
-        outln!(
+        lines.push(format!(
             "transport: {} blocks followed lost blocks (gaps are flagged, never interpolated)",
             r.blocks_after_gaps
-        );
+        ));
     }
-    outln!(
+    lines.push(format!(
         "plant time {:.2} s, wall time {:.3} s",
-        r.simulated_s,
-        r.wall_s
+        r.simulated_s, r.wall_s
+    ));
+    lines.iter().map(|l| format!("{l}\n")).collect()
+}
+
+/// The lines of what a run measured: the force `f`, the residual `a` and what follows.
+fn measured_lines(r: &RunRecord, f: PolarForce, a: f64, lines: &mut Vec<String>) {
+    let u = &r.uncertainty;
+    lines.push(format!(
+        "residual accel {a:.3e} m/s^2 ({} of the force)",
+        or_none(r.residual_force_fraction, |x| format!("{x:.2e}"))
+    ));
+    lines.push(format!(
+        "identified force: {:.6} N {} at {:.6} deg {}",
+        f.amplitude_n,
+        plus_minus(u.amplitude_pct, "%"),
+        f.phase_deg,
+        plus_minus(u.phase_deg, "deg")
+    ));
+    if let (Some(t), Some(e)) = (r.true_force, r.error) {
+        lines.push(format!(
+            "true force:       {:.6} N at {:.6} deg",
+            t.amplitude_n, t.phase_deg
+        ));
+        lines.push(format!(
+            "error:            {:+.3e} % amplitude, {:+.3e} deg phase",
+            e.amplitude_pct, e.phase_deg
+        ));
+    }
+    if let Some(c) = r.coefficients {
+        lines.push(format!(
+            "coefficients: k {:.6e} N/m {}, c {:.6e} N s/m {} (relative displacement {} m)",
+            c.stiffness_n_m,
+            plus_minus(u.stiffness_pct, "%"),
+            c.damping_n_s_m,
+            plus_minus(u.damping_pct, "%"),
+            or_none(r.relative_displacement, |x| format!(
+                "{:.3e}",
+                x.amplitude_m
+            ))
+        ));
+    }
+    lines.push(
+        "(± are 95 % intervals: measured noise and residual, and the displacement sensor's gain \
+         tolerance; not the accelerometer's calibration bias)"
+            .to_string(),
     );
-    Ok(())
+}
+
+/// A value, or "none" where it was not measured.
+fn or_none<T>(x: Option<T>, show: impl Fn(T) -> String) -> String {
+    x.map_or_else(|| "none".to_string(), show)
+}
+
+/// A 95 % half-width as "± 1.20e-3 %", or "± none" where it could not be formed.
+fn plus_minus(half_width: Option<f64>, unit: &str) -> String {
+    format!("± {}", or_none(half_width, |x| format!("{x:.2e} {unit}")))
 }
 
 /// A recorder for a run, holding the profiles in effect.
@@ -249,11 +290,71 @@ const REFUSED_PREFIX: &str = "the plant refused a command";
 
 /// Runs, prints the record, and returns the run's exit code (see `Exit`).
 pub fn run(a: RunArgs) -> Result<Exit> {
-    let plan = TestPlan::default();
+    let bound = a.strong_max_amplitude_pct;
+    if !(bound.is_finite() && bound > 0.0) {
+        bad_input!("--strong-max-amplitude-pct '{bound}' must be a positive number");
+    }
+    let plan = TestPlan {
+        strong_max_amplitude_pct: bound,
+        ..TestPlan::default()
+    };
     let record = match &a.plant {
         None => run_in_process(&a, &plan)?,
         Some(name) => run_on_plant_process(&a, name, &plan)?,
     };
     print_record(&record, a.json)?;
     Ok(exit_of(&record))
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+    use alc_engine::run::refused_record;
+    use alc_plant::LimitError;
+
+    /// A run refused before anything moved: JSON has `null` where nothing was measured and no
+    /// NaN; the text gives the reason and no numbers for what was not measured.
+    #[test]
+    fn a_refused_run_prints_null_and_no_nan() {
+        let spec = RunSpec {
+            bearing: "soft".into(),
+            freq_rad_s: 650.0,
+            excitation_n: 1000.0,
+            excitation_phase_deg: 0.0,
+            static_n: 175.0,
+            error_seed: None,
+        };
+        let refusal = LimitError::ExcitationAboveShakerLimit {
+            excitation_n: 1000.0,
+            static_n: 175.0,
+            limit_n: 1110.0,
+        };
+        let r = refused_record(&spec, &refusal, 0.0);
+        let json = serde_json::to_string(&r).unwrap();
+        assert!(!json.contains("NaN"), "{json}");
+        let v: serde_json::Value = serde_json::from_str(&json).unwrap();
+        for key in [
+            "identified_force",
+            "residual_accel_m_s2",
+            "residual_force_fraction",
+            "relative_displacement",
+            "coefficients",
+            "error",
+        ] {
+            assert!(v[key].is_null(), "{key}: {}", v[key]);
+        }
+        for key in ["amplitude_pct", "phase_deg", "stiffness_pct", "damping_pct"] {
+            assert!(v["uncertainty"][key].is_null(), "{key}");
+        }
+        let back: RunRecord = serde_json::from_value(v).unwrap();
+        assert_eq!(back, r);
+        let text = text_of(&r);
+        assert!(
+            text.contains("result: failure (the test point is outside"),
+            "{text}"
+        );
+        assert!(text.contains("nothing was measured"), "{text}");
+        assert!(!text.contains("NaN") && !text.contains("inf"), "{text}");
+    }
 }

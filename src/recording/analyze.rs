@@ -249,13 +249,15 @@ impl Analysis {
             self.coefficients.stiffness_n_m,
             self.coefficients.damping_n_s_m
         );
-        if let Some(r) = &self.recorded {
+        // A recorded run that measured nothing has no identified force or coefficients.
+        if let Some((f, c)) = self
+            .recorded
+            .as_ref()
+            .and_then(|r| r.identified_force.zip(r.coefficients))
+        {
             out += &format!(
                 "recorded: identified force {:.6e} ∠ {:8.3}° N, stiffness_n_m {:.6e}, damping_n_s_m {:.6e}\n",
-                r.identified_force.amplitude_n,
-                r.identified_force.phase_deg,
-                r.coefficients.stiffness_n_m,
-                r.coefficients.damping_n_s_m
+                f.amplitude_n, f.phase_deg, c.stiffness_n_m, c.damping_n_s_m
             );
         }
         out

@@ -12,7 +12,7 @@ use alc::campaign::{
 use alc::compensate::{CompensateOptions, CompensationPoint, CompensationTable, compensate};
 use alc_engine::record::{
     Coefficients, Excitation, ForceError, PolarDisplacement, PolarForce, ResultClass, RunRecord,
-    StageName, StageRecord,
+    StageName, StageRecord, Uncertainty,
 };
 use alc_plant::{Command, CommandKind, Plant, SampleBlock};
 use alc_sim::{RigModel, SimRig, Start};
@@ -240,10 +240,10 @@ fn fake_runner(req: &RunRequest) -> Result<RunRecord, RunnerError> {
             .then(|| "failure to identify: the acceleration grew, twice".to_string()),
         attempts,
         iterations: 1 + (seed % 7) as u32,
-        identified_force: PolarForce {
+        identified_force: Some(PolarForce {
             amplitude_n: true_amp * (1.0 + amp_err_pct / 100.0),
             phase_deg: 10.0 + phase_err_deg,
-        },
+        }),
         true_force: Some(PolarForce {
             amplitude_n: true_amp,
             phase_deg: 10.0,
@@ -252,15 +252,22 @@ fn fake_runner(req: &RunRequest) -> Result<RunRecord, RunnerError> {
             amplitude_pct: amp_err_pct,
             phase_deg: phase_err_deg,
         }),
-        residual_accel_m_s2: 0.01,
-        residual_force_fraction: 1e-3,
-        relative_displacement: PolarDisplacement {
+        residual_accel_m_s2: Some(0.01),
+        residual_force_fraction: Some(1e-3),
+        relative_displacement: Some(PolarDisplacement {
             amplitude_m: 5e-6,
             phase_deg: 0.0,
-        },
-        coefficients: Coefficients {
+        }),
+        coefficients: Some(Coefficients {
             stiffness_n_m: kzz * (1.0 + 0.004 * (rng.random::<f64>() - 0.5)),
             damping_n_s_m: czz * (1.0 + 0.2 * (rng.random::<f64>() - 0.5)),
+        }),
+        // Wide enough for every run but the phase: the report's coverage table shows it.
+        uncertainty: Uncertainty {
+            amplitude_pct: Some(100.0),
+            phase_deg: Some(0.0),
+            stiffness_pct: Some(1.0),
+            damping_pct: Some(50.0),
         },
         simulated_s: 3.0 + rng.random::<f64>(),
         wall_s: 0.0,
@@ -436,6 +443,8 @@ fn report_writes_every_table_and_figure_with_the_thesis_values_beside_ours() {
         "overall.md",
         "coefficients.csv",
         "coefficients.md",
+        "uncertainty.csv",
+        "uncertainty.md",
         "errors-soft-compensated.svg",
         "errors-stiff-350.svg",
         "histograms-soft.svg",
@@ -479,6 +488,18 @@ fn report_writes_every_table_and_figure_with_the_thesis_values_beside_ours() {
         "{overall}"
     );
     assert!(read("coefficients.md").contains("/ 68.100 |"));
+    // Coverage of the runs' 95 % intervals: the fake runs' intervals hold every amplitude,
+    // stiffness and damping error and no phase error (a zero half-width), and the note says so.
+    let coverage = read("uncertainty.csv");
+    let cell: Vec<&str> = coverage
+        .lines()
+        .find(|l| l.starts_with("soft,350,205.0,"))
+        .unwrap_or_else(|| panic!("{coverage}"))
+        .split(',')
+        .collect();
+    assert_eq!(cell[4..8], ["100.0", "0.0", "100.0", "100.0"], "{coverage}");
+    assert_eq!(cell.last(), Some(&"below 90 %: phase"), "{coverage}");
+    assert!(read("report.md").contains("Coverage of the 95 % intervals"));
     // Our numbers are the order-statistics interval of the runs: check one cell by hand.
     let rows = read_runs(&dir.join("runs.csv")).unwrap().rows;
     let mut v: Vec<f64> = rows

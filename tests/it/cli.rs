@@ -364,3 +364,45 @@ fn merge_refuses_missing_shards_unless_partial() {
     assert!(!Path::new(&all).join("PARTIAL").exists());
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// Each run reports its 95 % intervals, and "strong" needs the amplitude interval within the
+/// bound: a tighter `--strong-max-amplitude-pct` than the run's interval makes it weak (exit 3).
+#[test]
+fn a_run_reports_its_uncertainty_and_the_strong_bound_makes_it_weak() {
+    let args = [
+        "run",
+        "--bearing",
+        "soft",
+        "--freq-rad-s",
+        "650",
+        "--force-n",
+        "350",
+        "--errors",
+        "thesis-table2",
+        "--seed",
+        "1",
+        "--json",
+    ];
+    let strong = run(&args);
+    assert_code(&strong, 0, "a strong run");
+    let v: serde_json::Value = serde_json::from_str(&stdout(&strong)).unwrap();
+    assert_eq!(v["result"], "strong");
+    let u = &v["uncertainty"];
+    for key in ["amplitude_pct", "phase_deg", "stiffness_pct", "damping_pct"] {
+        let x = u[key].as_f64().unwrap_or(f64::NAN);
+        assert!(x > 0.0 && x < 5.0, "{key}: {u}");
+    }
+    let bound = format!("{}", u["amplitude_pct"].as_f64().unwrap_or(0.0) / 2.0);
+    let mut tight = args.to_vec();
+    tight.extend(["--strong-max-amplitude-pct", bound.as_str()]);
+    let weak = run(&tight);
+    assert_code(&weak, 3, "a run above the strong bound");
+    let v: serde_json::Value = serde_json::from_str(&stdout(&weak)).unwrap();
+    assert_eq!(v["result"], "weak");
+    let reason = v["reason"].as_str().unwrap_or_default();
+    assert!(reason.contains("above the bound for strong"), "{reason}");
+    let text = run(&args[..args.len() - 1]);
+    assert!(stdout(&text).contains(" ± "), "{}", stdout(&text));
+    let bad = run(&[&args[..], &["--strong-max-amplitude-pct", "0"]].concat());
+    assert_code(&bad, 2, "a bound that is not positive");
+}

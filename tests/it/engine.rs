@@ -66,8 +66,9 @@ fn ideal_identification_is_exact_at_every_thesis_point() {
                     (truth - closed).norm() < 1e-6 * closed.norm(),
                     "{case}: truth {truth} vs closed form {closed}"
                 );
-                let ks = (r.coefficients.stiffness_n_m - k) / k;
-                let cs = (r.coefficients.damping_n_s_m - c) / c;
+                let kc = r.coefficients.unwrap();
+                let ks = (kc.stiffness_n_m - k) / k;
+                let cs = (kc.damping_n_s_m - c) / c;
                 assert!(ks.abs() < 1e-6, "{case}: stiffness error {ks:e}");
                 assert!(cs.abs() < 1e-2, "{case}: damping error {cs:e}");
             }

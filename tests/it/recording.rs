@@ -443,12 +443,12 @@ fn analyze_reproduces_the_recorded_stages() {
             &format!("stage {k}"),
         );
     }
-    let f = r.record.identified_force;
+    let f = r.record.identified_force.unwrap();
     let recorded = Phasor::from_polar(f.amplitude_n, f.phase_deg.to_radians());
     close(a.identified_force, recorded, "identified force");
-    let k = r.record.coefficients.stiffness_n_m;
+    let k = r.record.coefficients.unwrap().stiffness_n_m;
     assert!((a.coefficients.stiffness_n_m - k).abs() <= 1e-9 * k.abs());
-    let c = r.record.coefficients.damping_n_s_m;
+    let c = r.record.coefficients.unwrap().damping_n_s_m;
     assert!((a.coefficients.damping_n_s_m - c).abs() <= 1e-9 * k.abs() / 650.0);
     // Another window gives a (slightly) different, still finite answer.
     let longer = alc_engine::measure::SyncWindow {
