@@ -318,11 +318,20 @@ impl EngineCore {
                 }),
                 residual_m_s2: residual,
                 residual_fraction: self.info.limits.housing_mass_kg * residual / id.norm(),
+                uncertainty: alc_engine::uncertainty::of_measurement(
+                    m,
+                    self.info.limits.housing_mass_kg,
+                    &TestPlan::default().calibration,
+                ),
             }
         });
-        let result = seq
-            .report()
-            .map(|r| (format!("{:?}", r.class).to_lowercase(), r.reason.clone()));
+        // "Strong" also needs the amplitude interval within the bound, as in `alc run`.
+        let result = seq.report().map(|r| {
+            let u = force.map(|f| f.uncertainty).unwrap_or_default();
+            let bound = TestPlan::default().strong_max_amplitude_pct;
+            let (class, reason) = alc_engine::run::grade(r.class, r.reason.clone(), &u, bound);
+            (class.as_str().to_string(), reason)
+        });
         EngineView {
             stage: seq.stage(),
             holding: seq.holding(),

@@ -6,6 +6,7 @@
 
 use alc_plant::{ShakerSettings, StatusFlags};
 
+use alc_engine::record::Uncertainty;
 use alc_engine::sequence::{Mode, Stage, TestPoint};
 
 /// What the plant thread reports of one block: everything the screen and the alarms need, and
@@ -69,6 +70,9 @@ pub struct ForceView {
     pub residual_m_s2: f64,
     /// The residual as a force `m_h·|a|`, as a fraction of the identified force.
     pub residual_fraction: f64,
+    /// 95 % half-widths of amplitude, phase, stiffness and damping at that stage (the same
+    /// `alc_engine::uncertainty` as `alc run`'s), `None` where they could not be formed.
+    pub uncertainty: Uncertainty,
 }
 
 /// What the engine (the sequence in the plant thread) looks like now.

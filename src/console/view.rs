@@ -422,6 +422,23 @@ fn force_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
                 t.level(lvl),
             ));
         }
+        let u = &v.uncertainty;
+        if let Some(a) = u.amplitude_pct {
+            // The 95 % intervals (`alc_engine::uncertainty`), beside the values they qualify.
+            let show = |x: Option<f64>| x.map_or("—".to_string(), |x| format!("{x:.2}"));
+            lines.push(Line::styled(
+                format!("±95%       {a:>7.3} % {:>7}°", show(u.phase_deg)),
+                t.dim,
+            ));
+            lines.push(Line::styled(
+                format!(
+                    "±95% k {} % c {} %",
+                    show(u.stiffness_pct),
+                    show(u.damping_pct)
+                ),
+                t.dim,
+            ));
+        }
         lines.push(Line::styled(
             format!(
                 "residual {} m/s² {:.2} %",
@@ -780,6 +797,7 @@ mod tests {
                 error: Some((0.003, 0.001)),
                 residual_m_s2: 2.2e-5,
                 residual_fraction: 1.3e-6,
+                uncertainty: Default::default(),
             });
         }
         if matches!(stage, Stage::Adapt { .. }) {
@@ -864,6 +882,29 @@ mod tests {
             "latched_80x24",
             render(&app, 80, 24, &Theme::color()).backend()
         );
+    }
+
+    #[test]
+    fn the_force_panel_shows_the_95_percent_intervals_when_there_are_some() {
+        let mut app = staged(Stage::Report);
+        if let Some(f) = app.engine.force.as_mut() {
+            f.uncertainty = alc_engine::record::Uncertainty {
+                amplitude_pct: Some(0.0027),
+                phase_deg: Some(0.0015),
+                stiffness_pct: Some(0.21),
+                damping_pct: Some(0.44),
+            };
+        }
+        let term = render(&app, 120, 40, &Theme::color());
+        let text: String = term
+            .backend()
+            .buffer()
+            .content()
+            .iter()
+            .map(|c| c.symbol())
+            .collect();
+        assert!(text.contains("±95%         0.003 %    0.00°"), "{text}");
+        assert!(text.contains("±95% k 0.21 % c 0.44 %"), "{text}");
     }
 
     #[test]
