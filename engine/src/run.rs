@@ -208,8 +208,10 @@ pub fn record(
             damping_n_s_m: kc.im / p.freq_rad_s,
         }
     });
+    let residual_mass_kg =
+        uncertainty::residual_mass_kg(housing_mass_kg, seq.controller().history());
     let uncertainty = last
-        .map(|m| uncertainty::of_measurement(m, housing_mass_kg, &plan.calibration))
+        .map(|m| uncertainty::of_measurement(m, residual_mass_kg, &plan.calibration))
         .unwrap_or_default();
     let stages = seq
         .controller()

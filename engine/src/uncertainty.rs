@@ -12,13 +12,17 @@
 //!   rule uses), so the noise is assumed white over the window; with N ≥ ~300 samples per window
 //!   the normal quantile 1.96 stands for Student's t.
 //! - **Independence.** The channels' noises are independent of each other (separate sensors).
-//! - **The identified force** is the cancellation force applied, `F̂ = −C` (see `run::record`).
-//!   The bearing's force differs from it by the housing's residual inertia force `m_h·a`: the
-//!   sequence does not add it in, so its measured size `m_h·|â|` is carried as a deviation of
-//!   known size and unknown direction (added in full to the half-width, which is conservative),
-//!   and the noise of `â` (and of the cancellation channel, zero when it reports the command
-//!   exactly) as noise. The influence estimate T̂ does not enter the result: it only decides
-//!   where the cancellation ends, and the residual it leaves is measured.
+//! - **The identified force** is the cancellation force applied, `F̂ = −C` (see `run::record`),
+//!   known exactly from the command. The bearing's force differs from it by what the housing's
+//!   residual motion takes up: its inertia *and* its suspension (the levitation's magnetic
+//!   forces and the bearing's own coupling), `a / T` with T the cancellation's influence on the
+//!   acceleration. At low frequency the suspension dominates: at 205 rad/s `1/|T|` is several
+//!   times `m_h`, and a residual converted with `m_h` alone left the interval up to 9 times too
+//!   narrow (quick campaign: 3 of 18 amplitudes and 2 of 18 phases covered at 205 rad/s). So the residual is converted with the apparent
+//!   mass `max(m_h, 1/|T̂|)` ([`residual_mass_kg`], T̂ from the run's own identification stages);
+//!   its measured size is a deviation of unknown direction (added in full, conservative), and
+//!   the noise of `â` (and of the cancellation channel, zero when it reports the command) is
+//!   noise.
 //! - **The coefficients** `k + jωc = F/X`, with X the relative displacement phasor and its own
 //!   fit noise. To first order `δZ = Z (δF/F − δX/X)`; with circular errors both `δk` and
 //!   `ω δc` have the standard deviation `|Z|·s`, `s² = (σ_F/|F|)² + (σ_X/|X|)²`. So the damping,
@@ -26,18 +30,18 @@
 //! - **Calibration bias is not noise.** Static gain, phase, crosstalk and tilt errors of the
 //!   sensors (Table 2) move the result by a fixed amount that no window reveals. One of them
 //!   reaches the result directly through the formula: the relative displacement sensor's gain
-//!   (±0.2 %, the CPL190's linearity) scales X and so k and c; [`CalibrationBounds`] adds it
-//!   (and a force channel gain tolerance, 0 by default) in full. The accelerometer's errors do
-//!   not scale the result: with the cancellation at its optimum, its crosstalk and tilt read the
-//!   housing's lateral and rocking motion as z, so the true z residual is not the measured one.
-//!   One z accelerometer cannot bound that motion, so the interval does not cover this bias;
-//!   the quick campaign's coverage table (README "Uncertainty") shows where it matters (the
-//!   force phase, and through it the damping, at 205 rad/s).
+//!   (±0.2 %, the CPL190's linearity) scales X and so k and c by as much (without it, k was
+//!   covered in 7 of 16 runs at 650 rad/s); [`CalibrationBounds`] adds it (and a force channel
+//!   gain tolerance, 0 by default) in full. The accelerometer's static errors hardly reach the
+//!   result: the cancellation drives its reading to zero, where its gain and phase do not
+//!   matter, and runs with its crosstalk and tilt set to zero had errors of the same size,
+//!   while runs without sensor noise had none; so no bias term is added for them.
 //!
 //! Half-widths are relative (percent of the identified value) for amplitude, stiffness and
 //! damping, and absolute for the phase (degrees). A quantity that was not measured, or whose
 //! value is zero so that a relative width has no meaning, is `None`.
 
+use crate::adaptive::{Stage, StageKind};
 use crate::measure::Phasor;
 use crate::record::Uncertainty;
 use crate::sequence::Measurement;
@@ -120,12 +124,32 @@ impl Default for CalibrationBounds {
     }
 }
 
+/// The mass that turns the residual acceleration into the force it stands for, in kg: the
+/// housing's apparent mass at the test frequency `1/|T̂|`, from the last attempt's stages
+/// (`|Δu| / |Δx|` against its first measurement, root sum of squares over the stages), and
+/// never less than the housing's mass `housing_mass_kg`.
+pub fn residual_mass_kg(housing_mass_kg: f64, history: &[Stage]) -> f64 {
+    let apparent = history.iter().map(|s| s.attempt).max().and_then(|last| {
+        let mut stages = history.iter().filter(|s| s.attempt == last);
+        let base = stages.next().filter(|s| s.kind == StageKind::Identify)?;
+        let (du2, dx2) = stages.fold((0.0, 0.0), |(du2, dx2), s| {
+            (
+                du2 + (&s.u - &base.u).norm_squared(),
+                dx2 + (&s.x - &base.x).norm_squared(),
+            )
+        });
+        (du2 > 0.0 && dx2 > 0.0).then(|| (du2 / dx2).sqrt())
+    });
+    apparent.map_or(housing_mass_kg, |m| m.max(housing_mass_kg))
+}
+
 /// The uncertainty of the identification a measurement gives: force `F̂ = −C`, displacement X.
 ///
-/// `housing_mass_kg` turns the residual acceleration into the force it stands for.
+/// `residual_mass_kg` turns the residual acceleration into the force it stands for (see
+/// [`residual_mass_kg`]).
 pub fn of_measurement(
     m: &Measurement,
-    housing_mass_kg: f64,
+    residual_mass_kg: f64,
     calibration: &CalibrationBounds,
 ) -> Uncertainty {
     let residual_m_s2 = m.accel.iter().map(|a| a.norm_sqr()).sum::<f64>().sqrt();
@@ -137,8 +161,8 @@ pub fn of_measurement(
         value: -m.cancellation,
         sigma: m
             .cancellation_noise_n
-            .hypot(housing_mass_kg * accel_sigma_m_s2),
-        bias: housing_mass_kg * residual_m_s2,
+            .hypot(residual_mass_kg * accel_sigma_m_s2),
+        bias: residual_mass_kg * residual_m_s2,
         gain_bias: calibration.force_gain_pct / 100.0,
     };
     let disp = NoisyPhasor {
@@ -239,6 +263,29 @@ mod tests {
                 "{name}: coverage {coverage}"
             );
         }
+    }
+
+    #[test]
+    fn the_residual_mass_is_the_apparent_mass_of_the_last_attempt_and_at_least_the_housing() {
+        let stage = |attempt: u32, step: u32, kind: StageKind, u: f64, x: f64| Stage {
+            kind,
+            attempt,
+            step,
+            u: nalgebra::DVector::from_vec(vec![u, 0.0]),
+            x: nalgebra::DVector::from_vec(vec![x, 0.0]),
+        };
+        // Attempt 1 sees 10 kg, attempt 2 (the one that counts) 100 kg: 1 N moves 0.01 m/s².
+        let history = vec![
+            stage(1, 0, StageKind::Identify, 0.0, 5.0),
+            stage(1, 1, StageKind::Identify, 10.0, 6.0),
+            stage(2, 0, StageKind::Identify, 0.0, 5.0),
+            stage(2, 1, StageKind::Identify, 100.0, 4.0),
+            stage(2, 1, StageKind::Adapt, 500.0, 0.0),
+        ];
+        assert!((residual_mass_kg(20.0, &history) - 100.0).abs() < 1e-9);
+        assert_eq!(residual_mass_kg(200.0, &history), 200.0);
+        assert_eq!(residual_mass_kg(20.0, &history[..1]), 20.0);
+        assert_eq!(residual_mass_kg(20.0, &[]), 20.0);
     }
 
     #[test]

@@ -320,7 +320,10 @@ impl EngineCore {
                 residual_fraction: self.info.limits.housing_mass_kg * residual / id.norm(),
                 uncertainty: alc_engine::uncertainty::of_measurement(
                     m,
-                    self.info.limits.housing_mass_kg,
+                    alc_engine::uncertainty::residual_mass_kg(
+                        self.info.limits.housing_mass_kg,
+                        seq.controller().history(),
+                    ),
                     &TestPlan::default().calibration,
                 ),
             }
