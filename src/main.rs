@@ -92,6 +92,8 @@ enum Cmd {
 }
 
 fn main() -> ExitCode {
+    // A file-size limit pauses a recording (EFBIG) instead of killing alc.
+    alc::recording::ignore_file_size_signal();
     let cli = Cli::parse();
     match dispatch(cli.command) {
         Ok(code) => code.into(),

@@ -32,6 +32,7 @@ struct Args {
 }
 
 fn main() {
+    alc::recording::ignore_file_size_signal();
     if let Err(e) = run() {
         eprintln!("alc-replay: error: {e:#}");
         std::process::exit(1);

@@ -20,6 +20,10 @@ pub struct ConsoleArgs {
     /// Do not record.
     #[arg(long)]
     no_record: bool,
+    /// Size cap of each recording, in MB (10^6 bytes): past it the recorder pauses with a
+    /// warning in the event log and the console goes on.
+    #[arg(long, default_value_t = alc::recording::DEFAULT_MAX_MB)]
+    record_max_mb: u64,
 }
 
 pub fn console(a: ConsoleArgs) -> Result<()> {
@@ -28,5 +32,6 @@ pub fn console(a: ConsoleArgs) -> Result<()> {
         fps: a.fps,
         no_color: std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty()),
         record_dir: (!a.no_record).then_some(a.record_dir),
+        record_max_mb: a.record_max_mb,
     })?)
 }

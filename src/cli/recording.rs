@@ -7,7 +7,10 @@ use anyhow::Result;
 
 pub fn export(recording: &Path, csv: &Path) -> Result<()> {
     alc::recording::export_csv(recording, csv)?;
-    outln!("wrote samples.csv and events.csv into '{}'", csv.display());
+    outln!(
+        "wrote samples.csv, idle.csv and events.csv into '{}'",
+        csv.display()
+    );
     Ok(())
 }
 
@@ -20,7 +23,7 @@ pub fn analyze(recording: &Path, min_periods: Option<u32>, min_seconds: Option<f
     if let Some(s) = min_seconds {
         window.min_seconds = s;
     }
-    let analysis = alc::recording::analyze(recording, window)?;
+    let analysis = alc::recording::analyze_recording(&rec, window)?;
     out!("{}", analysis.report());
     Ok(())
 }

@@ -52,6 +52,10 @@ pub struct RunArgs {
     /// Record every block, command and acknowledgement into this directory (NetCDF-3).
     #[arg(long)]
     record: Option<PathBuf>,
+    /// Size cap of the recording, in MB (10^6 bytes): past it the recorder pauses with a
+    /// warning and the run goes on.
+    #[arg(long, default_value_t = alc::recording::DEFAULT_MAX_MB)]
+    record_max_mb: u64,
 }
 
 /// The run's spec, its test point checked against the plant's limits before anything moves
@@ -166,17 +170,23 @@ fn recorder_for(
             .with_context(|| format!("cannot read '{}'", p.display()))?;
         profiles.push((p.display().to_string(), text));
     }
-    Ok(alc::recording::Recorder::create(dir, info, &profiles)?)
+    let limits = alc::recording::RecordLimits::with_max_mb(a.record_max_mb);
+    Ok(alc::recording::Recorder::create_with(
+        dir, info, &profiles, limits,
+    )?)
 }
 
-/// Closes a recording with the run's result; a paused recording is reported, not fatal.
-fn finish_recording(mut rec: alc::recording::Recorder, record: &RunRecord) -> Result<()> {
+/// Closes a recording with the run's result. A paused recording, or one whose result cannot be
+/// written (a full disk), is a warning, never a failure: the run's result is printed anyway.
+fn finish_recording(mut rec: alc::recording::Recorder, record: &RunRecord) {
+    let finished = rec.finish_run(record, alc::recording::wall_clock_s());
     if let Some(w) = rec.paused() {
-        eprintln!("alc: warning: {w}");
+        eprintln!("alc: warning: recording paused: {w}");
     }
-    rec.finish_run(record, alc::recording::wall_clock_s())?;
-    eprintln!("recorded into '{}'", rec.dir().display());
-    Ok(())
+    match finished {
+        Ok(()) => eprintln!("recorded into '{}'", rec.dir().display()),
+        Err(e) => eprintln!("alc: warning: the recording is incomplete: {e:#}"),
+    }
 }
 
 /// The run on a fresh in-process simulated rig.
@@ -191,7 +201,7 @@ fn run_in_process(a: &RunArgs, plan: &TestPlan) -> Result<RunRecord> {
             let info = alc::in_process::new_rig(&m)?.describe().clone();
             let rec = recorder_for(dir, &info, a)?;
             let (record, rec) = alc::recording::run_identification_recorded(&m, &spec, plan, rec)?;
-            finish_recording(rec, &record)?;
+            finish_recording(rec, &record);
             Ok(record)
         }
     }
@@ -225,7 +235,7 @@ fn run_on_plant_process(a: &RunArgs, name: &str, plan: &TestPlan) -> Result<RunR
             let mut rp = alc::recording::RecordingPlant::new(plant, rec);
             apply_errors(&mut rp, &spec, &mut id)?;
             let record = run_on_plant(&mut rp, &spec, plan, &mut id, t0).with_context(failed)?;
-            finish_recording(rp.into_parts().1, &record)?;
+            finish_recording(rp.into_parts().1, &record);
             Ok(record)
         }
     }

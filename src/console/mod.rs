@@ -57,6 +57,8 @@ pub struct ConsoleOptions {
     pub no_color: bool,
     /// Record every connection into a new folder under this directory (`None`: no recording).
     pub record_dir: Option<PathBuf>,
+    /// Size cap of each recording, in MB (10^6 bytes).
+    pub record_max_mb: u64,
 }
 
 impl Default for ConsoleOptions {
@@ -66,6 +68,7 @@ impl Default for ConsoleOptions {
             fps: 20,
             no_color: false,
             record_dir: Some(PathBuf::from("recordings")),
+            record_max_mb: crate::recording::DEFAULT_MAX_MB,
         }
     }
 }
@@ -80,6 +83,7 @@ pub(crate) struct Settings {
     pub sim_pace: String,
     pub safe_log: Option<PathBuf>,
     pub record_dir: Option<PathBuf>,
+    pub record_max_mb: u64,
 }
 
 /// Runs the console until the operator quits or a signal ends it.
@@ -93,5 +97,6 @@ pub fn run(opts: ConsoleOptions) -> Result<(), ConsoleError> {
         sim_pace: env("ALC_CONSOLE_SIM_PACE").unwrap_or_else(|| "realtime".into()),
         safe_log: env("ALC_CONSOLE_SAFE_LOG").map(PathBuf::from),
         record_dir: opts.record_dir,
+        record_max_mb: opts.record_max_mb,
     })
 }

@@ -35,7 +35,7 @@ use super::engine::EngineCore;
 use super::form::Bearing;
 use super::picker::PlantList;
 use super::view::{Theme, view};
-use crate::recording::{Recorder, RecordingPlant, wall_clock_s};
+use crate::recording::{RecordLimits, Recorder, RecordingPlant, wall_clock_s};
 use alc_engine::sequence::{Action, Mode};
 
 /// What can keep the console from running, or end it.
@@ -234,7 +234,10 @@ pub fn run(opts: Settings) -> Result<()> {
         let tx = tx.clone();
         let (done_tx, done_rx) = mpsc::channel::<()>();
         let sims = Arc::clone(&sims);
-        let record_dir = opts.record_dir.clone();
+        let record_dir = opts
+            .record_dir
+            .clone()
+            .map(|d| (d, RecordLimits::with_max_mb(opts.record_max_mb)));
         thread::Builder::new()
             .name("plant".into())
             .spawn(move || {
@@ -483,7 +486,7 @@ fn plant_thread(
     tx: SyncSender<Msg>,
     t0: Instant,
     sims: Sims,
-    record_dir: Option<PathBuf>,
+    record_dir: Option<(PathBuf, RecordLimits)>,
 ) {
     let mut plant: Option<Link> = None;
     let mut core: Option<EngineCore> = None;
@@ -581,7 +584,7 @@ fn plant_thread(
                                         sim_bearing: None,
                                     },
                                 );
-                                plant = Some(Link::open(p, record_dir.as_deref(), &mut |m| {
+                                plant = Some(Link::open(p, record_dir.as_ref(), &mut |m| {
                                     push(&tx, &mut outbox, m)
                                 }));
                                 break;
@@ -632,6 +635,8 @@ fn plant_thread(
                             *c = fresh;
                         }
                         outbox.extend(out.drain(..));
+                        // A new instance starts a new recording: its samples count from 0.
+                        p.new_instance(record_dir.as_ref(), &mut |m| push(&tx, &mut outbox, m));
                         push(&tx, &mut outbox, Msg::Reconnected(why));
                     } else if !lost_reported {
                         lost_reported = true;
@@ -662,22 +667,47 @@ enum Link {
 impl Link {
     /// Wraps a new connection in a recording under `dir/<unix time>-<plant>`; if the recording
     /// cannot be created, says why and goes on without it.
-    fn open(p: IpcPlant, dir: Option<&std::path::Path>, say: &mut dyn FnMut(Msg)) -> Link {
-        let Some(dir) = dir else {
-            return Link::Plain(Box::new(p));
-        };
+    fn open(p: IpcPlant, dir: Option<&(PathBuf, RecordLimits)>, say: &mut dyn FnMut(Msg)) -> Link {
+        match dir.and_then(|d| Link::recorder(&p, d, say)) {
+            Some(rec) => Link::Recorded(Box::new(RecordingPlant::new(p, rec))),
+            None => Link::Plain(Box::new(p)),
+        }
+    }
+
+    /// A new recording of the plant `p` under `dir`, or `None` (said why).
+    fn recorder(
+        p: &IpcPlant,
+        (dir, limits): &(PathBuf, RecordLimits),
+        say: &mut dyn FnMut(Msg),
+    ) -> Option<Recorder> {
         let info = p.describe().clone();
         let stamp = wall_clock_s().floor() as u64;
-        let path = dir.join(format!("{stamp}-{}", info.name));
-        match Recorder::create(&path, &info, &[]) {
+        // A second recording in the same second (a restarted plant) gets a suffix.
+        let path = (0..100)
+            .map(|k| match k {
+                0 => dir.join(format!("{stamp}-{}", info.name)),
+                k => dir.join(format!("{stamp}-{}-{k}", info.name)),
+            })
+            .find(|p| !p.exists())
+            .unwrap_or_else(|| dir.join(format!("{stamp}-{}", info.name)));
+        match Recorder::create_with(&path, &info, &[], *limits) {
             Ok(rec) => {
                 say(Msg::Log(format!("recording into {}", path.display())));
-                Link::Recorded(Box::new(RecordingPlant::new(p, rec)))
+                Some(rec)
             }
             Err(e) => {
-                say(Msg::Log(format!("warning: not recording: {e}")));
-                Link::Plain(Box::new(p))
+                say(Msg::Log(format!("warning: not recording: {e:#}")));
+                None
             }
+        }
+    }
+
+    /// The plant runs again as a new instance: closes the recording and starts a new one.
+    fn new_instance(&mut self, dir: Option<&(PathBuf, RecordLimits)>, say: &mut dyn FnMut(Msg)) {
+        if let (Link::Recorded(r), Some(d)) = (&mut *self, dir)
+            && let Some(rec) = Link::recorder(r.plant(), d, say)
+        {
+            r.replace_recorder(rec).close(wall_clock_s());
         }
     }
 
@@ -714,7 +744,7 @@ impl Link {
     fn close(self) {
         if let Link::Recorded(r) = self {
             let (_, mut rec) = r.into_parts();
-            rec.flush(wall_clock_s());
+            rec.close(wall_clock_s());
         }
     }
 }

@@ -12,12 +12,15 @@
 //! sequence measured, and the phasors agree to rounding. With another window, it is the last
 //! whole window of that length in the stage.
 //!
+//! A run starts at each accepted `SetFrequency`; a recording of a console session holds one
+//! run per identification. A recording with no stage to measure is an error.
+//!
 //! The identified force is minus the cancellation phasor of the last stage, and the coefficients
 //! follow from `F/X = k + jωc` with X the mean relative displacement (thesis §4.5).
 
 use std::path::Path;
 
-use alc_plant::CommandKind;
+use alc_plant::{BLOCK_LEN, CANCELLATION, CommandKind, EXCITATION, SampleBlock};
 
 use super::reader::EventKind;
 use super::{RecordError, Recording};
@@ -51,15 +54,24 @@ pub struct StageAnalysis {
     pub rel_disp: Phasor,
 }
 
+/// One run of the recording, re-measured: the stages from one `SetFrequency` to the next.
+#[derive(Debug, Clone, PartialEq)]
+pub struct RunAnalysis {
+    /// The sample at which the run's `SetFrequency` took effect.
+    pub start_sample: u64,
+    pub stages: Vec<StageAnalysis>,
+    /// Minus the last stage's cancellation phasor, in newtons.
+    pub identified_force: Phasor,
+    /// From the last stage.
+    pub coefficients: Coefficients,
+}
+
 /// The re-analysis of a recording.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Analysis {
     pub window: SyncWindow,
-    pub stages: Vec<StageAnalysis>,
-    /// Minus the last stage's cancellation phasor, in newtons (NaN without stages).
-    pub identified_force: Phasor,
-    /// From the last stage.
-    pub coefficients: Coefficients,
+    /// Every run with at least one stage, in order.
+    pub runs: Vec<RunAnalysis>,
     /// The recorded result, when the recording has one.
     pub recorded: Option<RunRecord>,
 }
@@ -74,7 +86,11 @@ pub fn analyze(dir: &Path, window: SyncWindow) -> Result<Analysis, RecordError> 
     analyze_recording(&rec, window)
 }
 
-/// Re-analyses an open recording with `window`.
+/// Re-analyses an open recording with `window`. A recording in which no stage can be measured
+/// is an error ([`RecordError::NoStage`]).
+///
+/// A run starts at each accepted `SetFrequency` (the sequence sends one as it starts a run), so
+/// a console session's back-to-back identifications are reported run by run.
 pub fn analyze_recording(rec: &Recording, window: SyncWindow) -> Result<Analysis, RecordError> {
     let rate = rec.plant().sample_rate_hz;
     // Accepted commands with their effective samples, in order.
@@ -84,6 +100,9 @@ pub fn analyze_recording(rec: &Recording, window: SyncWindow) -> Result<Analysis
         let EventKind::Command(Some(kind)) = &e.kind else {
             continue;
         };
+        if !is_change(kind) {
+            continue;
+        }
         let ack = events[k + 1..]
             .iter()
             .find(|a| matches!(a.kind, EventKind::Ack { .. }) && a.command_id == e.command_id);
@@ -94,15 +113,35 @@ pub fn analyze_recording(rec: &Recording, window: SyncWindow) -> Result<Analysis
             accepted.push((*kind, s));
         }
     }
-    let end_of_recording = rec
-        .channel("sample_index")
-        .and_then(|s| s.last())
-        .map_or(0, |&s| s as u64 + 1);
+    let end_of_recording = rec.end_sample();
     let recorded = rec.run_record();
-    let mut stages = Vec::new();
+    let runs_in_file = accepted
+        .iter()
+        .filter(|(c, _)| matches!(c, CommandKind::SetFrequency { .. }))
+        .count();
+    let mut runs: Vec<RunAnalysis> = Vec::new();
+    let mut stages: Vec<StageAnalysis> = Vec::new();
+    let mut run_start = 0;
     let mut freq = f64::NAN;
+    let close = |stages: &mut Vec<StageAnalysis>, runs: &mut Vec<RunAnalysis>, start: u64| {
+        if let Some(last) = stages.last() {
+            let identified_force = -last.cancellation;
+            let kc = identified_force / last.rel_disp;
+            runs.push(RunAnalysis {
+                start_sample: start,
+                identified_force,
+                coefficients: Coefficients {
+                    stiffness_n_m: kc.re,
+                    damping_n_s_m: kc.im / last.freq_rad_s,
+                },
+                stages: std::mem::take(stages),
+            });
+        }
+    };
     for (k, (kind, start)) in accepted.iter().enumerate() {
         if let CommandKind::SetFrequency { freq_rad_s } = kind {
+            close(&mut stages, &mut runs, run_start);
+            run_start = *start;
             freq = *freq_rad_s;
         }
         let CommandKind::Cancellation {
@@ -127,8 +166,13 @@ pub fn analyze_recording(rec: &Recording, window: SyncWindow) -> Result<Analysis
             continue;
         }
         let first = start + (whole - 1) * n;
-        let label = match (stages.len(), &recorded) {
-            (i, Some(r)) if i < r.stages.len() => serde_json::to_value(r.stages[i].stage)
+        // The run record names the stages of a recording of one run.
+        let named = recorded
+            .as_ref()
+            .filter(|_| runs_in_file == 1)
+            .and_then(|r| r.stages.get(stages.len()));
+        let label = match (stages.len(), named) {
+            (_, Some(s)) => serde_json::to_value(s.stage)
                 .ok()
                 .and_then(|v| v.as_str().map(String::from))
                 .unwrap_or_default(),
@@ -142,24 +186,20 @@ pub fn analyze_recording(rec: &Recording, window: SyncWindow) -> Result<Analysis
         m.end_sample = end;
         stages.push(m);
     }
-    let nan = Phasor::new(f64::NAN, f64::NAN);
-    let last = stages.last();
-    let identified_force = last.map_or(nan, |s| -s.cancellation);
-    let kc = last.map_or(nan, |s| identified_force / s.rel_disp);
-    let w = last.map_or(f64::NAN, |s| s.freq_rad_s);
+    close(&mut stages, &mut runs, run_start);
+    if runs.is_empty() {
+        return Err(RecordError::NoStage {
+            path: rec.dir().to_path_buf(),
+        });
+    }
     Ok(Analysis {
         window,
-        stages,
-        identified_force,
-        coefficients: Coefficients {
-            stiffness_n_m: kc.re,
-            damping_n_s_m: kc.im / w,
-        },
+        runs,
         recorded,
     })
 }
 
-/// Fits the window of `n` samples from absolute sample `first`.
+/// Fits the window of `n` samples from absolute sample `first`, reading only its blocks.
 fn fit_window(
     rec: &Recording,
     freq: f64,
@@ -167,36 +207,53 @@ fn fit_window(
     n: u64,
 ) -> Result<StageAnalysis, RecordError> {
     let err = |m: String| RecordError::Analyze(m);
-    let r0 = rec
-        .record_of_sample(first)
-        .ok_or_else(|| err(format!("sample '{first}' is not in the recording")))?;
-    let r1 = r0 + n as usize;
-    let idx = rec.channel("sample_index").unwrap_or(&[]);
-    if idx.get(r1 - 1).copied() != Some((first + n - 1) as f64) {
-        return Err(err(format!(
+    let gap = || {
+        err(format!(
             "the recording has a gap in the window from sample '{first}'"
-        )));
-    }
-    let accels = rec.plant().accelerometers;
-    let col = |name: &str| -> Result<&[f64], RecordError> {
-        rec.channel(name)
-            .map(|c| &c[r0..r1])
-            .ok_or_else(|| err(format!("the channel '{name}' is missing")))
+        ))
     };
-    let mut chans: Vec<&[f64]> = Vec::new();
-    for a in 0..accels {
-        chans.push(col(&format!("accel_{a}_m_s2"))?);
+    let k0 = rec
+        .block_of_sample(first)
+        .ok_or_else(|| err(format!("sample '{first}' is not in the recording")))?;
+    let accels = rec.plant().accelerometers;
+    // Accelerometers, cancellation, excitation, mean relative displacement.
+    let mut chans: Vec<Vec<f64>> = vec![Vec::with_capacity(n as usize); accels + 3];
+    let mut blocks = vec![SampleBlock::empty(); 16];
+    let (mut wall, mut buf) = (Vec::new(), Vec::new());
+    let mut k = k0;
+    let mut next = first;
+    while next < first + n {
+        let got = rec.read_blocks(k, &mut blocks, &mut wall, &mut buf)?;
+        if got == 0 {
+            return Err(gap());
+        }
+        for b in &blocks[..got] {
+            let b0 = b.header.first_sample;
+            if next < b0 || next >= b0 + BLOCK_LEN as u64 {
+                return Err(gap());
+            }
+            let from = (next - b0) as usize;
+            let to = ((first + n - b0) as usize).min(BLOCK_LEN);
+            for i in from..to {
+                for (a, c) in chans.iter_mut().take(accels).enumerate() {
+                    c.push(b.accel_m_s2[a][i]);
+                }
+                chans[accels].push(b.shaker_force_n[CANCELLATION][i]);
+                chans[accels + 1].push(b.shaker_force_n[EXCITATION][i]);
+                // The mean of the two sensors, formed as the sequence forms it.
+                chans[accels + 2].push(0.5 * (b.rel_disp_m[0][i] + b.rel_disp_m[1][i]));
+            }
+            next = b0 + to as u64;
+            if next >= first + n {
+                break;
+            }
+        }
+        k += got;
     }
-    chans.push(col("cancellation_force_n")?);
-    chans.push(col("excitation_force_n")?);
-    // The mean of the two sensors, formed as the sequence forms it.
-    let x1 = col("rel_disp_1_m")?;
-    let x2 = col("rel_disp_2_m")?;
-    let rel: Vec<f64> = x1.iter().zip(x2).map(|(a, b)| 0.5 * (a + b)).collect();
-    chans.push(&rel);
-    let mut bank = SyncBank::try_new(freq, rec.plant().sample_rate_hz, chans.len())
+    let slices: Vec<&[f64]> = chans.iter().map(Vec::as_slice).collect();
+    let mut bank = SyncBank::try_new(freq, rec.plant().sample_rate_hz, slices.len())
         .map_err(|e| err(e.to_string()))?;
-    bank.feed_block(first, &chans)
+    bank.feed_block(first, &slices)
         .map_err(|e| err(e.to_string()))?;
     let fits = bank.fit_all().map_err(|e| err(e.to_string()))?;
     Ok(StageAnalysis {
@@ -219,36 +276,50 @@ fn polar(p: Phasor) -> String {
 }
 
 impl Analysis {
-    /// A plain-text report: one line per stage, the identified force and the coefficients, and
-    /// the recorded values beside them when the recording has a result.
+    /// A plain-text report: per run, one line per stage, the identified force and the
+    /// coefficients; the recorded values beside them when the recording has a result.
     pub fn report(&self) -> String {
         let mut out = format!(
             "window: at least {} periods and {} s\n",
             self.window.min_periods, self.window.min_seconds
         );
-        for (k, s) in self.stages.iter().enumerate() {
-            let a = s.accel.first().copied().unwrap_or_default();
+        let one_run = self.runs.len() == 1;
+        for (r, run) in self.runs.iter().enumerate() {
+            let freq = run.stages.first().map_or(f64::NAN, |s| s.freq_rad_s);
             out += &format!(
-                "stage {k:2} {:<13} samples {}..{} (window {} from {})  accel_0 {} m/s²  cancellation {} N\n",
-                s.label,
-                s.start_sample,
-                s.end_sample,
-                s.window_samples,
-                s.window_first_sample,
-                polar(a),
-                polar(s.cancellation),
+                "run {}: {freq} rad/s from sample {}\n",
+                r + 1,
+                run.start_sample
             );
-            if let Some(r) = self.recorded.as_ref().and_then(|r| r.stages.get(k)) {
-                let x = Phasor::new(r.x[0], r.x[1]);
-                out += &format!("         recorded      accel_0 {} m/s²\n", polar(x));
+            for (k, s) in run.stages.iter().enumerate() {
+                let a = s.accel.first().copied().unwrap_or_default();
+                out += &format!(
+                    "stage {k:2} {:<13} samples {}..{} (window {} from {})  accel_0 {} m/s²  cancellation {} N\n",
+                    s.label,
+                    s.start_sample,
+                    s.end_sample,
+                    s.window_samples,
+                    s.window_first_sample,
+                    polar(a),
+                    polar(s.cancellation),
+                );
+                if let Some(r) = self
+                    .recorded
+                    .as_ref()
+                    .filter(|_| one_run)
+                    .and_then(|r| r.stages.get(k))
+                {
+                    let x = Phasor::new(r.x[0], r.x[1]);
+                    out += &format!("         recorded      accel_0 {} m/s²\n", polar(x));
+                }
             }
+            out += &format!(
+                "identified force {} N\nstiffness_n_m {:.6e}  damping_n_s_m {:.6e}\n",
+                polar(run.identified_force),
+                run.coefficients.stiffness_n_m,
+                run.coefficients.damping_n_s_m
+            );
         }
-        out += &format!(
-            "identified force {} N\nstiffness_n_m {:.6e}  damping_n_s_m {:.6e}\n",
-            polar(self.identified_force),
-            self.coefficients.stiffness_n_m,
-            self.coefficients.damping_n_s_m
-        );
         if let Some(r) = &self.recorded {
             out += &format!(
                 "recorded: identified force {:.6e} ∠ {:8.3}° N, stiffness_n_m {:.6e}, damping_n_s_m {:.6e}\n",

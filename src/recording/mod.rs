@@ -5,9 +5,12 @@
 //!
 //! ```text
 //! DIR/
-//!   samples.nc   NetCDF-3 classic, record dimension `sample`: one record per sample, every
-//!                channel of the block as a double with SI `units`, and the block's header
-//!                (flags, block_seq, last_command_id, shaker settings, wall_time_s) repeated
+//!   samples.nc   NetCDF-3 classic, record dimension `block`: one record per block kept at full
+//!                rate: the block's header once (first_sample_index, first_time_s, wall_time_s,
+//!                flags, block_seq, last_command_id, the shaker settings; doubles), then every
+//!                sensor channel as a float32 row along `sample_in_block` (block_len samples)
+//!   idle.nc      NetCDF-3 classic, record dimension `block`: one record per idle block, its
+//!                header and the mean, minimum and maximum of each channel (float32)
 //!   events.nc    NetCDF-3 classic, record dimension `event`: commands, acknowledgements and
 //!                stage marks, with kind codes listed in the global attribute `kind_codes`
 //!   meta.json    the plant's description, the profiles in effect (their text), the stages
@@ -20,9 +23,23 @@
 //! from this project; the format is small enough to write correctly in a few hundred lines, so
 //! the project takes on no C library (HDF5) and no crate; and it is crash-safe by construction:
 //! records have a fixed size and are only appended, and the header's `numrecs` is patched in
-//! place after each flush (at most every [`FLUSH_INTERVAL_S`] of wall time), so after a SIGKILL
-//! the file opens and holds everything up to the last patch. A full disk stops the writing
-//! (the recorder pauses and says why) with `numrecs` still counting only complete records.
+//! place after each flush: after the first block, at every acknowledged command (a stage
+//! boundary of the sequence) and at most every [`FLUSH_INTERVAL_S`] of wall time, so after a
+//! SIGKILL the file opens and holds everything up to the last patch. A full disk, a file-size
+//! limit (SIGXFSZ must be ignored: [`ignore_file_size_signal`]), the size cap or the free-space
+//! margin ([`RecordLimits`]) stops the writing: the recorder pauses and says why, with
+//! `numrecs` still counting only complete records.
+//!
+//! Size (format version 2). The block header is stored once per block, not once per sample,
+//! and the sensor channels as float32: its rounding (at most 2^-24 ≈ 6e-8 of a value) is far
+//! below the noise of every sensor (e.g. an accelerometer's noise floor against its reading),
+//! so a re-analysis reproduces a run's phasors to about 1e-7 relative, which is what
+//! `alc analyze` is tested to (the run's own result is computed from the doubles). A block is
+//! 100 samples, so a sample costs 4 bytes per channel plus 1/100 of the 96-byte header: with the
+//! simulated rig's 19 channels, 78 bytes, 47 MB per minute at 10 kHz while running. Idle time
+//! (both shakers off and no command for [`POST_COMMAND_S`]) is kept at full rate only for the
+//! [`PRE_TRIGGER_S`] before a command or a commanded block, and otherwise as per-block
+//! summaries in `idle.nc` (the header and mean/min/max of each channel): about 2 MB per minute.
 //!
 //! What it deliberately is not: a general NetCDF library (see `netcdf`), or a database. The
 //! recorder does not read the wall clock: callers pass wall time in, and only the
@@ -38,9 +55,12 @@ mod recorder;
 mod replay;
 pub mod series;
 
-pub use analyze::{Analysis, StageAnalysis, analyze, analyze_recording};
+pub use analyze::{Analysis, RunAnalysis, StageAnalysis, analyze, analyze_recording};
 pub use reader::{Event, EventKind, Recording, export_csv};
-pub use recorder::{FLUSH_INTERVAL_S, Recorder, RecordingPlant, wall_clock_s};
+pub use recorder::{
+    DEFAULT_MAX_MB, FLUSH_INTERVAL_S, MIN_FREE_MB, POST_COMMAND_S, PRE_TRIGGER_S, RecordLimits,
+    Recorder, RecordingPlant, wall_clock_s,
+};
 pub use replay::ReplayPlant;
 
 use std::path::PathBuf;
@@ -72,11 +92,26 @@ pub fn run_identification_recorded(
 
 /// File names inside a recording directory.
 pub const SAMPLES_FILE: &str = "samples.nc";
+pub const IDLE_FILE: &str = "idle.nc";
 pub const EVENTS_FILE: &str = "events.nc";
 pub const META_FILE: &str = "meta.json";
 pub const RESULT_FILE: &str = "result.json";
 /// Version of the recording layout, in the files' `alc_recording_version` attribute.
-pub const FORMAT_VERSION: i32 = 1;
+/// Version 2: one record per block, sensor channels as float32, idle blocks summarised.
+pub const FORMAT_VERSION: i32 = 2;
+/// The fixed dimension of a block's samples in `samples.nc`.
+pub(crate) const SAMPLE_DIM: &str = "sample_in_block";
+
+/// Ignores SIGXFSZ, so that a write past a file-size limit (`ulimit -f`) fails with EFBIG and
+/// pauses the recorder, instead of killing the process. Call it first thing in a binary that
+/// records or reads recordings.
+pub fn ignore_file_size_signal() {
+    // SAFETY: setting a signal's disposition to SIG_IGN installs no handler code; it is sound
+    // at any time.
+    unsafe {
+        libc::signal(libc::SIGXFSZ, libc::SIG_IGN);
+    }
+}
 /// Width of the `text` field of an event, in bytes (longer texts are cut).
 pub const EVENT_TEXT_LEN: u32 = 256;
 
@@ -99,6 +134,10 @@ pub enum RecordError {
     Format { path: PathBuf, reason: String },
     #[error("cannot analyze the recording: {0}")]
     Analyze(String),
+    #[error(
+        "'{path}' holds no stage to analyze (no accepted cancellation command with a whole window)"
+    )]
+    NoStage { path: PathBuf },
 }
 
 /// One column of `samples.nc`: which value of a block it holds.
@@ -149,7 +188,31 @@ const SETTINGS: [(&str, &str, &str); 6] = [
 ];
 
 impl Channel {
-    /// Every column, in file order, for a plant with `accelerometers` accelerometers.
+    /// Whether the value is one per block (a header field), not one per sample.
+    pub(crate) fn per_block(self) -> bool {
+        matches!(
+            self,
+            Channel::SampleIndex
+                | Channel::Time
+                | Channel::WallTime
+                | Channel::Flags
+                | Channel::BlockSeq
+                | Channel::LastCommandId
+                | Channel::Setting(_)
+        )
+    }
+
+    /// The NetCDF variable name: the CSV name, but the per-block sample index and time say
+    /// they are the block's first sample's.
+    pub(crate) fn nc_name(self) -> String {
+        match self {
+            Channel::SampleIndex => "first_sample_index".into(),
+            Channel::Time => "first_time_s".into(),
+            other => other.name(),
+        }
+    }
+
+    /// Every column (of the CSV export), in order, for a plant with `accelerometers` accelerometers.
     pub(crate) fn all(accelerometers: usize) -> Vec<Channel> {
         let mut out = vec![Channel::SampleIndex, Channel::Time, Channel::WallTime];
         out.extend((0..accelerometers).map(Channel::Accel));
@@ -215,8 +278,10 @@ impl Channel {
     /// The `long_name` attribute.
     pub(crate) fn long_name(self) -> String {
         match self {
-            Channel::SampleIndex => "index of the sample since the plant's sample 0".into(),
-            Channel::Time => "time since the plant's sample 0".into(),
+            Channel::SampleIndex => {
+                "index of the block's first sample since the plant's sample 0".into()
+            }
+            Channel::Time => "time of the block's first sample since the plant's sample 0".into(),
             Channel::WallTime => "wall-clock time at which the sample's block was received".into(),
             Channel::Accel(k) => format!("accelerometer {k}, +z up"),
             Channel::Gap(k) => format!("lower air gap at pair {}", PAIRS[k % 4].to_uppercase()),

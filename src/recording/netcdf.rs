@@ -4,20 +4,33 @@
 //! The format (Unidata, "NetCDF Classic and 64-bit Offset File Format"): a big-endian header
 //! `magic numrecs dim_list gatt_list var_list`, then the data. Every variable here is a record
 //! variable (its first dimension is the unlimited one), so the data is a sequence of fixed-size
-//! records, each holding one value of every variable in order. Names and values are padded to 4
-//! bytes. A record is complete once written; `numrecs` at byte 4 says how many records a reader
-//! sees, so the writer appends records and then patches `numrecs` in place.
+//! records, each holding one value (or one fixed-length row) of every variable in order. Names
+//! and values are padded to 4 bytes. A record is complete once written; `numrecs` at byte 4 says
+//! how many records a reader sees, so the writer appends records and then patches `numrecs` in
+//! place.
 //!
 //! It deliberately supports only what the recording uses: one unlimited dimension, fixed inner
-//! dimensions, `NC_CHAR`, `NC_INT` and `NC_DOUBLE`. It is not a general NetCDF library.
+//! dimensions, `NC_CHAR`, `NC_INT` (attributes), `NC_FLOAT` and `NC_DOUBLE`. It is not a
+//! general NetCDF library.
+//!
+//! The reader does not trust the header: [`NcFile::open`] checks every field against the file
+//! and against the layout this writer produces (dimension ids in range, one record dimension
+//! first, a type and `vsize` that agree, each variable's `begin` right after the previous
+//! one's data and after the header) and refuses a file that disagrees with an error naming the
+//! field. It reads at most [`MAX_HEADER_BYTES`] of header and then one record at a time
+//! ([`NcFile::read_records`]), so its memory does not grow with the file.
 
 use std::collections::BTreeMap;
+use std::fs::File;
+use std::os::unix::fs::FileExt;
+use std::path::Path;
 
 const NC_DIMENSION: u32 = 0x0A;
 const NC_VARIABLE: u32 = 0x0B;
 const NC_ATTRIBUTE: u32 = 0x0C;
 const NC_CHAR: u32 = 2;
 const NC_INT: u32 = 4;
+const NC_FLOAT: u32 = 5;
 const NC_DOUBLE: u32 = 6;
 /// `numrecs` value meaning "streaming, count the records from the file length".
 const STREAMING: u32 = 0xFFFF_FFFF;
@@ -25,6 +38,11 @@ const STREAMING: u32 = 0xFFFF_FFFF;
 pub(crate) const NUMRECS_OFFSET: u64 = 4;
 /// The most records a classic file can count.
 pub(crate) const MAX_RECORDS: u64 = i32::MAX as u64;
+/// The longest header the reader accepts (a recording's is a few tens of kB: the profiles).
+pub(crate) const MAX_HEADER_BYTES: usize = 4 << 20;
+/// The most dimensions, attributes or variables in one list, and the most values of one
+/// attribute that the reader accepts before it calls the header corrupt.
+const MAX_LIST: usize = 4096;
 
 /// An attribute value.
 #[derive(Debug, Clone, PartialEq)]
@@ -53,20 +71,55 @@ impl Attr {
     }
 }
 
-/// The type of a variable.
+/// The type of a variable's values.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub(crate) enum VarType {
+pub(crate) enum NcType {
+    /// Bytes of text.
+    Char,
+    /// IEEE single precision.
+    Float,
+    /// IEEE double precision.
     Double,
-    /// A fixed-width text field of this many bytes per record (a second, fixed dimension).
-    Char(u32),
 }
 
-/// A record variable.
+impl NcType {
+    fn code(self) -> u32 {
+        match self {
+            NcType::Char => NC_CHAR,
+            NcType::Float => NC_FLOAT,
+            NcType::Double => NC_DOUBLE,
+        }
+    }
+
+    fn size(self) -> usize {
+        match self {
+            NcType::Char => 1,
+            NcType::Float => 4,
+            NcType::Double => 8,
+        }
+    }
+}
+
+/// A record variable: one value per record, or one row of `inner.1` values along the fixed
+/// dimension named `inner.0`.
 #[derive(Debug, Clone, PartialEq)]
 pub(crate) struct VarDef {
     pub name: String,
-    pub ty: VarType,
+    pub ty: NcType,
+    pub inner: Option<(String, u32)>,
     pub attrs: Vec<(String, Attr)>,
+}
+
+impl VarDef {
+    /// Values per record.
+    pub(crate) fn count(&self) -> usize {
+        self.inner.as_ref().map_or(1, |d| d.1 as usize)
+    }
+
+    /// Bytes of one record of the variable (padded to 4).
+    pub(crate) fn vsize(&self) -> usize {
+        pad4(self.count() * self.ty.size())
+    }
 }
 
 /// What a file holds: the record dimension's name, the global attributes and the variables.
@@ -126,20 +179,21 @@ fn put_attrs(out: &mut Vec<u8>, attrs: &[(String, Attr)]) {
     }
 }
 
-impl VarType {
-    /// Bytes of one record of the variable (always a multiple of 4 here).
-    pub(crate) fn vsize(self) -> usize {
-        match self {
-            VarType::Double => 8,
-            VarType::Char(n) => pad4(n as usize),
-        }
-    }
-}
-
 impl Schema {
     /// Bytes of one record.
     pub(crate) fn record_size(&self) -> usize {
-        self.vars.iter().map(|v| v.ty.vsize()).sum()
+        self.vars.iter().map(VarDef::vsize).sum()
+    }
+
+    /// The fixed dimensions, in the order of their first use.
+    fn inner_dims(&self) -> Vec<(String, u32)> {
+        let mut dims: Vec<(String, u32)> = Vec::new();
+        for d in self.vars.iter().filter_map(|v| v.inner.clone()) {
+            if !dims.iter().any(|x| x.0 == d.0) {
+                dims.push(d);
+            }
+        }
+        dims
     }
 
     /// The header with `numrecs` records; the data starts right after it.
@@ -151,24 +205,17 @@ impl Schema {
     }
 
     fn encode(&self, numrecs: u32, data_start: u32) -> Vec<u8> {
-        let mut text_dims: Vec<u32> = Vec::new();
-        for v in &self.vars {
-            if let VarType::Char(n) = v.ty
-                && !text_dims.contains(&n)
-            {
-                text_dims.push(n);
-            }
-        }
+        let dims = self.inner_dims();
         let mut out = Vec::new();
         out.extend_from_slice(b"CDF\x01");
         put_u32(&mut out, numrecs);
         put_u32(&mut out, NC_DIMENSION);
-        put_u32(&mut out, 1 + text_dims.len() as u32);
+        put_u32(&mut out, 1 + dims.len() as u32);
         put_name(&mut out, &self.record_dim);
         put_u32(&mut out, 0);
-        for n in &text_dims {
-            put_name(&mut out, &format!("text_len_{n}"));
-            put_u32(&mut out, *n);
+        for (name, len) in &dims {
+            put_name(&mut out, name);
+            put_u32(&mut out, *len);
         }
         put_attrs(&mut out, &self.attrs);
         put_u32(&mut out, NC_VARIABLE);
@@ -176,61 +223,52 @@ impl Schema {
         let mut begin = data_start;
         for v in &self.vars {
             put_name(&mut out, &v.name);
-            match v.ty {
-                VarType::Double => {
+            match &v.inner {
+                None => {
                     put_u32(&mut out, 1);
                     put_u32(&mut out, 0);
                 }
-                VarType::Char(n) => {
-                    let dim = text_dims.iter().position(|&d| d == n).unwrap_or(0) + 1;
+                Some((name, _)) => {
+                    let dim = dims.iter().position(|d| &d.0 == name).unwrap_or(0) + 1;
                     put_u32(&mut out, 2);
                     put_u32(&mut out, 0);
                     put_u32(&mut out, dim as u32);
                 }
             }
             put_attrs(&mut out, &v.attrs);
-            put_u32(
-                &mut out,
-                match v.ty {
-                    VarType::Double => NC_DOUBLE,
-                    VarType::Char(_) => NC_CHAR,
-                },
-            );
-            put_u32(&mut out, v.ty.vsize() as u32);
+            put_u32(&mut out, v.ty.code());
+            put_u32(&mut out, v.vsize() as u32);
             put_u32(&mut out, begin);
-            begin += v.ty.vsize() as u32;
+            begin += v.vsize() as u32;
         }
         out
     }
 }
 
-/// A parsed file: its attributes, its variables and where their data lies.
-#[derive(Debug, Clone)]
-pub(crate) struct NcFile {
-    pub attrs: BTreeMap<String, Attr>,
-    /// Variables in file order: definition and the offset of its first record.
-    pub vars: Vec<(VarDef, usize)>,
-    /// Records a reader may use: `numrecs`, or fewer if the file is shorter than it claims.
-    pub records: usize,
-    pub record_size: usize,
-    data: Vec<u8>,
-}
-
-/// Why bytes are not a NetCDF-3 classic file of the kind this project writes.
-#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+/// Why a file is not a NetCDF-3 classic file of the kind this project writes.
+#[derive(Debug, thiserror::Error)]
 pub enum NcError {
-    #[error("the header ends early")]
-    HeaderEndsEarly,
+    #[error("cannot read it")]
+    Io(#[from] std::io::Error),
+    #[error("the header ends early, in '{field}'")]
+    HeaderEndsEarly { field: String },
     #[error("it does not start with the NetCDF-3 classic magic 'CDF\\x01'")]
     NotNetcdf3Classic,
-    #[error("expected {list} list, found tag '{tag}'")]
-    UnexpectedTag { list: &'static str, tag: u32 },
-    #[error("attribute '{name}' has unknown type '{ty}'")]
-    UnknownAttributeType { name: String, ty: u32 },
-    #[error("variable '{name}' is not a record variable")]
-    NotARecordVariable { name: String },
-    #[error("variable '{name}' has an unsupported type or shape")]
-    UnsupportedVariable { name: String },
+    #[error("the header field '{field}' is '{value}': {reason}")]
+    BadField {
+        field: String,
+        value: u64,
+        reason: &'static str,
+    },
+}
+
+/// A header field that is not what the layout needs.
+fn bad(field: impl Into<String>, value: impl Into<u64>, reason: &'static str) -> NcError {
+    NcError::BadField {
+        field: field.into(),
+        value: value.into(),
+        reason,
+    }
 }
 
 struct Cursor<'a> {
@@ -239,54 +277,71 @@ struct Cursor<'a> {
 }
 
 impl Cursor<'_> {
-    fn u32(&mut self) -> Result<u32, NcError> {
+    fn u32(&mut self, field: &str) -> Result<u32, NcError> {
         let b = self
             .bytes
             .get(self.pos..self.pos + 4)
-            .ok_or(NcError::HeaderEndsEarly)?;
+            .ok_or_else(|| NcError::HeaderEndsEarly {
+                field: field.to_string(),
+            })?;
         self.pos += 4;
         Ok(u32::from_be_bytes([b[0], b[1], b[2], b[3]]))
     }
 
-    fn bytes(&mut self, n: usize) -> Result<&[u8], NcError> {
+    /// A count of list entries or values, bounded so that a corrupt one cannot ask for memory.
+    fn count(&mut self, field: &str) -> Result<usize, NcError> {
+        let n = self.u32(field)?;
+        if n as usize > MAX_LIST {
+            return Err(bad(field, n, "more than the reader accepts"));
+        }
+        Ok(n as usize)
+    }
+
+    fn bytes(&mut self, n: usize, field: &str) -> Result<&[u8], NcError> {
         let b = self
-            .bytes
-            .get(self.pos..self.pos + n)
-            .ok_or(NcError::HeaderEndsEarly)?;
+            .pos
+            .checked_add(n)
+            .and_then(|end| self.bytes.get(self.pos..end))
+            .ok_or_else(|| NcError::HeaderEndsEarly {
+                field: field.to_string(),
+            })?;
         self.pos = pad4(self.pos + n);
         Ok(b)
     }
 
-    fn name(&mut self) -> Result<String, NcError> {
-        let n = self.u32()? as usize;
-        Ok(String::from_utf8_lossy(self.bytes(n)?).into_owned())
+    fn name(&mut self, field: &str) -> Result<String, NcError> {
+        let n = self.u32(field)?;
+        if n == 0 || n > 256 {
+            return Err(bad(field, n, "a name is 1 to 256 bytes long"));
+        }
+        let raw = self.bytes(n as usize, field)?;
+        String::from_utf8(raw.to_vec()).map_err(|_| bad(field, n, "the name is not UTF-8"))
     }
 
-    fn attrs(&mut self) -> Result<Vec<(String, Attr)>, NcError> {
-        let tag = self.u32()?;
-        let n = self.u32()? as usize;
-        if tag == 0 {
+    fn attrs(&mut self, owner: &str) -> Result<Vec<(String, Attr)>, NcError> {
+        let tag_field = format!("{owner} attribute list tag");
+        let tag = self.u32(&tag_field)?;
+        let n = self.count(&format!("{owner} attribute count"))?;
+        if tag == 0 && n == 0 {
             return Ok(Vec::new());
         }
         if tag != NC_ATTRIBUTE {
-            return Err(NcError::UnexpectedTag {
-                list: "an attribute",
-                tag,
-            });
+            return Err(bad(tag_field, tag, "not the attribute tag"));
         }
-        let mut out = Vec::with_capacity(n.min(1024));
-        for _ in 0..n {
-            let name = self.name()?;
-            let ty = self.u32()?;
-            let count = self.u32()? as usize;
+        let mut out = Vec::with_capacity(n);
+        for k in 0..n {
+            let name = self.name(&format!("{owner} attribute {k} name"))?;
+            let field = format!("{owner} attribute '{name}'");
+            let ty = self.u32(&format!("{field} type"))?;
+            let count = self.u32(&format!("{field} length"))? as usize;
             let size = match ty {
                 1 | 2 => 1,
                 3 => 2,
                 4 | 5 => 4,
                 6 => 8,
-                _ => return Err(NcError::UnknownAttributeType { name, ty }),
+                _ => return Err(bad(format!("{field} type"), ty, "not a NetCDF-3 type")),
             };
-            let raw = self.bytes(count * size)?;
+            let raw = self.bytes(count.saturating_mul(size), &format!("{field} value"))?;
             let value = match ty {
                 NC_CHAR => Attr::Text(String::from_utf8_lossy(raw).into_owned()),
                 NC_INT => Attr::Int(
@@ -295,7 +350,7 @@ impl Cursor<'_> {
                         .collect(),
                 ),
                 NC_DOUBLE => Attr::Double(raw.chunks_exact(8).map(be_f64).collect()),
-                // Types this project never writes are kept as their raw text.
+                // Types this project never writes are kept as empty text.
                 _ => Attr::Text(String::new()),
             };
             out.push((name, value));
@@ -310,129 +365,217 @@ fn be_f64(c: &[u8]) -> f64 {
     f64::from_be_bytes(b)
 }
 
+fn be_f32(c: &[u8]) -> f32 {
+    let mut b = [0u8; 4];
+    b.copy_from_slice(&c[..4]);
+    f32::from_be_bytes(b)
+}
+
+/// An open file: its attributes, its variables and where their data lies. The data is read
+/// record by record on demand.
+#[derive(Debug)]
+pub(crate) struct NcFile {
+    pub attrs: BTreeMap<String, Attr>,
+    /// Variables in file order, with their offset within a record.
+    pub vars: Vec<(VarDef, usize)>,
+    /// Records a reader may use: `numrecs`, or fewer if the file is shorter than it claims.
+    pub records: u64,
+    pub record_size: usize,
+    data_start: u64,
+    file: File,
+}
+
 impl NcFile {
-    /// Parses a file's bytes. Complete records past the file's end are not counted, so a file
-    /// whose last record is partly written reads as if that record were not there.
-    pub(crate) fn parse(bytes: Vec<u8>) -> Result<NcFile, NcError> {
+    /// Opens and checks the file at `path`. Complete records past the file's end are not
+    /// counted, so a file whose last record is partly written (or that was cut short) reads as
+    /// the records it holds whole.
+    pub(crate) fn open(path: &Path) -> Result<NcFile, NcError> {
+        let file = File::open(path)?;
+        let len = file.metadata()?.len();
+        let mut head = vec![0u8; (len as usize).min(MAX_HEADER_BYTES)];
+        file.read_exact_at(&mut head, 0)?;
+        Self::parse(&head, len, file)
+    }
+
+    fn parse(head: &[u8], file_len: u64, file: File) -> Result<NcFile, NcError> {
         let mut c = Cursor {
-            bytes: &bytes,
+            bytes: head,
             pos: 0,
         };
-        if c.bytes(4)? != b"CDF\x01" {
+        if c.bytes(4, "magic")? != b"CDF\x01" {
             return Err(NcError::NotNetcdf3Classic);
         }
-        let numrecs = c.u32()?;
-        let dim_tag = c.u32()?;
-        let ndims = c.u32()? as usize;
-        if dim_tag != NC_DIMENSION && !(dim_tag == 0 && ndims == 0) {
-            return Err(NcError::UnexpectedTag {
-                list: "a dimension",
-                tag: dim_tag,
-            });
+        let numrecs = c.u32("numrecs")?;
+        let dim_tag = c.u32("dimension list tag")?;
+        let ndims = c.count("dimension count")?;
+        if dim_tag != NC_DIMENSION {
+            return Err(bad("dimension list tag", dim_tag, "not the dimension tag"));
         }
-        let mut dims = Vec::with_capacity(ndims.min(1024));
-        for _ in 0..ndims {
-            let name = c.name()?;
-            dims.push((name, c.u32()?));
-        }
-        let attrs = c.attrs()?;
-        let var_tag = c.u32()?;
-        let nvars = c.u32()? as usize;
-        if var_tag != NC_VARIABLE && !(var_tag == 0 && nvars == 0) {
-            return Err(NcError::UnexpectedTag {
-                list: "a variable",
-                tag: var_tag,
-            });
-        }
-        let mut vars = Vec::with_capacity(nvars.min(1024));
-        for _ in 0..nvars {
-            let name = c.name()?;
-            let nd = c.u32()? as usize;
-            let mut dimids = Vec::with_capacity(nd.min(16));
-            for _ in 0..nd {
-                dimids.push(c.u32()? as usize);
+        let mut dims = Vec::with_capacity(ndims);
+        for k in 0..ndims {
+            let name = c.name(&format!("dimension {k} name"))?;
+            let field = format!("dimension '{name}' length");
+            let length = c.u32(&field)?;
+            if (k == 0) != (length == 0) {
+                return Err(bad(
+                    field,
+                    length,
+                    "the first dimension, and only it, is the record dimension (length 0)",
+                ));
             }
-            let vattrs = c.attrs()?;
-            let ty = c.u32()?;
-            let _vsize = c.u32()?;
-            let begin = c.u32()? as usize;
-            let is_record = dimids.first().and_then(|&d| dims.get(d)).map(|d| d.1) == Some(0);
-            if !is_record {
-                return Err(NcError::NotARecordVariable { name });
-            }
-            let vty = match (ty, nd) {
-                (NC_DOUBLE, 1) => VarType::Double,
-                (NC_CHAR, 2) => VarType::Char(dims.get(dimids[1]).map_or(0, |d| d.1)),
-                _ => {
-                    return Err(NcError::UnsupportedVariable { name });
-                }
-            };
-            vars.push((
-                VarDef {
-                    name,
-                    ty: vty,
-                    attrs: vattrs,
-                },
-                begin,
+            dims.push((name, length));
+        }
+        if dims.is_empty() {
+            return Err(bad("dimension count", 0u32, "there is no record dimension"));
+        }
+        let attrs = c.attrs("global")?;
+        let var_tag = c.u32("variable list tag")?;
+        let nvars = c.count("variable count")?;
+        if var_tag != NC_VARIABLE || nvars == 0 {
+            return Err(bad(
+                "variable list tag",
+                var_tag,
+                "not the variable tag of a non-empty list",
             ));
         }
-        let record_size: usize = vars.iter().map(|(v, _)| v.ty.vsize()).sum();
-        let data_start = vars.first().map_or(c.pos, |(_, b)| *b);
-        let in_file = bytes
-            .len()
-            .saturating_sub(data_start)
-            .checked_div(record_size)
-            .unwrap_or(0);
+        let mut defs = Vec::with_capacity(nvars);
+        for k in 0..nvars {
+            let name = c.name(&format!("variable {k} name"))?;
+            let field = |f: &str| format!("variable '{name}' {f}");
+            let nd = c.u32(&field("dimension count"))?;
+            if !(1..=2).contains(&nd) {
+                return Err(bad(field("dimension count"), nd, "not 1 or 2"));
+            }
+            let rec_dim = c.u32(&field("dimension id 0"))?;
+            if rec_dim != 0 {
+                return Err(bad(
+                    field("dimension id 0"),
+                    rec_dim,
+                    "not the record dimension",
+                ));
+            }
+            let inner = if nd == 2 {
+                let id = c.u32(&field("dimension id 1"))?;
+                match dims.get(id as usize) {
+                    Some(d) if id > 0 => Some(d.clone()),
+                    _ => {
+                        return Err(bad(
+                            field("dimension id 1"),
+                            id,
+                            "not a fixed dimension of the file",
+                        ));
+                    }
+                }
+            } else {
+                None
+            };
+            let vattrs = c.attrs(&format!("variable '{name}'"))?;
+            let ty_code = c.u32(&field("type"))?;
+            let ty = match (ty_code, inner.is_some()) {
+                (NC_DOUBLE, _) => NcType::Double,
+                (NC_FLOAT, _) => NcType::Float,
+                (NC_CHAR, true) => NcType::Char,
+                _ => {
+                    return Err(bad(
+                        field("type"),
+                        ty_code,
+                        "not a type this layout uses (double, float, or text with a length)",
+                    ));
+                }
+            };
+            let def = VarDef {
+                name: name.clone(),
+                ty,
+                inner,
+                attrs: vattrs,
+            };
+            let vsize = c.u32(&field("vsize"))?;
+            if vsize as usize != def.vsize() {
+                return Err(bad(
+                    field("vsize"),
+                    vsize,
+                    "does not match the type and shape",
+                ));
+            }
+            let begin = c.u32(&field("begin"))?;
+            defs.push((def, u64::from(begin)));
+        }
+        // The data starts after the header, and each variable's part of a record right after
+        // the previous one's: anything else would read header bytes, or bytes of another
+        // variable, as data.
+        let header_end = c.pos as u64;
+        let data_start = defs[0].1;
+        let mut vars = Vec::with_capacity(defs.len());
+        let mut at = 0usize;
+        for (k, (def, begin)) in defs.into_iter().enumerate() {
+            let expected = data_start + at as u64;
+            let reason = if k == 0 {
+                (begin < header_end || begin > header_end + 4096)
+                    .then_some("the data does not start right after the header")
+            } else {
+                (begin != expected).then_some("not right after the previous variable's data")
+            };
+            if let Some(reason) = reason {
+                return Err(bad(format!("variable '{}' begin", def.name), begin, reason));
+            }
+            let size = def.vsize();
+            vars.push((def, at));
+            at += size;
+        }
+        let record_size = at;
+        let in_file = file_len.saturating_sub(data_start) / record_size as u64;
         let records = if numrecs == STREAMING {
             in_file
         } else {
-            (numrecs as usize).min(in_file)
+            u64::from(numrecs).min(in_file)
         };
         Ok(NcFile {
             attrs: attrs.into_iter().collect(),
             vars,
             records,
             record_size,
-            data: bytes,
+            data_start,
+            file,
         })
     }
 
-    fn var(&self, name: &str) -> Option<&(VarDef, usize)> {
-        self.vars.iter().find(|(v, _)| v.name == name)
+    /// The index of the variable `name`.
+    pub(crate) fn var_index(&self, name: &str) -> Option<usize> {
+        self.vars.iter().position(|(v, _)| v.name == name)
     }
 
-    /// Every record of a double variable.
-    pub(crate) fn doubles(&self, name: &str) -> Option<Vec<f64>> {
-        let (def, begin) = self.var(name)?;
-        if def.ty != VarType::Double {
-            return None;
+    /// Reads records `first..first + n` (clamped to the records there are) into `buf`; returns
+    /// how many were read.
+    pub(crate) fn read_records(
+        &self,
+        first: u64,
+        n: usize,
+        buf: &mut Vec<u8>,
+    ) -> Result<usize, NcError> {
+        let n = (n as u64).min(self.records.saturating_sub(first)) as usize;
+        buf.resize(n * self.record_size, 0);
+        self.file
+            .read_exact_at(buf, self.data_start + first * self.record_size as u64)?;
+        Ok(n)
+    }
+
+    /// Value `j` of variable `var` in `record` (one record's bytes), as f64 (NaN for text).
+    pub(crate) fn value(&self, record: &[u8], var: usize, j: usize) -> f64 {
+        let (def, off) = &self.vars[var];
+        let at = off + j * def.ty.size();
+        match def.ty {
+            NcType::Double => be_f64(&record[at..at + 8]),
+            NcType::Float => f64::from(be_f32(&record[at..at + 4])),
+            NcType::Char => f64::NAN,
         }
-        Some(
-            (0..self.records)
-                .map(|r| {
-                    let at = begin + r * self.record_size;
-                    be_f64(&self.data[at..at + 8])
-                })
-                .collect(),
-        )
     }
 
-    /// Every record of a text variable, cut at the first NUL.
-    pub(crate) fn texts(&self, name: &str) -> Option<Vec<String>> {
-        let (def, begin) = self.var(name)?;
-        let VarType::Char(n) = def.ty else {
-            return None;
-        };
-        Some(
-            (0..self.records)
-                .map(|r| {
-                    let at = begin + r * self.record_size;
-                    let raw = &self.data[at..at + n as usize];
-                    let end = raw.iter().position(|&b| b == 0).unwrap_or(raw.len());
-                    String::from_utf8_lossy(&raw[..end]).into_owned()
-                })
-                .collect(),
-        )
+    /// The text of variable `var` in `record`, cut at the first NUL.
+    pub(crate) fn text(&self, record: &[u8], var: usize) -> String {
+        let (def, off) = &self.vars[var];
+        let raw = &record[*off..off + def.count()];
+        let end = raw.iter().position(|&b| b == 0).unwrap_or(raw.len());
+        String::from_utf8_lossy(&raw[..end]).into_owned()
     }
 }
 
@@ -442,7 +585,7 @@ mod tests {
 
     fn schema() -> Schema {
         Schema {
-            record_dim: "sample".into(),
+            record_dim: "block".into(),
             attrs: vec![
                 ("title".into(), Attr::Text("abc".into())),
                 ("rate_hz".into(), Attr::Double(vec![10_000.0])),
@@ -451,45 +594,76 @@ mod tests {
             vars: vec![
                 VarDef {
                     name: "x_m".into(),
-                    ty: VarType::Double,
+                    ty: NcType::Double,
+                    inner: None,
                     attrs: vec![("units".into(), Attr::Text("m".into()))],
                 },
                 VarDef {
+                    name: "y_m".into(),
+                    ty: NcType::Float,
+                    inner: Some(("two".into(), 2)),
+                    attrs: vec![],
+                },
+                VarDef {
                     name: "note".into(),
-                    ty: VarType::Char(6),
+                    ty: NcType::Char,
+                    inner: Some(("text_len".into(), 6)),
                     attrs: vec![],
                 },
             ],
         }
     }
 
-    fn record(x: f64, note: &str) -> Vec<u8> {
+    fn record(x: f64, y: [f32; 2], note: &str) -> Vec<u8> {
         let mut out = x.to_be_bytes().to_vec();
+        for v in y {
+            out.extend(v.to_be_bytes());
+        }
         let mut t = note.as_bytes().to_vec();
         t.resize(8, 0);
         out.extend(t);
         out
     }
 
+    fn write(tag: &str, bytes: &[u8]) -> std::path::PathBuf {
+        let p = std::env::temp_dir().join(format!("alc-nc-unit-{}-{tag}.nc", std::process::id()));
+        std::fs::write(&p, bytes).unwrap();
+        p
+    }
+
     #[test]
     fn a_written_file_reads_back_and_ignores_a_partial_last_record() {
         let s = schema();
-        assert_eq!(s.record_size(), 16);
+        assert_eq!(s.record_size(), 24);
         let mut bytes = s.header(2);
-        bytes.extend(record(1.5, "ab"));
-        bytes.extend(record(f64::NAN, "abcdef"));
+        bytes.extend(record(1.5, [0.25, -1.0], "ab"));
+        bytes.extend(record(f64::NAN, [f32::NAN, 3.0], "abcdef"));
         // A third record, half written, beyond numrecs.
-        bytes.extend(&record(3.0, "zz")[..5]);
-        let f = NcFile::parse(bytes.clone()).unwrap();
+        bytes.extend(&record(3.0, [0.0; 2], "zz")[..5]);
+        let p = write("ok", &bytes);
+        let f = NcFile::open(&p).unwrap();
         assert_eq!(f.records, 2);
-        let x = f.doubles("x_m").unwrap();
-        assert_eq!(x[0], 1.5);
-        assert!(x[1].is_nan());
-        assert_eq!(f.texts("note").unwrap(), vec!["ab", "abcdef"]);
+        let mut buf = Vec::new();
+        assert_eq!(f.read_records(0, 5, &mut buf).unwrap(), 2);
+        let (r0, r1) = buf.split_at(f.record_size);
+        assert_eq!(f.value(r0, 0, 0), 1.5);
+        assert_eq!(f.value(r0, 1, 1), -1.0);
+        assert!(f.value(r1, 0, 0).is_nan());
+        assert_eq!(f.text(r1, 2), "abcdef");
         assert_eq!(f.attrs["title"].text(), Some("abc"));
         assert_eq!(f.attrs["n"].number(), Some(3.0));
         // A header that claims more than the file holds is clamped to the complete records.
         bytes[4..8].copy_from_slice(&5u32.to_be_bytes());
-        assert_eq!(NcFile::parse(bytes).unwrap().records, 2);
+        let p = write("more", &bytes);
+        assert_eq!(NcFile::open(&p).unwrap().records, 2);
+        // A `begin` pointing into the header is refused, naming the field.
+        let h = s.header(2).len();
+        let mut bad_begin = bytes.clone();
+        // The last variable's `begin` is the header's last 4 bytes.
+        bad_begin[h - 4..h].copy_from_slice(&0u32.to_be_bytes());
+        let p = write("begin", &bad_begin);
+        let e = NcFile::open(&p).unwrap_err().to_string();
+        assert!(e.contains("variable 'note' begin"), "{e}");
+        let _ = std::fs::remove_file(p);
     }
 }

@@ -1,6 +1,7 @@
 //! The writing side: `Recorder` appends records and patches `numrecs`; `RecordingPlant` is the
 //! thin adapter that feeds it from everything passing through a plant.
 
+use std::collections::VecDeque;
 use std::fs::{File, OpenOptions};
 use std::io::Write;
 use std::os::unix::fs::FileExt;
@@ -8,14 +9,15 @@ use std::path::{Path, PathBuf};
 use std::time::{Duration, SystemTime, UNIX_EPOCH};
 
 use alc_plant::{
-    Ack, Command, CommandCode, CommandKind, Plant, PlantError, PlantInfo, SampleBlock,
+    Ack, Command, CommandCode, CommandKind, MAX_ACCELEROMETERS, Plant, PlantError, PlantInfo,
+    SampleBlock,
 };
 use serde_json::{Value, json};
 
-use super::netcdf::{Attr, MAX_RECORDS, NUMRECS_OFFSET, Schema, VarDef, VarType};
+use super::netcdf::{Attr, MAX_RECORDS, NUMRECS_OFFSET, NcType, Schema, VarDef};
 use super::{
-    ACK_CODE, BLOCK, Channel, EVENT_TEXT_LEN, EVENTS_FILE, FORMAT_VERSION, META_FILE, RESULT_FILE,
-    RecordError, SAMPLES_FILE, STAGE_CODE, flag_bits_text, kind_codes,
+    ACK_CODE, BLOCK, Channel, EVENT_TEXT_LEN, EVENTS_FILE, FORMAT_VERSION, IDLE_FILE, META_FILE,
+    RESULT_FILE, RecordError, SAMPLE_DIM, SAMPLES_FILE, STAGE_CODE, flag_bits_text, kind_codes,
 };
 use alc_engine::record::RunRecord;
 
@@ -44,6 +46,9 @@ struct Appender {
     records: u64,
     /// Records not written yet, encoded.
     pending: Vec<u8>,
+    /// Tests: the file's length beyond which a write fails as on a full disk.
+    #[cfg(test)]
+    fail_beyond: Option<u64>,
 }
 
 impl Appender {
@@ -67,7 +72,28 @@ impl Appender {
             pending: Vec::new(),
             file,
             path,
+            #[cfg(test)]
+            fail_beyond: None,
         })
+    }
+
+    /// Bytes on disk (header and complete records).
+    fn bytes(&self) -> u64 {
+        self.data_start + self.records * self.record_size as u64
+    }
+
+    fn write_at(&self, buf: &[u8], at: u64) -> std::io::Result<usize> {
+        #[cfg(test)]
+        if let Some(limit) = self.fail_beyond
+            && at + buf.len() as u64 > limit
+        {
+            let room = limit.saturating_sub(at) as usize;
+            if room == 0 {
+                return Err(std::io::Error::from_raw_os_error(28));
+            }
+            return self.file.write_at(&buf[..room], at);
+        }
+        self.file.write_at(buf, at)
     }
 
     /// Writes the pending records, then patches `numrecs`. On an error, `numrecs` counts the
@@ -76,14 +102,11 @@ impl Appender {
         if self.pending.is_empty() {
             return Ok(());
         }
-        let at = self.data_start + self.records * self.record_size as u64;
+        let at = self.bytes();
         let mut written = 0usize;
         let mut failure = None;
         while written < self.pending.len() {
-            match self
-                .file
-                .write_at(&self.pending[written..], at + written as u64)
-            {
+            match self.write_at(&self.pending[written..], at + written as u64) {
                 Ok(0) => {
                     failure = Some("the disk accepts no more bytes".to_string());
                     break;
@@ -124,12 +147,17 @@ fn text_attr(name: &str, text: impl Into<String>) -> (String, Attr) {
     (name.to_string(), Attr::Text(text.into()))
 }
 
-fn double_var(name: &str, units: &str, long_name: &str) -> VarDef {
+fn var(name: &str, ty: NcType, per_sample: bool, units: &str, long_name: &str) -> VarDef {
     VarDef {
         name: name.into(),
-        ty: VarType::Double,
+        ty,
+        inner: per_sample.then(|| (SAMPLE_DIM.to_string(), BLOCK as u32)),
         attrs: vec![text_attr("units", units), text_attr("long_name", long_name)],
     }
+}
+
+fn double_var(name: &str, units: &str, long_name: &str) -> VarDef {
+    var(name, NcType::Double, false, units, long_name)
 }
 
 /// The description of a plant as `meta.json` holds it.
@@ -195,25 +223,76 @@ fn common_attrs(info: &PlantInfo, title: &str) -> Vec<(String, Attr)> {
     ]
 }
 
-fn samples_schema(info: &PlantInfo, profiles: &[(String, String)]) -> Schema {
+/// The per-block variables (doubles, one per record) of `samples.nc` and `idle.nc`.
+fn block_vars(info: &PlantInfo) -> Vec<VarDef> {
+    Channel::all(info.accelerometers)
+        .into_iter()
+        .filter(|c| c.per_block())
+        .map(|c| double_var(&c.nc_name(), c.units(), &c.long_name()))
+        .collect()
+}
+
+pub(crate) fn samples_schema(info: &PlantInfo, profiles: &[(String, String)]) -> Schema {
     let mut attrs = common_attrs(info, "ALC session recording: samples");
     attrs.push(text_attr("flag_bits", flag_bits_text()));
     attrs.push(text_attr(
         "note",
-        "one record per sample; integer columns are stored as doubles (exact below 2^53); \
-         a NaN channel is one the plant does not have",
+        "one record per block of block_len samples: the block's header once (doubles; \
+         integers exact below 2^53), then every sensor channel as a float32 row along \
+         sample_in_block (sample j of a block is first_sample_index + j); a NaN channel is one \
+         the plant does not have; idle time beyond the pre-trigger is in idle.nc",
     ));
     for (k, (name, text)) in profiles.iter().enumerate() {
         attrs.push(text_attr(&format!("profile_{k}_name"), name.clone()));
         attrs.push(text_attr(&format!("profile_{k}_text"), text.clone()));
     }
-    Schema {
-        record_dim: "sample".into(),
-        attrs,
-        vars: Channel::all(info.accelerometers)
+    let mut vars = block_vars(info);
+    vars.extend(
+        Channel::all(info.accelerometers)
             .into_iter()
-            .map(|c| double_var(&c.name(), c.units(), &c.long_name()))
-            .collect(),
+            .filter(|c| !c.per_block())
+            .map(|c| var(&c.nc_name(), NcType::Float, true, c.units(), &c.long_name())),
+    );
+    Schema {
+        record_dim: "block".into(),
+        attrs,
+        vars,
+    }
+}
+
+/// The statistics `idle.nc` keeps of each channel of an idle block.
+pub(crate) const IDLE_STATS: [&str; 3] = ["mean", "min", "max"];
+
+pub(crate) fn idle_schema(info: &PlantInfo) -> Schema {
+    let mut attrs = common_attrs(info, "ALC session recording: idle blocks, summarised");
+    attrs.push(text_attr("flag_bits", flag_bits_text()));
+    attrs.push(text_attr(
+        "note",
+        "one record per idle block (both shakers off, no command in the last post_command_s \
+         and more than pre_trigger_s before the next one): the block's header, then the mean, \
+         minimum and maximum of each channel over the block as float32",
+    ));
+    attrs.push(("pre_trigger_s".into(), Attr::Double(vec![PRE_TRIGGER_S])));
+    attrs.push(("post_command_s".into(), Attr::Double(vec![POST_COMMAND_S])));
+    let mut vars = block_vars(info);
+    for c in Channel::all(info.accelerometers)
+        .into_iter()
+        .filter(|c| !c.per_block())
+    {
+        for stat in IDLE_STATS {
+            vars.push(var(
+                &format!("{}_{stat}", c.nc_name()),
+                NcType::Float,
+                false,
+                c.units(),
+                &format!("{} of {} over the block", stat, c.long_name()),
+            ));
+        }
+    }
+    Schema {
+        record_dim: "block".into(),
+        attrs,
+        vars,
     }
 }
 
@@ -275,7 +354,8 @@ fn events_schema(info: &PlantInfo) -> Schema {
         .collect();
     vars.push(VarDef {
         name: "text".into(),
-        ty: VarType::Char(EVENT_TEXT_LEN),
+        ty: NcType::Char,
+        inner: Some((format!("text_len_{EVENT_TEXT_LEN}"), EVENT_TEXT_LEN)),
         attrs: vec![text_attr(
             "long_name",
             "ack reason, stage label or command values (UTF-8, NUL padded)",
@@ -386,33 +466,117 @@ fn encode_event(row: &EventRow, out: &mut Vec<u8>) {
     out.resize(start + EVENT_TEXT_LEN as usize, 0);
 }
 
-/// Writes a recording. It never panics and never fails after `create`: a write error pauses it
-/// (see [`Recorder::paused`]) and what was written before stays readable.
+/// How much a recording may take. When the next write would pass either bound, the recorder
+/// pauses with a warning (see [`Recorder::paused`]); the session goes on.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RecordLimits {
+    /// The most bytes the recording's files may hold together.
+    pub max_bytes: u64,
+    /// The free space, in bytes, the recording leaves on its filesystem.
+    pub min_free_bytes: u64,
+}
+
+/// The default size cap of a recording: 2 GB (2000 MB).
+pub const DEFAULT_MAX_MB: u64 = 2000;
+/// The free space a recording leaves on its filesystem: 64 MB.
+pub const MIN_FREE_MB: u64 = 64;
+
+impl Default for RecordLimits {
+    fn default() -> Self {
+        RecordLimits::with_max_mb(DEFAULT_MAX_MB)
+    }
+}
+
+impl RecordLimits {
+    /// A cap of `max_mb` megabytes (10^6 bytes) and the default free-space margin.
+    pub fn with_max_mb(max_mb: u64) -> Self {
+        RecordLimits {
+            max_bytes: max_mb.saturating_mul(1_000_000),
+            min_free_bytes: MIN_FREE_MB * 1_000_000,
+        }
+    }
+}
+
+/// Bytes free for an unprivileged writer on the filesystem holding `dir` (`None` when the
+/// system cannot say).
+fn free_bytes(dir: &Path) -> Option<u64> {
+    use std::os::unix::ffi::OsStrExt;
+    let path = std::ffi::CString::new(dir.as_os_str().as_bytes()).ok()?;
+    let mut st = std::mem::MaybeUninit::<libc::statvfs>::uninit();
+    // SAFETY: `path` is a NUL-terminated string and `st` points to writable memory of the size
+    // `statvfs` fills; it is read only when the call succeeds.
+    let rc = unsafe { libc::statvfs(path.as_ptr(), st.as_mut_ptr()) };
+    if rc != 0 {
+        return None;
+    }
+    // SAFETY: the call succeeded, so it filled `st`.
+    let st = unsafe { st.assume_init() };
+    // The field types differ between platforms (u32 on some 32-bit ones).
+    #[allow(clippy::unnecessary_cast)]
+    Some((st.f_bavail as u64).saturating_mul(st.f_frsize as u64))
+}
+
+/// Writes a recording. It never panics and never fails after `create`: a write error, the
+/// size cap or the free-space margin pauses it (see [`Recorder::paused`]) and what was written
+/// before stays readable.
+///
+/// What is kept at full rate: every block while either shaker is commanded (a non-zero
+/// excitation or cancellation amplitude in the block's settings), every block in the
+/// [`POST_COMMAND_S`] after a command (not a heartbeat), and the [`PRE_TRIGGER_S`] before
+/// such a block or command. Every other block is idle: it goes to `idle.nc` as its header and
+/// the mean, minimum and maximum of each channel. The pre-trigger is held in memory until it is
+/// known whether it is needed, so a recorder killed while idle loses at most its last
+/// [`PRE_TRIGGER_S`] of idle time.
 pub struct Recorder {
     dir: PathBuf,
     channels: Vec<Channel>,
     samples: Appender,
+    idle: Appender,
     events: Appender,
     meta: Value,
+    limits: RecordLimits,
     last_flush_wall_s: Option<f64>,
     paused: Option<String>,
     /// The sample after the last block recorded.
     next_sample: Option<u64>,
+    /// Blocks kept at full rate until this sample (the post-command time).
+    full_until: u64,
+    /// Idle blocks not yet written, with their wall times: the pre-trigger.
+    pretrigger: VecDeque<(Box<SampleBlock>, f64)>,
+    pretrigger_blocks: usize,
+    /// Samples per second, for the pre-trigger and the post-command time.
+    rate_hz: f64,
 }
+
+/// Seconds of idle time before a command or a commanded block kept at full rate.
+pub const PRE_TRIGGER_S: f64 = 2.0;
+/// Seconds after a command kept at full rate whatever the shakers do.
+pub const POST_COMMAND_S: f64 = 1.0;
 
 impl Recorder {
     /// Creates the recording directory `dir` (which must not hold a recording yet) for a plant
-    /// and the profiles in effect, given as (name, text).
+    /// and the profiles in effect, given as (name, text), with the default limits.
     pub fn create(
         dir: &Path,
         info: &PlantInfo,
         profiles: &[(String, String)],
+    ) -> Result<Recorder, RecordError> {
+        Recorder::create_with(dir, info, profiles, RecordLimits::default())
+    }
+
+    /// [`Recorder::create`] with `limits`.
+    pub fn create_with(
+        dir: &Path,
+        info: &PlantInfo,
+        profiles: &[(String, String)],
+        limits: RecordLimits,
     ) -> Result<Recorder, RecordError> {
         std::fs::create_dir_all(dir).map_err(|source| RecordError::Write {
             path: dir.to_path_buf(),
             source,
         })?;
         let samples = Appender::create(dir.join(SAMPLES_FILE), &samples_schema(info, profiles))?;
+        let idle = Appender::create(dir.join(IDLE_FILE), &idle_schema(info))?;
         let events = Appender::create(dir.join(EVENTS_FILE), &events_schema(info))?;
         let meta = json!({
             "format": "alc-recording",
@@ -424,16 +588,30 @@ impl Recorder {
                 .collect::<Vec<_>>(),
             "stages": [],
             "finished": false,
+            "pre_trigger_s": PRE_TRIGGER_S,
+            "post_command_s": POST_COMMAND_S,
+            "max_bytes": limits.max_bytes,
         });
+        let rate_hz = if info.sample_rate_hz.is_finite() && info.sample_rate_hz > 0.0 {
+            info.sample_rate_hz
+        } else {
+            10_000.0
+        };
         let rec = Recorder {
             dir: dir.to_path_buf(),
-            channels: Channel::all(info.accelerometers),
+            channels: Channel::all(info.accelerometers.min(MAX_ACCELEROMETERS)),
             samples,
+            idle,
             events,
             meta,
+            limits,
             last_flush_wall_s: None,
             paused: None,
             next_sample: None,
+            full_until: 0,
+            pretrigger: VecDeque::new(),
+            pretrigger_blocks: (PRE_TRIGGER_S * rate_hz / BLOCK as f64).ceil() as usize,
+            rate_hz,
         };
         rec.write_json(META_FILE, &rec.meta)?;
         Ok(rec)
@@ -449,9 +627,14 @@ impl Recorder {
         self.paused.as_deref()
     }
 
-    /// Complete sample records on disk (what a reader sees now).
+    /// Complete sample records on disk (what a reader sees now), in samples.
     pub fn samples_on_disk(&self) -> u64 {
-        self.samples.records
+        self.samples.records * BLOCK as u64
+    }
+
+    /// Bytes the recording's NetCDF files hold on disk.
+    pub fn bytes_on_disk(&self) -> u64 {
+        self.samples.bytes() + self.idle.bytes() + self.events.bytes()
     }
 
     /// Appends a block received at `wall_time_s` (seconds since the Unix epoch).
@@ -459,20 +642,81 @@ impl Recorder {
         if self.paused.is_some() {
             return;
         }
+        let first = self.next_sample.is_none();
         self.next_sample = Some(block.header.first_sample + BLOCK as u64);
-        let out = &mut self.samples.pending;
-        out.reserve(BLOCK * self.channels.len() * 8);
-        for i in 0..BLOCK {
-            for c in &self.channels {
-                out.extend_from_slice(&c.get(block, i, wall_time_s).to_be_bytes());
+        let s = &block.header.settings;
+        let commanded = s.excitation_amplitude_n != 0.0 || s.cancellation_amplitude_n != 0.0;
+        if commanded || block.header.first_sample < self.full_until {
+            self.release_pretrigger();
+            self.encode_full(block, wall_time_s);
+        } else {
+            self.pretrigger.push_back((Box::new(*block), wall_time_s));
+            while self.pretrigger.len() > self.pretrigger_blocks {
+                if let Some((b, w)) = self.pretrigger.pop_front() {
+                    self.encode_idle(&b, w);
+                }
             }
         }
-        self.maybe_flush(wall_time_s);
+        // The first block reaches the disk at once, so a run killed early still holds it.
+        if first {
+            self.release_pretrigger();
+            self.flush(wall_time_s);
+        } else {
+            self.maybe_flush(wall_time_s);
+        }
     }
 
-    /// Appends a command sent at `wall_time_s`.
+    /// Writes the held pre-trigger at full rate.
+    fn release_pretrigger(&mut self) {
+        while let Some((b, w)) = self.pretrigger.pop_front() {
+            self.encode_full(&b, w);
+        }
+    }
+
+    fn encode_full(&mut self, block: &SampleBlock, wall_time_s: f64) {
+        let out = &mut self.samples.pending;
+        for c in self.channels.iter().filter(|c| c.per_block()) {
+            out.extend_from_slice(&c.get(block, 0, wall_time_s).to_be_bytes());
+        }
+        for c in self.channels.iter().filter(|c| !c.per_block()) {
+            for i in 0..BLOCK {
+                out.extend_from_slice(&(c.get(block, i, wall_time_s) as f32).to_be_bytes());
+            }
+        }
+    }
+
+    fn encode_idle(&mut self, block: &SampleBlock, wall_time_s: f64) {
+        let out = &mut self.idle.pending;
+        for c in self.channels.iter().filter(|c| c.per_block()) {
+            out.extend_from_slice(&c.get(block, 0, wall_time_s).to_be_bytes());
+        }
+        for c in self.channels.iter().filter(|c| !c.per_block()) {
+            let (mut sum, mut min, mut max) = (0.0, f64::INFINITY, f64::NEG_INFINITY);
+            for i in 0..BLOCK {
+                let v = c.get(block, i, wall_time_s);
+                sum += v;
+                min = min.min(v);
+                max = max.max(v);
+            }
+            let mean = sum / BLOCK as f64;
+            if mean.is_nan() {
+                (min, max) = (f64::NAN, f64::NAN);
+            }
+            for v in [mean, min, max] {
+                out.extend_from_slice(&(v as f32).to_be_bytes());
+            }
+        }
+    }
+
+    /// Appends a command sent at `wall_time_s`. Any command but a heartbeat keeps the time
+    /// around it at full rate.
     pub fn record_command(&mut self, command: &Command, wall_time_s: f64) {
         let (kind, params, text) = command_row(&command.kind);
+        if !matches!(command.kind, CommandKind::Heartbeat) {
+            self.release_pretrigger();
+            let next = self.next_sample.unwrap_or(0);
+            self.full_until = next + (POST_COMMAND_S * self.rate_hz).ceil() as u64;
+        }
         self.event(EventRow {
             kind,
             command_id: command.id as f64,
@@ -484,8 +728,10 @@ impl Recorder {
         });
     }
 
-    /// Appends an acknowledgement received at `wall_time_s`.
-    pub fn record_ack(&mut self, ack: &Ack, wall_time_s: f64) {
+    /// Appends an acknowledgement received at `wall_time_s`. The answer to any command but a
+    /// heartbeat is a stage boundary of the sequence: everything is flushed and `numrecs`
+    /// patched.
+    pub fn record_ack(&mut self, ack: &Ack, wall_time_s: f64, boundary: bool) {
         self.event(EventRow {
             kind: ACK_CODE,
             command_id: ack.command_id as f64,
@@ -495,6 +741,9 @@ impl Recorder {
             params: [f64::NAN; 6],
             text: ack.reason().to_string(),
         });
+        if boundary {
+            self.flush(wall_time_s);
+        }
     }
 
     /// Marks a stage of the sequence (its label and its results as JSON) at `wall_time_s`: an
@@ -518,11 +767,8 @@ impl Recorder {
                 "data": stage,
             }));
         }
-        if self.paused.is_none()
-            && let Err(e) = self.write_json(META_FILE, &self.meta)
-        {
-            self.paused = Some(e.to_string());
-        }
+        self.flush(wall_time_s);
+        self.write_meta();
     }
 
     /// Notes the measurement window of the run in `meta.json`, so that `analyze` can default
@@ -537,16 +783,39 @@ impl Recorder {
                 }),
             );
         }
+        self.write_meta();
+    }
+
+    fn write_meta(&mut self) {
         if self.paused.is_none()
             && let Err(e) = self.write_json(META_FILE, &self.meta)
         {
-            self.paused = Some(e.to_string());
+            self.paused = Some(format!("{e:#}"));
+        }
+    }
+
+    /// Writes the held pre-trigger, flushes everything and marks the recording closed in
+    /// `meta.json` (a console's recording, which has no result).
+    pub fn close(&mut self, wall_time_s: f64) {
+        if self.paused.is_none() {
+            self.release_pretrigger();
+        }
+        self.flush(wall_time_s);
+        if let Some(m) = self.meta.as_object_mut() {
+            m.insert("finished".into(), Value::Bool(true));
+            m.insert("paused".into(), json!(self.paused));
+        }
+        if let Err(e) = self.write_json(META_FILE, &self.meta) {
+            self.paused.get_or_insert(format!("{e:#}"));
         }
     }
 
     /// Flushes everything, writes `result.json` and marks the recording finished. The result
     /// is written even when recording is paused (it is small and goes to its own file).
     pub fn finish(&mut self, result: &Value, wall_time_s: f64) -> Result<(), RecordError> {
+        if self.paused.is_none() {
+            self.release_pretrigger();
+        }
         self.flush(wall_time_s);
         if let Some(m) = self.meta.as_object_mut() {
             m.insert("finished".into(), Value::Bool(true));
@@ -573,18 +842,53 @@ impl Recorder {
         self.finish(&result, wall_time_s)
     }
 
-    /// Writes what is buffered and patches the headers now.
+    /// Writes what is buffered and patches the headers now, unless that would pass the size
+    /// cap or the free-space margin (then recording pauses).
     pub fn flush(&mut self, wall_time_s: f64) {
         self.last_flush_wall_s = Some(wall_time_s);
         if self.paused.is_some() {
             return;
         }
+        let pending = (self.samples.pending.len()
+            + self.idle.pending.len()
+            + self.events.pending.len()) as u64;
+        if pending == 0 {
+            return;
+        }
+        if let Some(why) = self.over_limits(pending) {
+            self.paused = Some(why);
+            return;
+        }
         // Events first: they are small, so on a full disk they are the last to be lost.
-        for f in [&mut self.events, &mut self.samples] {
+        for f in [&mut self.events, &mut self.idle, &mut self.samples] {
             if let Err(e) = f.flush() {
                 self.paused = Some(e);
                 return;
             }
+        }
+    }
+
+    /// Why writing `pending` more bytes is not allowed, if it is not.
+    fn over_limits(&self, pending: u64) -> Option<String> {
+        let mb = |b: u64| b as f64 / 1e6;
+        if self.bytes_on_disk() + pending > self.limits.max_bytes {
+            return Some(format!(
+                "the recording '{}' reached its size cap of '{}' MB",
+                self.dir.display(),
+                mb(self.limits.max_bytes)
+            ));
+        }
+        match free_bytes(&self.dir) {
+            Some(free) if free < pending.saturating_add(self.limits.min_free_bytes) => {
+                Some(format!(
+                    "the free space on the filesystem of '{}' ('{:.1}' MB) would fall below \
+                     the margin of '{}' MB",
+                    self.dir.display(),
+                    mb(free),
+                    mb(self.limits.min_free_bytes)
+                ))
+            }
+            _ => None,
         }
     }
 
@@ -609,6 +913,7 @@ impl Recorder {
             || wall_time_s < last;
         if due
             || self.samples.pending.len() > MAX_PENDING_BYTES
+            || self.idle.pending.len() > MAX_PENDING_BYTES
             || self.events.pending.len() > MAX_PENDING_BYTES
         {
             self.flush(wall_time_s);
@@ -616,17 +921,16 @@ impl Recorder {
     }
 
     /// Writes a small JSON file whole, through a temporary file and a rename, so that a crash
-    /// leaves the old or the new version.
+    /// leaves the old or the new version; on a failure the temporary file is removed.
     fn write_json(&self, name: &str, value: &Value) -> Result<(), RecordError> {
         let path = self.dir.join(name);
         let tmp = self.dir.join(format!(".{name}.tmp"));
-        let err = |source| RecordError::Write {
-            path: path.clone(),
-            source,
-        };
         let text = serde_json::to_string_pretty(value).unwrap_or_default();
-        std::fs::write(&tmp, text + "\n").map_err(err)?;
-        std::fs::rename(&tmp, &path).map_err(err)
+        let written = std::fs::write(&tmp, text + "\n").and_then(|()| std::fs::rename(&tmp, &path));
+        written.map_err(|source| {
+            let _ = std::fs::remove_file(&tmp);
+            RecordError::Write { path, source }
+        })
     }
 }
 
@@ -698,6 +1002,13 @@ impl<P: Plant> RecordingPlant<P> {
         (self.clock)()
     }
 
+    /// Records into `recorder` from now on (a new plant instance: a new recording); returns
+    /// the old recorder, to close.
+    pub fn replace_recorder(&mut self, recorder: Recorder) -> Recorder {
+        self.warned = false;
+        std::mem::replace(&mut self.recorder, recorder)
+    }
+
     /// The plant and the recorder (to finish it).
     pub fn into_parts(self) -> (P, Recorder) {
         (self.inner, self.recorder)
@@ -712,7 +1023,8 @@ impl<P: Plant> Plant for RecordingPlant<P> {
     fn command(&mut self, command: Command) -> Result<Ack, PlantError> {
         self.recorder.record_command(&command, (self.clock)());
         let ack = self.inner.command(command)?;
-        self.recorder.record_ack(&ack, (self.clock)());
+        let boundary = !matches!(command.kind, CommandKind::Heartbeat);
+        self.recorder.record_ack(&ack, (self.clock)(), boundary);
         Ok(ack)
     }
 
@@ -798,17 +1110,34 @@ mod tests {
         assert_eq!(codes[9], (20, "ack"));
     }
 
-    #[test]
-    fn records_reach_the_disk_at_the_flush_interval_and_at_finish() {
-        let dir = std::env::temp_dir().join(format!("alc-recorder-unit-{}", std::process::id()));
+    fn commanded(seq: u64) -> SampleBlock {
+        let mut b = block(seq);
+        b.header.settings.excitation_amplitude_n = 100.0;
+        b
+    }
+
+    fn scratch(tag: &str) -> PathBuf {
+        let dir =
+            std::env::temp_dir().join(format!("alc-recorder-unit-{}-{tag}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
+        dir
+    }
+
+    #[test]
+    fn records_reach_the_disk_after_the_first_block_at_the_flush_interval_and_at_finish() {
+        let dir = scratch("flush");
         let mut rec = Recorder::create(&dir, &info(), &[]).unwrap();
-        rec.record_block(&block(0), 100.0);
-        rec.record_block(&block(1), 100.4);
-        assert_eq!(rec.samples_on_disk(), 0, "not due before 0.5 s");
-        rec.record_block(&block(2), 100.5);
+        rec.record_block(&commanded(0), 100.0);
+        assert_eq!(
+            rec.samples_on_disk(),
+            BLOCK as u64,
+            "the first block at once"
+        );
+        rec.record_block(&commanded(1), 100.4);
+        assert_eq!(rec.samples_on_disk(), BLOCK as u64, "not due before 0.5 s");
+        rec.record_block(&commanded(2), 100.5);
         assert_eq!(rec.samples_on_disk(), 3 * BLOCK as u64);
-        rec.record_block(&block(3), 100.6);
+        rec.record_block(&commanded(3), 100.6);
         rec.finish(&json!({"ok": true}), 100.7).unwrap();
         assert_eq!(rec.samples_on_disk(), 4 * BLOCK as u64);
         assert_eq!(rec.paused(), None);
@@ -817,6 +1146,81 @@ mod tests {
         assert_eq!(back.block(3).unwrap().accel_m_s2[0][7], 3.0);
         // A second recording into the same directory is refused, not mixed in.
         assert!(Recorder::create(&dir, &info(), &[]).is_err());
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn idle_blocks_are_summarised_but_the_pre_trigger_before_a_command_is_kept() {
+        let dir = scratch("idle");
+        let mut rec = Recorder::create(&dir, &info(), &[]).unwrap();
+        // 300 idle blocks (3 s), a command, 20 more blocks in its post-command time.
+        for seq in 0..300 {
+            rec.record_block(&block(seq), 100.0 + seq as f64 * 0.01);
+        }
+        let cmd = Command {
+            id: 1,
+            kind: CommandKind::SetFrequency { freq_rad_s: 650.0 },
+        };
+        rec.record_command(&cmd, 103.0);
+        for seq in 300..320 {
+            rec.record_block(&block(seq), 100.0 + seq as f64 * 0.01);
+        }
+        rec.finish(&json!({"ok": true}), 104.0).unwrap();
+        let back = super::super::Recording::open(&dir).unwrap();
+        // The first block, the 2 s pre-trigger (200 blocks) and the 20 after the command.
+        assert_eq!(back.blocks(), 1 + 200 + 20);
+        assert_eq!(back.idle_blocks(), 99);
+        assert_eq!(back.block(1).unwrap().header.seq, 100);
+        assert_eq!(back.block(220).unwrap().header.seq, 319);
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_full_disk_pauses_the_recorder_and_leaves_no_temporary_file() {
+        let dir = scratch("enospc");
+        let mut rec = Recorder::create(&dir, &info(), &[]).unwrap();
+        // The disk fills up in the middle of the fifth block.
+        rec.samples.fail_beyond =
+            Some(rec.samples.data_start + 4 * rec.samples.record_size as u64 + 10);
+        for seq in 0..10 {
+            rec.record_block(&commanded(seq), 100.0 + seq as f64);
+        }
+        let why = rec.paused().unwrap().to_string();
+        assert!(
+            why.contains("cannot write") && why.contains("samples.nc"),
+            "{why}"
+        );
+        rec.finish(&json!({"ok": true}), 200.0).unwrap();
+        let back = super::super::Recording::open(&dir).unwrap();
+        assert_eq!(
+            back.blocks(),
+            4,
+            "the complete blocks before the disk filled"
+        );
+        assert!(back.result_json().is_some());
+        let names: Vec<String> = std::fs::read_dir(&dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .collect();
+        assert!(!names.iter().any(|n| n.ends_with(".tmp")), "{names:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn the_size_cap_pauses_the_recorder() {
+        let dir = scratch("cap");
+        let limits = RecordLimits {
+            max_bytes: 100_000,
+            min_free_bytes: 0,
+        };
+        let mut rec = Recorder::create_with(&dir, &info(), &[], limits).unwrap();
+        for seq in 0..40 {
+            rec.record_block(&commanded(seq), 100.0 + seq as f64);
+        }
+        let why = rec.paused().unwrap().to_string();
+        assert!(why.contains("size cap of '0.1' MB"), "{why}");
+        assert!(rec.bytes_on_disk() <= 100_000);
+        assert!(rec.samples_on_disk() > 0);
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

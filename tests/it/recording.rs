@@ -159,8 +159,8 @@ fn block_value(name: &str, b: &SampleBlock, i: usize) -> f64 {
     let s = &h.settings;
     let pair = |c: char| (c as u8 - b'a') as usize;
     match name {
-        "sample_index" => (h.first_sample + i as u64) as f64,
-        "time_s" => b.time_s(i),
+        "first_sample_index" => h.first_sample as f64,
+        "first_time_s" => b.time_s(0),
         "excitation_force_n" => b.shaker_force_n[EXCITATION][i],
         "cancellation_force_n" => b.shaker_force_n[CANCELLATION][i],
         "truth_bearing_force_n" => b.truth_bearing_force_n[i],
@@ -186,22 +186,12 @@ fn block_value(name: &str, b: &SampleBlock, i: usize) -> f64 {
     }
 }
 
-/// Every variable of `samples.nc` but the wall time, for a plant with `accels` accelerometers.
-fn hashed_names(accels: usize) -> Vec<String> {
-    let mut v: Vec<String> = vec!["sample_index".into(), "time_s".into()];
-    v.extend((0..accels).map(|k| format!("accel_{k}_m_s2")));
-    v.extend(["a", "b", "c", "d"].map(|p| format!("gap_{p}_m")));
-    for p in ["a", "b", "c", "d"] {
-        v.push(format!("coil_{p}_top_a"));
-        v.push(format!("coil_{p}_bottom_a"));
-    }
-    for n in [
-        "rel_disp_1_m",
-        "rel_disp_2_m",
-        "excitation_force_n",
-        "cancellation_force_n",
-        "truth_bearing_force_n",
-        "truth_housing_accel_m_s2",
+/// Every variable of `samples.nc` but the wall time, for a plant with `accels` accelerometers,
+/// and whether it is one value per block (a header field) rather than a row of samples.
+fn hashed_names(accels: usize) -> Vec<(String, bool)> {
+    let mut v: Vec<(String, bool)> = [
+        "first_sample_index",
+        "first_time_s",
         "flags",
         "block_seq",
         "last_command_id",
@@ -211,10 +201,49 @@ fn hashed_names(accels: usize) -> Vec<String> {
         "static_n",
         "cancellation_amplitude_n",
         "cancellation_phase_deg",
-    ] {
-        v.push(n.into());
+    ]
+    .iter()
+    .map(|n| (n.to_string(), true))
+    .collect();
+    let mut rows: Vec<String> = (0..accels).map(|k| format!("accel_{k}_m_s2")).collect();
+    rows.extend(["a", "b", "c", "d"].map(|p| format!("gap_{p}_m")));
+    for p in ["a", "b", "c", "d"] {
+        rows.push(format!("coil_{p}_top_a"));
+        rows.push(format!("coil_{p}_bottom_a"));
     }
+    rows.extend(
+        [
+            "rel_disp_1_m",
+            "rel_disp_2_m",
+            "excitation_force_n",
+            "cancellation_force_n",
+            "truth_bearing_force_n",
+            "truth_housing_accel_m_s2",
+        ]
+        .map(String::from),
+    );
+    v.extend(rows.into_iter().map(|n| (n, false)));
     v
+}
+
+/// A block as a recording keeps it: every sensor channel rounded to float32 (the header is
+/// kept exactly).
+fn as_recorded(b: &SampleBlock) -> SampleBlock {
+    let mut r = *b;
+    let round = |x: &mut f64| *x = f64::from(*x as f32);
+    for ch in r
+        .accel_m_s2
+        .iter_mut()
+        .chain(r.gap_m.iter_mut())
+        .chain(r.coil_current_a.iter_mut())
+        .chain(r.rel_disp_m.iter_mut())
+        .chain(r.shaker_force_n.iter_mut())
+    {
+        ch.iter_mut().for_each(round);
+    }
+    r.truth_bearing_force_n.iter_mut().for_each(round);
+    r.truth_housing_accel_m_s2.iter_mut().for_each(round);
+    r
 }
 
 /// The command columns of `events.nc`, as `read_recording.py` hashes them, from the commands.
@@ -255,11 +284,13 @@ fn same_bits(a: f64, b: f64) -> bool {
     a.to_bits() == b.to_bits()
 }
 
-/// Whether two blocks are the same bit for bit in the header and every recorded channel.
+/// Whether a block read back is the same bit for bit as block `b` as recorded
+/// ([`as_recorded`]), in the header and every recorded channel.
 fn assert_same_block(a: &SampleBlock, b: &SampleBlock, accels: usize) {
+    let b = &as_recorded(b);
     assert_eq!(a.header, b.header);
     for i in 0..BLOCK_LEN {
-        for name in hashed_names(accels) {
+        for (name, _) in hashed_names(accels) {
             assert!(
                 same_bits(block_value(&name, a, i), block_value(&name, b, i)),
                 "{name} differs at sample {i} of block {}",
@@ -329,7 +360,8 @@ fn python_with_scipy() -> PathBuf {
 fn a_recorded_run_reads_back_in_python_bit_for_bit() {
     let python = python_with_scipy();
     let r = shared();
-    let names = hashed_names(r.info.accelerometers);
+    let hashed = hashed_names(r.info.accelerometers);
+    let names: Vec<&str> = hashed.iter().map(|(n, _)| n.as_str()).collect();
     let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("tests/data/read_recording.py");
     let out = Process::new(&python)
         .arg(&script)
@@ -344,13 +376,15 @@ fn a_recorded_run_reads_back_in_python_bit_for_bit() {
     );
     let got: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     let mut bytes = Vec::new();
-    for name in &names {
-        for b in &r.blocks {
-            for i in 0..BLOCK_LEN {
-                bytes.extend_from_slice(&block_value(name, b, i).to_be_bytes());
+    for (name, per_block) in &hashed {
+        for b in r.blocks.iter().map(as_recorded) {
+            let n = if *per_block { 1 } else { BLOCK_LEN };
+            for i in 0..n {
+                bytes.extend_from_slice(&block_value(name, &b, i).to_be_bytes());
             }
         }
     }
+    assert_eq!(got["blocks"], r.blocks.len());
     assert_eq!(got["samples"], r.blocks.len() * BLOCK_LEN);
     assert_eq!(got["samples_sha256"], sha256_hex(&bytes));
     assert_eq!(got["commands"], r.commands.len());
@@ -418,24 +452,37 @@ fn a_recording_opens_in_rust_with_every_block_command_and_ack() {
         .split(',')
         .map(|v| v.parse().unwrap())
         .collect();
-    assert!(same_bits(first[3], r.blocks[0].accel_m_s2[0][0]));
+    assert!(same_bits(
+        first[3],
+        as_recorded(&r.blocks[0]).accel_m_s2[0][0]
+    ));
     assert_eq!(text.lines().count(), 1 + r.blocks.len() * BLOCK_LEN);
     let events = std::fs::read_to_string(csv.join("events.csv")).unwrap();
     assert!(events.starts_with("kind,command_id,sample_index,wall_time_s"));
     assert!(events.contains("\nset_frequency,"), "{events}");
 }
 
+/// How closely `alc analyze` of a recording reproduces the run's phasors, relative. The run
+/// measured the doubles; the recording keeps the sensor channels as float32, which rounds each
+/// sample by at most 2^-24 (6e-8) of its value. That rounding is far below every channel's noise
+/// (the accelerometers' noise is about 1e-3 of a reading here), and the fit averages it over a
+/// window of thousands of samples, so the phasors move by about 1e-8: a re-analysis cannot be
+/// told from the run within the measurement's own uncertainty.
+const ANALYZE_TOLERANCE: f64 = 1e-6;
+
 #[test]
 fn analyze_reproduces_the_recorded_stages() {
     let r = shared();
-    let a = analyze(&r.dir, TestPlan::default().window).unwrap();
+    let all = analyze(&r.dir, TestPlan::default().window).unwrap();
+    assert_eq!(all.runs.len(), 1, "{}", all.report());
+    let a = &all.runs[0];
     let close = |x: Phasor, y: Phasor, what: &str| {
         assert!(
-            (x - y).norm() <= 1e-9 * y.norm(),
+            (x - y).norm() <= ANALYZE_TOLERANCE * y.norm(),
             "{what}: analyzed {x} recorded {y}"
         );
     };
-    assert_eq!(a.stages.len(), r.record.stages.len(), "{}", a.report());
+    assert_eq!(a.stages.len(), r.record.stages.len(), "{}", all.report());
     for (k, (s, rec)) in a.stages.iter().zip(&r.record.stages).enumerate() {
         close(
             s.accel[0],
@@ -447,17 +494,17 @@ fn analyze_reproduces_the_recorded_stages() {
     let recorded = Phasor::from_polar(f.amplitude_n, f.phase_deg.to_radians());
     close(a.identified_force, recorded, "identified force");
     let k = r.record.coefficients.stiffness_n_m;
-    assert!((a.coefficients.stiffness_n_m - k).abs() <= 1e-9 * k.abs());
+    assert!((a.coefficients.stiffness_n_m - k).abs() <= ANALYZE_TOLERANCE * k.abs());
     let c = r.record.coefficients.damping_n_s_m;
-    assert!((a.coefficients.damping_n_s_m - c).abs() <= 1e-9 * k.abs() / 650.0);
+    assert!((a.coefficients.damping_n_s_m - c).abs() <= ANALYZE_TOLERANCE * k.abs() / 650.0);
     // Another window gives a (slightly) different, still finite answer.
     let longer = alc_engine::measure::SyncWindow {
         min_periods: 20,
         min_seconds: 0.2,
     };
     let b = analyze(&r.dir, longer).unwrap();
-    assert!(b.identified_force.norm().is_finite());
-    assert!(a.report().contains("identified force"));
+    assert!(b.runs[0].identified_force.norm().is_finite());
+    assert!(all.report().contains("identified force"));
 }
 
 #[test]
@@ -542,6 +589,21 @@ fn recording_child() {
             let rate = rig.describe().sample_rate_hz;
             let recorder = Recorder::create(&dir, rig.describe(), &profiles()).expect("recorder");
             let mut plant = RecordingPlant::new(rig, recorder);
+            // A run: the shakers on, so every block is kept at full rate.
+            for (id, kind) in [
+                (1, CommandKind::SetFrequency { freq_rad_s: 650.0 }),
+                (
+                    2,
+                    CommandKind::Excitation {
+                        amplitude_n: 100.0,
+                        phase_deg: 0.0,
+                        static_n: 0.0,
+                    },
+                ),
+            ] {
+                let ack = plant.command(Command { id, kind }).expect("command");
+                assert!(ack.accepted, "{}", ack.reason());
+            }
             println!("READY");
             let t0 = Instant::now();
             let mut block = SampleBlock::empty();
@@ -579,7 +641,7 @@ fn a_recording_killed_with_sigkill_opens_with_all_but_the_last_second() {
         lines.any(|l| l.map(|l| l.contains("READY")).unwrap_or(false)),
         "the child did not start"
     );
-    std::thread::sleep(Duration::from_millis(1500));
+    std::thread::sleep(Duration::from_millis(1100));
     let killed_at = wall_clock_s();
     child.kill().expect("SIGKILL");
     let _ = child.wait();
