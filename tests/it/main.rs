@@ -11,3 +11,5 @@ mod console;
 mod engine;
 mod ipc;
 mod recording;
+mod recording_corrupt;
+mod recording_limits;

@@ -51,11 +51,11 @@ impl<P: Plant> Plant for Tap<P> {
     }
 }
 
-fn soft_model() -> Arc<RigModel> {
+pub(crate) fn soft_model() -> Arc<RigModel> {
     model("soft", false)
 }
 
-fn spec() -> RunSpec {
+pub(crate) fn spec() -> RunSpec {
     RunSpec {
         bearing: "soft".into(),
         freq_rad_s: 650.0,
@@ -66,7 +66,7 @@ fn spec() -> RunSpec {
     }
 }
 
-fn profiles() -> Vec<(String, String)> {
+pub(crate) fn profiles() -> Vec<(String, String)> {
     let p = crate::common::profiles();
     ["rig/alctr-2017.toml", "bearings/soft.toml"]
         .iter()
@@ -79,7 +79,7 @@ fn profiles() -> Vec<(String, String)> {
         .collect()
 }
 
-fn scratch(tag: &str) -> PathBuf {
+pub(crate) fn scratch(tag: &str) -> PathBuf {
     let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
         .join(format!("recording-{}-{tag}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
@@ -88,13 +88,13 @@ fn scratch(tag: &str) -> PathBuf {
 }
 
 /// A recorded `alc run` at 650 rad/s and 350 N, with what passed through the recorder.
-struct Recorded {
-    dir: PathBuf,
-    blocks: Vec<SampleBlock>,
-    commands: Vec<Command>,
-    acks: Vec<Ack>,
-    record: RunRecord,
-    info: PlantInfo,
+pub(crate) struct Recorded {
+    pub dir: PathBuf,
+    pub blocks: Vec<SampleBlock>,
+    pub commands: Vec<Command>,
+    pub acks: Vec<Ack>,
+    pub record: RunRecord,
+    pub info: PlantInfo,
 }
 
 /// Runs the identification recorded into `dir`; returns the tap's copies and the record.
@@ -125,7 +125,7 @@ fn recorded_run(dir: &Path) -> (Tap<SimRig>, RunRecord, Option<String>) {
     (tap, record, warning)
 }
 
-fn shared() -> &'static Recorded {
+pub(crate) fn shared() -> &'static Recorded {
     static R: OnceLock<Recorded> = OnceLock::new();
     R.get_or_init(|| {
         let dir = scratch("shared").join("rec");
@@ -228,7 +228,7 @@ fn hashed_names(accels: usize) -> Vec<(String, bool)> {
 
 /// A block as a recording keeps it: every sensor channel rounded to float32 (the header is
 /// kept exactly).
-fn as_recorded(b: &SampleBlock) -> SampleBlock {
+pub(crate) fn as_recorded(b: &SampleBlock) -> SampleBlock {
     let mut r = *b;
     let round = |x: &mut f64| *x = f64::from(*x as f32);
     for ch in r
@@ -286,7 +286,7 @@ fn same_bits(a: f64, b: f64) -> bool {
 
 /// Whether a block read back is the same bit for bit as block `b` as recorded
 /// ([`as_recorded`]), in the header and every recorded channel.
-fn assert_same_block(a: &SampleBlock, b: &SampleBlock, accels: usize) {
+pub(crate) fn assert_same_block(a: &SampleBlock, b: &SampleBlock, accels: usize) {
     let b = &as_recorded(b);
     assert_eq!(a.header, b.header);
     for i in 0..BLOCK_LEN {
@@ -468,7 +468,7 @@ fn a_recording_opens_in_rust_with_every_block_command_and_ack() {
 /// (the accelerometers' noise is about 1e-3 of a reading here), and the fit averages it over a
 /// window of thousands of samples, so the phasors move by about 1e-8: a re-analysis cannot be
 /// told from the run within the measurement's own uncertainty.
-const ANALYZE_TOLERANCE: f64 = 1e-6;
+pub(crate) const ANALYZE_TOLERANCE: f64 = 1e-6;
 
 #[test]
 fn analyze_reproduces_the_recorded_stages() {
