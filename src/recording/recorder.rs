@@ -575,9 +575,36 @@ impl Recorder {
             path: dir.to_path_buf(),
             source,
         })?;
-        let samples = Appender::create(dir.join(SAMPLES_FILE), &samples_schema(info, profiles))?;
-        let idle = Appender::create(dir.join(IDLE_FILE), &idle_schema(info))?;
-        let events = Appender::create(dir.join(EVENTS_FILE), &events_schema(info))?;
+        // A recording that cannot be started (a full disk) leaves none of its files behind.
+        let mut created = Vec::new();
+        let made = Recorder::start(dir, info, profiles, limits, &mut created);
+        if made.is_err() {
+            for path in created {
+                let _ = std::fs::remove_file(path);
+            }
+        }
+        made
+    }
+
+    fn start(
+        dir: &Path,
+        info: &PlantInfo,
+        profiles: &[(String, String)],
+        limits: RecordLimits,
+        created: &mut Vec<PathBuf>,
+    ) -> Result<Recorder, RecordError> {
+        let mut open = |name: &str, schema: &Schema| {
+            let path = dir.join(name);
+            let a = Appender::create(path.clone(), schema);
+            if !matches!(&a, Err(RecordError::Write { source, .. }) if source.kind() == std::io::ErrorKind::AlreadyExists)
+            {
+                created.push(path);
+            }
+            a
+        };
+        let samples = open(SAMPLES_FILE, &samples_schema(info, profiles))?;
+        let idle = open(IDLE_FILE, &idle_schema(info))?;
+        let events = open(EVENTS_FILE, &events_schema(info))?;
         let meta = json!({
             "format": "alc-recording",
             "alc_recording_version": FORMAT_VERSION,
@@ -613,6 +640,7 @@ impl Recorder {
             pretrigger_blocks: (PRE_TRIGGER_S * rate_hz / BLOCK as f64).ceil() as usize,
             rate_hz,
         };
+        created.push(dir.join(META_FILE));
         rec.write_json(META_FILE, &rec.meta)?;
         Ok(rec)
     }
