@@ -129,3 +129,63 @@ fn a_file_size_limit_pauses_alc_runs_recorder_and_the_result_is_printed() {
     assert!(rec.blocks() > 0 && rec.blocks() < shared().blocks.len());
     assert!(rec.run_record().is_some(), "result.json is written");
 }
+
+/// Writes a one-hour recording (a run of 36 stages, shakers on throughout) into the directory
+/// named by `ALC_HOUR_RECORDING`, through the recorder API and without simulating: the file
+/// on which the memory of `alc analyze`, `alc export` and `alc-replay` is measured (README).
+/// Run it with `ALC_HOUR_RECORDING=DIR cargo test --test it one_hour -- --ignored`.
+#[test]
+#[ignore = "writes about 2.8 GB; run by hand to measure memory on an hour's recording"]
+fn one_hour_recording_for_the_memory_measurement() {
+    let Some(dir) = std::env::var_os("ALC_HOUR_RECORDING") else {
+        return;
+    };
+    let dir = std::path::PathBuf::from(dir);
+    let info = &shared().info;
+    let rate = info.sample_rate_hz;
+    // An hour is about 2.8 GB: above the default cap of 2 GB.
+    let limits = alc::recording::RecordLimits::with_max_mb(4000);
+    let mut rec = Recorder::create_with(&dir, info, &profiles(), limits).unwrap();
+    let w = 650.0;
+    let blocks = (3600.0 * rate) as u64 / BLOCK_LEN as u64;
+    let per_stage = blocks / 36;
+    let mut id = 0;
+    let mut send = |rec: &mut Recorder, kind: alc_plant::CommandKind, sample: u64| {
+        id += 1;
+        rec.record_command(&alc_plant::Command { id, kind }, 1.0);
+        rec.record_ack(&alc_plant::Ack::accepted(id, sample), 1.0, true);
+    };
+    send(
+        &mut rec,
+        alc_plant::CommandKind::SetFrequency { freq_rad_s: w },
+        0,
+    );
+    let mut b = SampleBlock::empty();
+    b.header.sample_rate_hz = rate;
+    b.header.settings.excitation_amplitude_n = 100.0;
+    for seq in 0..blocks {
+        if seq % per_stage == 0 {
+            let kind = alc_plant::CommandKind::Cancellation {
+                amplitude_n: (seq / per_stage) as f64,
+                phase_deg: 0.0,
+            };
+            send(&mut rec, kind, seq * BLOCK_LEN as u64);
+        }
+        b.header.seq = seq;
+        b.header.first_sample = seq * BLOCK_LEN as u64;
+        for i in 0..BLOCK_LEN {
+            let c = (w * b.time_s(i)).cos();
+            b.accel_m_s2[0][i] = 0.1 * c;
+            b.shaker_force_n[alc_plant::CANCELLATION][i] = c;
+            b.shaker_force_n[alc_plant::EXCITATION][i] = 100.0 * c;
+            b.rel_disp_m[0][i] = 1e-5 * c;
+            b.rel_disp_m[1][i] = 1e-5 * c;
+        }
+        rec.record_block(&b, 1.0 + seq as f64 * BLOCK_LEN as f64 / rate);
+    }
+    rec.close(4000.0);
+    assert_eq!(rec.paused(), None);
+    assert_eq!(Recording::open(&dir).unwrap().blocks() as u64, blocks);
+    let a = analyze(&dir, TestPlan::default().window).unwrap();
+    assert_eq!(a.runs[0].stages.len(), 36);
+}
