@@ -670,6 +670,20 @@ impl Recorder {
         if self.paused.is_some() {
             return;
         }
+        // A file's sample indices only grow (the reader checks it): a plant that starts again
+        // from sample 0 is a new instance, for a new recording.
+        if let Some(next) = self.next_sample
+            && block.header.first_sample < next
+        {
+            self.flush(wall_time_s);
+            self.paused.get_or_insert(format!(
+                "the plant's samples went back from '{next}' to '{}' (a new plant instance): \
+                 the recording '{}' ends here",
+                block.header.first_sample,
+                self.dir.display()
+            ));
+            return;
+        }
         let first = self.next_sample.is_none();
         self.next_sample = Some(block.header.first_sample + BLOCK as u64);
         let s = &block.header.settings;
@@ -1231,6 +1245,20 @@ mod tests {
             .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
             .collect();
         assert!(!names.iter().any(|n| n.ends_with(".tmp")), "{names:?}");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn samples_going_back_end_the_recording_and_it_stays_readable() {
+        let dir = scratch("back");
+        let mut rec = Recorder::create(&dir, &info(), &[]).unwrap();
+        for seq in [0, 1, 2, 0, 1] {
+            rec.record_block(&commanded(seq), 100.0);
+        }
+        let why = rec.paused().unwrap().to_string();
+        assert!(why.contains("went back from '300' to '0'"), "{why}");
+        rec.close(101.0);
+        assert_eq!(super::super::Recording::open(&dir).unwrap().blocks(), 3);
         let _ = std::fs::remove_dir_all(&dir);
     }
 
