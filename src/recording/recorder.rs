@@ -839,14 +839,7 @@ impl Recorder {
     /// Writes the held pre-trigger, flushes everything and marks the recording closed in
     /// `meta.json` (a console's recording, which has no result).
     pub fn close(&mut self, wall_time_s: f64) {
-        if self.paused.is_none() {
-            self.release_pretrigger();
-        }
-        self.flush(wall_time_s);
-        if let Some(m) = self.meta.as_object_mut() {
-            m.insert("finished".into(), Value::Bool(true));
-            m.insert("paused".into(), json!(self.paused));
-        }
+        self.end(wall_time_s);
         if let Err(e) = self.write_json(META_FILE, &self.meta) {
             self.paused.get_or_insert(format!("{e:#}"));
         }
@@ -855,6 +848,13 @@ impl Recorder {
     /// Flushes everything, writes `result.json` and marks the recording finished. The result
     /// is written even when recording is paused (it is small and goes to its own file).
     pub fn finish(&mut self, result: &Value, wall_time_s: f64) -> Result<(), RecordError> {
+        self.end(wall_time_s);
+        self.write_json(RESULT_FILE, result)?;
+        self.write_json(META_FILE, &self.meta)
+    }
+
+    /// Writes the held pre-trigger and everything buffered, and marks `meta` finished.
+    fn end(&mut self, wall_time_s: f64) {
         if self.paused.is_none() {
             self.release_pretrigger();
         }
@@ -863,8 +863,6 @@ impl Recorder {
             m.insert("finished".into(), Value::Bool(true));
             m.insert("paused".into(), json!(self.paused));
         }
-        self.write_json(RESULT_FILE, result)?;
-        self.write_json(META_FILE, &self.meta)
     }
 
     /// Records every stage of a finished run, then finishes with its record as the result.
