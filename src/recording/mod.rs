@@ -33,10 +33,10 @@
 //! Size (format version 2). The block header is stored once per block, not once per sample,
 //! and the sensor channels as float32: its rounding (at most 2^-24 ≈ 6e-8 of a value) is far
 //! below the noise of every sensor (e.g. an accelerometer's noise floor against its reading),
-//! so a re-analysis reproduces a run's phasors to about 1e-7 relative, which is what
-//! `alc analyze` is tested to (the run's own result is computed from the doubles). A block is
+//! so a re-analysis reproduces a run's phasors to about 1e-9 relative (measured), and
+//! `alc analyze` is tested to 1e-7 (the run's own result is computed from the doubles). A block is
 //! 100 samples, so a sample costs 4 bytes per channel plus 1/100 of the 96-byte header: with the
-//! simulated rig's 19 channels, 78 bytes, 47 MB per minute at 10 kHz while running. Idle time
+//! simulated rig's 19 channels, 77 bytes: 47 MB per minute at 10 kHz while running. Idle time
 //! (both shakers off and no command for [`POST_COMMAND_S`]) is kept at full rate only for the
 //! [`PRE_TRIGGER_S`] before a command or a commanded block, and otherwise as per-block
 //! summaries in `idle.nc` (the header and mean/min/max of each channel): about 2 MB per minute.

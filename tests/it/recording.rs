@@ -466,9 +466,10 @@ fn a_recording_opens_in_rust_with_every_block_command_and_ack() {
 /// measured the doubles; the recording keeps the sensor channels as float32, which rounds each
 /// sample by at most 2^-24 (6e-8) of its value. That rounding is far below every channel's noise
 /// (the accelerometers' noise is about 1e-3 of a reading here), and the fit averages it over a
-/// window of thousands of samples, so the phasors move by about 1e-8: a re-analysis cannot be
-/// told from the run within the measurement's own uncertainty.
-pub(crate) const ANALYZE_TOLERANCE: f64 = 1e-6;
+/// window of thousands of samples, so the phasors move by about 1e-9 (the largest difference
+/// measured on this run: 1.3e-9 relative, in stage 1): a re-analysis cannot be told from the run
+/// within the measurement's own uncertainty.
+pub(crate) const ANALYZE_TOLERANCE: f64 = 1e-7;
 
 #[test]
 fn analyze_reproduces_the_recorded_stages() {
