@@ -13,7 +13,7 @@ pub fn plants() -> Result<()> {
             p.name,
             p.kind.to_string(),
             p.sample_rate_hz,
-            format!("{:?}", p.pace),
+            p.pace.to_string(),
             if p.controlled { "controlled" } else { "free" },
             p.pid
         );

@@ -77,6 +77,12 @@ impl StatusFlags {
     pub const SHAKER_LIMITED: u32 = 1 << 7;
     /// One or more blocks before this one were lost in transport.
     pub const GAP_BEFORE: u32 = 1 << 8;
+    /// A hardware plant: the controller was silent (no valid frame of its session) for the
+    /// bridge's liveness timeout before this block, or stalled and was resynchronized.
+    pub const CONTROLLER_SILENT: u32 = 1 << 10;
+    /// A hardware plant: the controller restarted before this block (a new session); what was
+    /// identified before is stale.
+    pub const CONTROLLER_RESTARTED: u32 = 1 << 11;
 
     /// Whether every bit of `bit` is set.
     pub fn has(self, bit: u32) -> bool {
@@ -90,7 +96,7 @@ impl StatusFlags {
 
     /// Names of the set bits, for logs and reports.
     pub fn names(self) -> Vec<&'static str> {
-        const NAMES: [(u32, &str); 9] = [
+        const NAMES: [(u32, &str); 11] = [
             (StatusFlags::LEVITATING, "levitating"),
             (StatusFlags::TOUCHDOWN, "touchdown"),
             (StatusFlags::CURRENT_SATURATED, "current-saturated"),
@@ -100,6 +106,8 @@ impl StatusFlags {
             (StatusFlags::TRUTH_VALID, "truth-valid"),
             (StatusFlags::SHAKER_LIMITED, "shaker-limited"),
             (StatusFlags::GAP_BEFORE, "gap-before"),
+            (StatusFlags::CONTROLLER_SILENT, "controller-silent"),
+            (StatusFlags::CONTROLLER_RESTARTED, "controller-restarted"),
         ];
         NAMES
             .iter()

@@ -12,11 +12,21 @@
 //! - a block with a missing fragment is dropped when a later block completes; the next block
 //!   delivered carries [`StatusFlags::GAP_BEFORE`]. Nothing is interpolated.
 //! - a frame with a bad CRC, length or payload, or of an unsupported version, is refused.
-//! - a frame of a new session id means the controller restarted: the queue and every partial
-//!   block are dropped, the bridge says HELLO again, and the next call returns
-//!   [`PlantError::Lost`] once, saying that everything before is stale. Nothing is replayed.
-//! - no valid frame for the liveness timeout (200 ms) makes `next_block` return
-//!   [`PlantError::Lost`].
+//! - frames of another session than the current one are dropped and counted (a forged
+//!   heartbeat cannot end the link); a FAULT `NOT_CONNECTED` of another session only makes the
+//!   bridge say HELLO again (at most every 200 ms). A restart is known from the HELLO_ACK that
+//!   answers the bridge's own nonce under a new session id: the queue and every partial block are
+//!   dropped, and the first block of the new session carries [`StatusFlags::GAP_BEFORE`] and
+//!   [`StatusFlags::CONTROLLER_RESTARTED`]. Nothing is replayed; a command in flight fails with
+//!   [`PlantError::Lost`] (it may or may not have run).
+//! - no valid frame of the session for the liveness timeout (500 ms), or paced blocks whose
+//!   fragments all fall outside the reassembly window for that long (a stalled controller or
+//!   bridge): the bridge says HELLO again, which resynchronizes the block sequence, and the next
+//!   block carries [`StatusFlags::CONTROLLER_SILENT`]. It never gives up: `next_block` times out
+//!   while the controller is away, and only dropping the plant ends the link.
+//! - sequence rules (PROTOCOL.md §7): fragments outside [`REASSEMBLY_WINDOW`] blocks ahead of
+//!   the last accepted block, and blocks whose `first_sample` does not increase, are dropped and
+//!   counted, so that no forged or replayed fragment can wedge the reassembly.
 //!
 //! This module knows nothing of iceoryx2: the `alc-bridge` binary serves a [`UdpPlant`] with
 //! `alc_plant::ipc::serve`.
@@ -28,7 +38,10 @@ use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use alc_plant::{Ack, Command, Plant, PlantError, PlantInfo, PlantKind, SampleBlock, StatusFlags};
+use alc_plant::{
+    Ack, BLOCK_LEN, Command, Pace, Plant, PlantError, PlantInfo, PlantKind, SampleBlock,
+    StatusFlags,
+};
 
 use crate::emulator::is_transient;
 use crate::frame::{
@@ -42,6 +55,14 @@ use crate::{BridgeError, io_error};
 const POLL: Duration = Duration::from_millis(5);
 /// Partial blocks kept while their fragments arrive.
 const MAX_PARTIAL_BLOCKS: usize = 8;
+/// Fragments are accepted for blocks `next .. next + REASSEMBLY_WINDOW`, where `next` follows the
+/// last accepted block: 640 ms of blocks at real time.
+pub const REASSEMBLY_WINDOW: u64 = 64;
+/// Shortest interval between two handshakes started by a FAULT `NOT_CONNECTED` of another
+/// session (a hint that the controller restarted, which anyone could forge without a key).
+const HINT_INTERVAL: Duration = Duration::from_millis(200);
+/// After a refusal of its versions during a reconnection, the bridge tries again this often.
+const REFUSED_RETRY: Duration = Duration::from_secs(1);
 /// Shortest condition-variable wait.
 const MIN_WAIT: Duration = Duration::from_micros(200);
 
@@ -52,7 +73,8 @@ pub struct UdpConfig {
     pub connect_timeout: Duration,
     /// Interval of HELLO retransmissions while connecting.
     pub hello_interval: Duration,
-    /// Silence of the controller after which the plant is reported lost.
+    /// Silence of the controller after which the bridge flags the next block
+    /// [`StatusFlags::CONTROLLER_SILENT`] and says HELLO again (it never gives up).
     pub liveness_timeout: Duration,
     /// Interval of the bridge's heartbeats.
     pub heartbeat_interval: Duration,
@@ -71,7 +93,7 @@ impl Default for UdpConfig {
         UdpConfig {
             connect_timeout: Duration::from_secs(1),
             hello_interval: Duration::from_millis(50),
-            liveness_timeout: Duration::from_millis(200),
+            liveness_timeout: Duration::from_millis(500),
             heartbeat_interval: Duration::from_millis(50),
             ack_timeout: Duration::from_secs(1),
             retransmit_interval: Duration::from_millis(20),
@@ -103,6 +125,17 @@ pub struct UdpStats {
     pub version_refused: u64,
     /// Frames of a session that was left after a restart.
     pub stale_frames: u64,
+    /// Frames of a session that is neither the current one nor a retired one (forged, or of a
+    /// controller that restarted), dropped.
+    pub foreign_session_frames: u64,
+    /// Fragments outside the reassembly window ahead of the last accepted block, dropped.
+    pub out_of_window_fragments: u64,
+    /// Complete blocks whose `first_sample` did not increase (replayed or forged), dropped.
+    pub stale_blocks: u64,
+    /// Times the controller fell silent for the liveness timeout.
+    pub silences: u64,
+    /// Times the bridge said HELLO again to resynchronize a stalled block sequence.
+    pub resyncs: u64,
     /// Commands sent again for want of an acknowledgement.
     pub retransmits: u64,
     /// Acknowledgements of requests no longer waited for (answers to retransmissions).
@@ -121,13 +154,36 @@ pub struct UdpStats {
     pub send_errors: u64,
 }
 
+/// Where the link to the controller stands, for the operator ([`UdpPlant::link_status`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum LinkStatus {
+    /// Blocks and acknowledgements flow.
+    Connected,
+    /// The controller fell silent; the bridge says HELLO until it answers.
+    Silent,
+    /// Saying HELLO again (a restart hint, a stall or a forgotten bridge).
+    Reconnecting,
+    /// The controller refused the versions the bridge speaks (at its first connection).
+    Refused,
+}
+
+impl std::fmt::Display for LinkStatus {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            LinkStatus::Connected => "connected",
+            LinkStatus::Silent => "controller silent",
+            LinkStatus::Reconnecting => "reconnecting",
+            LinkStatus::Refused => "refused",
+        })
+    }
+}
+
 /// The link to the controller.
 #[derive(Debug, Clone)]
 enum Link {
     /// Saying HELLO with this nonce, since `since`.
     Handshaking {
         nonce: u64,
-        since: Instant,
         next_hello: Instant,
     },
     Connected,
@@ -156,15 +212,24 @@ struct State {
     /// Sequence number of the next block to deliver; older fragments are late.
     next_seq: u64,
     partials: BTreeMap<u64, Partial>,
-    gap_pending: bool,
+    /// Status bits for the next block delivered (a gap, a silence, a restart).
+    flags_pending: u32,
+    /// `first_sample` of the last block accepted in this session.
+    last_first_sample: Option<u64>,
+    /// When the last block was accepted (or the session began).
+    last_block_at: Instant,
+    /// Fragments refused for the window since the last accepted block.
+    refused_since_block: u64,
+    /// When the last handshake began.
+    last_handshake: Instant,
+    /// The controller has been silent for the liveness timeout and not heard since.
+    silent: bool,
     ready: VecDeque<Box<SampleBlock>>,
     next_command_request: u64,
     awaiting: Option<u64>,
     ack: Option<Ack>,
     next_block_request: u64,
     outstanding_block_request: Option<(u64, Instant)>,
-    /// A restart to report once, as an error of the next call.
-    restart_notice: Option<String>,
     last_fault: Option<Fault>,
     stats: UdpStats,
 }
@@ -236,6 +301,7 @@ impl Shared {
     }
 
     fn timers(&self, st: &mut State, now: Instant) {
+        let liveness = self.config.liveness_timeout;
         match st.link {
             Link::Handshaking {
                 nonce, next_hello, ..
@@ -244,6 +310,25 @@ impl Shared {
                 if let Link::Handshaking { next_hello, .. } = &mut st.link {
                     *next_hello = now + self.config.hello_interval;
                 }
+            }
+            Link::Connected if now.saturating_duration_since(st.last_heard) > liveness => {
+                // Silent: say HELLO again (a restarted controller answers it under its new
+                // session), and flag the next block; never give up.
+                st.silent = true;
+                st.stats.silences += 1;
+                st.flags_pending |= StatusFlags::CONTROLLER_SILENT;
+                self.start_handshake(st, now);
+            }
+            Link::Connected
+                if st.refused_since_block > 0
+                    && now.saturating_duration_since(st.last_block_at) > liveness
+                    && !is_lockstep(st) =>
+            {
+                // Blocks keep coming but none fits the window: a stall left the sequence
+                // behind. The HELLO_ACK states the controller's next block sequence number.
+                st.stats.resyncs += 1;
+                st.flags_pending |= StatusFlags::CONTROLLER_SILENT | StatusFlags::GAP_BEFORE;
+                self.start_handshake(st, now);
             }
             Link::Connected if now >= st.next_heartbeat => {
                 st.next_heartbeat = now + self.config.heartbeat_interval;
@@ -289,12 +374,20 @@ impl Shared {
             return;
         }
         if frame.session_id != st.session_id {
-            self.restarted(st, frame.session_id, now);
+            // Never accepted: anyone can write a session id. A NOT_CONNECTED of another session
+            // may be a restarted controller answering a heartbeat: say HELLO to find out (the
+            // HELLO_ACK must echo this bridge's nonce).
+            st.stats.foreign_session_frames += 1;
+            let hint =
+                matches!(&frame.message, Message::Fault(f) if f.code == FaultCode::NOT_CONNECTED);
+            if hint && now.saturating_duration_since(st.last_handshake) >= HINT_INTERVAL {
+                self.start_handshake(st, now);
+            }
             return;
         }
         st.last_heard = now;
         match frame.message {
-            Message::SampleBlock(f) => self.on_fragment(st, f),
+            Message::SampleBlock(f) => self.on_fragment(st, f, now),
             Message::Ack(a) => {
                 if st.awaiting == Some(a.request_id) && st.ack.is_none() {
                     st.ack = Some(a.ack);
@@ -309,8 +402,8 @@ impl Shared {
                     st.stats.watchdog_faults += 1;
                 }
                 if f.code == FaultCode::NOT_CONNECTED {
-                    // The controller forgot this bridge without restarting (another bridge said
-                    // HELLO): say HELLO again. Its memory of acknowledged requests is gone.
+                    // The controller forgot this bridge without restarting: say HELLO again.
+                    // Its memory of acknowledged requests is gone.
                     self.start_handshake(st, now);
                 }
                 st.last_fault = Some(f);
@@ -321,30 +414,26 @@ impl Shared {
 
     fn start_handshake(&self, st: &mut State, now: Instant) {
         let nonce = new_nonce();
+        st.last_handshake = now;
         st.link = Link::Handshaking {
             nonce,
-            since: now,
             next_hello: now + self.config.hello_interval,
         };
         self.send_hello(st, nonce);
     }
 
-    /// A frame of another session: the controller restarted.
-    fn restarted(&self, st: &mut State, new_session: u64, now: Instant) {
+    /// The HELLO_ACK of a new session: the controller restarted.
+    fn restarted(&self, st: &mut State) {
         let old = st.session_id;
         st.retired.push(old);
+        // A bounded memory: the oldest retired sessions are forgotten.
+        if st.retired.len() > 16 {
+            st.retired.remove(0);
+        }
         st.stats.restarts += 1;
-        let dropped = st.ready.len() + st.partials.len();
         st.ready.clear();
-        st.partials.clear();
-        st.outstanding_block_request = None;
-        st.restart_notice = Some(format!(
-            "the controller at {} restarted (session {old:#018x} became {new_session:#018x}) \
-             and was reconnected; {dropped} queued blocks were dropped, nothing was replayed, \
-             and everything identified before is stale",
-            self.controller
-        ));
-        self.start_handshake(st, now);
+        st.last_first_sample = None;
+        st.flags_pending |= StatusFlags::CONTROLLER_RESTARTED | StatusFlags::GAP_BEFORE;
     }
 
     fn on_hello_ack(&self, st: &mut State, session_id: u64, ack: &HelloAck, now: Instant) {
@@ -359,29 +448,47 @@ impl Shared {
         let version_ok = (MIN_WIRE_VERSION..=MAX_WIRE_VERSION).contains(&ack.version);
         if ack.status != HelloStatus::Accepted || !version_ok {
             st.stats.version_refused += 1;
-            st.link = Link::Refused {
-                theirs: ack.max_version,
-            };
+            if st.hello_ack.is_none() {
+                st.link = Link::Refused {
+                    theirs: ack.max_version,
+                };
+            } else if let Link::Handshaking { next_hello, .. } = &mut st.link {
+                // A reconnection: the controller may be upgraded again; the bridge stays.
+                *next_hello = now + REFUSED_RETRY;
+            }
             return;
         }
         let reconnection = st.hello_ack.is_some();
+        if reconnection && session_id != st.session_id {
+            self.restarted(st);
+        }
         st.link = Link::Connected;
         st.session_id = session_id;
         st.hello_ack = Some(ack.clone());
         st.last_heard = now;
+        st.last_block_at = now;
+        st.refused_since_block = 0;
+        st.silent = false;
         st.next_heartbeat = now;
+        if reconnection && ack.next_block_seq != st.next_seq {
+            st.flags_pending |= StatusFlags::GAP_BEFORE;
+        }
         st.next_seq = ack.next_block_seq;
         st.partials.clear();
-        st.gap_pending = reconnection;
         st.next_command_request = 1;
         st.next_block_request = 1;
         st.outstanding_block_request = None;
     }
 
-    fn on_fragment(&self, st: &mut State, f: BlockFragment) {
+    fn on_fragment(&self, st: &mut State, f: BlockFragment, now: Instant) {
         st.stats.fragments += 1;
         if f.block_seq < st.next_seq {
             st.stats.late_fragments += 1;
+            return;
+        }
+        if f.block_seq - st.next_seq >= REASSEMBLY_WINDOW {
+            st.stats.out_of_window_fragments += 1;
+            st.refused_since_block += 1;
             return;
         }
         let index = usize::from(f.index);
@@ -410,14 +517,14 @@ impl Shared {
         if partial.received == FRAGMENTS_PER_BLOCK
             && let Some(done) = st.partials.remove(&f.block_seq)
         {
-            self.complete(st, f.block_seq, &done.data);
+            self.complete(st, f.block_seq, &done.data, now);
         }
         while st.partials.len() > MAX_PARTIAL_BLOCKS {
             st.partials.pop_first();
         }
     }
 
-    fn complete(&self, st: &mut State, seq: u64, bytes: &[u8]) {
+    fn complete(&self, st: &mut State, seq: u64, bytes: &[u8], now: Instant) {
         let mut block = match frame::decode_block(bytes) {
             Ok(b) => Box::new(b),
             Err(_) => {
@@ -436,12 +543,21 @@ impl Shared {
                 return;
             }
         }
+        let first = block.header.first_sample;
+        if st.last_first_sample.is_some_and(|last| first <= last) {
+            // A replayed or forged block: the rig's samples only go forward within a session.
+            st.stats.stale_blocks += 1;
+            return;
+        }
+        st.last_first_sample = Some(first);
+        st.last_block_at = now;
+        st.refused_since_block = 0;
         // Every block before this one that has not completed is given up.
         let lost = seq - st.next_seq;
         st.partials.retain(|&k, _| k > seq);
         if lost > 0 {
             st.stats.blocks_lost += lost;
-            st.gap_pending = true;
+            st.flags_pending |= StatusFlags::GAP_BEFORE;
         }
         st.next_seq = seq + 1;
         if st.ready.len() >= self.config.block_buffer.max(1) {
@@ -449,16 +565,21 @@ impl Shared {
             st.stats.blocks_lost += 1;
             match st.ready.front_mut() {
                 Some(front) => front.header.flags.set(StatusFlags::GAP_BEFORE),
-                None => st.gap_pending = true,
+                None => st.flags_pending |= StatusFlags::GAP_BEFORE,
             }
         }
-        if st.gap_pending {
-            block.header.flags.set(StatusFlags::GAP_BEFORE);
-            st.gap_pending = false;
-        }
+        block.header.flags.set(st.flags_pending);
+        st.flags_pending = 0;
         st.ready.push_back(block);
         st.outstanding_block_request = None;
     }
+}
+
+/// Whether the controller produces a block per request.
+fn is_lockstep(st: &State) -> bool {
+    st.hello_ack
+        .as_ref()
+        .is_some_and(|a| a.block_period_us == 0)
 }
 
 /// The rig's real-time controller, reached over UDP, as a [`Plant`] (kind: hardware).
@@ -497,7 +618,6 @@ impl UdpPlant {
         let state = State {
             link: Link::Handshaking {
                 nonce: new_nonce(),
-                since: now,
                 next_hello: now,
             },
             session_id: 0,
@@ -507,14 +627,18 @@ impl UdpPlant {
             next_heartbeat: now,
             next_seq: 0,
             partials: BTreeMap::new(),
-            gap_pending: false,
+            flags_pending: 0,
+            last_first_sample: None,
+            last_block_at: now,
+            refused_since_block: 0,
+            last_handshake: now,
+            silent: false,
             ready: VecDeque::new(),
             next_command_request: 1,
             awaiting: None,
             ack: None,
             next_block_request: 1,
             outstanding_block_request: None,
-            restart_notice: None,
             last_fault: None,
             stats: UdpStats::default(),
         };
@@ -614,37 +738,66 @@ impl UdpPlant {
             .is_some_and(|a| a.block_period_us == 0)
     }
 
+    /// Wall-clock time between the controller's blocks (`None` in lockstep).
+    pub fn block_period(&self) -> Option<Duration> {
+        self.shared
+            .lock()
+            .hello_ack
+            .as_ref()
+            .filter(|a| a.block_period_us > 0)
+            .map(|a| Duration::from_micros(u64::from(a.block_period_us)))
+    }
+
+    /// The pace to serve this controller at, and how long a server should wait for one block:
+    /// the controller's own real time (`Realtime` at 10 ms a block, the factor of a faster
+    /// controller) and one block period, or `Lockstep` and `lockstep_wait`. A server that waits
+    /// no longer than that never holds command acknowledgements up for more than a block.
+    pub fn serving_pace(&self, lockstep_wait: Duration) -> (Pace, Duration) {
+        let rate_hz = self.info.sample_rate_hz;
+        match self.block_period() {
+            None => (Pace::Lockstep, lockstep_wait),
+            Some(period) => {
+                // A controller's rate that gives no duration is served at its own period.
+                let real_block =
+                    Duration::try_from_secs_f64(BLOCK_LEN as f64 / rate_hz).unwrap_or(period);
+                let factor = real_block.as_secs_f64() / period.as_secs_f64();
+                let pace = if (factor - 1.0).abs() < 1e-6 {
+                    Pace::Realtime
+                } else {
+                    Pace::Factor(factor)
+                };
+                (pace, period)
+            }
+        }
+    }
+
     /// The controller's address.
     pub fn controller_addr(&self) -> SocketAddr {
         self.shared.controller
     }
 
-    /// The restart notice, once, with the description of the new session.
-    fn take_notice(&mut self, st: &mut State) -> Option<PlantError> {
-        let notice = st.restart_notice.take()?;
-        Some(PlantError::Lost(notice))
-    }
-
-    fn refused(theirs: u16) -> PlantError {
-        PlantError::ProtocolMismatch {
-            ours: u32::from(MAX_WIRE_VERSION),
-            theirs: u32::from(theirs),
+    /// Where the link stands: connected, silent, or saying HELLO again.
+    pub fn link_status(&self) -> LinkStatus {
+        let st = self.shared.lock();
+        match st.link {
+            Link::Connected => LinkStatus::Connected,
+            Link::Refused { .. } => LinkStatus::Refused,
+            Link::Handshaking { .. } if st.silent => LinkStatus::Silent,
+            Link::Handshaking { .. } => LinkStatus::Reconnecting,
         }
     }
-}
 
-impl Plant for UdpPlant {
-    fn describe(&self) -> &PlantInfo {
-        &self.info
-    }
-
-    fn command(&mut self, command: Command) -> Result<Ack, PlantError> {
+    /// [`Plant::command`] with its own acknowledgement timeout (the all-stop of a shutdown waits
+    /// less than the configured one).
+    pub fn command_within(
+        &mut self,
+        command: Command,
+        ack_timeout: Duration,
+    ) -> Result<Ack, PlantError> {
         let shared = Arc::clone(&self.shared);
         let config = &shared.config;
         let mut st = shared.lock();
-        if let Some(e) = self.take_notice(&mut st) {
-            return Err(e);
-        }
+
         match st.link {
             Link::Connected => {}
             Link::Refused { theirs } => return Err(Self::refused(theirs)),
@@ -669,7 +822,7 @@ impl Plant for UdpPlant {
         });
         shared.send(&mut st, message.clone(), 0);
         let start = Instant::now();
-        let deadline = start + config.ack_timeout;
+        let deadline = start + ack_timeout;
         let mut last_sent = start;
         let mut transmissions = 1u32;
         loop {
@@ -679,10 +832,18 @@ impl Plant for UdpPlant {
             }
             if st.session_id != session || !matches!(st.link, Link::Connected) {
                 st.awaiting = None;
-                let why = self.take_notice(&mut st).map_or_else(
-                    || "the controller forgot this bridge".to_string(),
-                    |e| e.to_string(),
-                );
+                let why = if st.session_id == session {
+                    format!(
+                        "the link to the controller at {} was reset while waiting",
+                        shared.controller
+                    )
+                } else {
+                    format!(
+                        "the controller at {} restarted (session {session:#018x} became {:#018x}); \
+                         nothing was replayed, and everything identified before is stale",
+                        shared.controller, st.session_id
+                    )
+                };
                 return Err(PlantError::Lost(format!(
                     "{why}; command {} may or may not have been carried out",
                     command.id
@@ -696,7 +857,7 @@ impl Plant for UdpPlant {
                      ({transmissions} transmissions)",
                     shared.controller,
                     command.id,
-                    config.ack_timeout.as_millis()
+                    ack_timeout.as_millis()
                 )));
             }
             if now >= last_sent + config.retransmit_interval {
@@ -710,15 +871,30 @@ impl Plant for UdpPlant {
         }
     }
 
+    fn refused(theirs: u16) -> PlantError {
+        PlantError::ProtocolMismatch {
+            ours: u32::from(MAX_WIRE_VERSION),
+            theirs: u32::from(theirs),
+        }
+    }
+}
+
+impl Plant for UdpPlant {
+    fn describe(&self) -> &PlantInfo {
+        &self.info
+    }
+
+    fn command(&mut self, command: Command) -> Result<Ack, PlantError> {
+        let timeout = self.shared.config.ack_timeout;
+        self.command_within(command, timeout)
+    }
+
     fn next_block(&mut self, out: &mut SampleBlock, timeout: Duration) -> Result<(), PlantError> {
         let shared = Arc::clone(&self.shared);
         let config = &shared.config;
         let deadline = Instant::now() + timeout;
         let mut st = shared.lock();
         loop {
-            if let Some(e) = self.take_notice(&mut st) {
-                return Err(e);
-            }
             if let Some(block) = st.ready.pop_front() {
                 *out = *block;
                 st.stats.blocks += 1;
@@ -731,35 +907,14 @@ impl Plant for UdpPlant {
             let mut until = deadline;
             match st.link {
                 Link::Refused { theirs } => return Err(Self::refused(theirs)),
-                Link::Handshaking { since, .. } => {
-                    let waited = now.saturating_duration_since(since);
-                    if waited > config.liveness_timeout {
-                        return Err(PlantError::Lost(format!(
-                            "the controller at {} has not answered HELLO for {} ms",
-                            shared.controller,
-                            waited.as_millis()
-                        )));
-                    }
-                    until = until.min(since + config.liveness_timeout);
-                }
+                // Reconnecting (the receiver thread says HELLO): no block until it answers; the
+                // call times out, and the caller asks again.
+                Link::Handshaking { .. } => {}
                 Link::Connected => {
                     if let Some(ack) = &st.hello_ack {
                         self.info = info_of(ack);
                     }
-                    let silence = now.saturating_duration_since(st.last_heard);
-                    if silence > config.liveness_timeout {
-                        return Err(PlantError::Lost(format!(
-                            "the controller at {} has been silent for {} ms",
-                            shared.controller,
-                            silence.as_millis()
-                        )));
-                    }
-                    until = until.min(st.last_heard + config.liveness_timeout);
-                    let lockstep = st
-                        .hello_ack
-                        .as_ref()
-                        .is_some_and(|a| a.block_period_us == 0);
-                    if lockstep {
+                    if is_lockstep(&st) {
                         let retry = match st.outstanding_block_request {
                             None => {
                                 let id = st.next_block_request;

@@ -22,12 +22,15 @@ mod crc;
 pub mod emulator;
 pub mod frame;
 
-pub use client::{UdpConfig, UdpPlant, UdpStats};
+pub use client::{LinkStatus, REASSEMBLY_WINDOW, UdpConfig, UdpPlant, UdpStats};
 pub use crc::crc32c;
 pub use emulator::{
     ControllerEmulator, EmulatorConfig, EmulatorHandle, EmulatorStats, FaultConfig,
     RESTART_COMMAND_ID, WATCHDOG_COMMAND_ID,
 };
+
+/// Id of the all-stop `alc-bridge` sends the controller when it is told to end.
+pub const SHUTDOWN_COMMAND_ID: u64 = u64::MAX - 2;
 
 /// How fast the emulator produces blocks: the seam's one `Pace`.
 pub use alc_plant::Pace;

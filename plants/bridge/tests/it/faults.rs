@@ -27,7 +27,7 @@ fn hello(nonce: u64) -> Message {
     })
 }
 
-fn accept(nonce: u64) -> HelloAck {
+pub fn accept(nonce: u64) -> HelloAck {
     HelloAck {
         status: HelloStatus::Accepted,
         version: WIRE_VERSION,
@@ -59,7 +59,7 @@ fn accept(nonce: u64) -> HelloAck {
 
 /// A scripted controller on a raw socket: it answers the first HELLO with `answer(nonce)`, then
 /// runs `then` with the bridge's address. Returns the thread.
-fn fake_controller(
+pub fn fake_controller(
     answer: impl FnOnce(u64) -> HelloAck + Send + 'static,
     then: impl FnOnce(&mut Raw, std::net::SocketAddr) + Send + 'static,
 ) -> (std::net::SocketAddr, std::thread::JoinHandle<()>) {
@@ -242,7 +242,7 @@ fn the_bridge_refuses_frames_of_another_version() {
 }
 
 #[test]
-fn a_restart_is_reported_once_and_blocks_continue_from_the_new_session() {
+fn a_restart_is_flagged_once_and_blocks_continue_from_the_new_session() {
     let (emulator, log) = start(lockstep());
     let mut plant = UdpPlant::connect(emulator.local_addr(), patient()).unwrap();
     let first_session = plant.session_id();
@@ -253,17 +253,15 @@ fn a_restart_is_reported_once_and_blocks_continue_from_the_new_session() {
     assert_eq!(block.header.first_sample, 200);
     emulator.restart().unwrap();
 
-    let err = plant.next_block(&mut block, BLOCK_WAIT).unwrap_err();
-    let msg = err.to_string();
-    assert!(matches!(err, PlantError::Lost(_)), "{msg}");
-    assert!(msg.contains("restarted") && msg.contains("stale"), "{msg}");
-    // Reported once: the next call goes on with the new session and the reset plant.
+    // Never an error: the first block of the new session, of the reset plant, says so.
     plant.next_block(&mut block, BLOCK_WAIT).unwrap();
     assert_eq!(block.header.first_sample, 0);
     assert!(block.header.flags.has(StatusFlags::GAP_BEFORE));
+    assert!(block.header.flags.has(StatusFlags::CONTROLLER_RESTARTED));
     plant.next_block(&mut block, BLOCK_WAIT).unwrap();
     assert_eq!(block.header.first_sample, 100);
     assert!(!block.header.flags.has(StatusFlags::GAP_BEFORE));
+    assert!(!block.header.flags.has(StatusFlags::CONTROLLER_RESTARTED));
     let ack = plant
         .command(Command {
             id: 1,
@@ -282,7 +280,7 @@ fn a_restart_is_reported_once_and_blocks_continue_from_the_new_session() {
 }
 
 #[test]
-fn a_silent_controller_is_reported_lost() {
+fn a_silent_controller_is_flagged_and_never_given_up() {
     let config = EmulatorConfig {
         pace: Pace::Realtime,
         watchdog_timeout: Duration::from_secs(60),
@@ -297,22 +295,24 @@ fn a_silent_controller_is_reported_lost() {
     let mut block = SampleBlock::empty();
     plant.next_block(&mut block, BLOCK_WAIT).unwrap();
     emulator.stop().unwrap();
-    // Blocks already queued may still come; then the silence is noticed, well before the wait
-    // of the call runs out.
+    // Blocks already queued may still come; then the calls time out, never report the plant
+    // lost, and the link says the controller is silent.
+    let wait = Duration::from_millis(100);
     let err = loop {
-        match plant.next_block(&mut block, BLOCK_WAIT) {
+        match plant.next_block(&mut block, wait) {
             Ok(()) => continue,
             Err(e) => break e,
         }
     };
-    let msg = err.to_string();
-    assert!(matches!(err, PlantError::Lost(_)), "{msg}");
-    assert!(msg.contains("silent"), "{msg}");
-    // And it stays lost.
+    assert!(matches!(err, PlantError::Timeout(_)), "{err}");
+    eventually("the silence is noticed", || {
+        plant.link_status() == alc_bridge::LinkStatus::Silent
+    });
     assert!(matches!(
-        plant.next_block(&mut block, BLOCK_WAIT),
-        Err(PlantError::Lost(_))
+        plant.next_block(&mut block, wait),
+        Err(PlantError::Timeout(_))
     ));
+    assert_eq!(plant.stats().silences, 1);
 }
 
 #[test]

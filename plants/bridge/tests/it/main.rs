@@ -2,6 +2,7 @@
 //! to end on loopback between the controller emulator (over a mock plant) and the `UdpPlant`.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod attacks;
 mod codec;
 mod end_to_end;
 mod faults;
