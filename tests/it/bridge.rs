@@ -98,3 +98,61 @@ fn with_five_percent_loss_and_reordering_the_identification_completes_and_counts
     let err = r["error"]["amplitude_pct"].as_f64().unwrap().abs();
     assert!(err < 0.1, "amplitude error {err} %");
 }
+
+/// Sends SIGTERM to `p` and waits for its end; returns its status and how long it took.
+fn terminate(p: &mut Proc) -> (std::process::ExitStatus, Duration) {
+    let pid = p.0.id().to_string();
+    let t0 = Instant::now();
+    let kill = Command::new("kill").args(["-TERM", &pid]).status().unwrap();
+    assert!(kill.success());
+    loop {
+        if let Some(status) = p.0.try_wait().unwrap() {
+            return (status, t0.elapsed());
+        }
+        assert!(t0.elapsed() < Duration::from_secs(10), "no exit after SIGTERM");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+#[test]
+fn sigterm_ends_bridge_and_emulator_cleanly_after_an_all_stop() {
+    let (mut controller, mut bridge, name) = chain("realtime", &[]);
+    // The bridge serves at the controller's real time, printed as a word.
+    let out = alc(&["plants"]);
+    let text = String::from_utf8_lossy(&out.stdout).to_string();
+    let line = text.lines().find(|l| l.starts_with(&name)).unwrap();
+    assert!(line.contains("pace realtime"), "{line}");
+    let (status, took) = terminate(&mut bridge);
+    assert!(status.success(), "{status:?}");
+    // 0.5 s by design (one block wait, then a 200 ms all-stop); a loaded machine gets slack.
+    assert!(took < Duration::from_millis(1500), "{took:?}");
+    let (status, _) = terminate(&mut controller);
+    assert!(status.success(), "the emulator ended {status:?} on SIGTERM");
+}
+
+#[test]
+fn the_emulator_needs_no_name_and_refuses_an_open_key_file() {
+    let dir = std::env::temp_dir().join(unique("key"));
+    std::fs::create_dir_all(&dir).unwrap();
+    let key = dir.join("rig.key");
+    std::fs::write(&key, "000102030405060708090a0b0c0d0e0f\n").unwrap();
+    use std::os::unix::fs::PermissionsExt;
+    std::fs::set_permissions(&key, std::fs::Permissions::from_mode(0o644)).unwrap();
+    let out = Command::new(sibling_bin("alc-sim"))
+        .args(["--controller-udp", "127.0.0.1:0", "--key"])
+        .arg(&key)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(!out.status.success());
+    assert!(err.contains("rig.key") && err.contains("'0644'"), "{err}");
+    // Without a key, not on an open interface.
+    let out = Command::new(sibling_bin("alc-sim"))
+        .args(["--controller-udp", "0.0.0.0:0"])
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr).to_string();
+    assert!(!out.status.success());
+    assert!(err.contains("loopback only") && !err.contains("--name"), "{err}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}

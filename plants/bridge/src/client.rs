@@ -33,7 +33,7 @@
 
 use std::collections::{BTreeMap, VecDeque};
 use std::net::{SocketAddr, ToSocketAddrs, UdpSocket};
-use std::sync::atomic::{AtomicBool, AtomicU32, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU32, AtomicU64, Ordering};
 use std::sync::{Arc, Condvar, Mutex, MutexGuard};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -47,8 +47,9 @@ use crate::emulator::is_transient;
 use crate::frame::{
     self, BLOCK_WIRE_LEN, BlockFragment, BlockRequest, CommandFrame, FLAG_RETRANSMIT,
     FRAGMENT_DATA_LEN, FRAGMENTS_PER_BLOCK, Fault, FaultCode, Frame, FrameError, Heartbeat, Hello,
-    HelloAck, HelloStatus, MAX_WIRE_VERSION, MIN_WIRE_VERSION, Message,
+    HelloAck, HelloStatus, MAX_WIRE_VERSION, MIN_WIRE_VERSION, Message, ReplayWindow,
 };
+use crate::siphash::Key;
 use crate::{BridgeError, io_error};
 
 /// How often the receiver thread looks at its timers when nothing arrives.
@@ -86,6 +87,10 @@ pub struct UdpConfig {
     pub block_retry: Duration,
     /// Blocks kept for a caller that falls behind; older ones are dropped and counted lost.
     pub block_buffer: usize,
+    /// The rig's pre-shared key (`crate::load_key`): every frame is sealed and checked with it.
+    /// Without one the frames carry the MAC of the all-zero key, which authenticates nothing,
+    /// and the bridge talks to a controller on loopback only.
+    pub key: Option<Key>,
 }
 
 impl Default for UdpConfig {
@@ -99,6 +104,7 @@ impl Default for UdpConfig {
             retransmit_interval: Duration::from_millis(20),
             block_retry: Duration::from_millis(20),
             block_buffer: 64,
+            key: None,
         }
     }
 }
@@ -121,6 +127,10 @@ pub struct UdpStats {
     pub bad_frames: u64,
     /// Of these, datagrams with a bad CRC.
     pub bad_crc: u64,
+    /// Of these, datagrams whose MAC does not match the key (forged, or sealed with another key).
+    pub bad_mac: u64,
+    /// Frames of the session whose replay counter was not fresh (replayed), dropped.
+    pub replayed: u64,
     /// Of these, frames or blocks of an unsupported protocol version.
     pub version_refused: u64,
     /// Frames of a session that was left after a restart.
@@ -191,6 +201,10 @@ enum Link {
     Refused {
         theirs: u16,
     },
+    /// The controller serves another bridge (FAULT `CONTROLLER_TAKEN` at the first connection).
+    Taken {
+        text: String,
+    },
 }
 
 /// A block whose fragments are arriving.
@@ -224,6 +238,8 @@ struct State {
     last_handshake: Instant,
     /// The controller has been silent for the liveness timeout and not heard since.
     silent: bool,
+    /// The controller's replay counters seen in this session.
+    rx_window: ReplayWindow,
     ready: VecDeque<Box<SampleBlock>>,
     next_command_request: u64,
     awaiting: Option<u64>,
@@ -239,6 +255,8 @@ struct Shared {
     wake: Condvar,
     socket: UdpSocket,
     tx_seq: AtomicU32,
+    tx_counter: AtomicU64,
+    key: Key,
     stop: AtomicBool,
     config: UdpConfig,
     controller: SocketAddr,
@@ -263,7 +281,12 @@ impl Shared {
             frame.version = ack.version;
         }
         frame.flags = flags;
-        if self.socket.send(&frame::encode(&frame)).is_err() {
+        frame.counter = self.tx_counter.fetch_add(1, Ordering::Relaxed);
+        if self
+            .socket
+            .send(&frame::encode_keyed(&frame, &self.key))
+            .is_err()
+        {
             st.stats.send_errors += 1;
         }
     }
@@ -345,12 +368,13 @@ impl Shared {
     }
 
     fn handle(&self, st: &mut State, bytes: &[u8], now: Instant) {
-        let frame = match frame::decode(bytes) {
+        let frame = match frame::decode_keyed(bytes, &self.key) {
             Ok(f) => f,
             Err(e) => {
                 st.stats.bad_frames += 1;
                 match e {
                     FrameError::BadCrc { .. } => st.stats.bad_crc += 1,
+                    FrameError::BadMac => st.stats.bad_mac += 1,
                     FrameError::UnsupportedVersion { .. } => st.stats.version_refused += 1,
                     _ => {}
                 }
@@ -362,13 +386,20 @@ impl Shared {
             return;
         }
         if let Message::HelloAck(ack) = &frame.message {
-            self.on_hello_ack(st, frame.session_id, ack, now);
+            self.on_hello_ack(st, &frame, ack, now);
             return;
         }
         if !matches!(st.link, Link::Connected) {
             // Before the HELLO_ACK only a fault is of interest (a version refusal explains itself).
             if let Message::Fault(f) = frame.message {
                 st.stats.faults += 1;
+                // Taken at the first connection: this bridge was never the controller's, and
+                // says so. Later (a reconnection) it keeps saying HELLO until it is free again.
+                if f.code == FaultCode::CONTROLLER_TAKEN && st.hello_ack.is_none() {
+                    st.link = Link::Taken {
+                        text: f.text.clone(),
+                    };
+                }
                 st.last_fault = Some(f);
             }
             return;
@@ -383,6 +414,10 @@ impl Shared {
             if hint && now.saturating_duration_since(st.last_handshake) >= HINT_INTERVAL {
                 self.start_handshake(st, now);
             }
+            return;
+        }
+        if !st.rx_window.accept(frame.counter) {
+            st.stats.replayed += 1;
             return;
         }
         st.last_heard = now;
@@ -436,7 +471,8 @@ impl Shared {
         st.flags_pending |= StatusFlags::CONTROLLER_RESTARTED | StatusFlags::GAP_BEFORE;
     }
 
-    fn on_hello_ack(&self, st: &mut State, session_id: u64, ack: &HelloAck, now: Instant) {
+    fn on_hello_ack(&self, st: &mut State, frame: &Frame, ack: &HelloAck, now: Instant) {
+        let session_id = frame.session_id;
         let Link::Handshaking { nonce, .. } = st.link else {
             // A HELLO_ACK of a repeated HELLO: the first one counted.
             return;
@@ -461,6 +497,12 @@ impl Shared {
         let reconnection = st.hello_ack.is_some();
         if reconnection && session_id != st.session_id {
             self.restarted(st);
+        }
+        if !reconnection || session_id != st.session_id {
+            st.rx_window = ReplayWindow::starting_at(frame.counter);
+        } else {
+            // The same controller: its counters go on.
+            st.rx_window.accept(frame.counter);
         }
         st.link = Link::Connected;
         st.session_id = session_id;
@@ -600,6 +642,12 @@ impl UdpPlant {
             .ok_or_else(|| {
                 BridgeError::Config("the controller's address resolves to nothing".to_string())
             })?;
+        if config.key.is_none() && !addr.ip().is_loopback() {
+            return Err(BridgeError::Config(format!(
+                "without a pre-shared key the bridge reaches a controller on loopback only, and \
+                 '{addr}' is not: give the rig's key file (--key)"
+            )));
+        }
         // A controller on this machine is reached from loopback, any other from any interface.
         let local: SocketAddr = match (addr.ip().is_loopback(), addr.is_ipv4()) {
             (true, true) => ([127, 0, 0, 1], 0).into(),
@@ -633,6 +681,7 @@ impl UdpPlant {
             refused_since_block: 0,
             last_handshake: now,
             silent: false,
+            rx_window: ReplayWindow::starting_at(0),
             ready: VecDeque::new(),
             next_command_request: 1,
             awaiting: None,
@@ -647,6 +696,8 @@ impl UdpPlant {
             wake: Condvar::new(),
             socket,
             tx_seq: AtomicU32::new(0),
+            tx_counter: AtomicU64::new(frame::initial_counter()),
+            key: config.key.unwrap_or_default(),
             stop: AtomicBool::new(false),
             config,
             controller: addr,
@@ -685,6 +736,12 @@ impl UdpPlant {
                         ours: u32::from(MAX_WIRE_VERSION),
                         theirs: u32::from(*theirs),
                     }));
+                }
+                Link::Taken { text } => {
+                    return Err(BridgeError::Taken {
+                        controller: shared.controller,
+                        text: text.clone(),
+                    });
                 }
                 Link::Handshaking { .. } => {}
             }
@@ -781,7 +838,7 @@ impl UdpPlant {
         let st = self.shared.lock();
         match st.link {
             Link::Connected => LinkStatus::Connected,
-            Link::Refused { .. } => LinkStatus::Refused,
+            Link::Refused { .. } | Link::Taken { .. } => LinkStatus::Refused,
             Link::Handshaking { .. } if st.silent => LinkStatus::Silent,
             Link::Handshaking { .. } => LinkStatus::Reconnecting,
         }
@@ -801,7 +858,7 @@ impl UdpPlant {
         match st.link {
             Link::Connected => {}
             Link::Refused { theirs } => return Err(Self::refused(theirs)),
-            Link::Handshaking { .. } => {
+            Link::Handshaking { .. } | Link::Taken { .. } => {
                 return Err(PlantError::Lost(format!(
                     "not connected to the controller at {}: reconnecting; command {} was not sent",
                     shared.controller, command.id
@@ -909,7 +966,7 @@ impl Plant for UdpPlant {
                 Link::Refused { theirs } => return Err(Self::refused(theirs)),
                 // Reconnecting (the receiver thread says HELLO): no block until it answers; the
                 // call times out, and the caller asks again.
-                Link::Handshaking { .. } => {}
+                Link::Handshaking { .. } | Link::Taken { .. } => {}
                 Link::Connected => {
                     if let Some(ack) = &st.hello_ack {
                         self.info = info_of(ack);

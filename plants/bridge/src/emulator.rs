@@ -40,7 +40,9 @@ use rand_chacha::ChaCha8Rng;
 use crate::frame::{
     self, AckFrame, BlockFragment, BlockRequest, CommandFrame, Fault, FaultCode, Frame, FrameError,
     Heartbeat, Hello, HelloAck, HelloStatus, MAX_WIRE_VERSION, MIN_WIRE_VERSION, Message,
+    ReplayWindow,
 };
+use crate::siphash::Key;
 use crate::{BridgeError, io_error};
 
 /// Id of the all-stop command the watchdog sends into the plant.
@@ -56,6 +58,11 @@ const MIN_WAIT: Duration = Duration::from_micros(50);
 const ACK_MEMORY: usize = 64;
 /// Shortest interval between two BAD_FRAME faults to one address.
 const BAD_FRAME_FAULT_INTERVAL: Duration = Duration::from_millis(100);
+/// Shortest interval between two log lines about refused HELLOs.
+const REFUSAL_LOG_INTERVAL: Duration = Duration::from_secs(1);
+/// A peer silent for this many watchdog timeouts is forgotten: nothing more is sent to it, and
+/// another bridge may say HELLO.
+const PEER_EXPIRY_WATCHDOGS: u32 = 4;
 
 /// Faults the emulator injects into the datagrams it sends.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -114,6 +121,9 @@ pub struct EmulatorConfig {
     pub faults: FaultConfig,
     /// Write a line to stderr for each connection, watchdog trip and restart.
     pub log: bool,
+    /// The rig's pre-shared key (`crate::load_key`): every frame is sealed and checked with it.
+    /// Without one the emulator binds loopback only.
+    pub key: Option<Key>,
 }
 
 impl Default for EmulatorConfig {
@@ -125,6 +135,7 @@ impl Default for EmulatorConfig {
             plant_timeout: Duration::from_secs(1),
             faults: FaultConfig::default(),
             log: false,
+            key: None,
         }
     }
 }
@@ -152,8 +163,17 @@ pub struct EmulatorStats {
     pub bad_frames: u64,
     /// Datagrams refused for a bad CRC.
     pub bad_crc: u64,
+    /// Datagrams refused for a MAC that does not match the key.
+    pub bad_mac: u64,
+    /// Frames of the peer whose replay counter was not fresh, and HELLOs from the peer's address
+    /// whose counter is not above its last one (replayed), dropped.
+    pub replayed: u64,
     /// HELLOs refused for their version range.
     pub version_refusals: u64,
+    /// HELLOs from another address refused while the current bridge's session was alive.
+    pub taken_refusals: u64,
+    /// Peers forgotten after [`PEER_EXPIRY_WATCHDOGS`] watchdog timeouts of silence.
+    pub peers_expired: u64,
     /// Frames from a peer or session that had not said HELLO, answered with NOT_CONNECTED.
     pub not_connected: u64,
     /// Frames of a type the controller does not expect (or a BLOCK_REQUEST when paced).
@@ -187,6 +207,8 @@ struct Peer {
     acks: VecDeque<(u64, Ack)>,
     /// The highest block request id served.
     last_block_request: u64,
+    /// The bridge's replay counters seen since its HELLO.
+    window: ReplayWindow,
 }
 
 /// The fault injector and what it holds back.
@@ -222,8 +244,14 @@ pub struct ControllerEmulator<P: Plant> {
     session_id: u64,
     started: Instant,
     tx_seq: u32,
+    tx_counter: u64,
+    key: Key,
     peer: Option<Peer>,
     tripped: bool,
+    /// A trip whose flag no block has carried yet (paced blocks stop while tripped).
+    trip_unreported: bool,
+    /// When a refused HELLO was last logged, and how many were refused since without a line.
+    refusal_log: Option<(Instant, u64)>,
     next_block_seq: u64,
     /// First sample of the next block.
     next_sample: u64,
@@ -255,9 +283,22 @@ impl<P: Plant> ControllerEmulator<P> {
             .pace
             .check()
             .map_err(|e| BridgeError::Config(e.to_string()))?;
-        let socket = UdpSocket::bind(addr).map_err(io_error("bind the controller socket"))?;
+        let addrs: Vec<SocketAddr> = addr
+            .to_socket_addrs()
+            .map_err(io_error("resolve the controller's address"))?
+            .collect();
+        if config.key.is_none()
+            && let Some(open) = addrs.iter().find(|a| !a.ip().is_loopback())
+        {
+            return Err(BridgeError::Config(format!(
+                "without a pre-shared key the controller binds loopback only, and '{open}' is \
+                 not: give the rig's key file (--key)"
+            )));
+        }
+        let socket = UdpSocket::bind(&addrs[..]).map_err(io_error("bind the controller socket"))?;
         let now = Instant::now();
         let session_id = new_session_id(0);
+        let key = config.key;
         Ok(ControllerEmulator {
             socket,
             plant,
@@ -266,8 +307,12 @@ impl<P: Plant> ControllerEmulator<P> {
             session_id,
             started: now,
             tx_seq: 0,
+            tx_counter: frame::initial_counter(),
+            key: key.unwrap_or_default(),
             peer: None,
             tripped: false,
+            trip_unreported: false,
+            refusal_log: None,
             next_block_seq: 0,
             next_sample: 0,
             schedule: None,
@@ -337,6 +382,30 @@ impl<P: Plant> ControllerEmulator<P> {
             "restarted as session {:#018x}",
             self.session_id
         ));
+    }
+
+    /// Ends serving as a controller told to stop does: an all-stop into the plant (id
+    /// [`crate::SHUTDOWN_COMMAND_ID`]), then the blocks of `ramp` of rig time, sent to the bridge, so
+    /// that the shakers have ramped down before the process ends. Returns what happened, for the
+    /// log.
+    pub fn shut_down(&mut self, ramp: Duration) -> String {
+        let stop = Command {
+            id: crate::SHUTDOWN_COMMAND_ID,
+            kind: CommandKind::AllStop,
+        };
+        let outcome = match self.plant.command(stop) {
+            Ok(ack) if ack.accepted => "all-stopped".to_string(),
+            Ok(ack) => format!("the all-stop was refused: {}", ack.reason()),
+            Err(e) => return format!("the all-stop failed: {e}"),
+        };
+        let block_s = BLOCK_LEN as f64 / self.plant.describe().sample_rate_hz;
+        let blocks = (ramp.as_secs_f64() / block_s).ceil() as u64;
+        for _ in 0..blocks {
+            if let Err(e) = self.send_block() {
+                return format!("{outcome}; the ramp's blocks failed: {e}");
+            }
+        }
+        format!("{outcome}, {blocks} blocks of ramp sent")
     }
 
     /// Runs until `stop` is set (looked at every few milliseconds).
@@ -437,7 +506,7 @@ impl<P: Plant> ControllerEmulator<P> {
 
     fn handle(&mut self, bytes: &[u8], from: SocketAddr, now: Instant) -> Result<(), BridgeError> {
         self.stats.frames_received += 1;
-        let frame = match frame::decode(bytes) {
+        let frame = match frame::decode_keyed(bytes, &self.key) {
             Ok(frame) => frame,
             Err(e) => {
                 self.refuse_frame(from, &e, now);
@@ -445,7 +514,7 @@ impl<P: Plant> ControllerEmulator<P> {
             }
         };
         if let Message::Hello(hello) = frame.message {
-            self.on_hello(hello, from, now);
+            self.on_hello(hello, frame.counter, from, now);
             return Ok(());
         }
         let known = self
@@ -464,6 +533,12 @@ impl<P: Plant> ControllerEmulator<P> {
             );
             return Ok(());
         }
+        if let Some(peer) = &mut self.peer
+            && !peer.window.accept(frame.counter)
+        {
+            self.stats.replayed += 1;
+            return Ok(());
+        }
         match frame.message {
             Message::Heartbeat(_) => self.heard(now),
             Message::Command(c) => {
@@ -479,8 +554,10 @@ impl<P: Plant> ControllerEmulator<P> {
     /// Counts a refused datagram and tells its sender, at most every 100 ms.
     fn refuse_frame(&mut self, from: SocketAddr, e: &FrameError, now: Instant) {
         self.stats.bad_frames += 1;
-        if matches!(e, FrameError::BadCrc { .. }) {
-            self.stats.bad_crc += 1;
+        match e {
+            FrameError::BadCrc { .. } => self.stats.bad_crc += 1,
+            FrameError::BadMac => self.stats.bad_mac += 1,
+            _ => {}
         }
         let recent = self
             .last_bad_frame_fault
@@ -503,7 +580,7 @@ impl<P: Plant> ControllerEmulator<P> {
         self.tripped = false;
     }
 
-    fn on_hello(&mut self, hello: Hello, from: SocketAddr, now: Instant) {
+    fn on_hello(&mut self, hello: Hello, counter: u64, from: SocketAddr, now: Instant) {
         let min = hello.min_version.max(MIN_WIRE_VERSION);
         let max = hello.max_version.min(MAX_WIRE_VERSION);
         if min > max {
@@ -516,17 +593,42 @@ impl<P: Plant> ControllerEmulator<P> {
                 "the bridge speaks versions {}..={}, the controller {MIN_WIRE_VERSION}..={MAX_WIRE_VERSION}",
                 hello.min_version, hello.max_version
             );
-            self.log(format_args!("refused a HELLO: {text}"));
+            self.log_refusal(now, format_args!("refused a HELLO from {from}: {text}"));
             self.send_to(
                 Message::Fault(Fault::new(FaultCode::VERSION_UNSUPPORTED, &text)),
                 from,
             );
             return;
         }
-        let repeated = self
-            .peer
-            .as_ref()
-            .is_some_and(|p| p.addr == from && p.nonce == hello.bridge_nonce);
+        // One bridge session at a time: another address is refused while the peer is alive.
+        if let Some(peer) = self.peer.as_ref().filter(|p| p.addr != from)
+            && now.saturating_duration_since(peer.last_heard) <= self.config.watchdog_timeout
+        {
+            let current = peer.addr;
+            self.stats.taken_refusals += 1;
+            let text = format!(
+                "the controller is taken: it serves the bridge at {current}, one at a time"
+            );
+            self.send_to(
+                Message::Fault(Fault::new(FaultCode::CONTROLLER_TAKEN, &text)),
+                from,
+            );
+            self.log_refusal(now, format_args!("refused a HELLO from {from}: serving {current}"));
+            return;
+        }
+        let same_addr = self.peer.as_ref().filter(|p| p.addr == from);
+        let repeated = same_addr.is_some_and(|p| p.nonce == hello.bridge_nonce);
+        // A bridge's counters only go up, over its restarts too: a HELLO of the peer's address
+        // that is not above its last counter is a replay, never a reconnection.
+        if same_addr.is_some_and(|p| counter <= p.window.highest()) {
+            self.stats.replayed += 1;
+            return;
+        }
+        if let Some(p) = &mut self.peer
+            && repeated
+        {
+            p.window.accept(counter);
+        }
         if !repeated {
             self.log(format_args!("bridge {from} connected"));
             self.peer = Some(Peer {
@@ -536,6 +638,7 @@ impl<P: Plant> ControllerEmulator<P> {
                 highest_request: 0,
                 acks: VecDeque::new(),
                 last_block_request: 0,
+                window: ReplayWindow::starting_at(counter),
             });
             self.last_block.clear();
             self.schedule =
@@ -642,6 +745,10 @@ impl<P: Plant> ControllerEmulator<P> {
             return Ok(());
         }
         schedule.take(now);
+        if self.tripped {
+            // The bridge is silent: nothing streams to it (a spoofed HELLO must not buy a flood).
+            return Ok(());
+        }
         self.send_block()
     }
 
@@ -662,8 +769,9 @@ impl<P: Plant> ControllerEmulator<P> {
                 return Err(BridgeError::Plant(e));
             }
         }
-        if self.tripped {
+        if self.tripped || self.trip_unreported {
             self.block.header.flags.set(StatusFlags::WATCHDOG_TRIPPED);
+            self.trip_unreported = false;
         }
         self.next_sample = self.block.header.first_sample + BLOCK_LEN as u64;
         let encoded = frame::encode_block(&self.block);
@@ -695,10 +803,22 @@ impl<P: Plant> ControllerEmulator<P> {
             return;
         };
         let silence = now.saturating_duration_since(peer.last_heard);
+        if self.tripped && silence > self.config.watchdog_timeout * PEER_EXPIRY_WATCHDOGS {
+            let addr = peer.addr;
+            self.peer = None;
+            self.schedule = None;
+            self.stats.peers_expired += 1;
+            self.log(format_args!(
+                "bridge {addr} silent for {} ms: forgotten, another bridge may connect",
+                silence.as_millis()
+            ));
+            return;
+        }
         if self.tripped || silence <= self.config.watchdog_timeout {
             return;
         }
         self.tripped = true;
+        self.trip_unreported = true;
         self.stats.watchdog_trips += 1;
         self.stats.last_trip_silence = Some(silence);
         let stop = Command {
@@ -730,9 +850,11 @@ impl<P: Plant> ControllerEmulator<P> {
 
     /// Frames `message` and hands it to the fault injector.
     fn send_to(&mut self, message: Message, to: SocketAddr) {
-        let frame = Frame::new(self.session_id, self.tx_seq, message);
+        let mut frame = Frame::new(self.session_id, self.tx_seq, message);
+        frame.counter = self.tx_counter;
         self.tx_seq = self.tx_seq.wrapping_add(1);
-        let mut bytes = frame::encode(&frame);
+        self.tx_counter += 1;
+        let mut bytes = frame::encode_keyed(&frame, &self.key);
         self.stats.datagrams_sent += 1;
         let f = self.faults.config;
         if self.faults.rng.random_bool(f.drop_fraction) {
@@ -790,6 +912,26 @@ impl<P: Plant> ControllerEmulator<P> {
     fn raw_send(&mut self, bytes: &[u8], to: SocketAddr) {
         if self.socket.send_to(bytes, to).is_err() {
             self.stats.send_errors += 1;
+        }
+    }
+
+    /// Logs a refused HELLO, at most one line per [`REFUSAL_LOG_INTERVAL`], saying how many
+    /// went unlogged in between.
+    fn log_refusal(&mut self, now: Instant, line: std::fmt::Arguments<'_>) {
+        match &mut self.refusal_log {
+            Some((at, unlogged)) if now.saturating_duration_since(*at) < REFUSAL_LOG_INTERVAL => {
+                *unlogged += 1;
+            }
+            _ => {
+                let unlogged = self.refusal_log.map_or(0, |(_, n)| n);
+                let more = if unlogged > 0 {
+                    format!(" ({unlogged} more refused HELLOs not logged)")
+                } else {
+                    String::new()
+                };
+                self.log(format_args!("{line}{more}"));
+                self.refusal_log = Some((now, 0));
+            }
         }
     }
 

@@ -1,11 +1,14 @@
 //! The frame codec of the controller protocol (PROTOCOL.md §2–§4).
 //!
 //! A frame is one UDP datagram: a 24-byte header (magic, version, message type, flags, session id,
-//! sequence number, payload length), the payload of its message type, and a CRC-32C over header
-//! and payload. Everything is little-endian. [`encode`] writes a frame, and [`decode`] checks
-//! length, magic, CRC and version before it reads a payload, and returns a [`FrameError`] for
-//! anything it does not accept: it never panics, whatever the bytes (a property test feeds it
-//! random and mutated datagrams).
+//! sequence number, payload length), the payload of its message type, the sender's replay
+//! counter and a SipHash-2-4 MAC over all of these under the pre-shared key (the all-zero key
+//! when there is none), and a CRC-32C over everything before it. Everything is little-endian.
+//! [`encode_keyed`] writes a frame, and [`decode_keyed`] checks length, magic, version, CRC and
+//! MAC before it reads a payload, and returns a [`FrameError`] for anything it does not accept:
+//! it never panics, whatever the bytes (a property test feeds it random and mutated datagrams).
+//! [`encode`] and [`decode`] use the all-zero key. Whether a counter is fresh is the receiver's
+//! business ([`ReplayWindow`]).
 //!
 //! A sample block (17 688 bytes) does not fit a datagram: [`encode_block`] writes it, and
 //! [`fragment_block`] cuts it into [`FRAGMENTS_PER_BLOCK`] fragments of at most
@@ -20,25 +23,29 @@ use alc_plant::{
 };
 
 use crate::crc::crc32c;
+use crate::siphash::{Key, siphash24};
 
 /// The first four bytes of every frame.
 pub const MAGIC: [u8; 4] = *b"ALCB";
-/// The protocol version this codec writes. Version 2: HELLO_ACK appends the rig's frequency and
-/// static preload ranges and its design preload (and blocks carry `alc_plant::PROTOCOL_VERSION`
-/// 2).
-pub const WIRE_VERSION: u16 = 2;
-/// The oldest protocol version this codec reads.
-pub const MIN_WIRE_VERSION: u16 = 2;
+/// The protocol version this codec writes. Version 3: every frame carries a replay counter and a
+/// SipHash-2-4 MAC before its CRC (version 2 appended the rig's ranges to HELLO_ACK).
+pub const WIRE_VERSION: u16 = 3;
+/// The oldest protocol version this codec reads (a version-2 frame has another trailer).
+pub const MIN_WIRE_VERSION: u16 = 3;
 /// The newest protocol version this codec reads.
-pub const MAX_WIRE_VERSION: u16 = 2;
+pub const MAX_WIRE_VERSION: u16 = 3;
 /// Length of the frame header, in bytes.
 pub const HEADER_LEN: usize = 24;
+/// Length of the replay counter and the MAC that follow the payload, in bytes.
+pub const AUTH_LEN: usize = 16;
 /// Length of the CRC trailer, in bytes.
 pub const CRC_LEN: usize = 4;
+/// Bytes of a frame besides its payload.
+pub const OVERHEAD_LEN: usize = HEADER_LEN + AUTH_LEN + CRC_LEN;
 /// Largest datagram either side sends or accepts, in bytes.
 pub const MAX_DATAGRAM_LEN: usize = 1400;
 /// Largest payload of a frame, in bytes.
-pub const MAX_PAYLOAD_LEN: usize = MAX_DATAGRAM_LEN - HEADER_LEN - CRC_LEN;
+pub const MAX_PAYLOAD_LEN: usize = MAX_DATAGRAM_LEN - OVERHEAD_LEN;
 /// Length of the fragment header inside a SAMPLE_BLOCK payload, in bytes.
 pub const FRAGMENT_HEADER_LEN: usize = 16;
 /// Largest piece of a block one fragment carries, in bytes.
@@ -111,6 +118,9 @@ pub struct Frame {
     pub session_id: u64,
     /// Sequence number of this frame in its direction, wrapping.
     pub seq: u32,
+    /// The sender's replay counter: strictly increasing over every frame it sends (PROTOCOL.md
+    /// §2a); the MAC covers it.
+    pub counter: u64,
     pub message: Message,
 }
 
@@ -122,6 +132,7 @@ impl Frame {
             flags: 0,
             session_id,
             seq,
+            counter: 0,
             message,
         }
     }
@@ -263,6 +274,8 @@ impl FaultCode {
     pub const AMPLIFIER: FaultCode = FaultCode(5);
     /// The rig's own loop failed to produce a block or execute a command.
     pub const PLANT: FaultCode = FaultCode(6);
+    /// The controller serves another bridge's session: this HELLO was refused.
+    pub const CONTROLLER_TAKEN: FaultCode = FaultCode(7);
 
     /// A name for logs.
     pub fn name(self) -> &'static str {
@@ -273,6 +286,7 @@ impl FaultCode {
             4 => "bad-frame",
             5 => "amplifier",
             6 => "plant",
+            7 => "controller-taken",
             _ => "unknown",
         }
     }
@@ -319,6 +333,8 @@ pub enum FrameError {
     },
     #[error("bad CRC: frame says {sent:#010x}, bytes give {computed:#010x}")]
     BadCrc { sent: u32, computed: u32 },
+    #[error("bad MAC: the frame was not sealed with this side's key")]
+    BadMac,
     #[error(
         "unsupported protocol version '{version}' (this side speaks {MIN_WIRE_VERSION}..={MAX_WIRE_VERSION})"
     )]
@@ -329,12 +345,17 @@ pub enum FrameError {
     Malformed { what: &'static str, reason: String },
 }
 
-/// Writes `frame` as one datagram.
+/// Writes `frame` as one datagram, sealed with the all-zero key (no pre-shared key).
+pub fn encode(frame: &Frame) -> Vec<u8> {
+    encode_keyed(frame, &Key::default())
+}
+
+/// Writes `frame` as one datagram, its MAC under `key`.
 ///
 /// Strings longer than their field allows are cut at a character boundary. A fragment whose data
 /// is longer than [`FRAGMENT_DATA_LEN`] gives a datagram that [`decode`] refuses as too long: use
 /// [`fragment_block`] to cut blocks.
-pub fn encode(frame: &Frame) -> Vec<u8> {
+pub fn encode_keyed(frame: &Frame, key: &Key) -> Vec<u8> {
     let mut out = Vec::with_capacity(MAX_DATAGRAM_LEN);
     out.extend_from_slice(&MAGIC);
     out.extend_from_slice(&frame.version.to_le_bytes());
@@ -350,15 +371,35 @@ pub fn encode(frame: &Frame) -> Vec<u8> {
     // `decode` refuses the datagram as too long anyway.
     let declared = u16::try_from(payload_len).unwrap_or(u16::MAX);
     out[20..22].copy_from_slice(&declared.to_le_bytes());
-    let crc = crc32c(&out);
-    out.extend_from_slice(&crc.to_le_bytes());
+    out.extend_from_slice(&frame.counter.to_le_bytes());
+    out.extend_from_slice(&[0; 8 + CRC_LEN]);
+    seal(&mut out, key);
     out
 }
 
-/// Reads one datagram, checking its length, magic, CRC and version first.
+/// Writes the MAC under `key` and the CRC of an encoded frame again, after its header, payload
+/// or counter were changed in place (tests forge frames so). Shorter buffers are left alone.
+pub fn seal(bytes: &mut [u8], key: &Key) {
+    let n = bytes.len();
+    if n < OVERHEAD_LEN {
+        return;
+    }
+    let mac_at = n - CRC_LEN - 8;
+    let mac = siphash24(key, &bytes[..mac_at]);
+    bytes[mac_at..n - CRC_LEN].copy_from_slice(&mac.to_le_bytes());
+    let crc = crc32c(&bytes[..n - CRC_LEN]);
+    bytes[n - CRC_LEN..].copy_from_slice(&crc.to_le_bytes());
+}
+
+/// Reads one datagram sealed with the all-zero key.
 pub fn decode(bytes: &[u8]) -> Result<Frame, FrameError> {
+    decode_keyed(bytes, &Key::default())
+}
+
+/// Reads one datagram, checking its length, magic, version, CRC and MAC under `key` first.
+pub fn decode_keyed(bytes: &[u8], key: &Key) -> Result<Frame, FrameError> {
     let len_bytes = bytes.len();
-    if len_bytes < HEADER_LEN + CRC_LEN {
+    if len_bytes < OVERHEAD_LEN {
         return Err(FrameError::TooShort { len_bytes });
     }
     if len_bytes > MAX_DATAGRAM_LEN {
@@ -369,30 +410,39 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, FrameError> {
         return Err(FrameError::BadMagic);
     }
     let version = header.u16()?;
+    // Before version 3 a frame had no counter and MAC: its length fields mean something else.
+    if version < MIN_WIRE_VERSION {
+        return Err(FrameError::UnsupportedVersion { version });
+    }
     let type_code = header.u8()?;
     let flags = header.u8()?;
     let session_id = header.u64()?;
     let seq = header.u32()?;
     let declared_bytes = usize::from(header.u16()?);
-    let actual_bytes = len_bytes - HEADER_LEN - CRC_LEN;
+    let actual_bytes = len_bytes - OVERHEAD_LEN;
     if declared_bytes != actual_bytes {
         return Err(FrameError::LengthMismatch {
             declared_bytes,
             actual_bytes,
         });
     }
-    let body_end = len_bytes - CRC_LEN;
-    let mut trailer = Reader::new(&bytes[body_end..], "crc");
+    let body_end = HEADER_LEN + actual_bytes;
+    let mut trailer = Reader::new(&bytes[body_end..], "trailer");
+    let counter = trailer.u64()?;
+    let mac = trailer.u64()?;
     let sent = trailer.u32()?;
-    let computed = crc32c(&bytes[..body_end]);
+    let computed = crc32c(&bytes[..len_bytes - CRC_LEN]);
     if sent != computed {
         return Err(FrameError::BadCrc { sent, computed });
+    }
+    if mac != siphash24(key, &bytes[..body_end + 8]) {
+        return Err(FrameError::BadMac);
     }
     let Some(message_type) = MessageType::from_code(type_code) else {
         return Err(FrameError::UnknownType { code: type_code });
     };
     let known = (MIN_WIRE_VERSION..=MAX_WIRE_VERSION).contains(&version);
-    if version == 0 || !(known || message_type.is_version_independent()) {
+    if !(known || message_type.is_version_independent()) {
         return Err(FrameError::UnsupportedVersion { version });
     }
     let message = decode_payload(message_type, &bytes[HEADER_LEN..body_end])?;
@@ -401,8 +451,65 @@ pub fn decode(bytes: &[u8]) -> Result<Frame, FrameError> {
         flags,
         session_id,
         seq,
+        counter,
         message,
     })
+}
+
+/// Which replay counters of one sender were seen: the highest, and a bitmap of the 64 below it,
+/// so that datagrams reordered in transit still pass while a repeated counter never does.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ReplayWindow {
+    highest: u64,
+    /// Bit `i` set: counter `highest - i` was seen (bit 0 is `highest` itself).
+    seen: u64,
+}
+
+impl ReplayWindow {
+    /// Counters the window remembers below the highest.
+    pub const WIDTH: u64 = 64;
+
+    /// A window whose first accepted counter is `first`: nothing at or below it is fresh.
+    pub fn starting_at(first: u64) -> Self {
+        ReplayWindow {
+            highest: first,
+            seen: u64::MAX,
+        }
+    }
+
+    /// Whether `counter` is fresh (and records it): above the highest, or within the window below
+    /// it and not seen before.
+    pub fn accept(&mut self, counter: u64) -> bool {
+        if counter > self.highest {
+            let shift = counter - self.highest;
+            self.seen = if shift >= Self::WIDTH {
+                1
+            } else {
+                (self.seen << shift) | 1
+            };
+            self.highest = counter;
+            return true;
+        }
+        let back = self.highest - counter;
+        if back >= Self::WIDTH || self.seen & (1 << back) != 0 {
+            return false;
+        }
+        self.seen |= 1 << back;
+        true
+    }
+
+    /// The highest counter accepted.
+    pub fn highest(&self) -> u64 {
+        self.highest
+    }
+}
+
+/// A sender's first replay counter: the wall clock in microseconds since 1970, so that a sender
+/// that restarts goes on above the counters it used before (and 1 before 1970).
+pub fn initial_counter() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(1, |d| u64::try_from(d.as_micros()).unwrap_or(u64::MAX / 2))
 }
 
 fn encode_payload(message: &Message, out: &mut Vec<u8>) {
@@ -971,8 +1078,8 @@ mod tests {
 
     #[test]
     fn sizes_are_those_of_the_protocol_document() {
-        assert_eq!(MAX_PAYLOAD_LEN, 1372);
-        assert_eq!(FRAGMENT_DATA_LEN, 1356);
+        assert_eq!(MAX_PAYLOAD_LEN, 1356);
+        assert_eq!(FRAGMENT_DATA_LEN, 1340);
         assert_eq!(BLOCK_WIRE_LEN, 17_688);
         assert_eq!(FRAGMENTS_PER_BLOCK, 14);
     }
@@ -992,24 +1099,47 @@ mod tests {
     #[test]
     fn header_fields_sit_at_their_documented_offsets() {
         let frame = Frame {
-            version: 2,
+            version: 3,
             flags: FLAG_RETRANSMIT,
             session_id: 0x0102_0304_0506_0708,
             seq: 0x0A0B_0C0D,
+            counter: 0x1112_1314_1516_1718,
             message: Message::BlockRequest(BlockRequest { request_id: 5 }),
         };
-        let b = encode(&frame);
+        let key = Key(*b"0123456789abcdef");
+        let b = encode_keyed(&frame, &key);
         assert_eq!(&b[0..4], b"ALCB");
-        assert_eq!(b[4..6], [2, 0]);
+        assert_eq!(b[4..6], [3, 0]);
         assert_eq!(b[6], 8);
         assert_eq!(b[7], 1);
         assert_eq!(b[8..16], [8, 7, 6, 5, 4, 3, 2, 1]);
         assert_eq!(b[16..20], [0x0D, 0x0C, 0x0B, 0x0A]);
         assert_eq!(b[20..22], [8, 0]);
         assert_eq!(b[22..24], [0, 0]);
-        assert_eq!(b.len(), HEADER_LEN + 8 + CRC_LEN);
-        let crc = crc32c(&b[..32]);
-        assert_eq!(b[32..36], crc.to_le_bytes());
+        assert_eq!(b.len(), HEADER_LEN + 8 + AUTH_LEN + CRC_LEN);
+        assert_eq!(b[32..40], [0x18, 0x17, 0x16, 0x15, 0x14, 0x13, 0x12, 0x11]);
+        let mac = siphash24(&key, &b[..40]);
+        assert_eq!(b[40..48], mac.to_le_bytes());
+        let crc = crc32c(&b[..48]);
+        assert_eq!(b[48..52], crc.to_le_bytes());
+        assert_eq!(decode_keyed(&b, &key), Ok(frame.clone()));
+        // Another key, or none, refuses it.
+        assert_eq!(decode(&b), Err(FrameError::BadMac));
+    }
+
+    #[test]
+    fn the_replay_window_takes_each_counter_once_and_reordered_ones_late() {
+        let mut w = ReplayWindow::starting_at(100);
+        assert!(!w.accept(100));
+        assert!(w.accept(102));
+        assert!(w.accept(101));
+        assert!(!w.accept(101));
+        assert!(!w.accept(99));
+        assert!(w.accept(100 + 200));
+        assert!(!w.accept(102));
+        assert!(w.accept(300 - 63));
+        assert!(!w.accept(300 - 64));
+        assert_eq!(w.highest(), 300);
     }
 
     #[test]
@@ -1018,12 +1148,12 @@ mod tests {
             0,
             1,
             Message::Hello(Hello {
-                min_version: 2,
-                max_version: 3,
+                min_version: 3,
+                max_version: 4,
                 bridge_nonce: 7,
             }),
         );
-        frame.version = 3;
+        frame.version = 4;
         assert_eq!(decode(&encode(&frame)), Ok(frame.clone()));
         frame.message = Message::Heartbeat(Heartbeat {
             uptime_ms: 1,
@@ -1031,7 +1161,7 @@ mod tests {
         });
         assert_eq!(
             decode(&encode(&frame)),
-            Err(FrameError::UnsupportedVersion { version: 3 })
+            Err(FrameError::UnsupportedVersion { version: 4 })
         );
     }
 }

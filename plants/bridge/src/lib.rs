@@ -21,6 +21,8 @@ pub mod client;
 mod crc;
 pub mod emulator;
 pub mod frame;
+mod key;
+pub mod siphash;
 
 pub use client::{LinkStatus, REASSEMBLY_WINDOW, UdpConfig, UdpPlant, UdpStats};
 pub use crc::crc32c;
@@ -28,6 +30,8 @@ pub use emulator::{
     ControllerEmulator, EmulatorConfig, EmulatorHandle, EmulatorStats, FaultConfig,
     RESTART_COMMAND_ID, WATCHDOG_COMMAND_ID,
 };
+pub use key::{KeyError, load_key};
+pub use siphash::Key;
 
 /// Id of the all-stop `alc-bridge` sends the controller when it is told to end.
 pub const SHUTDOWN_COMMAND_ID: u64 = u64::MAX - 2;
@@ -49,6 +53,11 @@ pub enum BridgeError {
     Config(String),
     #[error("the emulator has stopped: {0}")]
     Stopped(String),
+    #[error("the controller at {controller} is taken by another bridge: {text}")]
+    Taken {
+        controller: std::net::SocketAddr,
+        text: String,
+    },
     #[error(transparent)]
     Plant(#[from] PlantError),
 }

@@ -41,6 +41,10 @@ struct Args {
     /// bridge says HELLO again, in milliseconds.
     #[arg(long, default_value_t = 500)]
     liveness_ms: u64,
+    /// The rig's pre-shared key file (32 hex digits, mode 0600); without it the controller must
+    /// be on loopback.
+    #[arg(long, value_name = "FILE")]
+    key: Option<std::path::PathBuf>,
 }
 
 fn main() {
@@ -52,8 +56,13 @@ fn main() {
 
 fn run() -> Result<()> {
     let args = Args::parse();
+    let key = match &args.key {
+        Some(path) => Some(alc_bridge::load_key(path)?),
+        None => None,
+    };
     let config = UdpConfig {
         liveness_timeout: Duration::from_millis(args.liveness_ms),
+        key,
         ..UdpConfig::default()
     };
     let plant = UdpPlant::connect(args.controller.as_str(), config)

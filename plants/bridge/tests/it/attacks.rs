@@ -198,3 +198,105 @@ fn the_bridge_serves_at_the_controllers_real_time_and_waits_one_block_at_most() 
         assert!(!got.to_string().contains("Factor"));
     }
 }
+
+/// The frames `raw` receives for `d`, decoded (what does not decode is skipped).
+fn frames_for(raw: &Raw, d: Duration) -> Vec<frame::Frame> {
+    let deadline = Instant::now() + d;
+    let mut buf = [0u8; 2048];
+    let mut got = Vec::new();
+    while Instant::now() < deadline {
+        if let Ok((len, _)) = raw.socket.recv_from(&mut buf)
+            && let Ok(f) = frame::decode(&buf[..len])
+        {
+            got.push(f);
+        }
+    }
+    got
+}
+
+fn stray_hello(nonce: u64) -> Message {
+    Message::Hello(frame::Hello {
+        min_version: frame::WIRE_VERSION,
+        max_version: frame::WIRE_VERSION,
+        bridge_nonce: nonce,
+    })
+}
+
+#[test]
+fn stray_hellos_from_another_socket_are_refused_while_the_bridge_is_alive() {
+    use alc_bridge::frame::{CommandFrame, FaultCode};
+    use alc_plant::{Command, CommandKind};
+    let (emulator, log) = start(lockstep());
+    let to = emulator.local_addr();
+    let mut plant = UdpPlant::connect(to, patient()).unwrap();
+    let mut stray = Raw::bind();
+    for i in 0..30 {
+        stray.send(to, stray_hello(1000 + i));
+        stray.send(
+            to,
+            Message::Command(CommandFrame {
+                request_id: 1,
+                command: Command {
+                    id: 77,
+                    kind: CommandKind::Levitate { on: true },
+                },
+            }),
+        );
+    }
+    let got = frames_for(&stray, Duration::from_millis(300));
+    assert!(got.iter().all(|f| !matches!(f.message, Message::HelloAck(_))));
+    let taken = got.iter().find_map(|f| match &f.message {
+        Message::Fault(fault) if fault.code == FaultCode::CONTROLLER_TAKEN => Some(fault.text.clone()),
+        _ => None,
+    });
+    assert!(taken.unwrap().contains("taken"));
+    eventually("every stray HELLO is refused", || {
+        emulator.stats().taken_refusals == 30
+    });
+    assert!(log.lock().unwrap().iter().all(|(c, _)| c.id != 77));
+    // The bridge never noticed.
+    let mut b = SampleBlock::empty();
+    plant.next_block(&mut b, BLOCK_WAIT).unwrap();
+    assert_eq!(plant.stats().restarts, 0);
+    assert_eq!(plant.link_status(), alc_bridge::LinkStatus::Connected);
+}
+
+#[test]
+fn a_second_bridge_is_told_the_controller_is_taken() {
+    let (emulator, _) = start(lockstep());
+    let _first = UdpPlant::connect(emulator.local_addr(), patient()).unwrap();
+    let err = UdpPlant::connect(emulator.local_addr(), patient())
+        .err()
+        .unwrap();
+    assert!(matches!(err, alc_bridge::BridgeError::Taken { .. }), "{err}");
+    let msg = err.to_string();
+    assert!(msg.contains("taken by another bridge"), "{msg}");
+}
+
+#[test]
+fn one_hello_then_silence_buys_no_stream() {
+    use alc_bridge::frame::FaultCode;
+    let config = alc_bridge::EmulatorConfig {
+        pace: alc_bridge::Pace::Realtime,
+        ..alc_bridge::EmulatorConfig::default()
+    };
+    let (emulator, _) = start(config);
+    let mut raw = Raw::bind();
+    raw.send(emulator.local_addr(), stray_hello(9));
+    // Blocks until the watchdog trips (250 ms), then none.
+    raw.recv_where(|f| match &f.message {
+        Message::Fault(fault) if fault.code == FaultCode::WATCHDOG_TRIPPED => Some(()),
+        _ => None,
+    });
+    let after = frames_for(&raw, Duration::from_millis(400));
+    let fragments = after
+        .iter()
+        .filter(|f| matches!(f.message, Message::SampleBlock(_)))
+        .count();
+    // At most the block that was on its way when the watchdog looked.
+    assert!(fragments <= frame::FRAGMENTS_PER_BLOCK, "{fragments} fragments");
+    // Then the peer is forgotten (four watchdog timeouts): not even heartbeats.
+    eventually("the peer expires", || emulator.stats().peers_expired == 1);
+    let _ = frames_for(&raw, Duration::from_millis(50));
+    assert!(frames_for(&raw, Duration::from_millis(300)).is_empty());
+}

@@ -279,12 +279,13 @@ fn every_command_kind_travels_under_the_seams_code() {
 /// removed (and the length and CRC repaired).
 fn hello_ack_cut(i: usize, cut: usize) -> Vec<u8> {
     let mut bytes = frame::encode(&samples()[i]);
-    let n = bytes.len() - 4 - cut;
+    let trailer = bytes.split_off(bytes.len() - frame::AUTH_LEN - frame::CRC_LEN);
+    let n = bytes.len() - cut;
     bytes.truncate(n);
     let len = (n - frame::HEADER_LEN) as u16;
     bytes[20..22].copy_from_slice(&len.to_le_bytes());
-    let crc = alc_bridge::crc32c(&bytes);
-    bytes.extend_from_slice(&crc.to_le_bytes());
+    bytes.extend_from_slice(&trailer);
+    frame::seal(&mut bytes, &alc_bridge::Key::default());
     bytes
 }
 
@@ -327,9 +328,7 @@ fn a_hello_ack_needs_the_version_2_limits_unless_it_refuses() {
 fn an_unknown_message_type_and_command_kind_are_refused() {
     let mut bytes = frame::encode(&samples()[0]);
     bytes[6] = 200;
-    let n = bytes.len();
-    let crc = alc_bridge::crc32c(&bytes[..n - 4]);
-    bytes[n - 4..].copy_from_slice(&crc.to_le_bytes());
+    frame::seal(&mut bytes, &alc_bridge::Key::default());
     assert_eq!(
         frame::decode(&bytes),
         Err(FrameError::UnknownType { code: 200 })
@@ -342,9 +341,7 @@ fn an_unknown_message_type_and_command_kind_are_refused() {
     let mut bytes = frame::encode(&cmd);
     // The kind byte follows the request id and the command id.
     bytes[frame::HEADER_LEN + 16] = 77;
-    let n = bytes.len();
-    let crc = alc_bridge::crc32c(&bytes[..n - 4]);
-    bytes[n - 4..].copy_from_slice(&crc.to_le_bytes());
+    frame::seal(&mut bytes, &alc_bridge::Key::default());
     let err = frame::decode(&bytes).unwrap_err().to_string();
     assert!(err.contains("unknown command kind '77'"), "{err}");
 }

@@ -2,19 +2,17 @@
 //! valid frames mutated at random, with their length and CRC repaired so that the payload parser
 //! itself meets the damage.
 
-use alc_bridge::frame::{self, CRC_LEN, HEADER_LEN, MAGIC};
+use alc_bridge::frame::{self, AUTH_LEN, CRC_LEN, MAGIC, OVERHEAD_LEN};
 use proptest::prelude::*;
 
-/// Rewrites the payload length and the CRC of a mutated frame so that they match again.
-fn repair(bytes: &mut [u8]) {
-    if bytes.len() < HEADER_LEN + CRC_LEN {
+/// Rewrites the payload length, the MAC and the CRC of a mutated frame so that they match again.
+pub fn repair(bytes: &mut [u8]) {
+    if bytes.len() < OVERHEAD_LEN {
         return;
     }
-    let payload = bytes.len() - HEADER_LEN - CRC_LEN;
+    let payload = bytes.len() - OVERHEAD_LEN;
     bytes[20..22].copy_from_slice(&(payload as u16).to_le_bytes());
-    let n = bytes.len();
-    let crc = alc_bridge::crc32c(&bytes[..n - CRC_LEN]);
-    bytes[n - CRC_LEN..].copy_from_slice(&crc.to_le_bytes());
+    frame::seal(bytes, &alc_bridge::Key::default());
 }
 
 #[derive(Debug, Clone)]
@@ -69,7 +67,7 @@ proptest! {
 
     #[test]
     fn random_bytes_behind_a_valid_header_never_panic(
-        version in 0..4u16,
+        version in 0..5u16,
         type_code in 0..10u8,
         body in proptest::collection::vec(any::<u8>(), 0..1380),
     ) {
@@ -78,7 +76,7 @@ proptest! {
         bytes.push(type_code);
         bytes.extend_from_slice(&[0; 17]);
         bytes.extend_from_slice(&body);
-        bytes.extend_from_slice(&[0; CRC_LEN]);
+        bytes.extend_from_slice(&[0; AUTH_LEN + CRC_LEN]);
         repair(&mut bytes);
         // Whatever the payload, the decoder answers; a frame it accepts encodes back to itself
         // (compared as bytes, since a NaN is not equal to itself).

@@ -3,6 +3,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod attacks;
+mod auth;
 mod codec;
 mod end_to_end;
 mod faults;

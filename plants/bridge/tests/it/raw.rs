@@ -4,6 +4,7 @@
 use std::net::{SocketAddr, UdpSocket};
 use std::time::{Duration, Instant};
 
+use alc_bridge::Key;
 use alc_bridge::frame::{self, FRAGMENTS_PER_BLOCK, Frame, Message};
 use alc_plant::SampleBlock;
 
@@ -14,6 +15,10 @@ pub struct Raw {
     pub socket: UdpSocket,
     seq: u32,
     pub session_id: u64,
+    /// The replay counter of the next frame sent.
+    pub counter: u64,
+    /// The key frames are sealed and read with (the all-zero key unless a test sets one).
+    pub key: Key,
 }
 
 impl Raw {
@@ -26,6 +31,8 @@ impl Raw {
             socket,
             seq: 0,
             session_id: 0,
+            counter: 1,
+            key: Key::default(),
         }
     }
 
@@ -40,9 +47,11 @@ impl Raw {
 
     /// The datagram of `message` from this peer.
     pub fn frame(&mut self, message: Message) -> Vec<u8> {
-        let frame = Frame::new(self.session_id, self.seq, message);
+        let mut frame = Frame::new(self.session_id, self.seq, message);
+        frame.counter = self.counter;
         self.seq += 1;
-        frame::encode(&frame)
+        self.counter += 1;
+        frame::encode_keyed(&frame, &self.key)
     }
 
     /// The next frame that decodes, with its sender.
@@ -51,7 +60,7 @@ impl Raw {
         let mut buf = [0u8; 2048];
         while Instant::now() < deadline {
             if let Ok((len, from)) = self.socket.recv_from(&mut buf)
-                && let Ok(frame) = frame::decode(&buf[..len])
+                && let Ok(frame) = frame::decode_keyed(&buf[..len], &self.key)
             {
                 return (frame, from);
             }
