@@ -109,7 +109,10 @@ fn terminate(p: &mut Proc) -> (std::process::ExitStatus, Duration) {
         if let Some(status) = p.0.try_wait().unwrap() {
             return (status, t0.elapsed());
         }
-        assert!(t0.elapsed() < Duration::from_secs(10), "no exit after SIGTERM");
+        assert!(
+            t0.elapsed() < Duration::from_secs(10),
+            "no exit after SIGTERM"
+        );
         std::thread::sleep(Duration::from_millis(5));
     }
 }
@@ -153,6 +156,9 @@ fn the_emulator_needs_no_name_and_refuses_an_open_key_file() {
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr).to_string();
     assert!(!out.status.success());
-    assert!(err.contains("loopback only") && !err.contains("--name"), "{err}");
+    assert!(
+        err.contains("loopback only") && !err.contains("--name"),
+        "{err}"
+    );
     std::fs::remove_dir_all(&dir).unwrap();
 }

@@ -613,7 +613,10 @@ impl<P: Plant> ControllerEmulator<P> {
                 Message::Fault(Fault::new(FaultCode::CONTROLLER_TAKEN, &text)),
                 from,
             );
-            self.log_refusal(now, format_args!("refused a HELLO from {from}: serving {current}"));
+            self.log_refusal(
+                now,
+                format_args!("refused a HELLO from {from}: serving {current}"),
+            );
             return;
         }
         let same_addr = self.peer.as_ref().filter(|p| p.addr == from);

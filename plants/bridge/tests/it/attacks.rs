@@ -244,9 +244,14 @@ fn stray_hellos_from_another_socket_are_refused_while_the_bridge_is_alive() {
         );
     }
     let got = frames_for(&stray, Duration::from_millis(300));
-    assert!(got.iter().all(|f| !matches!(f.message, Message::HelloAck(_))));
+    assert!(
+        got.iter()
+            .all(|f| !matches!(f.message, Message::HelloAck(_)))
+    );
     let taken = got.iter().find_map(|f| match &f.message {
-        Message::Fault(fault) if fault.code == FaultCode::CONTROLLER_TAKEN => Some(fault.text.clone()),
+        Message::Fault(fault) if fault.code == FaultCode::CONTROLLER_TAKEN => {
+            Some(fault.text.clone())
+        }
         _ => None,
     });
     assert!(taken.unwrap().contains("taken"));
@@ -268,7 +273,10 @@ fn a_second_bridge_is_told_the_controller_is_taken() {
     let err = UdpPlant::connect(emulator.local_addr(), patient())
         .err()
         .unwrap();
-    assert!(matches!(err, alc_bridge::BridgeError::Taken { .. }), "{err}");
+    assert!(
+        matches!(err, alc_bridge::BridgeError::Taken { .. }),
+        "{err}"
+    );
     let msg = err.to_string();
     assert!(msg.contains("taken by another bridge"), "{msg}");
 }
@@ -294,7 +302,10 @@ fn one_hello_then_silence_buys_no_stream() {
         .filter(|f| matches!(f.message, Message::SampleBlock(_)))
         .count();
     // At most the block that was on its way when the watchdog looked.
-    assert!(fragments <= frame::FRAGMENTS_PER_BLOCK, "{fragments} fragments");
+    assert!(
+        fragments <= frame::FRAGMENTS_PER_BLOCK,
+        "{fragments} fragments"
+    );
     // Then the peer is forgotten (four watchdog timeouts): not even heartbeats.
     eventually("the peer expires", || emulator.stats().peers_expired == 1);
     let _ = frames_for(&raw, Duration::from_millis(50));

@@ -16,14 +16,14 @@ pub fn repair(bytes: &mut [u8]) {
 }
 
 #[derive(Debug, Clone)]
-enum Mutation {
+pub enum Mutation {
     Flip { at: usize, bit: u8 },
     Set { at: usize, value: u8 },
     Truncate { len: usize },
     Insert { at: usize, bytes: Vec<u8> },
 }
 
-fn mutation() -> impl Strategy<Value = Mutation> {
+pub fn mutation() -> impl Strategy<Value = Mutation> {
     prop_oneof![
         (any::<usize>(), 0..8u8).prop_map(|(at, bit)| Mutation::Flip { at, bit }),
         (any::<usize>(), any::<u8>()).prop_map(|(at, value)| Mutation::Set { at, value }),
@@ -36,7 +36,7 @@ fn mutation() -> impl Strategy<Value = Mutation> {
     ]
 }
 
-fn apply(bytes: &mut Vec<u8>, m: &Mutation) {
+pub fn apply(bytes: &mut Vec<u8>, m: &Mutation) {
     let n = bytes.len().max(1);
     match m {
         Mutation::Flip { at, bit } => {

@@ -4,6 +4,7 @@
 
 mod attacks;
 mod auth;
+mod c_codec;
 mod codec;
 mod end_to_end;
 mod faults;
