@@ -172,7 +172,7 @@ pub struct EmulatorStats {
     pub version_refusals: u64,
     /// HELLOs from another address refused while the current bridge's session was alive.
     pub taken_refusals: u64,
-    /// Peers forgotten after [`PEER_EXPIRY_WATCHDOGS`] watchdog timeouts of silence.
+    /// Peers forgotten after four watchdog timeouts of silence.
     pub peers_expired: u64,
     /// Frames from a peer or session that had not said HELLO, answered with NOT_CONNECTED.
     pub not_connected: u64,

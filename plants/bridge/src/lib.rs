@@ -4,15 +4,21 @@
 //! speaks the small, versioned binary protocol of `PROTOCOL.md` to it:
 //!
 //! - [`frame`]: the frame codec, `encode` and `decode` of every message type, with length, magic,
-//!   version and CRC-32C checks; it never panics on any input;
+//!   version, CRC-32C and SipHash-2-4 MAC checks ([`siphash`], the key of [`load_key`]); it never
+//!   panics on any input; [`frame::ReplayWindow`] tells fresh replay counters from replayed ones;
 //! - [`UdpPlant`]: the bridge's side, an `alc_plant::Plant` over the protocol (kind: hardware):
-//!   it connects with HELLO, reassembles block fragments, flags gaps with `GAP_BEFORE` (never
-//!   interpolating), retransmits commands until they are acknowledged, keeps the controller's
-//!   watchdog fed with heartbeats from a thread of its own, refuses bad frames and versions,
-//!   detects a controller restart and reports a silent controller as lost;
+//!   it connects with HELLO, reassembles block fragments within a bounded window, flags gaps with
+//!   `GAP_BEFORE` (never interpolating), retransmits commands until they are acknowledged, keeps
+//!   the controller's watchdog fed with heartbeats from a thread of its own, refuses bad, forged,
+//!   replayed and foreign-session frames, and outlives its controller: a restart, a silence or a
+//!   stall is flagged in the blocks (`CONTROLLER_RESTARTED`, `CONTROLLER_SILENT`) and it
+//!   reconnects by itself;
 //! - [`ControllerEmulator`]: the controller's side over any plant (in-process simulation, or a
-//!   mock in tests), paced or lockstep, with its watchdog and injected faults (loss, reordering,
-//!   delay, corruption, restart), so that the whole chain runs on loopback.
+//!   mock in tests), paced or lockstep, one bridge session at a time, with its watchdog and
+//!   injected faults (loss, reordering, delay, corruption, restart), so that the whole chain runs
+//!   on loopback.
+//!
+//! `c/` holds the controller's codec in C99, which the tests check against [`frame`].
 //!
 //! This crate knows nothing of iceoryx2 or physics: the `alc-bridge` binary serves a [`UdpPlant`]
 //! through `alc_plant::ipc`, and the emulator computes nothing itself.
