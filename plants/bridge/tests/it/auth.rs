@@ -9,7 +9,7 @@ use alc_bridge::{BridgeError, ControllerEmulator, Key, UdpConfig, UdpPlant};
 use alc_plant::{Command, CommandKind, Plant, SampleBlock};
 
 use super::end_to_end::{BLOCK_WAIT, lockstep, patient};
-use super::faults::accept;
+use super::faults::{accept, fake_controller_on};
 use super::mock::MockPlant;
 use super::raw::{Raw, eventually};
 
@@ -105,16 +105,7 @@ fn unkeyed_and_replayed_frames_reach_nothing_at_the_controller() {
 fn a_replayed_controller_frame_is_dropped_by_the_bridge() {
     let mut raw = Raw::bind();
     raw.key = KEY;
-    raw.session_id = 0xC0FFEE;
-    let addr = raw.addr();
-    let thread = std::thread::spawn(move || {
-        let (nonce, bridge) = loop {
-            let (f, from) = raw.recv();
-            if let Message::Hello(h) = f.message {
-                break (h.bridge_nonce, from);
-            }
-        };
-        raw.send(bridge, Message::HelloAck(accept(nonce)));
+    let (addr, thread) = fake_controller_on(raw, accept, |raw, bridge| {
         let heartbeat = raw.frame(Message::Heartbeat(Heartbeat {
             uptime_ms: 1,
             watchdog_tripped: false,

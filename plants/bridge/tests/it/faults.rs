@@ -63,7 +63,15 @@ pub fn fake_controller(
     answer: impl FnOnce(u64) -> HelloAck + Send + 'static,
     then: impl FnOnce(&mut Raw, std::net::SocketAddr) + Send + 'static,
 ) -> (std::net::SocketAddr, std::thread::JoinHandle<()>) {
-    let mut raw = Raw::bind();
+    fake_controller_on(Raw::bind(), answer, then)
+}
+
+/// [`fake_controller`] on a socket of the test's (with a key of its own, say).
+pub fn fake_controller_on(
+    mut raw: Raw,
+    answer: impl FnOnce(u64) -> HelloAck + Send + 'static,
+    then: impl FnOnce(&mut Raw, std::net::SocketAddr) + Send + 'static,
+) -> (std::net::SocketAddr, std::thread::JoinHandle<()>) {
     raw.session_id = 0xC0FFEE;
     let addr = raw.addr();
     let thread = std::thread::spawn(move || {
