@@ -727,6 +727,14 @@ impl Sequence {
                 self.stage_label()
             ));
         }
+        // A hardware plant's controller that restarted (a new session behind the bridge) holds
+        // none of the run's settings and has lost what the stages measured: the run cannot go on.
+        if flags.has(StatusFlags::CONTROLLER_RESTARTED) && first >= self.run_from {
+            return self.fail(format!(
+                "the plant's controller restarted at stage {} ({since_start_s:.2} s after the start)",
+                self.stage_label()
+            ));
+        }
         if self.holding {
             return vec![];
         }

@@ -383,7 +383,7 @@ impl Channel {
 /// The flag bits, for the `flag_bits` attribute.
 pub(crate) fn flag_bits_text() -> String {
     let mut parts = Vec::new();
-    for bit in 0..9 {
+    for bit in 0..u32::BITS {
         let names = StatusFlags(1 << bit).names();
         if let Some(n) = names.first() {
             parts.push(format!("{}={n}", 1u32 << bit));

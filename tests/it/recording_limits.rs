@@ -89,7 +89,9 @@ fn a_session_of_two_runs_is_analysed_run_by_run() {
     for (run, record) in a.runs.iter().zip(&records) {
         assert_eq!(run.stages.len(), record.stages.len(), "{}", a.report());
         assert_eq!(run.stages[0].freq_rad_s, record.freq_rad_s);
-        let f = record.identified_force.expect("a strong run identifies a force");
+        let f = record
+            .identified_force
+            .expect("a strong run identifies a force");
         let expected = Phasor::from_polar(f.amplitude_n, f.phase_deg.to_radians());
         assert!(
             (run.identified_force - expected).norm() <= ANALYZE_TOLERANCE * expected.norm(),

@@ -1498,3 +1498,35 @@ fn a_trip_from_before_the_start_does_not_end_the_run() {
     let reason = seq.report().unwrap().reason.clone().unwrap();
     assert!(reason.contains("command watchdog"), "{reason}");
 }
+
+/// A controller restart behind a bridge (`CONTROLLER_RESTARTED`) during a run ends it as a
+/// failure that names it, with an all-stop and nothing else.
+#[test]
+fn a_controller_restart_during_a_run_ends_it() {
+    let info = plant_info(1);
+    let cfg = TestPlan::default().sequence_config(
+        point(),
+        info.limits.housing_mass_kg,
+        info.limits.shaker_force_n,
+        Mode::Auto,
+    );
+    let mut seq = Sequence::new(cfg, &info).unwrap();
+    let mut b = SampleBlock::empty();
+    b.header.sample_rate_hz = SAMPLE_RATE_HZ;
+    b.header.flags = StatusFlags(StatusFlags::LEVITATING);
+    b.header.first_sample = 0;
+    assert!(seq.block(&b).is_empty());
+    assert!(!seq.action(Action::Start).is_empty());
+    let len = BLOCK_LEN as u64;
+    seq.commands_effective(len);
+    b.header.first_sample = len;
+    assert!(seq.block(&b).is_empty());
+    assert!(!seq.finished());
+    b.header.first_sample = 2 * len;
+    b.header.flags = StatusFlags(
+        StatusFlags::LEVITATING | StatusFlags::GAP_BEFORE | StatusFlags::CONTROLLER_RESTARTED,
+    );
+    assert_eq!(seq.block(&b), vec![CommandKind::AllStop]);
+    let reason = seq.report().unwrap().reason.clone().unwrap();
+    assert!(reason.contains("controller restarted"), "{reason}");
+}

@@ -80,6 +80,12 @@ impl StatusFlags {
     /// A coil amplifier limited the rate of change of its current (slew); the current itself
     /// stayed within its limit.
     pub const AMPLIFIER_SLEW_LIMITED: u32 = 1 << 9;
+    /// A hardware plant: the controller was silent (no valid frame of its session) for the
+    /// bridge's liveness timeout before this block, or stalled and was resynchronized.
+    pub const CONTROLLER_SILENT: u32 = 1 << 10;
+    /// A hardware plant: the controller restarted before this block (a new session); what was
+    /// identified before is stale.
+    pub const CONTROLLER_RESTARTED: u32 = 1 << 11;
 
     /// Whether every bit of `bit` is set.
     pub fn has(self, bit: u32) -> bool {
@@ -93,7 +99,7 @@ impl StatusFlags {
 
     /// Names of the set bits, for logs and reports.
     pub fn names(self) -> Vec<&'static str> {
-        const NAMES: [(u32, &str); 10] = [
+        const NAMES: [(u32, &str); 12] = [
             (StatusFlags::LEVITATING, "levitating"),
             (StatusFlags::TOUCHDOWN, "touchdown"),
             (StatusFlags::CURRENT_SATURATED, "current-saturated"),
@@ -107,6 +113,8 @@ impl StatusFlags {
                 StatusFlags::AMPLIFIER_SLEW_LIMITED,
                 "amplifier-slew-limited",
             ),
+            (StatusFlags::CONTROLLER_SILENT, "controller-silent"),
+            (StatusFlags::CONTROLLER_RESTARTED, "controller-restarted"),
         ];
         NAMES
             .iter()

@@ -2,6 +2,9 @@
 //! to end on loopback between the controller emulator (over a mock plant) and the `UdpPlant`.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod attacks;
+mod auth;
+mod c_codec;
 mod codec;
 mod end_to_end;
 mod faults;
