@@ -21,12 +21,16 @@
 //!   that run again. Runs already in the file are skipped.
 //! - `compensation-<bearing>.csv`: the force-frequency table of the compensated load, computed
 //!   once per campaign directory (or loaded if present), see [`crate::compensate`].
+//! - `SHARD`: only in a shard's directory, `K/N`: the shard it holds (a merge names the missing
+//!   shards from it; a directory holds one shard).
 //! - `runs/<key>.json` and `series/<key>.csv`: only for the runs asked for in
 //!   [`CampaignOptions::record_series`]: the full run record, and whatever time series the runner
 //!   writes to [`RunRequest::series_path`].
 //!
 //! Sharding: `--shard K/N` runs the runs whose global index `i` has `i mod N = K − 1`
-//! (interleaved, so every shard gets a fair share of slow and fast cells). [`merge`] joins the
+//! (interleaved, so every shard gets a fair share of slow and fast cells); `--shard slurm` takes
+//! K and N from a Slurm array task's environment ([`Shard::from_slurm`]; `slurm/` has the
+//! `sbatch` scripts). [`merge`] joins the
 //! shards' directories, and [`canonical_runs_csv`] sorts a `runs.csv` by coordinates, so that a
 //! campaign run on one thread, on many, or in shards compares byte for byte.
 //!
@@ -96,6 +100,8 @@ pub enum CampaignError {
     Mismatch { path: PathBuf, reason: String },
     #[error("shard '{value}': {reason}")]
     Shard { value: String, reason: String },
+    #[error("--shard slurm: {var} {reason}")]
+    SlurmEnv { var: &'static str, reason: String },
     #[error("bearing '{bearing}': cannot build the rig model")]
     Model {
         bearing: String,
@@ -193,6 +199,64 @@ impl Shard {
             return Err(bad("needs 1 <= K <= N"));
         }
         Ok(Shard { index: k, count: n })
+    }
+
+    /// The shard of a Slurm array task: `--shard slurm`. Reads `SLURM_ARRAY_TASK_ID`,
+    /// `SLURM_ARRAY_TASK_COUNT`, `SLURM_ARRAY_TASK_MIN` and (if set) `SLURM_ARRAY_TASK_STEP`
+    /// through `var`, so that task ids `MIN, MIN+STEP, …` become shards `1/N, 2/N, …` with
+    /// `N = COUNT`. An array with gaps (`--array=0,2,5`) has no such numbering and is refused,
+    /// as is any variable missing or not a whole number.
+    pub fn from_slurm(var: impl Fn(&str) -> Option<String>) -> Result<Shard, CampaignError> {
+        let get = |name: &'static str| -> Result<usize, CampaignError> {
+            let text = var(name).ok_or(CampaignError::SlurmEnv {
+                var: name,
+                reason: "is not set; run inside an `sbatch --array` job, or give --shard K/N"
+                    .into(),
+            })?;
+            text.trim().parse().map_err(|_| CampaignError::SlurmEnv {
+                var: name,
+                reason: format!("'{text}' is not a whole number"),
+            })
+        };
+        let id = get("SLURM_ARRAY_TASK_ID")?;
+        let count = get("SLURM_ARRAY_TASK_COUNT")?;
+        let min = get("SLURM_ARRAY_TASK_MIN")?;
+        let optional = |name: &'static str| var(name).map(|_| get(name)).transpose();
+        let step = optional("SLURM_ARRAY_TASK_STEP")?.unwrap_or(1);
+        if let Some(max) = optional("SLURM_ARRAY_TASK_MAX")?
+            && (step == 0 || max < min || (max - min) / step + 1 != count)
+        {
+            return Err(CampaignError::SlurmEnv {
+                var: "SLURM_ARRAY_TASK_COUNT",
+                reason: format!(
+                    "'{count}' tasks do not fill {min}-{max}:{step}; \
+                     submit a contiguous array such as --array=1-{count}"
+                ),
+            });
+        }
+        if step == 0 || count == 0 || id < min || (id - min) % step != 0 {
+            return Err(CampaignError::SlurmEnv {
+                var: "SLURM_ARRAY_TASK_ID",
+                reason: format!("'{id}' is not in the array {min}..:{step} of {count} tasks"),
+            });
+        }
+        let index = (id - min) / step + 1;
+        if index > count {
+            return Err(CampaignError::SlurmEnv {
+                var: "SLURM_ARRAY_TASK_ID",
+                reason: format!("'{id}' is past the array's {count} tasks from {min}"),
+            });
+        }
+        Ok(Shard { index, count })
+    }
+
+    /// `--shard`: `slurm` (see [`Shard::from_slurm`], from the process environment) or `K/N`.
+    pub fn from_arg(text: &str) -> Result<Shard, CampaignError> {
+        if text == "slurm" {
+            Shard::from_slurm(|name| std::env::var(name).ok())
+        } else {
+            Shard::parse(text)
+        }
     }
 
     /// Whether the run of global index `global_index` belongs to this shard.
@@ -491,6 +555,9 @@ where
         refuse_foreign_files(dir)?;
         std::fs::write(&stored, &profile.text).map_err(io_err(&stored))?;
     }
+    if let Some(shard) = opts.shard {
+        mark_shard(dir, shard)?;
+    }
     // Models: one per bearing, shared by its runs.
     let mut models = Vec::new();
     for b in &profile.bearings {
@@ -740,6 +807,68 @@ pub fn compensation_path(dir: &Path, bearing: &str) -> PathBuf {
     dir.join(format!("compensation-{bearing}.csv"))
 }
 
+/// The file in a shard's directory that says which shard it holds (`K/N`), so that a merge
+/// can name the shards that are missing.
+pub const SHARD_FILE: &str = "SHARD";
+
+/// Writes `DIR/SHARD`, or checks that the one there names the same shard (a directory holds
+/// one shard; resuming it as another would mix two slices).
+fn mark_shard(dir: &Path, shard: Shard) -> Result<(), CampaignError> {
+    let p = dir.join(SHARD_FILE);
+    let text = format!("{}/{}\n", shard.index, shard.count);
+    match std::fs::read_to_string(&p) {
+        Ok(old) if old == text => Ok(()),
+        Ok(old) => Err(CampaignError::Mismatch {
+            path: p,
+            reason: format!(
+                "this directory holds shard '{}', not '{}/{}'; use a directory per shard",
+                old.trim(),
+                shard.index,
+                shard.count
+            ),
+        }),
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            std::fs::write(&p, text).map_err(io_err(&p))
+        }
+        Err(e) => Err(io_err(&p)(e)),
+    }
+}
+
+/// The shard a directory holds, from its `SHARD` file; `None` without one (or an unreadable
+/// one: the merge then counts missing runs without naming shards).
+fn read_shard(dir: &Path) -> Option<Shard> {
+    let text = std::fs::read_to_string(dir.join(SHARD_FILE)).ok()?;
+    Shard::parse(text.trim()).ok()
+}
+
+/// Names the shards that hold the `missing` runs (global indices), when every directory says
+/// which shard of the same count it is: "shards 3/4 (not given), 4/4 (2 of 14 runs missing)".
+fn missing_shards(dirs: &[PathBuf], missing: &[usize], total: usize) -> Option<String> {
+    let shards: Option<Vec<Shard>> = dirs.iter().map(|d| read_shard(d)).collect();
+    let shards = shards?;
+    let count = shards.first()?.count;
+    if shards.iter().any(|s| s.count != count) {
+        return None;
+    }
+    let mut lacking = vec![0usize; count];
+    for i in missing {
+        lacking[i % count] += 1;
+    }
+    let parts: Vec<String> = (1..=count)
+        .filter(|k| lacking[k - 1] > 0)
+        .map(|k| {
+            let of = (0..total).filter(|i| i % count == k - 1).count();
+            if shards.iter().any(|s| s.index == k) {
+                format!("{k}/{count} ({} of {of} runs missing)", lacking[k - 1])
+            } else {
+                format!("{k}/{count} (not given)")
+            }
+        })
+        .collect();
+    let noun = if parts.len() == 1 { "shard" } else { "shards" };
+    Some(format!("{noun} {}", parts.join(", ")))
+}
+
 /// Refuses a directory that holds anything but compensation tables (`compensation-*.csv`,
 /// which a campaign may be given ahead of its runs): without a `campaign.toml` it is not a
 /// campaign, and a campaign must not write its files among someone else's.
@@ -890,17 +1019,24 @@ pub fn merge_with(
             }
         }
     }
-    let missing: Vec<RunKey> = plan(&profile)
+    let missing: Vec<PlannedRun> = plan(&profile)
         .into_iter()
-        .map(|p| p.key)
-        .filter(|k| !seen.contains_key(&key_id(k)))
+        .filter(|p| !seen.contains_key(&key_id(&p.key)))
         .collect();
+    let indices: Vec<usize> = missing.iter().map(|p| p.index).collect();
+    let which = missing_shards(dirs, &indices, profile.total_runs())
+        .map(|s| format!(", of {s}"))
+        .unwrap_or_default();
     if !missing.is_empty() && !opts.partial {
-        let first: Vec<String> = missing.iter().take(3).map(|k| format!("'{k}'")).collect();
+        let first: Vec<String> = missing
+            .iter()
+            .take(3)
+            .map(|p| format!("'{}'", p.key))
+            .collect();
         return Err(CampaignError::Mismatch {
             path: out_dir.to_path_buf(),
             reason: format!(
-                "the shards are incomplete: {} of {} runs are missing (first {}); \
+                "the shards are incomplete: {} of {} runs are missing{which} (first {}); \
                  give every shard, or --partial to merge them anyway",
                 missing.len(),
                 profile.total_runs(),
@@ -942,7 +1078,7 @@ pub fn merge_with(
     if !missing.is_empty() {
         let p = out_dir.join(PARTIAL_FILE);
         let note = format!(
-            "partial campaign: {} of {} runs are missing\n",
+            "partial campaign: {} of {} runs are missing{which}\n",
             missing.len(),
             profile.total_runs()
         );
@@ -1024,6 +1160,59 @@ mod tests {
             })
             .collect();
         assert_eq!(counts.iter().sum::<usize>(), 100);
+    }
+
+    #[test]
+    fn a_slurm_array_task_is_a_shard_and_a_missing_variable_is_named() {
+        let env = |pairs: &'static [(&'static str, &'static str)]| {
+            move |name: &str| {
+                pairs
+                    .iter()
+                    .find(|(k, _)| *k == name)
+                    .map(|(_, v)| v.to_string())
+            }
+        };
+        let s = Shard::from_slurm(env(&[
+            ("SLURM_ARRAY_TASK_ID", "3"),
+            ("SLURM_ARRAY_TASK_COUNT", "4"),
+            ("SLURM_ARRAY_TASK_MIN", "0"),
+            ("SLURM_ARRAY_TASK_MAX", "3"),
+        ]))
+        .unwrap();
+        assert_eq!(s, Shard { index: 4, count: 4 });
+        let s = Shard::from_slurm(env(&[
+            ("SLURM_ARRAY_TASK_ID", "15"),
+            ("SLURM_ARRAY_TASK_COUNT", "3"),
+            ("SLURM_ARRAY_TASK_MIN", "10"),
+            ("SLURM_ARRAY_TASK_STEP", "5"),
+            ("SLURM_ARRAY_TASK_MAX", "20"),
+        ]))
+        .unwrap();
+        assert_eq!(s, Shard { index: 2, count: 3 });
+        let e = Shard::from_slurm(env(&[("SLURM_ARRAY_TASK_ID", "1")]))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("SLURM_ARRAY_TASK_COUNT is not set"), "{e}");
+        let e = Shard::from_slurm(env(&[])).unwrap_err().to_string();
+        assert!(e.contains("SLURM_ARRAY_TASK_ID is not set"), "{e}");
+        let e = Shard::from_slurm(env(&[
+            ("SLURM_ARRAY_TASK_ID", "x"),
+            ("SLURM_ARRAY_TASK_COUNT", "4"),
+            ("SLURM_ARRAY_TASK_MIN", "0"),
+        ]))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("'x' is not a whole number"), "{e}");
+        // An array with gaps (--array=0,2,5: min 0, max 5, count 3) has no shard numbering.
+        let e = Shard::from_slurm(env(&[
+            ("SLURM_ARRAY_TASK_ID", "2"),
+            ("SLURM_ARRAY_TASK_COUNT", "3"),
+            ("SLURM_ARRAY_TASK_MIN", "0"),
+            ("SLURM_ARRAY_TASK_MAX", "5"),
+        ]))
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("do not fill 0-5:1"), "{e}");
     }
 
     #[test]

@@ -26,7 +26,8 @@ pub struct CampaignArgs {
     /// Worker threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
-    /// Run one slice: K/N.
+    /// Run one slice: K/N, or `slurm` for the slice of this Slurm array task
+    /// (SLURM_ARRAY_TASK_ID, _COUNT and _MIN).
     #[arg(long)]
     shard: Option<String>,
     /// Record the full time series of these runs (bearing/load/freq/run, repeatable).
@@ -99,7 +100,7 @@ pub fn campaign(a: CampaignArgs) -> Result<()> {
     }
     let path = super::profile_path("campaigns", &a.profile)?;
     let profile = alc::campaign::CampaignProfile::load(&path)?;
-    let shard = a.shard.as_deref().map(Shard::parse).transpose()?;
+    let shard = a.shard.as_deref().map(Shard::from_arg).transpose()?;
     let mut record_series = Vec::new();
     for k in &a.record {
         match RunKey::parse(k) {

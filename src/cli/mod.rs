@@ -145,6 +145,7 @@ pub fn exit_code_of(e: &anyhow::Error) -> Exit {
             CampaignError::Parse { .. }
             | CampaignError::Profile { .. }
             | CampaignError::Shard { .. }
+            | CampaignError::SlurmEnv { .. }
             | CampaignError::Mismatch { .. },
         ) = c.downcast_ref()
         {
