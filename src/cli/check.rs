@@ -109,16 +109,60 @@ fn check_one(p: &Path, bearings: &[String]) -> Result<()> {
             let e = ErrorModel::load(p)?;
             outln!("{}: error model '{}' ok", p.display(), e.name);
         }
-        _ => {
-            let c = alc::campaign::CampaignProfile::load(p)?;
-            outln!(
-                "{}: campaign '{}': {} runs",
-                p.display(),
-                c.name,
-                alc::campaign::plan(&c).len()
-            );
+        _ => check_campaign(p)?,
+    }
+    Ok(())
+}
+
+/// Checks a campaign profile and everything it refers to: the rig, each bearing and the error
+/// model load and validate, each bearing builds a rig model with that rig, every test frequency
+/// has a notch and lies within the plant's limits, and every load case (each fixed amplitude on
+/// the static preload, and the compensation's first probe) passes the plant's test-point check.
+/// The first problem found is the error, naming the file or the value.
+fn check_campaign(p: &Path) -> Result<()> {
+    let c = alc::campaign::CampaignProfile::load(p)?;
+    let file = |what: &str, f: &Path| format!("campaign '{}': {what} '{}'", c.name, f.display());
+    RigConfig::load(&c.rig).with_context(|| file("rig", &c.rig))?;
+    if let Some(e) = &c.errors {
+        ErrorModel::load(e).with_context(|| file("error model", e))?;
+    }
+    for b in &c.bearings {
+        let what = format!("bearing '{}'", b.name);
+        BearingConfig::load(&b.profile).with_context(|| file(&what, &b.profile))?;
+        let m = alc_sim::load_model(&c.rig, &b.profile, c.errors.as_deref())
+            .with_context(|| format!("campaign '{}': {what} with its rig", c.name))?;
+        let limits = m.limits();
+        for &w in &c.freqs_rad_s {
+            let at = || format!("campaign '{}': {what} at {w} rad/s", c.name);
+            limits.check_frequency(w).with_context(at)?;
+            m.notch_for(w).with_context(at)?;
+            for load in &c.loads {
+                let amplitude_n = match load {
+                    alc::campaign::Load::Fixed { amplitude_n } => *amplitude_n,
+                    alc::campaign::Load::Compensated => {
+                        c.compensation.as_ref().map_or(0.0, |s| s.probe_n)
+                    }
+                };
+                limits
+                    .check_test_point(w, amplitude_n, c.static_n)
+                    .with_context(|| format!("{}, load '{}'", at(), load.label()))?;
+            }
         }
     }
+    outln!(
+        "{}: campaign '{}': {} runs; rig, {} bearings{}, {} frequencies and {} loads ok",
+        p.display(),
+        c.name,
+        alc::campaign::plan(&c).len(),
+        c.bearings.len(),
+        if c.errors.is_some() {
+            ", error model"
+        } else {
+            ""
+        },
+        c.freqs_rad_s.len(),
+        c.loads.len()
+    );
     Ok(())
 }
 

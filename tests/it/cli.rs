@@ -339,7 +339,7 @@ fn merge_refuses_missing_shards_unless_partial() {
     let o = run(&["campaign", "merge", &s1, "--out", &half]);
     assert_code(&o, 2, "merge of 1 of 2 shards");
     assert!(
-        stderr(&o).contains("1 of 2 runs are missing"),
+        stderr(&o).contains("1 of 2 runs are missing, of shard 2/2 (not given)"),
         "{}",
         stderr(&o)
     );
@@ -362,5 +362,62 @@ fn merge_refuses_missing_shards_unless_partial() {
     let o = run(&["campaign", "merge", &s1, &s2, "--out", &all]);
     assert_code(&o, 0, "merge of every shard");
     assert!(!Path::new(&all).join("PARTIAL").exists());
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+/// `alc check` on a campaign checks what it refers to: a missing rig, bearing or error file, and
+/// a test frequency or load outside the plant's limits, are each refused (exit 2) by name.
+#[test]
+fn check_on_a_campaign_checks_every_file_and_value_it_names() {
+    let root = scratch("check-campaign");
+    let good = tiny_campaign(&root);
+    let text = std::fs::read_to_string(&good).unwrap();
+    let o = run(&["check", good.to_str().unwrap()]);
+    assert_code(&o, 0, "the tiny campaign");
+    assert!(
+        stdout(&o).contains("campaign 'tiny': 2 runs; rig, 1 bearings"),
+        "{}",
+        stdout(&o)
+    );
+    let p = profiles();
+    let rig = p.join("rig/alctr-2017.toml").display().to_string();
+    let soft = p.join("bearings/soft.toml").display().to_string();
+    let cases: [(&str, String, &str); 5] = [
+        (
+            "missing rig",
+            text.replace(&rig, "/nonexistent/rig.toml"),
+            "rig '/nonexistent/rig.toml'",
+        ),
+        (
+            "missing bearing",
+            text.replace(&soft, "/nonexistent/soft.toml"),
+            "bearing 'soft' '/nonexistent/soft.toml'",
+        ),
+        (
+            "missing error model",
+            text.replace(
+                "runs_per_cell",
+                "errors = \"/nonexistent/e.toml\"\nruns_per_cell",
+            ),
+            "error model '/nonexistent/e.toml'",
+        ),
+        (
+            "a frequency past the plant's limit",
+            text.replace("[650.0]", "[650.0, 40000.0]"),
+            "at 40000 rad/s",
+        ),
+        (
+            "a load above the shaker's rating",
+            text.replace("[350.0]", "[350.0, 1e6]"),
+            "load '1000000'",
+        ),
+    ];
+    for (what, text, needle) in cases {
+        let f = root.join("case.toml");
+        std::fs::write(&f, text).unwrap();
+        let o = run(&["check", f.to_str().unwrap()]);
+        assert_code(&o, 2, what);
+        assert!(stderr(&o).contains(needle), "{what}: {}", stderr(&o));
+    }
     let _ = std::fs::remove_dir_all(&root);
 }
