@@ -2,7 +2,9 @@
 //! per step of the full plant (both bodies, four magnet pairs with PID + notch + amplifier and
 //! two table lookups each, contact, every sensor with the Table 2 errors and noise) on one core.
 //!
-//! It reads the wall clock, which is its whole point; nothing else in this crate does.
+//! It reads the wall clock, which is its whole point; nothing else in this crate does. On Linux
+//! it also reads the thread's own CPU time (`/proc/thread-self/schedstat`), which other load on
+//! a shared machine inflates far less than the wall time.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
@@ -21,6 +23,38 @@ pub struct BenchResult {
     pub ns_per_step: f64,
     /// Simulated seconds measured.
     pub simulated_s: f64,
+    /// Nanoseconds of this thread's CPU time per step (fastest repeat), where the OS says.
+    pub cpu_ns_per_step: Option<f64>,
+}
+
+/// This thread's CPU time so far, in nanoseconds (Linux: the first field of
+/// `/proc/thread-self/schedstat`); `None` elsewhere.
+fn thread_cpu_ns() -> Option<u64> {
+    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    text.split_whitespace().next()?.parse().ok()
+}
+
+/// The benchmark's test point, as commands in order: an error realization drawn with `seed` (if
+/// the model has an error model), 650 rad/s, 350 N excitation on the design preload, and a
+/// 200 N cancellation. `alc bench --ipc` sends the same to the plant process it measures.
+pub fn commands(model: &RigModel, seed: u64) -> Vec<CommandKind> {
+    let mut out = Vec::new();
+    if model.errors.is_some() {
+        out.push(CommandKind::ErrorSeed { seed });
+    }
+    out.extend([
+        CommandKind::SetFrequency { freq_rad_s: 650.0 },
+        CommandKind::Excitation {
+            amplitude_n: 350.0,
+            phase_deg: 0.0,
+            static_n: model.rig.design_preload_n,
+        },
+        CommandKind::Cancellation {
+            amplitude_n: 200.0,
+            phase_deg: 170.0,
+        },
+    ]);
+    out
 }
 
 /// Runs `simulated_s` of the plant at 650 rad/s with 350 N excitation on the design preload, a
@@ -33,38 +67,28 @@ pub fn plant<S: Stepper>(
     seed: u64,
 ) -> Result<BenchResult, SimError> {
     let mut best = Duration::MAX;
+    let mut best_cpu_ns: Option<u64> = None;
     let blocks =
         (simulated_s * model.rig.sample_rate_hz / alc_plant::BLOCK_LEN as f64).ceil() as usize;
     let mut out = SampleBlock::empty();
     for _ in 0..repeats.max(1) {
         let mut rig: SimRig<S> = SimRig::new(Arc::clone(model), "bench", Start::Levitating)?;
-        let cmds = [
-            CommandKind::ErrorSeed { seed },
-            CommandKind::SetFrequency { freq_rad_s: 650.0 },
-            CommandKind::Excitation {
-                amplitude_n: 350.0,
-                phase_deg: 0.0,
-                static_n: model.rig.design_preload_n,
-            },
-            CommandKind::Cancellation {
-                amplitude_n: 200.0,
-                phase_deg: 170.0,
-            },
-        ];
-        for (id, kind) in cmds.into_iter().enumerate() {
-            if model.errors.is_none() && matches!(kind, CommandKind::ErrorSeed { .. }) {
-                continue;
-            }
+        for (id, kind) in commands(model, seed).into_iter().enumerate() {
             let _ = rig.command(Command {
                 id: id as u64 + 1,
                 kind,
             });
         }
+        let cpu0 = thread_cpu_ns();
         let t0 = Instant::now();
         for _ in 0..blocks {
             rig.run_block(&mut out);
         }
         best = best.min(t0.elapsed());
+        if let (Some(a), Some(b)) = (cpu0, thread_cpu_ns()) {
+            let used = b.saturating_sub(a);
+            best_cpu_ns = Some(best_cpu_ns.map_or(used, |c| c.min(used)));
+        }
         std::hint::black_box(&out);
     }
     let steps = (blocks * alc_plant::BLOCK_LEN) as f64;
@@ -73,5 +97,6 @@ pub fn plant<S: Stepper>(
         real_time_factor: sim_s / best.as_secs_f64(),
         ns_per_step: best.as_secs_f64() * 1e9 / steps,
         simulated_s: sim_s,
+        cpu_ns_per_step: best_cpu_ns.map(|ns| ns as f64 / steps),
     })
 }

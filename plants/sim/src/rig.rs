@@ -853,10 +853,15 @@ impl<S: Stepper> SimRig<S> {
         let range = rig.accel_range_m_s2;
         let exc_gain = 1.0 + self.errors.shaker_force_gain[0];
         let can_gain = 1.0 + self.errors.shaker_force_gain[1];
+        // The shakers' phase: the seam's phase clock (the angle the measurement fits against)
+        // exactly at the block's first sample, then rotated by one sample's angle. The clock's
+        // angle and `sin_cos` at every sample cost more than the rest of the shaker model (about
+        // 150 ns a sample on this machine, against 2 ns for the rotation); the rotation drifts
+        // from the clock by a few ulps a sample, under 1e-13 of the amplitude within a block.
+        let (mut s, mut c) = self.clock.angle_rad(first).sin_cos();
+        let (step_s, step_c) = self.clock.angle_rad(1).sin_cos();
         for n in 0..BLOCK_LEN {
             let k = self.k;
-            // The shakers' phase at this sample, exactly as the measurement computes it.
-            let (s, c) = self.clock.angle_rad(k).sin_cos();
             let hq: [f64; 6] = std::array::from_fn(|i| self.stepper.get(6 + i));
             let hv: [f64; 6] = std::array::from_fn(|i| self.stepper.get(18 + i));
             let rq: [f64; 6] = std::array::from_fn(|i| self.stepper.get(i));
@@ -963,6 +968,7 @@ impl<S: Stepper> SimRig<S> {
             out.truth_housing_accel_m_s2[n] = truth_accel;
             self.stepper.step(&u);
             self.k += 1;
+            (s, c) = (s * step_c + c * step_s, c * step_c - s * step_s);
         }
         out.header = alc_plant::BlockHeader {
             protocol_version: alc_plant::PROTOCOL_VERSION,

@@ -468,7 +468,7 @@ fn the_rig_states_its_limits_from_the_profile_and_refuses_by_them() {
 }
 
 #[test]
-fn the_shakers_phase_is_the_seams_phase_clock_bit_for_bit() {
+fn the_shakers_phase_is_the_seams_phase_clock_exact_at_each_block_start() {
     let mut r = rig("soft");
     let (w, amp, ph) = (650.0, 350.0, 30.0_f64);
     send(&mut r, 1, CommandKind::SetFrequency { freq_rad_s: w });
@@ -485,12 +485,14 @@ fn the_shakers_phase_is_the_seams_phase_clock_bit_for_bit() {
     let b = run(&mut r, 0.5);
     let clock = alc_plant::PhaseClock::new(w, b.header.sample_rate_hz);
     let (a, bq) = (amp * ph.to_radians().cos(), -amp * ph.to_radians().sin());
+    let mut worst: f64 = 0.0;
     for (i, f) in b.shaker_force_n[alc_plant::EXCITATION].iter().enumerate() {
         let (s, c) = clock.angle_rad(b.header.first_sample + i as u64).sin_cos();
-        assert_eq!(
-            f.to_bits(),
-            (0.0 + (a * c + bq * s)).to_bits(),
-            "sample {i}"
-        );
+        let exact = 0.0 + (a * c + bq * s);
+        if i == 0 {
+            assert_eq!(f.to_bits(), exact.to_bits(), "the block's first sample");
+        }
+        worst = worst.max((f - exact).abs() / amp);
     }
+    assert!(worst < 1e-13, "rotation drifted {worst:e} of the amplitude");
 }
