@@ -29,16 +29,11 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     }
     let m = model("alctr-2017", "soft", Some("thesis-table2"))?;
     let fast = alc_sim::bench::plant::<alc_sim::model::BlockStepper>(&m, a.seconds, 5, 1)?;
-    outln!(
-        "plant (full, 10 kHz, one core): {:.0}x real time, {:.1} ns/step",
-        fast.real_time_factor,
-        fast.ns_per_step
-    );
+    outln!("{}", plant_line("plant (full, 10 kHz, one core)", &fast));
     let dense = alc_sim::bench::plant::<alc_sim::model::DenseStepper>(&m, a.seconds, 3, 1)?;
     outln!(
-        "plant with the dense reference stepper: {:.0}x real time, {:.1} ns/step",
-        dense.real_time_factor,
-        dense.ns_per_step
+        "{}",
+        plant_line("plant with the dense reference stepper", &dense)
     );
     let spec = RunSpec {
         bearing: "soft".into(),
@@ -59,9 +54,25 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         "one identification at 650 rad/s, 350 N, Table 2 errors: {best:.4} s wall for {sim:.2} s of plant time"
     );
     if a.ipc {
-        bench_ipc()?;
+        bench_ipc(&m)?;
     }
     Ok(())
+}
+
+/// One plant figure: wall-clock real-time factor and ns/step, and the same from the thread's CPU
+/// time where the OS gives it (other load on a shared machine inflates the wall figure).
+fn plant_line(what: &str, r: &alc_sim::bench::BenchResult) -> String {
+    let mut s = format!(
+        "{what}: {:.0}x real time, {:.1} ns/step",
+        r.real_time_factor, r.ns_per_step
+    );
+    if let Some(cpu) = r.cpu_ns_per_step {
+        s.push_str(&format!(
+            " (CPU time: {:.0}x, {cpu:.1} ns/step)",
+            r.real_time_factor * r.ns_per_step / cpu
+        ));
+    }
+    s
 }
 
 /// A plant process started by the benchmark, killed and reaped when dropped.
@@ -97,8 +108,9 @@ fn spawn_sim(name: &str, pace: &str) -> Result<Child> {
     Ok(child)
 }
 
-/// Block latency across processes, and the highest pace of a lockstep plant with one client.
-fn bench_ipc() -> Result<()> {
+/// Block latency across processes, and the highest pace of a lockstep plant with one client,
+/// beside the in-process figure of the same test point, measured in alternation with it.
+fn bench_ipc(m: &std::sync::Arc<alc_sim::RigModel>) -> Result<()> {
     let pid = std::process::id();
     // Latency: a real-time plant and one subscriber; the plant stamps each block when it sends.
     let name = format!("bench-{pid}-rt");
@@ -122,22 +134,41 @@ fn bench_ipc() -> Result<()> {
         q(0.99)
     );
     drop(p);
-    // Highest sustained pace: a lockstep plant stepped as fast as one client asks.
+    // Highest sustained pace: a lockstep plant at the in-process benchmark's test point,
+    // stepped as fast as one client asks.
     let name = format!("bench-{pid}-max");
     let _max = spawn_sim(&name, "max")?;
     let mut p = alc_plant::ipc::IpcPlant::connect(&name, alc_plant::ipc::ClientConfig::default())?;
     if !p.holds_lease() && !p.take_lease() {
         bail!("no lease on the benchmark plant");
     }
-    let n = 3000;
-    let t0 = Instant::now();
-    for _ in 0..n {
-        p.next_block(&mut b, Duration::from_millis(500))?;
+    let mut link = alc_engine::link::CommandLink::new();
+    for kind in alc_sim::bench::commands(m, 1) {
+        let ack = link.send(&mut p, kind)?;
+        if !ack.accepted {
+            bail!("the benchmark plant refused {kind:?}: {}", ack.reason());
+        }
     }
-    let blocks_per_s = n as f64 / t0.elapsed().as_secs_f64();
+    // Three rounds of 10 s of plant time in-process, then 1000 blocks (10 s) across processes:
+    // the fastest of each, so that both see the same load on a shared machine.
+    let n = 1000;
+    let mut best = f64::INFINITY;
+    let mut in_process = 0.0_f64;
+    for _ in 0..3 {
+        let r = alc_sim::bench::plant::<alc_sim::model::BlockStepper>(m, 10.0, 1, 1)?;
+        in_process = in_process.max(r.real_time_factor);
+        let t0 = Instant::now();
+        for _ in 0..n {
+            p.next_block(&mut b, Duration::from_millis(500))?;
+        }
+        best = best.min(t0.elapsed().as_secs_f64());
+    }
+    let blocks_per_s = n as f64 / best;
+    let rtf = blocks_per_s * alc_plant::BLOCK_LEN as f64 / p.describe().sample_rate_hz;
     outln!(
-        "alc-sim --pace max with one subscriber: {blocks_per_s:.0} blocks/s = {:.0}x real time",
-        blocks_per_s * alc_plant::BLOCK_LEN as f64 / p.describe().sample_rate_hz
+        "alc-sim --pace max with one subscriber: {blocks_per_s:.0} blocks/s = {rtf:.0}x real time; \
+         in-process in the same rounds {in_process:.0}x; ratio {:.0} %",
+        100.0 * rtf / in_process
     );
     Ok(())
 }

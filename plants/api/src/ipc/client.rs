@@ -48,6 +48,10 @@ const RETRY: Duration = Duration::from_millis(20);
 const SUSPICION: Duration = Duration::from_millis(30);
 /// How often the client looks at the node of a silent plant.
 const NODE_CHECK: Duration = Duration::from_millis(20);
+/// A lockstep commander polls for the block it asked for this long before it sleeps: a plant
+/// computes a block in tens of microseconds, about what one sleep and wake-up across processes
+/// costs. Bounded, so that a slow or stalled plant is waited for without spinning.
+const STEP_SPIN: Duration = Duration::from_micros(500);
 
 /// How a client connects and when it gives up.
 #[derive(Debug, Clone)]
@@ -623,6 +627,13 @@ impl Connection {
             }
             if now >= deadline {
                 return Err(Fault::Plant(PlantError::Timeout(timeout)));
+            }
+            if stepping && now < self.last_request + STEP_SPIN {
+                // The block asked for takes the plant tens of microseconds: poll rather than
+                // pay a sleep and a wake-up across processes. Yield, not spin: on a busy machine
+                // the plant may be waiting for this very core.
+                std::thread::yield_now();
+                continue;
             }
             let check_at = (self.last_alive + self.suspicion).max(self.next_node_check);
             let wake = if check_at > now {

@@ -38,6 +38,11 @@ const TELEMETRY_HISTORY: usize = 4;
 const HOUSEKEEPING: Duration = Duration::from_millis(20);
 /// How often dead nodes (of crashed consoles) are cleaned up.
 const CLEANUP: Duration = Duration::from_secs(1);
+/// In lockstep, how long the loop polls for the commander's next step request after it sent a
+/// block, before it sleeps. A commander that steps as fast as it can asks again within
+/// microseconds, while a sleep and a wake-up across processes cost tens of microseconds each
+/// (`alc bench --ipc` measures what this buys). Bounded so that an idle plant does not spin.
+pub(super) const LOCKSTEP_SPIN: Duration = Duration::from_micros(300);
 /// Shorter waits are polls (a zero socket timeout would mean "forever"), or are not worth a sleep.
 pub(super) const MIN_WAIT: Duration = Duration::from_micros(10);
 
@@ -133,6 +138,8 @@ pub struct Server<P: Plant> {
     stats: PaceStats,
     next_housekeeping: Instant,
     next_cleanup: Instant,
+    /// Lockstep: poll for the next step request until then (see [`LOCKSTEP_SPIN`]).
+    spin_until: Option<Instant>,
 }
 
 /// Who commands, and since when it was silent.
@@ -316,6 +323,7 @@ impl<P: Plant> Server<P> {
             stats: PaceStats::default(),
             next_housekeeping: now,
             next_cleanup: now + CLEANUP,
+            spin_until: None,
         })
     }
 
@@ -352,6 +360,18 @@ impl<P: Plant> Server<P> {
         let mut wake = self.next_housekeeping;
         if let Some(s) = &self.schedule {
             wake = wake.min(s.due());
+        }
+        if let Some(until) = self.spin_until.take() {
+            // Lockstep, a block just went out: poll for the next request a moment.
+            let served = self.stats.blocks;
+            while self.stats.blocks == served && Instant::now() < until.min(wake) {
+                // Yield, not spin: on a busy machine the commander may need this core.
+                std::thread::yield_now();
+                self.handle_requests()?;
+            }
+            if self.stats.blocks != served {
+                return Ok(true);
+            }
         }
         self.wait_for_requests(wake)
     }
@@ -466,6 +486,9 @@ impl<P: Plant> Server<P> {
         // Fails only when no console listens.
         let _ = self.notifier.notify();
         self.stats.blocks += 1;
+        if step_token != 0 {
+            self.spin_until = Some(Instant::now() + LOCKSTEP_SPIN);
+        }
         Ok(true)
     }
 
