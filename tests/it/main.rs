@@ -10,4 +10,5 @@ mod common;
 mod console;
 mod engine;
 mod ipc;
+mod readme;
 mod recording;
