@@ -258,6 +258,13 @@ pub struct ForceTable {
     inv_current_step_per_a: f64,
     /// Forces in newtons, row-major with one row per gap.
     force_n: Vec<f64>,
+    /// Per cell (row-major, `(n_gap − 1) × (n_current − 1)`), what its bilinear interpolation
+    /// needs in one 32-byte record: `[f00, f01 − f00, f10, f11 − f10]`, where `f00` is the force
+    /// at the cell's low gap and low current, `f01` at low gap and high current, and so on. The
+    /// differences are the ones the interpolation would take, so a lookup gives the same bits
+    /// as from the nodes; it reads one record instead of two rows (issue 17: the lookups took
+    /// 20 % of a campaign's CPU time).
+    cells: Vec<[f64; 4]>,
 }
 
 impl ForceTable {
@@ -276,8 +283,22 @@ impl ForceTable {
             n_current,
             inv_gap_step_per_m: ((n_gap - 1) as f64) / (gap_max_m - gap_min_m),
             inv_current_step_per_a: ((n_current - 1) as f64) / (current_max_a - current_min_a),
+            cells: Self::cells(&force_n, n_gap, n_current),
             force_n,
         }
+    }
+
+    /// The per-cell records of `cells` from the node forces.
+    fn cells(force_n: &[f64], n_gap: usize, n_current: usize) -> Vec<[f64; 4]> {
+        let at = |k: usize, j: usize| force_n.get(k * n_current + j).copied().unwrap_or(0.0);
+        let mut out = Vec::with_capacity((n_gap - 1) * (n_current - 1));
+        for k in 0..n_gap - 1 {
+            for j in 0..n_current - 1 {
+                let (f00, f01, f10, f11) = (at(k, j), at(k, j + 1), at(k + 1, j), at(k + 1, j + 1));
+                out.push([f00, f01 - f00, f10, f11 - f10]);
+            }
+        }
+        out
     }
 
     /// Generates the table from a magnetic-circuit model, with gaps from `gap_min_m` to
@@ -527,7 +548,7 @@ impl ForceTable {
     /// Inputs outside the table are clamped to its edge and the flag is set; a NaN input is
     /// taken as the lower edge and flagged. This is the simulation's hot path: it does not
     /// allocate or divide, and its only branches are the clamps and the index bounds checks.
-    #[inline]
+    #[inline(always)]
     pub fn force_n(&self, gap_m: f64, current_a: f64) -> (f64, bool) {
         // `f64::max` returns the other operand when one is NaN, so NaN lands on the lower edge,
         // and the comparison below flags it because NaN equals nothing.
@@ -547,7 +568,7 @@ impl ForceTable {
     }
 
     /// Bilinear interpolation at a point already inside the table.
-    #[inline]
+    #[inline(always)]
     fn interpolate(&self, gap_m: f64, current_a: f64) -> f64 {
         let u = (gap_m - self.gap_min_m) * self.inv_gap_step_per_m;
         let v = (current_a - self.current_min_a) * self.inv_current_step_per_a;
@@ -556,14 +577,9 @@ impl ForceTable {
         let j = (v as usize).min(self.n_current - 2);
         let tu = u - k as f64;
         let tv = v - j as f64;
-        let row0 = k * self.n_current + j;
-        let row1 = row0 + self.n_current;
-        let f00 = self.force_n[row0];
-        let f01 = self.force_n[row0 + 1];
-        let f10 = self.force_n[row1];
-        let f11 = self.force_n[row1 + 1];
-        let low_gap_n = f00 + (f01 - f00) * tv;
-        let high_gap_n = f10 + (f11 - f10) * tv;
+        let [f00, d0, f10, d1] = self.cells[k * (self.n_current - 1) + j];
+        let low_gap_n = f00 + d0 * tv;
+        let high_gap_n = f10 + d1 * tv;
         low_gap_n + (high_gap_n - low_gap_n) * tu
     }
 
