@@ -10,6 +10,7 @@ mod common;
 mod console;
 mod engine;
 mod ipc;
+mod readme;
 mod recording;
 mod recording_corrupt;
 mod recording_limits;
