@@ -216,6 +216,9 @@ pub struct App {
     pub latched: Option<String>,
     /// What was identified belongs to another plant instance.
     pub stale: Option<String>,
+    /// The controller-link bits (`CONTROLLER_SILENT`, `CONTROLLER_RESTARTED`) of the last block,
+    /// so that each change is logged once.
+    link_flags: u32,
     pub overlay: Overlay,
     pub log: VecDeque<LogEntry>,
 }
@@ -254,6 +257,7 @@ impl App {
             alarms: Vec::new(),
             latched: None,
             stale: None,
+            link_flags: 0,
             overlay: Overlay::None,
             log: VecDeque::new(),
         }
@@ -509,6 +513,27 @@ pub fn update(app: &mut App, msg: Msg) -> Vec<Effect> {
     }
 }
 
+/// A hardware plant reports its link to the real-time controller in the block flags (the bridge
+/// sets them on the first block after the event): each new event is logged once.
+fn link_events(app: &mut App, flags: StatusFlags) {
+    const EVENTS: [(u32, &str); 2] = [
+        (
+            StatusFlags::CONTROLLER_RESTARTED,
+            "the plant's controller restarted (a new session behind the bridge): what it held is lost",
+        ),
+        (
+            StatusFlags::CONTROLLER_SILENT,
+            "the plant's controller was silent or stalled: blocks were lost before this one",
+        ),
+    ];
+    for (bit, what) in EVENTS {
+        if flags.has(bit) && app.link_flags & bit == 0 {
+            app.log(Level::Warn, what);
+        }
+    }
+    app.link_flags = flags.0 & (StatusFlags::CONTROLLER_RESTARTED | StatusFlags::CONTROLLER_SILENT);
+}
+
 fn block(app: &mut App, s: BlockSummary) -> Vec<Effect> {
     if app.conn != Conn::Live && matches!(app.conn, Conn::Lost(_)) {
         app.log(Level::Ok, "plant is back: blocks arrive again");
@@ -538,6 +563,7 @@ fn block(app: &mut App, s: BlockSummary) -> Vec<Effect> {
     if s.sync_accel_m_s2.is_some() {
         app.sync_accel_m_s2 = s.sync_accel_m_s2;
     }
+    link_events(app, s.flags);
     let lev = s.flags.has(StatusFlags::LEVITATING) && !s.flags.has(StatusFlags::TOUCHDOWN);
     if lev {
         app.levitating_since.get_or_insert(s.first_sample);
@@ -809,6 +835,26 @@ mod tests {
     use super::*;
     use crate::console::fixtures::{code, key_msg, live, running, summary};
     use crossterm::event::KeyModifiers;
+
+    /// The bridge's controller-link flags reach the log once per event, not once per block.
+    #[test]
+    fn a_controller_restart_or_silence_behind_the_bridge_is_logged_once() {
+        let mut app = live();
+        let count =
+            |app: &App, needle: &str| app.log.iter().filter(|e| e.text.contains(needle)).count();
+        let mut s = summary(31, true);
+        s.flags.set(StatusFlags::CONTROLLER_SILENT);
+        update(&mut app, Msg::Block(Box::new(s.clone())));
+        s.first_sample += 100;
+        update(&mut app, Msg::Block(Box::new(s)));
+        assert_eq!(count(&app, "silent or stalled"), 1);
+        update(&mut app, Msg::Block(Box::new(summary(33, true))));
+        let mut s = summary(34, true);
+        s.flags.set(StatusFlags::CONTROLLER_RESTARTED);
+        update(&mut app, Msg::Block(Box::new(s)));
+        assert_eq!(count(&app, "controller restarted"), 1);
+        assert_eq!(count(&app, "silent or stalled"), 1);
+    }
 
     #[test]
     fn start_asks_and_only_y_confirms() {
