@@ -272,6 +272,19 @@ pub fn record(
         &uncertainty,
         plan.strong_max_amplitude_pct,
     );
+    // A failure identified nothing: the cancellation force last applied is not the bearing's
+    // force (the run stopped before it converged, or it exceeded the shaker), so no force, error,
+    // coefficients or intervals are claimed. What was measured (the residual, the relative
+    // displacement, the stages) stays.
+    let failed = result == ResultClass::Failure;
+    let identified = identified.filter(|_| !failed);
+    let error = error.filter(|_| !failed);
+    let coefficients = coefficients.filter(|_| !failed);
+    let uncertainty = if failed {
+        Uncertainty::default()
+    } else {
+        uncertainty
+    };
     RunRecord {
         bearing: bearing.to_string(),
         freq_rad_s: p.freq_rad_s,

@@ -123,6 +123,13 @@ fn text_of(r: &RunRecord) -> String {
     ];
     match (r.identified_force, r.residual_accel_m_s2) {
         (Some(f), Some(a)) => measured_lines(r, f, a, &mut lines),
+        (None, Some(a)) => {
+            // A failure: measured, but no force identified.
+            lines.push(format!("no force identified; residual accel {a:.3e} m/s^2"));
+            if let Some(x) = r.relative_displacement {
+                lines.push(format!("relative displacement {:.3e} m", x.amplitude_m));
+            }
+        }
         _ => lines.push("nothing was measured".to_string()),
     }
     if r.blocks_after_gaps > 0 {

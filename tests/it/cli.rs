@@ -191,6 +191,17 @@ fn a_strong_run_exits_0_and_a_failure_4() {
         "{}",
         stdout(&o)
     );
+    // A failure identified nothing: the force last applied is not claimed as the bearing's,
+    // while what was measured (the residual, the relative displacement) is still reported.
+    let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    for key in ["identified_force", "error", "coefficients"] {
+        assert!(v[key].is_null(), "{key}: {v}");
+    }
+    for key in ["amplitude_pct", "phase_deg", "stiffness_pct", "damping_pct"] {
+        assert!(v["uncertainty"][key].is_null(), "uncertainty.{key}: {v}");
+    }
+    assert!(v["residual_accel_m_s2"].as_f64().is_some(), "{v}");
+    assert!(!stdout(&o).contains("NaN"));
 }
 
 #[test]
