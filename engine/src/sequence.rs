@@ -633,9 +633,10 @@ impl Sequence {
     }
 
     /// Ends the run before its report, saying who or what caused it. The all-stop is returned
-    /// (whatever the stage) unless the plant is gone: then nothing more is sent.
+    /// (whatever the stage) unless the plant is gone: then nothing more is sent. Between runs
+    /// (idle) there is no run to end and no failure to report.
     pub fn abort(&mut self, cause: AbortCause) -> Vec<CommandKind> {
-        if !self.finished() {
+        if !self.finished() && self.stage != Stage::Idle {
             let since_start_s = self.since_start_s(self.last_sample);
             let reason = match &cause {
                 AbortCause::Operator => "aborted by the operator".to_string(),

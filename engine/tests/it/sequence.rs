@@ -17,7 +17,7 @@ use alc_engine::link::CommandLink;
 use alc_engine::measure::{MeasureError, Phasor};
 use alc_engine::run::{self, EngineError, TestPlan};
 use alc_engine::sequence::{
-    Action, Mode, Sequence, SequenceError, SequenceReport, Stage, TestPoint,
+    AbortCause, Action, Mode, Sequence, SequenceError, SequenceReport, Stage, TestPoint,
 };
 use alc_plant::{BLOCK_LEN, Command, CommandKind, LimitError, Plant, SampleBlock, StatusFlags};
 
@@ -899,7 +899,12 @@ fn an_abort_at_any_stage_returns_an_all_stop() {
     let cfg = plan.sequence_config(point(), HOUSING_MASS_KG, SHAKER_LIMIT_N, Mode::Auto);
     let mut idle = Sequence::new(cfg, &info).unwrap();
     assert_eq!(idle.action(Action::Abort), vec![CommandKind::AllStop]);
-    assert_eq!(idle.stage(), Stage::Aborted);
+    // Between runs there is no run to end: the all-stop goes out, nothing is reported, and a
+    // lost plant ends nothing.
+    assert_eq!(idle.stage(), Stage::Idle);
+    assert!(idle.report().is_none());
+    assert!(idle.abort(AbortCause::Plant("gone".into())).is_empty());
+    assert_eq!(idle.stage(), Stage::Idle);
 
     let rows = [
         (Mode::Auto, When::Entered(Stage::Settle)),
