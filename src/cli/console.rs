@@ -8,7 +8,8 @@ use clap::Args;
 
 #[derive(Debug, Args)]
 pub struct ConsoleArgs {
-    /// Connect to this plant (default: the only one running, else start a simulated rig).
+    /// Connect to this plant (default: start a simulated rig of the console's own; a plant
+    /// already running is never taken unless named here or picked with `p`).
     #[arg(long)]
     plant: Option<String>,
     /// Frames per second.

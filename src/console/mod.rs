@@ -49,7 +49,8 @@ pub use shell::ConsoleError;
 /// all-stop as `SAFE_STOP <why> …`.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ConsoleOptions {
-    /// Connect to this plant; `None`: the first running one, or start an `alc-sim`.
+    /// Connect to this plant; `None`: start an `alc-sim` of the console's own (never attach to
+    /// a plant that is merely running).
     pub plant: Option<String>,
     /// Frames per second (20; 10 for slow links).
     pub fps: u32,

@@ -190,7 +190,8 @@ pub fn run(opts: Settings) -> Result<()> {
     let _ = SIMS.set(Arc::clone(&sims));
     let t0 = Instant::now();
 
-    // Which plant: the one asked for, else the first running, else one of our own.
+    // Which plant: the one asked for, else one of our own. Never a plant that is merely
+    // running: it may be another operator's rig (the picker `p` switches, with confirmation).
     let mut sim_count = 0u32;
     let pid = std::process::id();
     let mut start_sim = |bearing: Bearing, name: Option<String>| -> Result<String> {
@@ -213,11 +214,7 @@ pub fn run(opts: Settings) -> Result<()> {
     } else if let Some(name) = opts.plant.clone() {
         name
     } else {
-        let running = list_plants().unwrap_or_default();
-        match running.iter().find(|e| !e.controlled).or(running.first()) {
-            Some(e) => e.name.clone(),
-            None => start_sim(Bearing::Soft, None)?,
-        }
+        start_sim(Bearing::Soft, None)?
     };
 
     let (tx, rx) = mpsc::sync_channel::<Msg>(1024);

@@ -45,6 +45,12 @@ struct Tui {
 
 impl Tui {
     fn start(sim: &str, log: &PathBuf) -> Tui {
+        Tui::spawn(Some(sim), log)
+    }
+
+    /// `sim`: the name of the console's own simulated rig (`ALC_CONSOLE_SPAWN_SIM`); `None`:
+    /// the console as an operator starts it, with no plant named.
+    fn spawn(sim: Option<&str>, log: &PathBuf) -> Tui {
         let (rows, cols) = (30, 100);
         let pair = native_pty_system()
             .openpty(PtySize {
@@ -62,7 +68,10 @@ impl Tui {
         cmd.arg("--record-dir");
         cmd.arg(recordings.as_os_str());
         cmd.env("TERM", "xterm-256color");
-        cmd.env("ALC_CONSOLE_SPAWN_SIM", sim);
+        match sim {
+            Some(sim) => cmd.env("ALC_CONSOLE_SPAWN_SIM", sim),
+            None => cmd.env_remove("ALC_CONSOLE_SPAWN_SIM"),
+        }
         cmd.env("ALC_CONSOLE_SAFE_LOG", log);
         cmd.env_remove("NO_COLOR");
         let child = pair.slave.spawn_command(cmd).unwrap();
@@ -452,4 +461,44 @@ fn a_killed_plant_ends_the_console_run_and_marks_the_panels_stale() {
         .wait_exit(Duration::from_secs(10))
         .expect("the console did not quit");
     assert!(st.success(), "{st:?}");
+}
+
+/// Started with no `--plant` beside another operator's plant, the console starts and uses its
+/// own simulated rig: it never attaches to the plant that is merely running, and that plant's
+/// lease stays free.
+#[test]
+fn a_console_beside_a_foreign_plant_uses_its_own_rig() {
+    let foreign = format!("e2e-foreign-{}", std::process::id());
+    let _sim = Sim::start(&foreign);
+    let deadline = Instant::now() + WAIT;
+    while !alc_plant::ipc::list_plants()
+        .unwrap_or_default()
+        .iter()
+        .any(|e| e.name == foreign)
+    {
+        assert!(Instant::now() < deadline, "the foreign plant did not start");
+        thread::sleep(Duration::from_millis(50));
+    }
+    let log = tmp("foreign.log");
+    let mut tui = Tui::spawn(None, &log);
+    let s = tui.wait_for("● LIVE");
+    let own = format!("sim-{}", tui.pid());
+    let header = s.lines().next().unwrap_or_default();
+    assert!(
+        header.contains(&own),
+        "the console is not on its own rig:\n{s}"
+    );
+    assert!(!header.contains(&foreign), "{s}");
+    let plants = alc_plant::ipc::list_plants().unwrap_or_default();
+    let f = plants.iter().find(|e| e.name == foreign).unwrap();
+    assert!(!f.controlled, "the console took the foreign plant's lease");
+    tui.press("q");
+    let (st, _) = tui
+        .wait_exit(Duration::from_secs(10))
+        .expect("the console did not quit");
+    assert!(st.success(), "{st:?}");
+    // It quit without touching the foreign plant, which still runs, free.
+    let plants = alc_plant::ipc::list_plants().unwrap_or_default();
+    let f = plants.iter().find(|e| e.name == foreign).unwrap();
+    assert!(!f.controlled);
 }
