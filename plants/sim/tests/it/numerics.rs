@@ -42,13 +42,7 @@ fn out_of_range_profiles_are_refused_naming_the_key_the_value_and_the_range() {
         ),
     ];
     for (file, key, reason) in rigs {
-        let msg = RigConfig::load(&fixture(file))
-            .err()
-            .unwrap_or_else(|| panic!("{file} was accepted"))
-            .to_string();
-        assert!(msg.contains(file), "{file}: {msg}");
-        assert!(msg.contains(key), "{file}: no key '{key}' in: {msg}");
-        assert!(msg.contains(reason), "{file}: no '{reason}' in: {msg}");
+        assert_refused(file, key, reason, RigConfig::load(&fixture(file)));
     }
     let bearings = [
         (
@@ -63,14 +57,19 @@ fn out_of_range_profiles_are_refused_naming_the_key_the_value_and_the_range() {
         ),
     ];
     for (file, key, reason) in bearings {
-        let msg = BearingConfig::load(&fixture(file))
-            .err()
-            .unwrap_or_else(|| panic!("{file} was accepted"))
-            .to_string();
-        assert!(msg.contains(file), "{file}: {msg}");
-        assert!(msg.contains(key), "{file}: no key '{key}' in: {msg}");
-        assert!(msg.contains(reason), "{file}: no '{reason}' in: {msg}");
+        assert_refused(file, key, reason, BearingConfig::load(&fixture(file)));
     }
+}
+
+/// The profile `file` was refused with a message that names the file, the key and the reason.
+fn assert_refused<T, E: std::fmt::Display>(file: &str, key: &str, reason: &str, r: Result<T, E>) {
+    let msg = match r {
+        Ok(_) => panic!("{file} was accepted"),
+        Err(e) => e.to_string(),
+    };
+    assert!(msg.contains(file), "{file}: {msg}");
+    assert!(msg.contains(key), "{file}: no key '{key}' in: {msg}");
+    assert!(msg.contains(reason), "{file}: no '{reason}' in: {msg}");
 }
 
 /// A well-conditioned test matrix: a rotation-like block diagonal with known eigenvalues.
