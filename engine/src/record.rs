@@ -142,6 +142,10 @@ pub struct RunRecord {
     /// Blocks that followed blocks lost in transport (counted, never interpolated).
     #[serde(default)]
     pub blocks_after_gaps: u64,
+    /// The plant ended the run (lost, stale, restarted, or it refused a command): for a
+    /// script, a fault of the plant rather than of the rig or the test point.
+    #[serde(default)]
+    pub plant_fault: bool,
     pub stages: Vec<StageRecord>,
 }
 

@@ -315,6 +315,7 @@ pub fn record(
         wall_s,
         error_seed,
         blocks_after_gaps: 0,
+        plant_fault: report.plant_fault,
         stages,
     }
 }
@@ -380,6 +381,7 @@ pub fn refused_record(spec: &RunSpec, refusal: &LimitError, wall_s: f64) -> RunR
         wall_s,
         error_seed: spec.error_seed,
         blocks_after_gaps: 0,
+        plant_fault: false,
         stages: Vec::new(),
     }
 }

@@ -193,10 +193,10 @@ pub enum AbortCause {
 }
 
 /// How a run's reason begins when the plant refused a command ([`Sequence::refused`]).
-pub const REFUSED_REASON: &str = "the plant refused a command";
+const REFUSED_REASON: &str = "the plant refused a command";
 /// How a run's reason begins when the plant was lost, stale or restarted
 /// ([`AbortCause::Plant`]).
-pub const PLANT_LOST_REASON: &str = "the plant was lost";
+const PLANT_LOST_REASON: &str = "the plant was lost";
 
 /// The phasors of one settled window.
 #[derive(Debug, Clone, PartialEq)]
@@ -241,6 +241,9 @@ pub struct SequenceReport {
     pub end_sample: u64,
     /// Index of the plant sample at which it started (the first block after `Start`).
     pub start_sample: u64,
+    /// The run ended because of the plant, not the rig or the operator: it was lost, stale or
+    /// restarted ([`AbortCause::Plant`]) or refused a command ([`Sequence::refused`]).
+    pub plant_fault: bool,
 }
 
 impl SequenceReport {
@@ -650,6 +653,7 @@ impl Sequence {
                 ),
             };
             self.finish(OutcomeClass::Failure, Some(reason), None);
+            self.mark_plant_fault(matches!(cause, AbortCause::Plant(_)));
             self.stage = Stage::Aborted;
             self.lift_off = None;
         }
@@ -698,8 +702,16 @@ impl Sequence {
             Some(format!("{REFUSED_REASON}: {reason}")),
             None,
         );
+        self.mark_plant_fault(true);
         self.stage = Stage::Aborted;
         vec![CommandKind::AllStop]
+    }
+
+    /// Records in the report just made whether the plant ended the run.
+    fn mark_plant_fault(&mut self, plant: bool) {
+        if let Some(r) = &mut self.report {
+            r.plant_fault = plant;
+        }
     }
 
     /// Feeds one block and returns the commands to send.
@@ -718,21 +730,27 @@ impl Sequence {
             self.start_sample = first;
         }
         let since_start_s = self.since_start_s(first);
-        // A block from before the start's commands took effect may still carry the trip of
-        // the lease before (a plant whose last commander left): the start's commands clear it.
-        // Any later trip ends the run, even when a later command has cleared the flag since.
-        if flags.has(StatusFlags::WATCHDOG_TRIPPED) && first >= self.run_from {
-            // Never recoverable within a run: the shakers are down and stay so.
+        // Flags that end a run at once, never recoverable within it: a tripped command watchdog
+        // (the shakers are down and stay so) and a controller that restarted behind a bridge (a
+        // new session holds none of the run's settings). A block from before the start's
+        // commands took effect may still carry the trip of the lease before (a plant whose last
+        // commander left): the start's commands clear it. Any later one ends the run, even when
+        // a later command has cleared the flag since.
+        const FATAL: [(u32, &str); 2] = [
+            (
+                StatusFlags::WATCHDOG_TRIPPED,
+                "the plant's command watchdog ramped the shakers down",
+            ),
+            (
+                StatusFlags::CONTROLLER_RESTARTED,
+                "the plant's controller restarted",
+            ),
+        ];
+        if first >= self.run_from
+            && let Some((_, what)) = FATAL.iter().find(|(bit, _)| flags.has(*bit))
+        {
             return self.fail(format!(
-                "the plant's command watchdog ramped the shakers down at stage {} ({since_start_s:.2} s after the start)",
-                self.stage_label()
-            ));
-        }
-        // A hardware plant's controller that restarted (a new session behind the bridge) holds
-        // none of the run's settings and has lost what the stages measured: the run cannot go on.
-        if flags.has(StatusFlags::CONTROLLER_RESTARTED) && first >= self.run_from {
-            return self.fail(format!(
-                "the plant's controller restarted at stage {} ({since_start_s:.2} s after the start)",
+                "{what} at stage {} ({since_start_s:.2} s after the start)",
                 self.stage_label()
             ));
         }
@@ -1100,6 +1118,7 @@ impl Sequence {
             stages: self.stages.clone(),
             end_sample: self.last_sample,
             start_sample: self.start_sample,
+            plant_fault: false,
         });
     }
 }

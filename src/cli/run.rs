@@ -11,7 +11,6 @@ use alc::in_process::run_identification;
 use alc_engine::link::CommandLink;
 use alc_engine::record::{PolarForce, ResultClass, RunRecord, RunSpec};
 use alc_engine::run::{TestPlan, apply_errors, run_on_plant};
-use alc_engine::sequence::{PLANT_LOST_REASON, REFUSED_REASON};
 use alc_plant::Plant;
 use alc_sim::profile::resolve;
 
@@ -293,11 +292,7 @@ fn run_on_plant_process(a: &RunArgs, name: &str, plan: &TestPlan) -> Result<RunR
 /// The exit code of a finished run: its result's, or 5 when the plant refused a command or
 /// was lost, stale or restarted during the run.
 fn exit_of(r: &RunRecord) -> Exit {
-    let plant = r
-        .reason
-        .as_deref()
-        .is_some_and(|x| x.starts_with(REFUSED_REASON) || x.starts_with(PLANT_LOST_REASON));
-    if plant && r.result == ResultClass::Failure {
+    if r.plant_fault && r.result == ResultClass::Failure {
         Exit::Plant
     } else {
         Exit::of_result(r.result)

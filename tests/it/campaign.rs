@@ -273,6 +273,7 @@ fn fake_runner(req: &RunRequest) -> Result<RunRecord, RunnerError> {
         wall_s: 0.0,
         error_seed: req.spec.error_seed,
         blocks_after_gaps: 0,
+        plant_fault: false,
         stages,
     })
 }
