@@ -126,17 +126,8 @@ pub enum CampaignError {
 /// product an `alc::in_process::InProcessError` or a series write error), its chain kept.
 pub type RunnerError = Box<dyn std::error::Error + Send + Sync>;
 
-/// An error and its sources, `: `-separated, each once (what `{:#}` prints for `anyhow`).
-pub fn error_chain(e: &(dyn std::error::Error + 'static)) -> String {
-    let mut s = e.to_string();
-    let mut next = e.source();
-    while let Some(cause) = next {
-        s.push_str(": ");
-        s.push_str(&cause.to_string());
-        next = cause.source();
-    }
-    s
-}
+/// An error and its sources, `: `-separated, each once (the seam's one helper).
+pub use alc_plant::error_chain;
 
 fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> CampaignError + '_ {
     move |source| CampaignError::Io {

@@ -74,16 +74,7 @@ pub enum ConsoleError {
 type Result<T, E = ConsoleError> = std::result::Result<T, E>;
 
 /// An error and its sources, `outer: inner: …`, for the event log.
-fn chain(e: &dyn std::error::Error) -> String {
-    let mut s = e.to_string();
-    let mut source = e.source();
-    while let Some(inner) = source {
-        s.push_str(": ");
-        s.push_str(&inner.to_string());
-        source = inner.source();
-    }
-    s
-}
+use alc_plant::error_chain as chain;
 
 /// What the loop asks of the plant thread.
 // `CommandKind` is a fixed-size wire type with one large variant; commands are few.

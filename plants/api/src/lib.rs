@@ -438,6 +438,20 @@ pub trait Plant {
     fn next_block(&mut self, out: &mut SampleBlock, timeout: Duration) -> Result<(), PlantError>;
 }
 
+/// An error and its sources, `outer: inner: …`, each once: what `{:#}` prints for `anyhow`, for
+/// the places that must turn an error into text (a log line, a CSV cell, a plant error) without
+/// losing its causes.
+pub fn error_chain(e: &dyn std::error::Error) -> String {
+    let mut s = e.to_string();
+    let mut next = e.source();
+    while let Some(cause) = next {
+        s.push_str(": ");
+        s.push_str(&cause.to_string());
+        next = cause.source();
+    }
+    s
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -49,7 +49,7 @@ use alc_plant::PlantError;
 /// Errors of setting up and running either side of the protocol.
 #[derive(Debug, thiserror::Error)]
 pub enum BridgeError {
-    #[error("{what}: {source}")]
+    #[error("{what}")]
     Io {
         what: String,
         #[source]
@@ -72,7 +72,7 @@ impl From<BridgeError> for PlantError {
     fn from(e: BridgeError) -> Self {
         match e {
             BridgeError::Plant(e) => e,
-            e => PlantError::Other(e.to_string()),
+            e => PlantError::Other(alc_plant::error_chain(&e)),
         }
     }
 }
@@ -82,5 +82,26 @@ fn io_error(what: &str) -> impl FnOnce(std::io::Error) -> BridgeError + '_ {
     move |source| BridgeError::Io {
         what: what.to_string(),
         source,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// An I/O error says what was being done and its cause once, through the source chain
+    /// (`{:#}`, `error_chain`) and in the plant error it becomes.
+    #[test]
+    fn an_io_error_prints_its_cause_once() {
+        let e = io_error("bind the controller socket")(std::io::Error::new(
+            std::io::ErrorKind::AddrInUse,
+            "address in use",
+        ));
+        let text = alc_plant::error_chain(&e);
+        assert_eq!(text, "bind the controller socket: address in use");
+        match PlantError::from(e) {
+            PlantError::Other(t) => assert_eq!(t, text),
+            other => panic!("{other:?}"),
+        }
     }
 }
