@@ -313,12 +313,29 @@ impl Analysis {
                     out += &format!("         recorded      accel_0 {} m/s²\n", polar(x));
                 }
             }
-            out += &format!(
-                "identified force {} N\nstiffness_n_m {:.6e}  damping_n_s_m {:.6e}\n",
-                polar(run.identified_force),
-                run.coefficients.stiffness_n_m,
-                run.coefficients.damping_n_s_m
-            );
+            // A recording cut before the run's last stage (a killed run, a full disk, a
+            // truncated file) holds no identified force: its last stage is an intermediate one.
+            let recorded_stages = self
+                .recorded
+                .as_ref()
+                .filter(|_| one_run)
+                .map(|r| r.stages.len());
+            match recorded_stages {
+                Some(n) if run.stages.len() < n => {
+                    out += &format!(
+                        "the recording ends at stage {} of the run's {n}: no identified force\n",
+                        run.stages.len()
+                    );
+                }
+                _ => {
+                    out += &format!(
+                        "identified force {} N\nstiffness_n_m {:.6e}  damping_n_s_m {:.6e}\n",
+                        polar(run.identified_force),
+                        run.coefficients.stiffness_n_m,
+                        run.coefficients.damping_n_s_m
+                    );
+                }
+            }
         }
         // A recorded run that measured nothing has no identified force or coefficients.
         if let Some((f, c)) = self

@@ -508,6 +508,34 @@ fn analyze_reproduces_the_recorded_stages() {
     assert!(all.report().contains("identified force"));
 }
 
+/// A recording cut short (here: its samples halved, as a full disk or a killed run leaves it)
+/// is analysed as far as it goes, but the cancellation of its last stage is not claimed as the
+/// identified force.
+#[test]
+fn a_recording_cut_before_the_runs_end_claims_no_identified_force() {
+    let r = shared();
+    let dir = std::env::temp_dir().join(format!("alc-cut-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    for e in std::fs::read_dir(&r.dir).unwrap() {
+        let e = e.unwrap();
+        std::fs::copy(e.path(), dir.join(e.file_name())).unwrap();
+    }
+    let samples = dir.join("samples.nc");
+    let len = std::fs::metadata(&samples).unwrap().len();
+    let f = std::fs::OpenOptions::new()
+        .write(true)
+        .open(&samples)
+        .unwrap();
+    f.set_len(len / 2).unwrap();
+    let a = analyze(&dir, TestPlan::default().window).unwrap();
+    let report = a.report();
+    assert!(a.runs[0].stages.len() < r.record.stages.len(), "{report}");
+    assert!(report.contains("the recording ends at stage"), "{report}");
+    assert!(!report.contains("\nidentified force"), "{report}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn a_replay_plant_yields_the_recorded_blocks_and_refuses_commands() {
     let r = shared();
