@@ -1,5 +1,7 @@
-//! `alc check`: validate profiles; for rig profiles, print the notch and slowest pole at each
-//! test frequency.
+//! `alc check`: validate profiles; for rig profiles, print at each test frequency the levitation's
+//! rejection of it (notch depth or force-free rate and phase), the magnets' force per µm of housing
+//! motion at it, and the slowest closed-loop pole. `--json` prints those figures as one JSON array
+//! (one object per rig profile, bearing and frequency) and validates the other profiles silently.
 
 use std::path::{Path, PathBuf};
 
@@ -18,6 +20,29 @@ pub struct CheckArgs {
     /// Bearings to pair rig profiles with.
     #[arg(long, default_values = ["soft", "stiff"])]
     bearing: Vec<String>,
+    /// Print the rig profiles' rejection figures as a JSON array instead of the tables.
+    #[arg(long)]
+    json: bool,
+}
+
+/// The rejection of one test frequency by one rig and bearing, as `--json` prints it.
+#[derive(Debug, serde::Serialize)]
+struct RejectionFigures {
+    profile: String,
+    bearing: String,
+    freq_rad_s: f64,
+    /// `notch` or `force-free` (`control.rejection`).
+    rejection: &'static str,
+    /// Notch gain at ω (1 = none; the force-free variant has none).
+    notch_depth: f64,
+    /// The force-free loop's rate and phase (absent for the notch).
+    rate_1_s: Option<f64>,
+    phase_deg: Option<f64>,
+    /// The magnets' z force at ω per µm of housing z motion at ω (linearized loop).
+    magnet_force_n_per_um: f64,
+    slowest_decay_1_s: f64,
+    slowest_freq_rad_s: f64,
+    near_decay_1_s: f64,
 }
 
 fn shipped_profiles() -> Result<Vec<PathBuf>> {
@@ -63,40 +88,82 @@ fn kind_of(path: &Path) -> &'static str {
     }
 }
 
-/// Checks a rig profile with each bearing and prints its notches.
-fn check_rig(p: &Path, bearings: &[String]) -> Result<()> {
+/// Checks a rig profile with each bearing: its rejection figures at each thesis frequency,
+/// printed as a table unless `json` collects them.
+fn check_rig(
+    p: &Path,
+    bearings: &[String],
+    json: Option<&mut Vec<RejectionFigures>>,
+) -> Result<()> {
     let rig = RigConfig::load(p)?;
+    let mut rows = Vec::new();
     for b in bearings {
         let bearing = BearingConfig::load(&super::profile_path("bearings", b)?)?;
         let m = RigModel::new(rig.clone(), bearing, None)?;
-        outln!(
-            "{}: rig '{}' with bearing '{b}': bias {:.3} A top, {:.3} A bottom",
-            p.display(),
-            m.rig.name,
-            m.bias_top_a,
-            m.bias_bottom_a
-        );
-        outln!("  freq_rad_s  notch_depth  slowest_pole_1_s  at_rad_s  near_w_pole_1_s");
-        for w in THESIS_FREQS {
-            let c = m.notch_for(w)?;
+        let rejection = m.rig.control.rejection.name();
+        if json.is_none() {
             outln!(
-                "  {w:>10.0}  {:>11.2}  {:>16.2}  {:>8.0}  {:>15.2}",
-                c.depth,
-                c.slowest_decay_1_s,
-                c.slowest_freq_rad_s,
-                c.near_decay_1_s
+                "{}: rig '{}' with bearing '{b}': bias {:.3} A top, {:.3} A bottom; rejection '{rejection}'",
+                p.display(),
+                m.rig.name,
+                m.bias_top_a,
+                m.bias_bottom_a
+            );
+            outln!(
+                "  freq_rad_s  notch_depth  rate_1_s  phase_deg  magnet_n_per_um  slowest_pole_1_s  at_rad_s  near_w_pole_1_s"
             );
         }
+        for w in THESIS_FREQS {
+            let c = m.notch_for(w)?;
+            let f = RejectionFigures {
+                profile: p.display().to_string(),
+                bearing: b.clone(),
+                freq_rad_s: w,
+                rejection,
+                notch_depth: c.depth,
+                rate_1_s: c.rejection.map(|d| d.rate_1_s),
+                phase_deg: c.rejection.map(|d| d.phase_deg),
+                magnet_force_n_per_um: alc_sim::stability::magnet_force_n_per_um(&m, w, &c)?,
+                slowest_decay_1_s: c.slowest_decay_1_s,
+                slowest_freq_rad_s: c.slowest_freq_rad_s,
+                near_decay_1_s: c.near_decay_1_s,
+            };
+            if json.is_none() {
+                let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.0}"));
+                outln!(
+                    "  {w:>10.0}  {:>11.2}  {:>8}  {:>9}  {:>15.3}  {:>16.2}  {:>8.0}  {:>15.2}",
+                    f.notch_depth,
+                    opt(f.rate_1_s),
+                    opt(f.phase_deg),
+                    f.magnet_force_n_per_um,
+                    f.slowest_decay_1_s,
+                    f.slowest_freq_rad_s,
+                    f.near_decay_1_s
+                );
+            }
+            rows.push(f);
+        }
+    }
+    if let Some(out) = json {
+        out.extend(rows);
     }
     Ok(())
 }
 
 /// Checks one profile of any kind and prints what it holds.
-fn check_one(p: &Path, bearings: &[String]) -> Result<()> {
+fn check_one(
+    p: &Path,
+    bearings: &[String],
+    json: Option<&mut Vec<RejectionFigures>>,
+) -> Result<()> {
+    let quiet = json.is_some();
     match kind_of(p) {
-        "rig" => check_rig(p, bearings)?,
+        "rig" => check_rig(p, bearings, json)?,
         "bearing" => {
             let b = BearingConfig::load(p)?;
+            if quiet {
+                return Ok(());
+            }
             outln!(
                 "{}: bearing '{}': kzz {:.3e} N/m, czz {:.3e} N s/m",
                 p.display(),
@@ -107,9 +174,11 @@ fn check_one(p: &Path, bearings: &[String]) -> Result<()> {
         }
         "errors" => {
             let e = ErrorModel::load(p)?;
-            outln!("{}: error model '{}' ok", p.display(), e.name);
+            if !quiet {
+                outln!("{}: error model '{}' ok", p.display(), e.name);
+            }
         }
-        _ => check_campaign(p)?,
+        _ => check_campaign(p, quiet)?,
     }
     Ok(())
 }
@@ -119,7 +188,7 @@ fn check_one(p: &Path, bearings: &[String]) -> Result<()> {
 /// has a notch and lies within the plant's limits, and every load case (each fixed amplitude on
 /// the static preload, and the compensation's first probe) passes the plant's test-point check.
 /// The first problem found is the error, naming the file or the value.
-fn check_campaign(p: &Path) -> Result<()> {
+fn check_campaign(p: &Path, quiet: bool) -> Result<()> {
     let c = alc::campaign::CampaignProfile::load(p)?;
     let file = |what: &str, f: &Path| format!("campaign '{}': {what} '{}'", c.name, f.display());
     RigConfig::load(&c.rig).with_context(|| file("rig", &c.rig))?;
@@ -149,6 +218,9 @@ fn check_campaign(p: &Path) -> Result<()> {
             }
         }
     }
+    if quiet {
+        return Ok(());
+    }
     outln!(
         "{}: campaign '{}': {} runs; rig, {} bearings{}, {} frequencies and {} loads ok",
         p.display(),
@@ -173,8 +245,10 @@ pub fn check(a: CheckArgs) -> Result<()> {
         a.profiles
     };
     let mut failed = 0;
+    let mut figures = Vec::new();
     for p in &profiles {
-        if let Err(e) = check_one(p, &a.bearing) {
+        let json = a.json.then_some(&mut figures);
+        if let Err(e) = check_one(p, &a.bearing, json) {
             if super::is_broken_pipe(&e) {
                 return Err(e);
             }
@@ -185,6 +259,10 @@ pub fn check(a: CheckArgs) -> Result<()> {
     if failed > 0 {
         bad_input!("{failed} of {} profiles refused", profiles.len());
     }
-    outln!("{} profiles ok", profiles.len());
+    if a.json {
+        outln!("{}", serde_json::to_string_pretty(&figures)?);
+    } else {
+        outln!("{} profiles ok", profiles.len());
+    }
     Ok(())
 }

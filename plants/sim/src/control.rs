@@ -15,6 +15,8 @@
 
 use nalgebra::{DMatrix, DVector};
 
+use crate::rejection::{ForceFree, ForceFreeDesign, REJECTION_STATES};
+
 /// PID with a first-order filtered derivative, discretized with the bilinear transform.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Pid {
@@ -227,10 +229,17 @@ pub struct PairControllers {
     pub amp: [Amplifier; 4],
     /// Unit twist vector of the gap readings.
     pub twist: [f64; 4],
+    /// The force-free rejection of the test frequency, if the rig uses it (its output adds to
+    /// the amplifiers' commands).
+    pub rejection: Option<ForceFree>,
 }
 
-/// Number of states of [`PairControllers`] (3 PID + 2 notch + 1 amplifier per pair).
-pub const CONTROLLER_STATES: usize = 24;
+/// Number of states of the pair loops (3 PID + 2 notch + 1 amplifier per pair).
+pub const BASE_STATES: usize = 24;
+
+/// Number of states of [`PairControllers`]: the pair loops, then the rejection's (zero and
+/// unused without one).
+pub const CONTROLLER_STATES: usize = BASE_STATES + REJECTION_STATES;
 
 impl PairControllers {
     /// Control currents for gap errors `error_m`; the second value says whether a slew limit
@@ -238,11 +247,15 @@ impl PairControllers {
     #[inline]
     pub fn step(&mut self, error_m: [f64; 4]) -> ([f64; 4], bool) {
         let e = remove_component(error_m, self.twist);
+        let inject = self.rejection_step();
         let mut out = [0.0; 4];
         let mut slewed = false;
         for i in 0..4 {
             let u = self.pid[i].step(e[i], e[i]);
-            let n = self.notch[i].step(u);
+            let mut n = self.notch[i].step(u);
+            if let Some(a) = inject {
+                n += a[i];
+            }
             let (y, s) = self.amp[i].step(n);
             out[i] = y;
             slewed |= s;
@@ -253,13 +266,42 @@ impl PairControllers {
     /// The linear part of [`Self::step`].
     pub fn step_linear(&mut self, error_m: [f64; 4]) -> [f64; 4] {
         let e = remove_component(error_m, self.twist);
+        let inject = self.rejection_step();
         let mut out = [0.0; 4];
         for i in 0..4 {
             let u = self.pid[i].step(e[i], e[i]);
-            let n = self.notch[i].step(u);
+            let mut n = self.notch[i].step(u);
+            if let Some(a) = inject {
+                n += a[i];
+            }
             out[i] = self.amp[i].step_linear(n);
         }
         out
+    }
+
+    /// The rejection's currents for this sample, from the previous sample's gap errors and
+    /// delivered currents (the force the magnets made over the last step).
+    #[inline]
+    fn rejection_step(&mut self) -> Option<[f64; 4]> {
+        let r = self.rejection.as_mut()?;
+        let prev_error_m = std::array::from_fn(|i| self.pid[i].prev_error_m);
+        let current_a = std::array::from_fn(|i| self.amp[i].output_a);
+        Some(r.step(&prev_error_m, &current_a))
+    }
+
+    /// Installs the rejection `design` (or none), started from the present state: no current at
+    /// the test frequency yet, and the present force as its last reading.
+    pub fn set_rejection(&mut self, design: Option<ForceFreeDesign>) {
+        self.rejection = design.map(ForceFree::new);
+        self.settle_rejection();
+    }
+
+    fn settle_rejection(&mut self) {
+        let prev_error_m = std::array::from_fn(|i| self.pid[i].prev_error_m);
+        let current_a = std::array::from_fn(|i| self.amp[i].output_a);
+        if let Some(r) = &mut self.rejection {
+            r.settle(&prev_error_m, &current_a);
+        }
     }
 
     /// Sets every element to the steady state for constant errors and integrals.
@@ -271,6 +313,7 @@ impl PairControllers {
             self.notch[i].set_steady(u);
             self.amp[i].output_a = u;
         }
+        self.settle_rejection();
     }
 
     pub fn reset(&mut self) {
@@ -286,6 +329,9 @@ impl PairControllers {
             s[6 * i + 3..6 * i + 5].copy_from_slice(&n);
             s[6 * i + 5] = self.amp[i].output_a;
         }
+        if let Some(r) = &self.rejection {
+            s[BASE_STATES..].copy_from_slice(&r.state());
+        }
         s
     }
 
@@ -294,6 +340,11 @@ impl PairControllers {
             self.pid[i].set_state([s[6 * i], s[6 * i + 1], s[6 * i + 2]]);
             self.notch[i].set_state([s[6 * i + 3], s[6 * i + 4]]);
             self.amp[i].output_a = s[6 * i + 5];
+        }
+        if let Some(r) = &mut self.rejection {
+            let mut x = [0.0; REJECTION_STATES];
+            x.copy_from_slice(&s[BASE_STATES..]);
+            r.set_state(&x);
         }
     }
 }

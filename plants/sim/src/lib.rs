@@ -8,7 +8,8 @@
 //!
 //! Map: [`profile`] (TOML in, validated configs out) · [`model`] (mechanics, exact
 //! discretization, steppers) · [`magnet`] (circuit model, force table, design equations) ·
-//! [`control`] (PID, notch, amplifier) · [`sensors`] (readings and error draws) ·
+//! [`control`] (PID, notch, amplifier) · [`rejection`] (force-free rejection of the test
+//! frequency) · [`sensors`] (readings and error draws) ·
 //! [`equilibrium`] (static start) · [`stability`] (closed-loop poles, notch choice) ·
 //! [`rig`] (the running rig).
 
@@ -18,6 +19,7 @@ pub mod equilibrium;
 pub mod magnet;
 pub mod model;
 pub mod profile;
+pub mod rejection;
 pub mod rig;
 pub mod sensors;
 pub mod stability;

@@ -422,6 +422,8 @@ struct RawControl {
     stability_margin_1_s: f64,
     notch_pole_margin_1_s: f64,
     levitate_ramp_s: f64,
+    #[serde(default)]
+    rejection: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -454,6 +456,32 @@ pub enum NotchDepth {
     /// This depth (gain at the test frequency, 0 < depth ≤ 1); refused if it destabilizes.
     Fixed(f64),
 }
+
+/// How the levitation loop keeps the magnets from acting at the test frequency (key
+/// `control.rejection`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Rejection {
+    /// `"notch"`: eq. 4.19 on the control current, its depth chosen by the stability pre-flight
+    /// (often no notch at all inside the PID's bandwidth).
+    Notch,
+    /// `"force-free"`: a synchronous loop on the magnets' estimated force at the test frequency
+    /// (see `rejection`), designed per frequency by the stability pre-flight.
+    ForceFree,
+}
+
+impl Rejection {
+    /// The profile spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            Rejection::Notch => "notch",
+            Rejection::ForceFree => "force-free",
+        }
+    }
+}
+
+/// The rejection used when a rig profile leaves out `control.rejection`. The golden campaign and
+/// every pinned result use today's controller; switching the default is this one line.
+pub const DEFAULT_REJECTION: Rejection = Rejection::Notch;
 
 /// Depths tried by [`NotchDepth::Auto`], deepest last. 1 means no notch.
 pub const NOTCH_LADDER: [f64; 9] = [1.0, 0.7, 0.5, 0.3, 0.2, 0.1, 0.05, 0.02, 0.01];
@@ -560,6 +588,8 @@ pub struct ControlConfig {
     pub notch_pole_margin_1_s: f64,
     /// Time over which the gap reference ramps from touchdown to nominal when levitating, in s.
     pub levitate_ramp_s: f64,
+    /// How the test frequency is kept out of the magnets' force.
+    pub rejection: Rejection,
 }
 
 /// The touchdown bars.
@@ -830,7 +860,20 @@ impl RigConfig {
                 NotchDepth::Fixed(d)
             }
         };
+        let rejection = match k.rejection.as_deref() {
+            None => DEFAULT_REJECTION,
+            Some("notch") => Rejection::Notch,
+            Some("force-free") => Rejection::ForceFree,
+            Some(other) => {
+                return Err(ProfileError::invalid(
+                    path,
+                    "control.rejection",
+                    format!("'{other}' is neither \"notch\" nor \"force-free\""),
+                ));
+            }
+        };
         let control = ControlConfig {
+            rejection,
             kp_a_m: c
                 .positive("control.kp_a_m", k.kp_a_m)
                 .and_then(|v| c.bounded("control.kp_a_m", v, bounds::KP_A_M, "A/m"))?,

@@ -282,6 +282,7 @@ impl RigModel {
             notch: [notch.clone(), notch.clone(), notch.clone(), notch],
             amp: [amp.clone(), amp.clone(), amp.clone(), amp],
             twist: self.twist,
+            rejection: None,
         }
     }
 
@@ -612,6 +613,7 @@ impl<S: Stepper> SimRig<S> {
         let (x, integrals, errors) = crate::equilibrium::solve(self, preload)?;
         self.stepper.set_state(&x);
         self.ctrl = self.model.controllers(self.freq_rad_s, self.notch.depth);
+        self.ctrl.set_rejection(self.notch.rejection);
         if self.levitating {
             self.ctrl.set_steady(errors, integrals);
         }
@@ -739,6 +741,7 @@ impl<S: Stepper> SimRig<S> {
             *n = Notch::new(freq_rad_s, c.notch_width, notch.depth, dt);
             n.set_steady(amp.output_a);
         }
+        self.ctrl.set_rejection(notch.rejection);
         self.derived = Self::derive(&self.model, &self.errors, freq_rad_s, &self.stepper);
         self.settings.freq_rad_s = freq_rad_s;
         Ok(())

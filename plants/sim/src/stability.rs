@@ -1,5 +1,7 @@
 //! Levitation stability: the eigenvalues of the linearized discrete-time closed loop with the
-//! notch in place, and the choice of notch depth (DESIGN §3 warning; thesis §4.4.3).
+//! notch (or the force-free rejection, see `rejection`) in place, the choice of notch depth, and
+//! the loop's frequency response: the magnets' force per housing motion at the test frequency
+//! (DESIGN §3 warning; thesis §4.4.3).
 //!
 //! The plant part is the exact discretization of the mechanics; the magnets are linearized at
 //! the nominal gap and the bias currents from the force table (current gain and negative
@@ -9,9 +11,10 @@
 use nalgebra::linalg::Schur;
 use nalgebra::{Complex, DMatrix};
 
-use crate::control::{CONTROLLER_STATES, PairControllers};
+use crate::control::{BASE_STATES, CONTROLLER_STATES, PairControllers};
 use crate::model::{Input, discretize, z_row};
-use crate::profile::{NOTCH_LADDER, NotchDepth};
+use crate::profile::{NOTCH_LADDER, NotchDepth, Rejection};
+use crate::rejection::ForceFreeDesign;
 use crate::rig::{EigenvaluesError, RigModel, SimError};
 use crate::sensors::gap_sensor;
 
@@ -26,6 +29,8 @@ pub struct NotchChoice {
     pub slowest_freq_rad_s: f64,
     /// Decay rate of the slowest pole within ±50 % of the test frequency, in 1/s.
     pub near_decay_1_s: f64,
+    /// The force-free rejection at the test frequency (`control.rejection = "force-free"`).
+    pub rejection: Option<ForceFreeDesign>,
 }
 
 impl NotchChoice {
@@ -35,6 +40,7 @@ impl NotchChoice {
             slowest_decay_1_s: f64::NAN,
             slowest_freq_rad_s: f64::NAN,
             near_decay_1_s: f64::NAN,
+            rejection: None,
         }
     }
 }
@@ -147,6 +153,51 @@ pub fn closed_loop_poles_with(
     depth: f64,
     errors: &alc_plant::ErrorValues,
 ) -> Result<Vec<Pole>, SimError> {
+    let proto = model.controllers(freq_rad_s, depth);
+    closed_loop(model, freq_rad_s, depth, &proto, errors)?.poles(model, freq_rad_s, depth)
+}
+
+/// The linearized magnets of one pair at the nominal gap and bias currents: the current gain
+/// `k_i` (N/A: top current up, bottom current down) and the negative stiffness `k_z` (N/m: z up
+/// closes the top gap and opens the bottom one).
+pub fn pair_linearization(model: &RigModel) -> (f64, f64) {
+    let g0 = model.rig.magnets.nominal_gap_m;
+    let (dfg_t, dfi_t) = model.table.slopes(g0, model.bias_top_a);
+    let (dfg_b, dfi_b) = model.table.slopes(g0, model.bias_bottom_a);
+    (dfi_t + dfi_b, -dfg_t - dfg_b)
+}
+
+/// The linearized discrete closed loop: `[x; ξ]_{k+1} = M [x; ξ]_k` with `x` the mechanics'
+/// state and `ξ` the controllers' states in the rigid-body channels (and the rejection's states,
+/// if any), plus the rows and columns the frequency responses need.
+#[derive(Debug, Clone)]
+pub struct ClosedLoop {
+    /// The closed-loop matrix.
+    pub m: DMatrix<f64>,
+    /// Number of mechanical states (the first rows of `m`).
+    pub n_plant: usize,
+    /// Row giving the magnets' total z force on the housing at a sample, in newtons.
+    pub force_row: DMatrix<f64>,
+    /// Column of a cancellation-shaker force (held over the step), in newtons.
+    pub shaker_col: DMatrix<f64>,
+}
+
+/// Index of the housing's z displacement in the mechanics' state.
+pub const HOUSING_Z_STATE: usize = 8;
+
+/// Number of controller states per rigid channel kept by [`closed_loop`] (PID 3, notch 2,
+/// amplifier 1).
+const RIGID_CHANNEL_STATES: usize = 6;
+
+/// The closed loop of the mechanics with the controllers `proto` (their matrices read off
+/// [`PairControllers::step_linear`]); `depth` only names the notch in errors.
+pub fn closed_loop(
+    model: &RigModel,
+    freq_rad_s: f64,
+    depth: f64,
+    proto: &PairControllers,
+    errors: &alc_plant::ErrorValues,
+) -> Result<ClosedLoop, SimError> {
     let rig = &model.rig;
     let dt = rig.dt_s();
     // The matrix exponential squares once per doubling of the norm: an infinite norm would
@@ -194,10 +245,7 @@ pub fn closed_loop_poles_with(
     let n = phi.nrows();
     // Magnet linearization per pair at the nominal gap and bias currents.
     let g0 = rig.magnets.nominal_gap_m;
-    let (dfg_t, dfi_t) = model.table.slopes(g0, model.bias_top_a);
-    let (dfg_b, dfi_b) = model.table.slopes(g0, model.bias_bottom_a);
-    let k_i = dfi_t + dfi_b; // N/A: top current up, bottom current down
-    let k_z = -dfg_t - dfg_b; // N/m: z up closes the top gap and opens the bottom one
+    let (k_i, k_z) = pair_linearization(model);
     // Rows over the state: actuator z (4) and gap readings (4).
     let mut c_act = DMatrix::zeros(4, n);
     let mut c_gap = DMatrix::zeros(4, n);
@@ -221,14 +269,19 @@ pub fn closed_loop_poles_with(
         }
     }
     // Controller (input: gap error = −reading deviation; output: control current).
-    let proto = model.controllers(freq_rad_s, depth);
     let probe = |state: &[f64; CONTROLLER_STATES], e: [f64; 4]| {
         let mut c: PairControllers = proto.clone();
         c.set_state(state);
         let out = c.step_linear(e);
         (c.state(), out)
     };
-    let nc = CONTROLLER_STATES;
+    // Today's controller has no rejection states: its matrices are exactly those of the base
+    // states, as before the rejection existed.
+    let nc = if proto.rejection.is_some() {
+        CONTROLLER_STATES
+    } else {
+        BASE_STATES
+    };
     let mut ac = DMatrix::zeros(nc, nc);
     let mut cc = DMatrix::zeros(4, nc);
     let mut bc = DMatrix::zeros(nc, 4);
@@ -260,14 +313,18 @@ pub fn closed_loop_poles_with(
     // integrator input has the twist removed) and drives nothing (twist forces make no net force
     // or moment), so it only adds the integrator's pole at z = 1, which is not an instability.
     let basis = crate::control::rigid_basis(model.twist);
-    let nr = 18;
+    // The rejection's states already live in the rigid channels: they are kept as they are.
+    let nr = 3 * RIGID_CHANNEL_STATES + (nc - BASE_STATES);
     let mut t = DMatrix::zeros(nc, nr);
     for ch in 0..3 {
-        for st in 0..6 {
+        for st in 0..RIGID_CHANNEL_STATES {
             for pair in 0..4 {
                 t[(6 * pair + st, 6 * ch + st)] = basis[(pair, ch)];
             }
         }
+    }
+    for j in BASE_STATES..nc {
+        t[(j, j - BASE_STATES + 3 * RIGID_CHANNEL_STATES)] = 1.0;
     }
     let ac = t.transpose() * &ac * &t;
     let bc = t.transpose() * &bc;
@@ -283,18 +340,78 @@ pub fn closed_loop_poles_with(
     m.view_mut((0, n), (n, nc)).copy_from(&top_right);
     m.view_mut((n, 0), (nc, n)).copy_from(&bottom_left);
     m.view_mut((n, n), (nc, nc)).copy_from(&ac);
-    let eig = eigenvalues(&m).map_err(|e| eigen_error(model, freq_rad_s, depth, e))?;
-    Ok(eig
-        .into_iter()
-        .filter(|z| z.norm() > 1e-12)
-        .map(|z| Pole {
-            decay_1_s: -z.norm().ln() / dt,
-            freq_rad_s: z.arg().abs() / dt,
-        })
-        .collect())
+    // f = k_z C_act x + k_i (D_c e + C_c ξ), summed over the pairs.
+    let ones = DMatrix::from_element(1, 4, 1.0);
+    let mut force_row = DMatrix::zeros(1, n + nc);
+    force_row
+        .view_mut((0, 0), (1, n))
+        .copy_from(&(&ones * (&c_act * k_z + (&dc * &c_e) * k_i)));
+    force_row
+        .view_mut((0, n), (1, nc))
+        .copy_from(&(&ones * &cc * k_i));
+    let mut shaker_col = DMatrix::zeros(n + nc, 1);
+    shaker_col
+        .view_mut((0, 0), (n, 1))
+        .copy_from(&gam.columns(Input::CancellationCos as usize, 1));
+    Ok(ClosedLoop {
+        m,
+        n_plant: n,
+        force_row,
+        shaker_col,
+    })
 }
 
-fn summarize(poles: &[Pole], freq_rad_s: f64, depth: f64) -> NotchChoice {
+impl ClosedLoop {
+    /// The closed-loop poles in continuous-time terms (poles at z = 0, pure delays, left out).
+    pub fn poles(
+        &self,
+        model: &RigModel,
+        freq_rad_s: f64,
+        depth: f64,
+    ) -> Result<Vec<Pole>, SimError> {
+        let dt = model.rig.dt_s();
+        let eig = eigenvalues(&self.m).map_err(|e| eigen_error(model, freq_rad_s, depth, e))?;
+        Ok(eig
+            .into_iter()
+            .filter(|z| z.norm() > 1e-12)
+            .map(|z| Pole {
+                decay_1_s: -z.norm().ln() / dt,
+                freq_rad_s: z.arg().abs() / dt,
+            })
+            .collect())
+    }
+
+    /// The steady-state response `(zI − M)⁻¹ b` to a sinusoidal input column `b` at
+    /// `freq_rad_s` (z = e^{jω dt}), or `None` if `zI − M` is singular there.
+    pub fn response(
+        &self,
+        b: &DMatrix<f64>,
+        freq_rad_s: f64,
+        dt_s: f64,
+    ) -> Option<DMatrix<Complex<f64>>> {
+        let z = Complex::from_polar(1.0, freq_rad_s * dt_s);
+        let n = self.m.nrows();
+        let a = DMatrix::from_fn(n, n, |i, j| {
+            let d = if i == j { z } else { Complex::new(0.0, 0.0) };
+            d - Complex::new(self.m[(i, j)], 0.0)
+        });
+        let bc = b.map(|v| Complex::new(v, 0.0));
+        a.lu().solve(&bc)
+    }
+
+    /// The magnets' z force at `freq_rad_s` per metre of housing z motion at `freq_rad_s`, with
+    /// the housing shaken by the cancellation shaker (complex: its phase is the force's lead on
+    /// the motion), or `None` at a singular frequency.
+    pub fn magnet_force_per_z(&self, freq_rad_s: f64, dt_s: f64) -> Option<Complex<f64>> {
+        let x = self.response(&self.shaker_col, freq_rad_s, dt_s)?;
+        let f: Complex<f64> = (0..x.nrows())
+            .map(|i| x[(i, 0)] * self.force_row[(0, i)])
+            .sum();
+        Some(f / x[(HOUSING_Z_STATE, 0)])
+    }
+}
+/// The slowest pole and the slowest near `freq_rad_s` (within ±50 %), with no rejection.
+pub(crate) fn summarize(poles: &[Pole], freq_rad_s: f64, depth: f64) -> NotchChoice {
     let slowest = poles
         .iter()
         .copied()
@@ -313,11 +430,49 @@ fn summarize(poles: &[Pole], freq_rad_s: f64, depth: f64) -> NotchChoice {
         slowest_decay_1_s: slowest.decay_1_s,
         slowest_freq_rad_s: slowest.freq_rad_s,
         near_decay_1_s: near,
+        rejection: None,
     }
 }
 
-/// The notch for `freq_rad_s` (see [`RigModel::notch_for`]).
+/// The levitation's rejection of `freq_rad_s` (see [`RigModel::notch_for`]): the notch, or the
+/// force-free rejection, as `control.rejection` says.
 pub fn choose_notch(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoice, SimError> {
+    match model.rig.control.rejection {
+        Rejection::Notch => choose_notch_depth(model, freq_rad_s),
+        Rejection::ForceFree => crate::rejection::choose_force_free(model, freq_rad_s),
+    }
+}
+
+/// The magnets' z force at `freq_rad_s` per µm of housing z motion at `freq_rad_s`, in N/µm,
+/// from the linearized closed loop with `choice` (ideal sensors), the housing shaken by the
+/// cancellation shaker.
+pub fn magnet_force_n_per_um(
+    model: &RigModel,
+    freq_rad_s: f64,
+    choice: &NotchChoice,
+) -> Result<f64, SimError> {
+    let mut proto = model.controllers(freq_rad_s, choice.depth);
+    proto.set_rejection(choice.rejection);
+    let cl = closed_loop(
+        model,
+        freq_rad_s,
+        choice.depth,
+        &proto,
+        &alc_plant::ErrorValues::default(),
+    )?;
+    let f = cl
+        .magnet_force_per_z(freq_rad_s, model.rig.dt_s())
+        .ok_or_else(|| {
+            SimError::Unstable(format!(
+                "{}: the levitation loop has a pole on the unit circle at {freq_rad_s} rad/s",
+                model.rig.source.display()
+            ))
+        })?;
+    Ok(f.norm() * 1e-6)
+}
+
+/// The deepest notch of eq. 4.19 that keeps the margins (`control.rejection = "notch"`).
+fn choose_notch_depth(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoice, SimError> {
     let margin = model.rig.control.stability_margin_1_s;
     // Poles near ω ring into the synchronous measurement: the notch must not make them slower
     // than the near margin, or than they are without a notch.
