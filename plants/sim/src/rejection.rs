@@ -29,8 +29,8 @@
 //!
 //! `T` and the closed loop are read off this implementation by the stability pre-flight
 //! (`stability::closed_loop`), which tries the rates of [`RATE_LADDER_1_S`] fastest first, each
-//! with the phases of [`PHASE_GRID_DEG`], and keeps the first rate whose best phase meets the
-//! profile's margins: every pole decays at `control.stability_margin_1_s` or faster, and the
+//! with the phases of [`PHASE_GRID_DEG`] smallest first, and keeps the first design that meets
+//! the profile's margins: every pole decays at `control.stability_margin_1_s` or faster, and the
 //! poles within ±50 % of ω (the rejection's own among them) at `control.notch_pole_margin_1_s`
 //! or faster (or at [`NEAR_SLACK`] of their rate without rejection, if that is slower). Where no
 //! rate keeps the near-ω margin, the stable design whose slowest pole near ω is fastest is kept
@@ -61,12 +61,13 @@ pub const DC_BLOCK_FRACTION: f64 = 0.2;
 /// where the loop's own poles near ω are slower than that margin already.
 pub const RATE_LADDER_1_S: [f64; 9] = [100.0, 70.0, 50.0, 30.0, 20.0, 15.0, 10.0, 7.0, 5.0];
 
-/// Phases `ψ` tried at each rate, in degrees. With `ψ = 0` the gain inverts the loop's response
-/// at ω exactly (Herzog's choice), and the rejection's own poles decay at `μ`; but it pulls the
-/// loop's lightly damped modes near ω (the housing on the magnets, 280–600 rad/s) by an amount
-/// proportional to `μ` in a direction it does not choose, and at 205–650 rad/s that pull makes
-/// them unstable. Turning the gain by `ψ` turns that pull while the rejection's own poles keep
-/// decaying at `μ cos ψ`; the design keeps the phase whose slowest pole near ω is fastest.
+/// Phases `ψ` tried at each rate, smallest first, in degrees. With `ψ = 0` the gain inverts the
+/// loop's response at ω exactly (Herzog's choice), and the rejection's own poles decay at `μ`;
+/// but it pulls the loop's lightly damped modes near ω (the housing on the magnets, 280–600
+/// rad/s) by an amount proportional to `μ` in a direction it does not choose, and at 205–650
+/// rad/s that pull makes them unstable. Turning the gain by `ψ` turns that pull while the
+/// rejection's own poles keep decaying at `μ cos ψ` (and ring at `ω ± μ sin ψ`); the design
+/// keeps the smallest phase that meets the margins.
 pub const PHASE_GRID_DEG: [f64; 15] = [
     0.0, 10.0, -10.0, 20.0, -20.0, 30.0, -30.0, 40.0, -40.0, 50.0, -50.0, 60.0, -60.0, 70.0, -70.0,
 ];
@@ -322,7 +323,8 @@ pub fn choose_force_free(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoic
         .ok_or_else(|| unstable("the loop's response at the test frequency is singular".into()))?;
     let mut best: Option<NotchChoice> = None;
     for rate in RATE_LADDER_1_S {
-        let mut at_rate: Option<NotchChoice> = None;
+        // The smallest phase that keeps the margins: a large phase makes the rejection's own
+        // poles ring at ω ± μ sin ψ, which the measurement windows see as a slow beat.
         for phase in PHASE_GRID_DEG {
             let d = open.with_gain(&t, rate, phase, dt).ok_or_else(|| {
                 unstable(
@@ -331,12 +333,6 @@ pub fn choose_force_free(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoic
                 )
             })?;
             let c = evaluate(model, &d)?;
-            let better = |b: &NotchChoice| score(&c, margin) > score(b, margin);
-            if at_rate.as_ref().is_none_or(better) {
-                at_rate = Some(c);
-            }
-        }
-        if let Some(c) = at_rate {
             if c.slowest_decay_1_s >= margin && c.near_decay_1_s >= near_margin {
                 return Ok(c);
             }
@@ -453,6 +449,11 @@ mod tests {
                 assert!(f < 1e-3, "{b} {w}: {f} N/um");
                 assert!(c.slowest_decay_1_s >= 0.5, "{b} {w}: {c:?}");
                 assert!(d.rate_1_s >= 5.0 && d.phase_deg.abs() <= 70.0, "{d:?}");
+                // With 70° at soft 2340 and 2750 the rejection's poles rang at ω ± 94 rad/s and the
+                // identification failed on the beat: the smallest phase that passes is kept.
+                if b == "soft" && w >= 2340.0 {
+                    assert!(d.phase_deg.abs() <= 10.0, "{b} {w}: {d:?}");
+                }
             }
         }
     }
