@@ -45,10 +45,21 @@ fn main() {
     }
     for (name, r) in runs {
         match r {
-            Ok(b) => println!(
-                "{name}: {:.0}x real time, {:.1} ns/step ({} s simulated, best of repeats)",
-                b.real_time_factor, b.ns_per_step, b.simulated_s
-            ),
+            Ok(b) => {
+                let cpu = b
+                    .cpu_ns_per_step
+                    .map(|c| {
+                        format!(
+                            "; CPU time {:.0}x, {c:.1} ns/step",
+                            b.real_time_factor * b.ns_per_step / c
+                        )
+                    })
+                    .unwrap_or_default();
+                println!(
+                    "{name}: {:.0}x real time, {:.1} ns/step ({} s simulated, best of repeats{cpu})",
+                    b.real_time_factor, b.ns_per_step, b.simulated_s
+                )
+            }
             Err(e) => eprintln!("{name}: {e}"),
         }
     }

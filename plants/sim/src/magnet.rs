@@ -265,6 +265,8 @@ pub struct ForceTable {
     /// as from the nodes; it reads one record instead of two rows (issue 17: the lookups took
     /// 20 % of a campaign's CPU time).
     cells: Vec<[f64; 4]>,
+    /// The index of the last cell along the gap and along the current axis.
+    last_cell: [i32; 2],
 }
 
 impl ForceTable {
@@ -284,6 +286,7 @@ impl ForceTable {
             inv_gap_step_per_m: ((n_gap - 1) as f64) / (gap_max_m - gap_min_m),
             inv_current_step_per_a: ((n_current - 1) as f64) / (current_max_a - current_min_a),
             cells: Self::cells(&force_n, n_gap, n_current),
+            last_cell: [n_gap - 2, n_current - 2].map(|n| i32::try_from(n).unwrap_or(i32::MAX)),
             force_n,
         }
     }
@@ -550,21 +553,35 @@ impl ForceTable {
     /// allocate or divide, and its only branches are the clamps and the index bounds checks.
     #[inline(always)]
     pub fn force_n(&self, gap_m: f64, current_a: f64) -> (f64, bool) {
-        // `f64::max` returns the other operand when one is NaN, so NaN lands on the lower edge,
-        // and the comparison below flags it because NaN equals nothing.
-        // Plain comparisons (cheaper than `f64::max`'s NaN rules); a NaN fails `>` and lands on
-        // the lower edge, and the comparison below flags it because NaN equals nothing.
-        let clamp = |x: f64, lo: f64, hi: f64| {
-            if x > lo {
-                if x < hi { x } else { hi }
-            } else {
-                lo
-            }
-        };
-        let g = clamp(gap_m, self.gap_min_m, self.gap_max_m);
-        let i = clamp(current_a, self.current_min_a, self.current_max_a);
+        // A NaN lands on the lower edge (see `clamp`), and the comparison below flags it because
+        // NaN equals nothing.
+        let g = Self::clamp(gap_m, self.gap_min_m, self.gap_max_m);
+        let i = Self::clamp(current_a, self.current_min_a, self.current_max_a);
         let clamped = g != gap_m || i != current_a;
         (self.interpolate(g, i), clamped)
+    }
+
+    /// [`Self::force_n`] for a current the caller has already clamped to the table's current
+    /// axis (the rig clamps each coil to `[0, current_limit_a]`, and a rig with magnets checks
+    /// that its table covers that range): only the gap is clamped and flagged. It gives the
+    /// same force and flag as [`Self::force_n`] for such a current and saves the lookup's
+    /// current clamp and compare (issue 17). A current outside the axis is extrapolated from
+    /// the edge cell, never indexed out of the table.
+    #[inline(always)]
+    pub fn force_n_in_current_range(&self, gap_m: f64, current_a: f64) -> (f64, bool) {
+        let g = Self::clamp(gap_m, self.gap_min_m, self.gap_max_m);
+        (self.interpolate(g, current_a), g != gap_m)
+    }
+
+    /// Clamps `x` to `[lo, hi]` with plain comparisons (cheaper than `f64::clamp`'s NaN rules);
+    /// a NaN fails `>` and lands on the lower edge.
+    #[inline(always)]
+    fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
+        if x > lo {
+            if x < hi { x } else { hi }
+        } else {
+            lo
+        }
     }
 
     /// Bilinear interpolation at a point already inside the table.
@@ -572,12 +589,18 @@ impl ForceTable {
     fn interpolate(&self, gap_m: f64, current_a: f64) -> f64 {
         let u = (gap_m - self.gap_min_m) * self.inv_gap_step_per_m;
         let v = (current_a - self.current_min_a) * self.inv_current_step_per_a;
-        // The cast truncates towards 0, and `min` keeps the upper edge in the last cell.
-        let k = (u as usize).min(self.n_gap - 2);
-        let j = (v as usize).min(self.n_current - 2);
-        let tu = u - k as f64;
-        let tv = v - j as f64;
-        let [f00, d0, f10, d1] = self.cells[k * (self.n_current - 1) + j];
+        // The cast truncates towards 0, and `min` keeps the upper edge in the last cell. The
+        // cell indices are `i32` because baseline x86-64 has single instructions between f64
+        // and signed 32-bit integers, not between f64 and `usize`: the two `usize` casts each
+        // way cost about 30 instructions a lookup, half the lookup (issue 17). A clamped `u`
+        // lies in [0, n_gap − 1], far inside i32 (a table of 2³¹ nodes per axis would not fit
+        // in memory), and the conversions are exact, so the result has the same bits.
+        // The clamp keeps any input inside the table (a NaN casts to 0).
+        let k = (u as i32).clamp(0, self.last_cell[0]);
+        let j = (v as i32).clamp(0, self.last_cell[1]);
+        let tu = u - f64::from(k);
+        let tv = v - f64::from(j);
+        let [f00, d0, f10, d1] = self.cells[k as usize * (self.n_current - 1) + j as usize];
         let low_gap_n = f00 + d0 * tv;
         let high_gap_n = f10 + d1 * tv;
         low_gap_n + (high_gap_n - low_gap_n) * tu

@@ -420,28 +420,17 @@ impl Block {
     }
 }
 
-/// The kernel of one block. The fixed-size variants hold their matrices inline on purpose: the
-/// step loop should not chase pointers.
-#[allow(clippy::large_enum_variant)]
-#[derive(Debug, Clone)]
-enum Kernel {
-    K2(Fixed<2>),
-    K4(Fixed<4>),
-    K6(Fixed<6>),
-    K8(Fixed<8>),
-    Any(Block),
-}
-
-impl Kernel {
-    fn size(&self) -> usize {
-        match self {
-            Kernel::K2(_) => 2,
-            Kernel::K4(_) => 4,
-            Kernel::K6(_) => 6,
-            Kernel::K8(_) => 8,
-            Kernel::Any(b) => b.size,
-        }
-    }
+/// The kernels of the blocks, one list per size. The fixed-size kernels hold their matrices
+/// inline on purpose: the step loop should not chase pointers. One list per size, rather than
+/// one list of an enum, spares the step a `match` per block (about 50 instructions of some
+/// 2,900 a step; issue 17).
+#[derive(Debug, Clone, Default)]
+struct Kernels {
+    k2: Vec<Fixed<2>>,
+    k4: Vec<Fixed<4>>,
+    k6: Vec<Fixed<6>>,
+    k8: Vec<Fixed<8>>,
+    any: Vec<Block>,
 }
 
 /// The fast stepper: the state is permuted into the decoupled subsystems of `A` (for the nominal
@@ -452,7 +441,9 @@ impl Kernel {
 pub struct BlockStepper {
     /// `perm[i]` = position of physical state `i` in the permuted state.
     perm: [usize; STATES],
-    blocks: Vec<Kernel>,
+    blocks: Kernels,
+    /// The block sizes in state order.
+    sizes: Vec<usize>,
     /// Two state buffers; `cur` says which holds the state.
     x: [[f64; STATES]; 2],
     cur: usize,
@@ -499,7 +490,8 @@ impl BlockStepper {
     fn build(a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) -> Self {
         let groups = components(a);
         let mut perm = [0usize; STATES];
-        let mut blocks = Vec::with_capacity(groups.len());
+        let mut blocks = Kernels::default();
+        let mut sizes = Vec::with_capacity(groups.len());
         let mut offset = 0;
         for g in &groups {
             let size = g.len();
@@ -509,18 +501,20 @@ impl BlockStepper {
             for (k, &st) in g.iter().enumerate() {
                 perm[st] = offset + k;
             }
-            blocks.push(match size {
-                2 => Kernel::K2(Fixed::new(offset, &phi, &gam)),
-                4 => Kernel::K4(Fixed::new(offset, &phi, &gam)),
-                6 => Kernel::K6(Fixed::new(offset, &phi, &gam)),
-                8 => Kernel::K8(Fixed::new(offset, &phi, &gam)),
-                _ => Kernel::Any(Block::new(offset, &phi, &gam)),
-            });
+            match size {
+                2 => blocks.k2.push(Fixed::new(offset, &phi, &gam)),
+                4 => blocks.k4.push(Fixed::new(offset, &phi, &gam)),
+                6 => blocks.k6.push(Fixed::new(offset, &phi, &gam)),
+                8 => blocks.k8.push(Fixed::new(offset, &phi, &gam)),
+                _ => blocks.any.push(Block::new(offset, &phi, &gam)),
+            }
+            sizes.push(size);
             offset += size;
         }
         BlockStepper {
             perm,
             blocks,
+            sizes,
             x: [[0.0; STATES]; 2],
             cur: 0,
         }
@@ -528,7 +522,7 @@ impl BlockStepper {
 
     /// Sizes of the decoupled blocks (for benchmarks and tests).
     pub fn block_sizes(&self) -> Vec<usize> {
-        self.blocks.iter().map(Kernel::size).collect()
+        self.sizes.clone()
     }
 }
 
@@ -545,7 +539,8 @@ impl Stepper for BlockStepper {
 
     #[inline]
     fn get(&self, i: usize) -> f64 {
-        self.x[self.cur][self.perm[i]]
+        // `& 1`: the compiler then knows the buffer index is in bounds (`cur` is 0 or 1).
+        self.x[self.cur & 1][self.perm[i]]
     }
 
     fn index(&self, i: usize) -> usize {
@@ -554,7 +549,7 @@ impl Stepper for BlockStepper {
 
     #[inline]
     fn raw(&self) -> &[f64; STATES] {
-        &self.x[self.cur]
+        &self.x[self.cur & 1]
     }
 
     fn set_state(&mut self, x: &[f64; STATES]) {
@@ -567,15 +562,12 @@ impl Stepper for BlockStepper {
     fn step(&mut self, u: &[f64; INPUTS]) {
         let [a, b] = &mut self.x;
         let (from, to) = if self.cur == 0 { (&*a, b) } else { (&*b, a) };
-        for k in &self.blocks {
-            match k {
-                Kernel::K2(f) => f.step(from, u, to),
-                Kernel::K4(f) => f.step(from, u, to),
-                Kernel::K6(f) => f.step(from, u, to),
-                Kernel::K8(f) => f.step(from, u, to),
-                Kernel::Any(b) => b.step(from, u, to),
-            }
-        }
+        let k = &self.blocks;
+        k.k2.iter().for_each(|f| f.step(from, u, to));
+        k.k4.iter().for_each(|f| f.step(from, u, to));
+        k.k6.iter().for_each(|f| f.step(from, u, to));
+        k.k8.iter().for_each(|f| f.step(from, u, to));
+        k.any.iter().for_each(|b| b.step(from, u, to));
         self.cur ^= 1;
     }
 }
@@ -583,6 +575,97 @@ impl Stepper for BlockStepper {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The fast stepper against the dense oracle, in the closed loop of the whole rig, over more
+    /// than one identification's plant time (about 2.3 s at 650 rad/s) with both shakers on and
+    /// the Table 2 errors: every state at every block boundary and every output channel at every
+    /// sample agrees to 1e-9 of that signal's range over the run.
+    #[test]
+    fn the_fast_stepper_follows_the_dense_oracle_over_an_identification() {
+        use alc_plant::{Command, Plant, SampleBlock};
+
+        use crate::rig::{SimRig, Start};
+
+        let p = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../profiles");
+        let model = crate::load_model(
+            &p.join("rig/alctr-2017.toml"),
+            &p.join("bearings/soft.toml"),
+            Some(&p.join("errors/thesis-table2.toml")),
+        )
+        .unwrap();
+        let mut fast: SimRig<BlockStepper> =
+            SimRig::new(model.clone(), "fast", Start::Levitating).unwrap();
+        let mut dense: SimRig<DenseStepper> =
+            SimRig::new(model.clone(), "dense", Start::Levitating).unwrap();
+        for (id, kind) in crate::bench::commands(&model, 3).into_iter().enumerate() {
+            let c = |kind| Command {
+                id: id as u64 + 1,
+                kind,
+            };
+            assert!(fast.command(c(kind)).unwrap().accepted);
+            assert!(dense.command(c(kind)).unwrap().accepted);
+        }
+        // Signals: 24 states (block ends), then the output channels (every sample).
+        let channels = |b: &SampleBlock| -> Vec<[f64; alc_plant::BLOCK_LEN]> {
+            let mut v = b.gap_m.to_vec();
+            v.extend(b.coil_current_a);
+            v.push(b.accel_m_s2[0]);
+            v.extend(b.rel_disp_m);
+            v.push(b.truth_bearing_force_n);
+            v.push(b.truth_housing_accel_m_s2);
+            v
+        };
+        let (mut bf, mut bd) = (SampleBlock::empty(), SampleBlock::empty());
+        let blocks = 300;
+        let mut states = vec![(0.0f64, f64::MAX, f64::MIN); STATES];
+        let mut outputs: Vec<(f64, f64, f64)> = Vec::new();
+        let track = |acc: &mut (f64, f64, f64), a: f64, b: f64| {
+            acc.0 = acc.0.max((a - b).abs());
+            acc.1 = acc.1.min(b);
+            acc.2 = acc.2.max(b);
+        };
+        for _ in 0..blocks {
+            fast.run_block(&mut bf);
+            dense.run_block(&mut bd);
+            assert_eq!(bf.header.flags, bd.header.flags);
+            for (i, acc) in states.iter_mut().enumerate() {
+                track(acc, fast.state(i), dense.state(i));
+            }
+            let (cf, cd) = (channels(&bf), channels(&bd));
+            outputs.resize(cf.len(), (0.0, f64::MAX, f64::MIN));
+            for ((acc, a), b) in outputs.iter_mut().zip(&cf).zip(&cd) {
+                for (x, y) in a.iter().zip(b) {
+                    track(acc, *x, *y);
+                }
+            }
+        }
+        let worst = |accs: &[(f64, f64, f64)]| {
+            accs.iter()
+                .enumerate()
+                .map(|(i, (d, lo, hi))| {
+                    // A signal the loads never reach (the rotor's γ) stays put in both.
+                    let range = hi - lo;
+                    if range == 0.0 {
+                        assert_eq!(*d, 0.0, "signal {i} is constant in the oracle only");
+                        return (0.0, i);
+                    }
+                    (d / range, i)
+                })
+                .fold((0.0, 0), |a, b| if b.0 > a.0 { b } else { a })
+        };
+        let (ws, is) = worst(&states);
+        let (wo, io) = worst(&outputs);
+        assert!(ws < 1e-9, "state {is} differs by '{ws:e}' of its range");
+        assert!(
+            wo < 1e-9,
+            "output channel {io} differs by '{wo:e}' of its range"
+        );
+        // The comparison can fail: nearly all the signals move.
+        let moving = states.iter().filter(|(_, lo, hi)| hi - lo > 0.0).count();
+        assert!(moving >= 16, "only {moving} states move");
+        assert!(outputs.iter().all(|(_, lo, hi)| hi - lo > 0.0));
+        eprintln!("fast vs dense: states {ws:e}, outputs {wo:e} of range");
+    }
 
     #[test]
     fn q_matrix_moves_a_point_by_translation_plus_rotation_cross_r() {

@@ -320,9 +320,15 @@ struct Ramp {
 }
 
 impl Ramp {
+    /// Whether the ramp has reached its target by sample `k` (it then stays there).
+    #[inline]
+    fn settled(&self, k: u64) -> bool {
+        k >= self.start + self.len || self.len == 0
+    }
+
     #[inline]
     fn value(&self, k: u64) -> f64 {
-        if k >= self.start + self.len || self.len == 0 {
+        if self.settled(k) {
             self.to
         } else if k <= self.start {
             self.from
@@ -362,19 +368,80 @@ struct Derived {
     /// Accelerometer 0's delay, in samples.
     accel_delay: f64,
     rel_rows: [([f64; 6], [f64; 6]); 2],
-    /// Output rows in the stepper's own state order, and their input coefficients: the
+    /// Output rows in the stepper's own state order, with their input coefficients: the
     /// accelerometers' ideal readings, then the housing CG's z acceleration, then the bearing
     /// force.
-    out_rows: Vec<([f64; STATES], [f64; INPUTS])>,
+    out_rows: Vec<OutRow>,
+}
+
+/// One output of the linear part, `c · x + d · u`, with `c` over the stepper's own state order.
+///
+/// The zeros are dropped where most of the row is zero: the housing CG's z acceleration and the
+/// bearing's z force reach only the 4 states of the z block, and the dense 24-term product cost
+/// about 80 instructions a row, 8 % of a step (issue 17). The input coefficients are sparse too.
+/// Dropping a zero term changes no sum; the sparse sum runs in index order, the dense one as
+/// [`dot_state`] does.
+#[derive(Debug, Clone)]
+struct OutRow {
+    /// The whole row, when more than [`OutRow::SPARSE_MAX`] entries are non-zero.
+    dense: Option<[f64; STATES]>,
+    /// The non-zero entries `(state index, coefficient)`, when the row is sparse.
+    sparse: Vec<(usize, f64)>,
+    /// The non-zero input coefficients `(input index, coefficient)`.
+    inputs: Vec<(usize, f64)>,
+}
+
+impl OutRow {
+    /// Rows with at most this many non-zero entries are summed sparsely.
+    const SPARSE_MAX: usize = 8;
+
+    fn new(row: &[f64; STATES], inputs: &[f64; INPUTS]) -> Self {
+        let nonzero = |v: &[f64]| -> Vec<(usize, f64)> {
+            v.iter()
+                .enumerate()
+                .filter(|(_, c)| **c != 0.0)
+                .map(|(i, c)| (i, *c))
+                .collect()
+        };
+        let sparse = nonzero(row);
+        let (dense, sparse) = if sparse.len() > Self::SPARSE_MAX {
+            (Some(*row), Vec::new())
+        } else {
+            (None, sparse)
+        };
+        OutRow {
+            dense,
+            sparse,
+            inputs: nonzero(inputs),
+        }
+    }
+
+    /// The output at state `x` (stepper order) and inputs `u`.
+    #[inline(always)]
+    fn at(&self, x: &[f64; STATES], u: &[f64; INPUTS]) -> f64 {
+        let mut v = match &self.dense {
+            Some(row) => dot_state(row, x),
+            None => self
+                .sparse
+                .iter()
+                .map(|&(i, c)| c * x.get(i).copied().unwrap_or(0.0))
+                .sum(),
+        };
+        for &(q, c) in &self.inputs {
+            v += c * u.get(q).copied().unwrap_or(0.0);
+        }
+        v
+    }
 }
 
 /// `a · b` with four partial sums (a fixed order, so results are reproducible).
 #[inline(always)]
 fn dot_state(a: &[f64; STATES], b: &[f64; STATES]) -> f64 {
     let mut s = [0.0; 4];
-    for (ca, cb) in a.chunks_exact(4).zip(b.chunks_exact(4)) {
+    // Constant indices (no bounds checks), so that the loop unrolls and the sums vectorize.
+    for c in 0..STATES / 4 {
         for k in 0..4 {
-            s[k] += ca[k] * cb[k];
+            s[k] += a[4 * c + k] * b[4 * c + k];
         }
     }
     (s[0] + s[1]) + (s[2] + s[3])
@@ -550,7 +617,7 @@ impl<S: Stepper> SimRig<S> {
             }
             out
         };
-        let combine = |row: &[f64; 6]| -> ([f64; STATES], [f64; INPUTS]) {
+        let combine = |row: &[f64; 6]| -> OutRow {
             let mut xr = [0.0; STATES];
             let mut ur = [0.0; INPUTS];
             for (j, c) in row.iter().enumerate() {
@@ -561,12 +628,11 @@ impl<S: Stepper> SimRig<S> {
                     *u += c * b;
                 }
             }
-            (permute(&xr), ur)
+            OutRow::new(&permute(&xr), &ur)
         };
-        let mut out_rows: Vec<([f64; STATES], [f64; INPUTS])> =
-            accel_rows.iter().map(combine).collect();
+        let mut out_rows: Vec<OutRow> = accel_rows.iter().map(combine).collect();
         out_rows.push(combine(&[0.0, 0.0, 1.0, 0.0, 0.0, 0.0]));
-        out_rows.push((permute(&model.bearing_row), [0.0; INPUTS]));
+        out_rows.push(OutRow::new(&permute(&model.bearing_row), &[0.0; INPUTS]));
         Derived {
             act_rows,
             bar_rows,
@@ -658,8 +724,9 @@ impl<S: Stepper> SimRig<S> {
             // unipolar amplifier's normal floor, not saturation: with the shipped 1.6 A bottom
             // bias it happens in nearly every block of a 350 N test.
             sat |= top_cmd > imax || bot_cmd > imax;
-            let (ft, ct) = m.table.force_n(g0 - z, top);
-            let (fb, cb) = m.table.force_n(g0 + z, bot);
+            // `top` and `bot` lie in [0, imax], which the table covers (`RigModel::new`).
+            let (ft, ct) = m.table.force_n_in_current_range(g0 - z, top);
+            let (fb, cb) = m.table.force_n_in_current_range(g0 + z, bot);
             clamped |= ct | cb;
             f[i] = ft - fb;
             cur[2 * i] = top;
@@ -716,6 +783,19 @@ impl<S: Stepper> SimRig<S> {
             g[0] += fm[i] + fc[i];
             g[1] += fm[i] * a[3] + fc[i] * b[3];
             g[2] += fm[i] * a[4] + fc[i] * b[4];
+        }
+        g
+    }
+
+    /// [`Self::generalized`] without contact (every contact force 0, as when no bar touches):
+    /// the same sums with their zero terms left out.
+    #[inline]
+    fn generalized_magnets(&self, fm: &[f64; 4]) -> [f64; 3] {
+        let mut g = [0.0; 3];
+        for (f, a) in fm.iter().zip(&self.derived.act_rows) {
+            g[0] += f;
+            g[1] += f * a[3];
+            g[2] += f * a[4];
         }
         g
     }
@@ -864,6 +944,10 @@ impl<S: Stepper> SimRig<S> {
         // from the clock by a few ulps a sample, under 1e-13 of the amplitude within a block.
         let (mut s, mut c) = self.clock.angle_rad(first).sin_cos();
         let (step_s, step_c) = self.clock.angle_rad(1).sin_cos();
+        // Most blocks have no ramp in progress: then the shakers' amplitudes are their targets
+        // (the same values `Ramp::value` gives) for the whole block.
+        let settled = self.ramps.iter().all(|r| r.settled(first));
+        let targets = self.ramps.map(|r| r.to);
         for n in 0..BLOCK_LEN {
             let k = self.k;
             let hq: [f64; 6] = std::array::from_fn(|i| self.stepper.get(6 + i));
@@ -900,13 +984,17 @@ impl<S: Stepper> SimRig<S> {
             if touch {
                 flags.set(StatusFlags::TOUCHDOWN);
             }
-            let g = self.generalized(&fm, &fc);
-            // Shakers (ramped quadrature amplitudes).
-            let ea = self.ramps[EXC_A].value(k);
-            let eb = self.ramps[EXC_B].value(k);
-            let est = self.ramps[EXC_STATIC].value(k);
-            let ca = self.ramps[CAN_A].value(k);
-            let cb = self.ramps[CAN_B].value(k);
+            let g = if touch {
+                self.generalized(&fm, &fc)
+            } else {
+                self.generalized_magnets(&fm)
+            };
+            // Shakers (ramped quadrature amplitudes), in the order of `EXC_A` to `CAN_B`.
+            let [ea, eb, est, ca, cb] = if settled {
+                targets
+            } else {
+                self.ramps.map(|r| r.value(k))
+            };
             let exc_now = ea * c + eb * s;
             let can_now = ca * c + cb * s;
             let u = [
@@ -923,15 +1011,9 @@ impl<S: Stepper> SimRig<S> {
             // Readings that depend on this sample's accelerations: one row each.
             let x = self.stepper.raw();
             let rows = &self.derived.out_rows;
-            let out_at = |r: &([f64; STATES], [f64; INPUTS])| {
-                let mut v = dot_state(&r.0, x);
-                for (c, uq) in r.1.iter().zip(&u) {
-                    v += c * uq;
-                }
-                v
-            };
+            let out_at = |r: &OutRow| r.at(x, &u);
             let truth_accel = out_at(&rows[n_acc]);
-            let truth_force = dot_state(&rows[n_acc + 1].0, x);
+            let truth_force = out_at(&rows[n_acc + 1]);
             for (a, row) in rows.iter().take(n_acc).enumerate() {
                 let mut reading = out_at(row);
                 if a == 0 {
@@ -993,11 +1075,14 @@ impl<S: Stepper> SimRig<S> {
         if d <= 0.0 {
             return self.delay[(k as usize) % DELAY_LEN];
         }
-        let t = k as f64 - d;
+        // Through i64: baseline x86-64 converts i64 to f64 in one instruction, u64 in six.
+        let t = k as i64 as f64 - d;
         if t < 1.0 {
             return 0.0;
         }
-        let i1 = t.floor() as u64;
+        // `t ≥ 1` here, so truncation is the floor: the same bits as `t.floor()`, without the
+        // call into libm that `floor` is on baseline x86-64 (no SSE4.1).
+        let i1 = t as i64 as u64;
         let f = t - i1 as f64;
         let at = |j: u64| self.delay[(j as usize) % DELAY_LEN];
         let (p0, p1, p2, p3) = (at(i1 - 1), at(i1), at(i1 + 1), at((i1 + 2).min(k)));
