@@ -595,9 +595,10 @@ impl ForceTable {
         // way cost about 30 instructions a lookup, half the lookup (issue 17). A clamped `u`
         // lies in [0, n_gap − 1], far inside i32 (a table of 2³¹ nodes per axis would not fit
         // in memory), and the conversions are exact, so the result has the same bits.
-        // The clamp keeps any input inside the table (a NaN casts to 0).
-        let k = (u as i32).clamp(0, self.last_cell[0]);
-        let j = (v as i32).clamp(0, self.last_cell[1]);
+        // `max` and `min` keep any input inside the table (a NaN casts to 0); not `clamp`, which
+        // checks its bounds' order at every call.
+        let k = (u as i32).max(0).min(self.last_cell[0]);
+        let j = (v as i32).max(0).min(self.last_cell[1]);
         let tu = u - f64::from(k);
         let tv = v - f64::from(j);
         let [f00, d0, f10, d1] = self.cells[k as usize * (self.n_current - 1) + j as usize];

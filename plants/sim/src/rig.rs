@@ -362,7 +362,10 @@ struct Derived {
     act_rows: [[f64; 6]; 4],
     /// z rows of the nominal actuator corners, where the touchdown bars are.
     bar_rows: [[f64; 6]; 4],
-    gap_rows: [[f64; 6]; 4],
+    /// The gap sensors' rows over the housing's displacement, by column: `gap_cols[j][i]` is
+    /// sensor `i`'s coefficient of displacement `j`, so that the four readings are summed side
+    /// by side (they vectorize; one dot product per sensor did not).
+    gap_cols: [[f64; 4]; 6],
     gap_consts: [f64; 4],
     accel_rows: Vec<[f64; 6]>,
     /// Accelerometer 0's delay, in samples.
@@ -486,11 +489,6 @@ pub struct SimRig<S: Stepper = BlockStepper> {
 #[inline(always)]
 fn z_of(row: &[f64; 6], u: &[f64; 6]) -> f64 {
     u[2] + row[3] * u[3] + row[4] * u[4]
-}
-
-#[inline(always)]
-fn dot6(a: &[f64; 6], b: &[f64; 6]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2] + a[3] * b[3] + a[4] * b[4] + a[5] * b[5]
 }
 
 impl<S: Stepper> SimRig<S> {
@@ -636,7 +634,7 @@ impl<S: Stepper> SimRig<S> {
         Derived {
             act_rows,
             bar_rows,
-            gap_rows,
+            gap_cols: std::array::from_fn(|j| std::array::from_fn(|i| gap_rows[i][j])),
             gap_consts,
             accel_rows,
             accel_delay,
@@ -686,7 +684,13 @@ impl<S: Stepper> SimRig<S> {
 
     /// The readings of the four gap sensors for a housing displacement (no noise).
     pub(crate) fn gap_readings(&self, hq: &[f64; 6]) -> [f64; 4] {
-        std::array::from_fn(|i| self.derived.gap_consts[i] + dot6(&self.derived.gap_rows[i], hq))
+        let mut g = self.derived.gap_consts;
+        for (col, q) in self.derived.gap_cols.iter().zip(hq) {
+            for (gi, c) in g.iter_mut().zip(col) {
+                *gi += c * q;
+            }
+        }
+        g
     }
 
     /// Whether the rig is levitating (controllers on).
