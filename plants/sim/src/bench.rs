@@ -5,6 +5,35 @@
 //! It reads the wall clock, which is its whole point; nothing else in this crate does. On Linux
 //! it also reads the thread's own CPU time (`/proc/thread-self/schedstat`), which other load on
 //! a shared machine inflates far less than the wall time.
+//!
+//! # Measured cost of a step (issue 17, item 4)
+//!
+//! The fast stepper at this benchmark's test point, default build (baseline x86-64, no
+//! `target-cpu`), on the 2-vCPU KVM guest of the issue (Intel Xeon, Sapphire Rapids). The
+//! machine was shared with five other helpers' builds (load average 10 to 17), so the wall
+//! figures are mostly the other load's; the instruction count (callgrind, `run_block`
+//! inclusive over 20,000 steps; the guest has no hardware counters for `perf stat`) does not
+//! change with load, and the thread's CPU time changes much less than the wall time.
+//!
+//! | | instructions a step | CPU time a step, best (spread over 5 runs) | wall, best |
+//! |---|---:|---:|---:|
+//! | before (commit 85a71f4) | 2,993 | 159 ns = 628× (159–199 ns) | 192–299 ns (load 1–3), 278 ns (load 10) |
+//! | after | 2,556 | 130 ns = 769× (130–158 ns) | 282 ns (load 10), 402 ns (load 16) |
+//!
+//! Where the step went before, by instructions: the 8 force-table lookups ~590 (the
+//! f64 ↔ `usize` conversions alone ~250: baseline x86-64 has no single instruction for them,
+//! hence the `i32` cell indices), the output rows ~330 (dense 24-term dot products of rows
+//! that reach 4 states), the block kernels ~275 (a quarter of it the per-block `match` and
+//! permuted reads), the pair controllers ~210 (PID, notch, amplifier: `control.rs`, not
+//! changed here), the Gaussian noise ~100 (the stream is pinned by the golden campaign), the
+//! rest the sensors, ramps and contact checks. The state update is already block-diagonal in
+//! physical coordinates (z, x–β, y–α, γ: 4 + 8 + 8 + 4 states, ~200 multiply-adds); the modal
+//! form of `guides/performance.md` would halve that but would make every sensor and force
+//! output a row over whole blocks of modal states, which costs more than it saves here; and
+//! computing the next gaps ahead shortens a latency chain this step is not bound by (2,556
+//! instructions in 130 ns is about 20 a nanosecond, several a cycle at any clock of this
+//! machine). So the target of 1000× (100 ns a step) is not met in the default build: at this
+//! rate it needs about 2,000 instructions a step.
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};
