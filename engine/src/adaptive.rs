@@ -198,6 +198,34 @@ pub enum InfluenceUpdate {
     Secant,
 }
 
+/// When an adaptation attempt has converged: `|x|` (the norm of the stacked accelerometer
+/// phasors) at or below a threshold, never below 1e-12 of the uncontrolled `|x0|`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum StopRule {
+    /// `|x| ≤ factor × the noise floor of the fitted phasor` given with each measurement (the
+    /// ALC procedure, factor 3).
+    NoiseFloor {
+        /// The multiple of the phasor's noise floor, dimensionless.
+        factor: f64,
+    },
+    /// `|x| ≤ accel_m_s2`, a fixed amplitude: the thesis's "until acceleration converges to the
+    /// noise floor" (§5.1.3) read as the accelerometer's RMS noise of Table 2.
+    Absolute {
+        /// The threshold, in m/s².
+        accel_m_s2: f64,
+    },
+}
+
+impl StopRule {
+    /// The threshold for a measurement whose phasor noise floor is `noise_floor_m_s2`, in m/s².
+    pub fn threshold_m_s2(&self, noise_floor_m_s2: f64) -> f64 {
+        match *self {
+            StopRule::NoiseFloor { factor } => factor * noise_floor_m_s2,
+            StopRule::Absolute { accel_m_s2 } => accel_m_s2,
+        }
+    }
+}
+
 /// The settings of the adaptive controller.
 #[derive(Debug, Clone, PartialEq)]
 pub struct AdaptiveConfig {
@@ -217,8 +245,8 @@ pub struct AdaptiveConfig {
     pub max_iterations: u32,
     /// The most identification attempts before "failure to identify".
     pub max_attempts: u32,
-    /// Convergence is `|x| ≤ noise_factor × noise floor`.
-    pub noise_factor: f64,
+    /// When an attempt has converged.
+    pub stop: StopRule,
     /// κ in the test force `δ = κ · m_h · |x0|`, dimensionless.
     pub test_force_factor: f64,
     /// The smallest test force, in newtons.
@@ -235,7 +263,7 @@ pub struct AdaptiveConfig {
 
 impl AdaptiveConfig {
     /// The default settings for n sensors, m shakers and a housing mass in kilograms: α = 1,
-    /// W = I, R = 0, 7 iterations, 2 attempts, factor 3 on the noise floor, κ = 0.5, 1 N smallest
+    /// W = I, R = 0, 7 iterations, 2 attempts, a stop at 3 phasor noise floors, κ = 0.5, 1 N smallest
     /// test force, 1110 N shaker limit, second attempt rotated 45° and 1.5 times larger.
     pub fn new(sensors: usize, shakers: usize, housing_mass_kg: f64) -> Self {
         Self {
@@ -247,7 +275,7 @@ impl AdaptiveConfig {
             regularisation: DMatrix::zeros(2 * shakers, 2 * shakers),
             max_iterations: 7,
             max_attempts: 2,
-            noise_factor: 3.0,
+            stop: StopRule::NoiseFloor { factor: 3.0 },
             test_force_factor: 0.5,
             min_test_force_n: 1.0,
             shaker_limit_n: 1110.0,
@@ -298,8 +326,14 @@ impl AdaptiveConfig {
         if self.max_attempts == 0 {
             return invalid("max_attempts", 0.0, "must be at least 1");
         }
-        if !(self.noise_factor.is_finite() && self.noise_factor >= 0.0) {
-            return invalid("noise_factor", self.noise_factor, "must not be negative");
+        match self.stop {
+            StopRule::NoiseFloor { factor } if !(factor.is_finite() && factor >= 0.0) => {
+                return invalid("stop.factor", factor, "must not be negative");
+            }
+            StopRule::Absolute { accel_m_s2 } if !(accel_m_s2.is_finite() && accel_m_s2 >= 0.0) => {
+                return invalid("stop.accel_m_s2", accel_m_s2, "must not be negative");
+            }
+            _ => {}
         }
         if !positive(self.test_force_factor) {
             return invalid(
@@ -743,7 +777,9 @@ impl AdaptiveController {
 
     /// The acceleration amplitude at or below which the run has converged, in m/s².
     fn threshold_m_s2(&self) -> f64 {
-        (self.config.noise_factor * self.noise_floor_m_s2)
+        self.config
+            .stop
+            .threshold_m_s2(self.noise_floor_m_s2)
             .max(RELATIVE_FLOOR * self.uncontrolled.norm())
     }
 

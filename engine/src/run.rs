@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use alc_plant::{CommandKind, LimitError, Plant, PlantError, SampleBlock};
 
-use crate::adaptive::{AdaptiveConfig, OutcomeClass, StageKind};
+use crate::adaptive::{AdaptiveConfig, InfluenceUpdate, OutcomeClass, StageKind, StopRule};
 use crate::link::CommandLink;
 use crate::measure::{Phasor, SyncWindow};
 use crate::record::{
@@ -36,6 +36,60 @@ pub enum EngineError {
     TooLong(f64),
 }
 
+/// How the final acceleration and the identified force's interval give the result class.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum ClassRule {
+    /// The thesis's classes (§5.2.2, "Simulation Convergence", under Table 6's heading): strong
+    /// below 1 m/s² of final acceleration, weak from 1 to 5 m/s², failure above 5 m/s² or
+    /// diverged (an aborted run: failure to identify, the shaker limit).
+    Thesis,
+    /// The thesis's classes, and "strong" also needs the identified force amplitude's 95 %
+    /// half-width at or below the plan's `strong_max_amplitude_pct` (issue 12); above it, or
+    /// with no interval, the run is weak.
+    ThesisAndInterval,
+}
+
+/// A test procedure: how T̂ evolves, when an attempt stops, how many iterations and attempts,
+/// and how a run is classed (profiles in `profiles/procedures/`, parsed by the root crate's
+/// `procedure` module; issue 16).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Procedure {
+    /// The procedure's name (`alc`, `thesis`), for reports.
+    pub name: String,
+    /// Fixed T̂ (eq. 4.30 as the thesis ran it) or the secant update.
+    pub influence_update: InfluenceUpdate,
+    /// When an attempt has converged.
+    pub stop: StopRule,
+    /// The most adaptation iterations per identification attempt.
+    pub max_iterations: u32,
+    /// The most identification attempts.
+    pub max_attempts: u32,
+    /// How a finished run is classed.
+    pub classes: ClassRule,
+}
+
+impl Procedure {
+    /// The ALC procedure, every default of the engine: the secant update of T̂, a stop at 3
+    /// noise floors of the fitted phasor, 7 iterations, 2 attempts, the thesis's classes and
+    /// the interval bound for strong (`profiles/procedures/alc.toml` says the same).
+    pub fn alc() -> Self {
+        Procedure {
+            name: "alc".into(),
+            influence_update: InfluenceUpdate::Secant,
+            stop: StopRule::NoiseFloor { factor: 3.0 },
+            max_iterations: 7,
+            max_attempts: 2,
+            classes: ClassRule::ThesisAndInterval,
+        }
+    }
+}
+
+impl Default for Procedure {
+    fn default() -> Self {
+        Self::alc()
+    }
+}
+
 /// The engine's settings for a test (what a test plan profile holds).
 #[derive(Debug, Clone, PartialEq)]
 pub struct TestPlan {
@@ -43,8 +97,8 @@ pub struct TestPlan {
     pub settle: SettleConfig,
     /// Relaxation α of the control law.
     pub alpha: f64,
-    pub max_iterations: u32,
-    pub max_attempts: u32,
+    /// The test procedure (T̂ update, stop rule, iterations, attempts, classes).
+    pub procedure: Procedure,
     /// Accelerometers used (the first n of the plant's).
     pub accelerometers: usize,
     /// Plant time after which a run is abandoned, in seconds.
@@ -72,8 +126,7 @@ impl Default for TestPlan {
             window: SyncWindow::default(),
             settle: SettleConfig::default(),
             alpha: 1.0,
-            max_iterations: 7,
-            max_attempts: 2,
+            procedure: Procedure::alc(),
             accelerometers: 1,
             max_plant_s: 600.0,
             block_timeout_ms: 1000,
@@ -95,8 +148,10 @@ impl TestPlan {
     ) -> SequenceConfig {
         let mut adaptive = AdaptiveConfig::new(self.accelerometers, 1, housing_mass_kg);
         adaptive.alpha = self.alpha;
-        adaptive.max_iterations = self.max_iterations;
-        adaptive.max_attempts = self.max_attempts;
+        adaptive.max_iterations = self.procedure.max_iterations;
+        adaptive.max_attempts = self.procedure.max_attempts;
+        adaptive.influence_update = self.procedure.influence_update;
+        adaptive.stop = self.procedure.stop;
         adaptive.shaker_limit_n = shaker_limit_n;
         SequenceConfig {
             point,
@@ -266,7 +321,8 @@ pub fn record(
         })
         .collect();
     let outcome = report.outcome.as_ref();
-    let (result, reason) = grade(
+    let (result, reason) = classify(
+        plan.procedure.classes,
         report.class,
         report.reason.clone(),
         &uncertainty,
@@ -347,9 +403,37 @@ pub fn grade(
                 (ResultClass::Weak, Some(reason))
             }
         },
-        OutcomeClass::Weak => (ResultClass::Weak, reason),
-        OutcomeClass::Failure => (ResultClass::Failure, reason),
+        other => grade_by_acceleration(other, reason),
     }
+}
+
+/// The result class of a finished sequence by the procedure's rule: [`grade`] for
+/// [`ClassRule::ThesisAndInterval`], [`grade_by_acceleration`] for [`ClassRule::Thesis`].
+pub fn classify(
+    rule: ClassRule,
+    class: OutcomeClass,
+    reason: Option<String>,
+    uncertainty: &Uncertainty,
+    strong_max_amplitude_pct: f64,
+) -> (ResultClass, Option<String>) {
+    match rule {
+        ClassRule::ThesisAndInterval => grade(class, reason, uncertainty, strong_max_amplitude_pct),
+        ClassRule::Thesis => grade_by_acceleration(class, reason),
+    }
+}
+
+/// The result class of a finished sequence by the thesis's rule alone ([`ClassRule::Thesis`]):
+/// the final acceleration's class, whatever the force's interval.
+pub fn grade_by_acceleration(
+    class: OutcomeClass,
+    reason: Option<String>,
+) -> (ResultClass, Option<String>) {
+    let result = match class {
+        OutcomeClass::Strong => ResultClass::Strong,
+        OutcomeClass::Weak => ResultClass::Weak,
+        OutcomeClass::Failure => ResultClass::Failure,
+    };
+    (result, reason)
 }
 
 /// The record of a run whose test point the plant's limits refuse: a failure with the reason,
@@ -570,6 +654,69 @@ mod tests {
         assert_eq!(kept, (ResultClass::Failure, Some("x".into())));
         // TestPlan's default bound is 1 %.
         assert_eq!(TestPlan::default().strong_max_amplitude_pct, 1.0);
+    }
+
+    /// The thesis's classes (§5.2.2): strong below 1 m/s², weak from 1 to 5 m/s², failure
+    /// above 5 m/s² or aborted, whatever the force's interval; the ALC rule also demotes a
+    /// strong run whose interval is wider than the bound.
+    #[test]
+    fn the_class_rules_on_constructed_cases() {
+        let wide = Uncertainty {
+            amplitude_pct: Some(3.0),
+            ..Uncertainty::default()
+        };
+        let narrow = Uncertainty {
+            amplitude_pct: Some(0.2),
+            ..Uncertainty::default()
+        };
+        let by_accel = [
+            (0.0, ResultClass::Strong),
+            (0.999, ResultClass::Strong),
+            (1.0, ResultClass::Weak),
+            (4.999, ResultClass::Weak),
+            (5.0, ResultClass::Weak),
+            (5.001, ResultClass::Failure),
+            (80.0, ResultClass::Failure),
+        ];
+        for (accel_m_s2, want) in by_accel {
+            let class = OutcomeClass::from_accel_m_s2(accel_m_s2);
+            for u in [&wide, &narrow] {
+                let got = classify(ClassRule::Thesis, class, None, u, 1.0).0;
+                assert_eq!(got, want, "thesis rule at {accel_m_s2} m/s², {u:?}");
+            }
+            let alc = classify(ClassRule::ThesisAndInterval, class, None, &wide, 1.0).0;
+            let demoted = if want == ResultClass::Strong {
+                ResultClass::Weak
+            } else {
+                want
+            };
+            assert_eq!(alc, demoted, "alc rule at {accel_m_s2} m/s²");
+            let alc = classify(ClassRule::ThesisAndInterval, class, None, &narrow, 1.0).0;
+            assert_eq!(alc, want, "alc rule, narrow, at {accel_m_s2} m/s²");
+        }
+        // An aborted run (a diverged identification, the shaker limit) is a failure either way.
+        for rule in [ClassRule::Thesis, ClassRule::ThesisAndInterval] {
+            let why = Some("failure to identify".to_string());
+            let got = classify(rule, OutcomeClass::Failure, why.clone(), &narrow, 1.0);
+            assert_eq!(got, (ResultClass::Failure, why));
+        }
+    }
+
+    /// The default plan is the ALC procedure, which is the adaptive controller's defaults.
+    #[test]
+    fn the_default_procedure_is_the_controllers_defaults() {
+        let plan = TestPlan::default();
+        assert_eq!(plan.procedure, Procedure::alc());
+        let point = TestPoint {
+            freq_rad_s: 650.0,
+            excitation_n: 100.0,
+            excitation_phase_deg: 0.0,
+            static_n: 175.0,
+        };
+        let cfg = plan.sequence_config(point, 20.87, 1110.0, Mode::Auto);
+        let mut want = AdaptiveConfig::new(1, 1, 20.87);
+        want.shaker_limit_n = 1110.0;
+        assert_eq!(cfg.adaptive, want);
     }
 
     #[test]

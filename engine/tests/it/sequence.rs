@@ -12,10 +12,10 @@ use std::collections::VecDeque;
 use std::f64::consts::PI;
 use std::time::Duration;
 
-use alc_engine::adaptive::{OutcomeClass, real_to_phasors};
+use alc_engine::adaptive::{InfluenceUpdate, OutcomeClass, StageKind, StopRule, real_to_phasors};
 use alc_engine::link::CommandLink;
 use alc_engine::measure::{MeasureError, Phasor};
-use alc_engine::run::{self, EngineError, TestPlan};
+use alc_engine::run::{self, ClassRule, EngineError, Procedure, TestPlan};
 use alc_engine::sequence::{
     AbortCause, Action, Mode, Sequence, SequenceError, SequenceReport, Stage, TestPoint,
 };
@@ -1534,4 +1534,119 @@ fn a_controller_restart_during_a_run_ends_it() {
     assert_eq!(seq.block(&b), vec![CommandKind::AllStop]);
     let reason = seq.report().unwrap().reason.clone().unwrap();
     assert!(reason.contains("controller restarted"), "{reason}");
+}
+
+/// The thesis's procedure as `profiles/procedures/thesis.toml` gives it with Table 2's
+/// accelerometer noise (the root crate's `procedure` tests check that the profile gives this).
+fn thesis_procedure(stop_m_s2: f64) -> Procedure {
+    Procedure {
+        name: "thesis".into(),
+        influence_update: InfluenceUpdate::Fixed,
+        stop: StopRule::Absolute {
+            accel_m_s2: stop_m_s2,
+        },
+        max_iterations: 7,
+        max_attempts: 2,
+        classes: ClassRule::Thesis,
+    }
+}
+
+/// |x| of every adaptation stage of a run, in order, in m/s².
+fn adapt_norms(t: &Trace) -> Vec<f64> {
+    let outcome = t.report().outcome.as_ref().expect("an outcome");
+    outcome
+        .history
+        .iter()
+        .filter(|s| s.kind == StageKind::Adapt)
+        .map(|s| s.x.norm())
+        .collect()
+}
+
+#[test]
+fn the_thesis_procedure_with_an_exact_influence_converges_in_one_step() {
+    // Noise-free and linear, the test forces identify T̂ = T exactly (eq. 4.27), so the first
+    // step u = −T̂⁻¹ x0 (eq. 4.30) cancels x0 = G F = 0.1 · 200 = 20 m/s² to the settle
+    // residual, far below the stop at 0.005 m/s².
+    let t = check(&Scenario {
+        model: Model {
+            noise_rms_m_s2: 0.0,
+            transient_s: 0.02,
+            ..Model::default()
+        },
+        plan: TestPlan {
+            procedure: thesis_procedure(0.005),
+            ..TestPlan::default()
+        },
+        ..Scenario::default()
+    });
+    let r = t.report();
+    assert_eq!(r.class, OutcomeClass::Strong, "{:?}", r.reason);
+    let outcome = r.outcome.as_ref().unwrap();
+    assert_eq!((outcome.iterations, outcome.attempts), (1, 1));
+    assert_eq!(outcome.reason, None);
+    assert!(outcome.accel_m_s2 <= 0.005, "{}", outcome.accel_m_s2);
+    assert_cancels(&t, 1e-6, "thesis procedure, exact T̂");
+}
+
+#[test]
+fn the_thesis_procedure_with_an_influence_error_contracts_by_one_minus_t_over_t_hat() {
+    // The test forces (cancellation commands 2 and 3) see T; from the first adaptation
+    // (command 4) on the plant's influence is r·T, so the fixed T̂ = T is off and each step
+    // multiplies x by 1 − r·T/T̂ = 1 − r (eq. 4.30 on a complex scalar): |x_k| = |1 − r|^k |x0|.
+    let t_phasor = Phasor::from_polar(0.08, (-30.0_f64).to_radians());
+    let x0_m_s2 = 20.0;
+    for (r, stop_m_s2, iterations, reason) in [
+        // |1 − r| = 0.1: 2, 0.2, 0.02, 0.002 m/s²; the 4th is the first at or below 0.005.
+        (Phasor::new(0.9, 0.0), 0.005, 4, None),
+        // |1 − r| ≈ 0.417: 20 · 0.417⁷ = 0.043 m/s² > 0.005 at the limit of 7 iterations.
+        (
+            Phasor::from_polar(0.7, 20.0_f64.to_radians()),
+            0.005,
+            7,
+            Some("iteration limit '7' reached"),
+        ),
+    ] {
+        let factor = (Phasor::new(1.0, 0.0) - r).norm();
+        let t = check(&Scenario {
+            model: Model {
+                noise_rms_m_s2: 0.0,
+                transient_s: 0.02,
+                influence_change: Some((4, vec![t_phasor * r])),
+                ..Model::default()
+            },
+            plan: TestPlan {
+                procedure: thesis_procedure(stop_m_s2),
+                ..TestPlan::default()
+            },
+            ..Scenario::default()
+        });
+        let report = t.report();
+        let outcome = report.outcome.as_ref().unwrap();
+        assert_eq!(report.class, OutcomeClass::Strong, "{:?}", report.reason);
+        assert_eq!(outcome.iterations, iterations, "|1 − r| = {factor}");
+        assert_eq!(outcome.reason.as_deref(), reason);
+        let norms = adapt_norms(&t);
+        assert_eq!(norms.len(), iterations as usize);
+        for (k, norm) in norms.iter().enumerate() {
+            let want = x0_m_s2 * factor.powi(k as i32 + 1);
+            assert!(
+                (norm - want).abs() <= 1e-4 * want + 1e-6,
+                "iteration {}: |x| {norm} against the closed form {want}",
+                k + 1
+            );
+        }
+        // The ALC procedure's secant update learns r·T from the first step and gets there in
+        // fewer iterations.
+        let alc = check(&Scenario {
+            model: Model {
+                noise_rms_m_s2: 0.0,
+                transient_s: 0.02,
+                influence_change: Some((4, vec![t_phasor * r])),
+                ..Model::default()
+            },
+            ..Scenario::default()
+        });
+        let alc_iterations = alc.report().outcome.as_ref().unwrap().iterations;
+        assert!(alc_iterations < iterations, "{alc_iterations}");
+    }
 }

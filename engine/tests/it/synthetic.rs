@@ -74,6 +74,10 @@ pub struct Model {
     pub settings_off: Option<Range<u64>>,
     /// Samples at which a coil current is at its amplifier's limit (`CURRENT_SATURATED`).
     pub saturated: Option<Range<u64>>,
+    /// From the n-th accepted cancellation command on (counting from 1), the influence is
+    /// this instead of `influence`: a T that moved after the test forces identified it, so
+    /// that a fixed T̂ is off by a known factor.
+    pub influence_change: Option<(usize, Vec<Phasor>)>,
 }
 
 impl Default for Model {
@@ -96,6 +100,7 @@ impl Default for Model {
             lost_blocks: Vec::new(),
             settings_off: None,
             saturated: None,
+            influence_change: None,
         }
     }
 }
@@ -128,6 +133,10 @@ pub struct Synthetic {
     noise: Normal<f64>,
     /// The watchdog has tripped (once) and no command was accepted since.
     tripped: Option<bool>,
+    /// The influence T in effect (the model's, or its change once due), in m/s² per N.
+    influence: Vec<Phasor>,
+    /// Cancellation commands accepted so far.
+    cancellations: usize,
     /// Every command received, in order.
     pub log: Vec<Received>,
 }
@@ -154,6 +163,8 @@ impl Synthetic {
             noise,
             tripped: None,
             log: Vec::new(),
+            influence: model.influence.clone(),
+            cancellations: 0,
             model,
         }
     }
@@ -167,10 +178,10 @@ impl Synthetic {
             .collect()
     }
 
-    /// The steady response `T u + x0` to a cancellation phasor u, in m/s².
+    /// The steady response `T u + x0` to a cancellation phasor u, in m/s², with the T in
+    /// effect.
     pub fn steady_at(&self, u: Phasor) -> Vec<Phasor> {
-        self.model
-            .influence
+        self.influence
             .iter()
             .zip(self.x0())
             .map(|(t, x0)| t * u + x0)
@@ -180,7 +191,7 @@ impl Synthetic {
     /// The cancellation that minimises `|T u + x0|` (closed form): `−x0/T` for one sensor and
     /// `−Tᴴ x0 / Tᴴ T` for several, in newtons.
     pub fn optimal_cancellation(&self) -> Phasor {
-        let t = &self.model.influence;
+        let t = &self.influence;
         let num: Phasor = t.iter().zip(self.x0()).map(|(t, x0)| t.conj() * x0).sum();
         let den: f64 = t.iter().map(|t| t.norm_sqr()).sum();
         -num / den
@@ -339,6 +350,12 @@ impl Plant for Synthetic {
                         phase_deg,
                     } => {
                         self.cancellation = Phasor::from_polar(amplitude_n, phase_deg.to_radians());
+                        self.cancellations += 1;
+                        if let Some((from, t)) = &self.model.influence_change
+                            && self.cancellations >= *from
+                        {
+                            self.influence = t.clone();
+                        }
                     }
                     CommandKind::AllStop => {
                         self.excitation = Phasor::new(0.0, 0.0);
