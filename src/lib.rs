@@ -10,6 +10,7 @@ pub mod console;
 pub mod design;
 pub mod in_process;
 pub mod plot;
+pub mod procedure;
 pub mod recording;
 pub mod report;
 pub mod stats;

@@ -81,6 +81,12 @@ pub enum CampaignError {
         key: String,
         reason: String,
     },
+    #[error("{}: key 'procedure'", path.display())]
+    Procedure {
+        path: PathBuf,
+        #[source]
+        source: Box<crate::procedure::ProcedureError>,
+    },
     #[error("{}, line 1: header '{found}…' is not this version's runs.csv header", path.display())]
     Header { path: PathBuf, found: String },
     #[error("{}, line {line}", path.display())]

@@ -10,6 +10,7 @@ use std::path::{Path, PathBuf};
 use serde::Deserialize;
 
 use super::CampaignError;
+use crate::procedure::ProcedureProfile;
 
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -26,6 +27,7 @@ struct RawCampaign {
     loads: RawLoads,
     compensation: Option<RawCompensation>,
     strong_max_amplitude_pct: Option<f64>,
+    procedure: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -120,6 +122,9 @@ pub struct CampaignProfile {
     /// "Strong" also needs the force amplitude's 95 % half-width at or below this, in percent
     /// (key `strong_max_amplitude_pct`, default the engine's `TestPlan`'s 1 %).
     pub strong_max_amplitude_pct: f64,
+    /// The test procedure (key `procedure`: a name under `profiles/procedures/` or a path
+    /// relative to this file; default [`crate::procedure::DEFAULT`], the engine's own).
+    pub procedure: ProcedureProfile,
 }
 
 /// The TOML parser's error, shown on one line (its snippet lines joined by ` | `) so that a
@@ -289,6 +294,23 @@ impl CampaignProfile {
                 "no load case: set compensated = true or give fixed_amplitudes_n",
             ));
         }
+        let procedure = {
+            let p = raw
+                .procedure
+                .as_deref()
+                .unwrap_or(crate::procedure::DEFAULT);
+            let q = Path::new(p);
+            let named = q.extension().is_none() && q.components().count() <= 1;
+            let loaded = if named {
+                ProcedureProfile::by_name(p)
+            } else {
+                ProcedureProfile::load(&resolve(path, p))
+            };
+            loaded.map_err(|source| CampaignError::Procedure {
+                path: path.to_path_buf(),
+                source: Box::new(source),
+            })?
+        };
         let compensation = match (raw.loads.compensated, raw.compensation) {
             (true, None) => {
                 return Err(invalid(
@@ -330,6 +352,24 @@ impl CampaignProfile {
             loads,
             compensation,
             strong_max_amplitude_pct,
+            procedure,
+        })
+    }
+
+    /// The engine's test plan of every run: the procedure, its stop figure from the error
+    /// profile, and the bound for strong.
+    pub fn test_plan(&self) -> Result<alc_engine::run::TestPlan, CampaignError> {
+        let procedure = self
+            .procedure
+            .procedure_with(self.errors.as_deref())
+            .map_err(|source| CampaignError::Procedure {
+                path: self.source.clone(),
+                source: Box::new(source),
+            })?;
+        Ok(alc_engine::run::TestPlan {
+            strong_max_amplitude_pct: self.strong_max_amplitude_pct,
+            procedure,
+            ..alc_engine::run::TestPlan::default()
         })
     }
 

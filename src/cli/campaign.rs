@@ -119,10 +119,7 @@ pub fn campaign(a: CampaignArgs) -> Result<()> {
         progress: Progress::Auto,
         record_series,
     };
-    let plan = TestPlan {
-        strong_max_amplitude_pct: profile.strong_max_amplitude_pct,
-        ..TestPlan::default()
-    };
+    let plan = profile.test_plan()?;
     let s = alc::campaign::run_campaign(&profile, &opts, |req| run_one(req, &plan))?;
     if !a.no_report {
         super::report::write_report(&opts.out_dir)?;

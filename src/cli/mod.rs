@@ -122,6 +122,9 @@ pub fn exit_code_of(e: &anyhow::Error) -> Exit {
         if let Some(alc_sim::SimError::Profile(_)) = c.downcast_ref() {
             return Exit::BadInput;
         }
+        if c.is::<alc::procedure::ProcedureError>() {
+            return Exit::BadInput;
+        }
         if let Some(alc::design::DesignError::Stiffness { .. }) = c.downcast_ref() {
             return Exit::BadInput;
         }
@@ -144,6 +147,7 @@ pub fn exit_code_of(e: &anyhow::Error) -> Exit {
         if let Some(
             CampaignError::Parse { .. }
             | CampaignError::Profile { .. }
+            | CampaignError::Procedure { .. }
             | CampaignError::Shard { .. }
             | CampaignError::SlurmEnv { .. }
             | CampaignError::Mismatch { .. },

@@ -40,6 +40,10 @@ pub struct RunArgs {
     /// Error model: none or a profile (a name in profiles/errors or a path).
     #[arg(long, default_value = "none")]
     errors: String,
+    /// Test procedure: a name in profiles/procedures (alc, thesis) or a path. The thesis's stop
+    /// rule takes its figure, the accelerometer's RMS noise, from --errors (0 with none).
+    #[arg(long, default_value = alc::procedure::DEFAULT)]
+    procedure: String,
     /// Seed of the error realization (with --errors).
     #[arg(long)]
     seed: Option<u64>,
@@ -305,8 +309,15 @@ pub fn run(a: RunArgs) -> Result<Exit> {
     if !(bound.is_finite() && bound > 0.0) {
         bad_input!("--strong-max-amplitude-pct '{bound}' must be a positive number");
     }
+    let errors = match a.errors.as_str() {
+        "none" => None,
+        e => Some(super::profile_path("errors", e)?),
+    };
+    let procedure = alc::procedure::ProcedureProfile::by_name(&a.procedure)
+        .and_then(|p| p.procedure_with(errors.as_deref()))?;
     let plan = TestPlan {
         strong_max_amplitude_pct: bound,
+        procedure,
         ..TestPlan::default()
     };
     let record = match &a.plant {

@@ -529,3 +529,74 @@ fn check_on_a_campaign_checks_every_file_and_value_it_names() {
     }
     let _ = std::fs::remove_dir_all(&root);
 }
+
+/// `alc run --procedure thesis`, end to end: the thesis's fixed T̂ stops at the first
+/// adaptation at or below the accelerometer's RMS noise of Table 2 (0.005 m/s²), and its
+/// classes ignore the interval bound that makes the ALC procedure's run weak; an unknown
+/// procedure is bad input that lists the valid ones.
+#[test]
+fn alc_run_procedure_thesis_stops_at_the_accelerometer_noise() {
+    let base = [
+        "run",
+        "--bearing",
+        "soft",
+        "--freq-rad-s",
+        "120",
+        "--force-n",
+        "50",
+        "--errors",
+        "thesis-table2",
+        "--seed",
+        "2",
+        "--json",
+        "--strong-max-amplitude-pct",
+        "1e-6",
+    ];
+    let with = |procedure: &str| {
+        let mut args = base.to_vec();
+        args.extend(["--procedure", procedure]);
+        let o = run(&args);
+        let v: serde_json::Value =
+            serde_json::from_str(&stdout(&o)).unwrap_or_else(|e| panic!("{e}: {}", stderr(&o)));
+        (o, v)
+    };
+    let (o, thesis) = with("thesis");
+    assert_code(&o, 0, "thesis procedure");
+    assert_eq!(thesis["result"], "strong", "{thesis}");
+    let adapt: Vec<f64> = thesis["stages"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter(|s| s["stage"] == "adapt")
+        .map(|s| {
+            let x = &s["x"];
+            x[0].as_f64().unwrap().hypot(x[1].as_f64().unwrap())
+        })
+        .collect();
+    let iterations = thesis["iterations"].as_u64().unwrap() as usize;
+    assert!(iterations < 7, "{thesis}");
+    assert_eq!(adapt.len(), iterations, "{thesis}");
+    let (last, before) = (adapt[iterations - 1], &adapt[..iterations - 1]);
+    assert!(last <= 0.005, "{adapt:?}");
+    assert!(before.iter().all(|x| *x > 0.005), "{adapt:?}");
+    let (o, alc) = with("alc");
+    assert_code(&o, 3, "alc procedure, weak by the interval bound");
+    assert_eq!(alc["result"], "weak", "{alc}");
+    let residual = |v: &serde_json::Value| v["residual_accel_m_s2"].as_f64().unwrap();
+    assert!(residual(&alc) < residual(&thesis), "{alc} {thesis}");
+    let o = run(&[
+        "run",
+        "--freq-rad-s",
+        "650",
+        "--force-n",
+        "350",
+        "--procedure",
+        "nope",
+    ]);
+    assert_code(&o, 2, "an unknown procedure");
+    assert!(
+        stderr(&o).contains("unknown procedure 'nope': the valid ones are 'alc', 'thesis'"),
+        "{}",
+        stderr(&o)
+    );
+}
