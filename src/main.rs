@@ -63,7 +63,13 @@ enum Cmd {
     /// Run a Monte Carlo campaign (or merge shards with `campaign merge`).
     Campaign(CampaignArgs),
     /// Write a campaign's tables and figures.
-    Report { dir: PathBuf },
+    Report {
+        dir: PathBuf,
+        /// The same campaign run under the thesis's procedure (`procedure = "thesis"`): adds
+        /// the `procedures` table, thesis vs thesis procedure vs this campaign, per cell.
+        #[arg(long)]
+        thesis_procedure: Option<PathBuf>,
+    },
     /// The force-frequency table that gives a target relative displacement (thesis 4.6.1).
     Compensate(CompensateArgs),
     /// Design utilities: magnet sizing and stiffness matching.
@@ -122,7 +128,10 @@ fn dispatch_other(cmd: Cmd) -> Result<()> {
         Cmd::Plants => cli::plants::plants(),
         Cmd::Bench(a) => cli::bench::bench(a),
         Cmd::Campaign(a) => cli::campaign::campaign(a),
-        Cmd::Report { dir } => cli::report::report(&dir),
+        Cmd::Report {
+            dir,
+            thesis_procedure,
+        } => cli::report::report(&dir, thesis_procedure.as_deref()),
         Cmd::Compensate(a) => cli::compensate::compensate(a),
         Cmd::Design(d) => cli::design::design(d),
         Cmd::Export { recording, csv } => cli::recording::export(&recording, &csv),

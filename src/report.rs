@@ -13,8 +13,8 @@
 //!   phase error in degrees, over the strong and weak runs of each cell.
 //! - `overall`: the same over all loads and frequencies of a bearing (Table 10).
 //! - `coefficients`: the same for the absolute stiffness and damping errors, per bearing and
-//!   frequency, over every load of the campaign (Table 12 pools "compensated" and 350 N, the
-//!   loads of the coefficient campaign).
+//!   frequency, over the compensated and 350 N runs only, as the thesis pooled them (§5.5,
+//!   Table 11: "Test Loads: Compensated, 350 N"; Table 12); the 50 N runs are left out.
 //! - `uncertainty`: per cell, the coverage of the runs' 95 % intervals (issue 12): the share
 //!   of strong and weak runs whose true amplitude, phase, stiffness and damping lie inside the
 //!   run's own interval, in percent, with the median half-widths and a note where a coverage is
@@ -25,6 +25,12 @@
 //! Markdown cells), read from the reference CSVs shipped in `profiles/reference/` (compiled in;
 //! [`ReportOptions::reference_dir`] reads other copies). A cell the thesis does not have is
 //! blank ("–").
+//!
+//! - `procedures` (with [`ReportOptions::thesis_procedure_dir`], issue 16): per cell and over
+//!   all trials of a bearing, the thesis's median amplitude and phase errors, ours under the
+//!   thesis's procedure (that directory's campaign) and ours under this campaign's own
+//!   procedure, each with its ratio to the thesis's, the failure shares of both, and `yes` in
+//!   `off_3x` where the thesis procedure's amplitude median is off the thesis's by more than 3×.
 //!
 //! Figures (SVG, [`crate::plot`]): `errors-<bearing>-<load>.svg` (amplitude and phase error
 //! against frequency on log axes with the bounds, ours and the thesis's),
@@ -78,6 +84,10 @@ pub struct ReportOptions {
     pub confidence: f64,
     /// Bins of the histograms.
     pub histogram_bins: usize,
+    /// A campaign directory of the same campaign run under the thesis's procedure
+    /// (`procedure = "thesis"`): the report then writes the `procedures` table, the thesis's
+    /// figure beside that campaign's and this one's (`alc report DIR --thesis-procedure DIR2`).
+    pub thesis_procedure_dir: Option<PathBuf>,
 }
 
 impl Default for ReportOptions {
@@ -87,6 +97,7 @@ impl Default for ReportOptions {
             convergence_run: None,
             confidence: 0.95,
             histogram_bins: 30,
+            thesis_procedure_dir: None,
         }
     }
 }
@@ -717,7 +728,17 @@ fn failure_figure(cells: &Cells<'_>) -> String {
     ff.render()
 }
 
-/// The coefficient errors of one bearing and frequency, over every load.
+/// The loads the coefficient table pools: thesis §5.5, Table 11 ("Test Loads: Compensated,
+/// 350 N"), whose Table 12 is over those two; a 50 N run is not in it.
+pub const COEFFICIENT_LOADS: [&str; 2] = ["compensated", "350"];
+
+/// Whether a run is in the coefficient table's pool ([`COEFFICIENT_LOADS`], a strong or weak
+/// result).
+pub fn in_coefficient_pool(r: &RunRow) -> bool {
+    counted(r) && COEFFICIENT_LOADS.contains(&r.key.load.as_str())
+}
+
+/// The coefficient errors of one bearing and frequency, over the pooled loads.
 struct CellCoefficients {
     freq_rad_s: f64,
     n: usize,
@@ -745,7 +766,7 @@ fn cell_coefficients<'c>(
                 .into_iter()
                 .map(|(fbits, v)| {
                     let f = f64::from_bits(fbits);
-                    let good: Vec<&&RunRow> = v.iter().filter(|r| counted(r)).collect();
+                    let good: Vec<&&RunRow> = v.iter().filter(|r| in_coefficient_pool(r)).collect();
                     let k = ci_of(
                         good.iter().map(|r| r.stiffness_err_pct.abs()).collect(),
                         conf,
@@ -767,10 +788,11 @@ fn cell_coefficients<'c>(
         .collect()
 }
 
-/// Table `coefficients` (Table 12): stiffness and damping errors, all loads pooled.
+/// Table `coefficients` (Table 12): stiffness and damping errors, the compensated and 350 N
+/// loads pooled as the thesis did ([`COEFFICIENT_LOADS`]).
 fn coefficients_table(coefficients: &[(&str, Vec<CellCoefficients>)]) -> Table {
     let mut t = Table::new(
-        "Stiffness and damping errors (Table 12), all loads pooled",
+        "Stiffness and damping errors (Table 12), compensated and 350 N loads pooled",
         columns(
             vec![
                 Column::new("bearing", "bearing"),
@@ -794,6 +816,150 @@ fn coefficients_table(coefficients: &[(&str, Vec<CellCoefficients>)]) -> Table {
         }
     }
     t.sections.push(section);
+    t
+}
+
+/// A procedure's median off the thesis's by more than this factor either way is marked in the
+/// `procedures` table (issue 16: each such cell is explained in the README).
+pub const PROCEDURE_MARK_FACTOR: f64 = 3.0;
+
+/// The median absolute amplitude (percent) and phase (degrees) errors of strong and weak runs,
+/// and the failure share (percent) of all runs.
+fn medians(v: &[&RunRow], conf: f64) -> [f64; 3] {
+    let m = |x: Option<MedianCi>| x.map_or(f64::NAN, |c| c.median);
+    let failures = v.iter().filter(|r| !counted(r)).count();
+    [
+        m(ci_of(amp_errs(v.iter()), conf)),
+        m(ci_of(phase_errs(v.iter()), conf)),
+        pct(failures, v.len()),
+    ]
+}
+
+/// The thesis's figure, the thesis procedure's and ours with their ratios to the thesis's, and
+/// the two failure shares: the cells of one `procedures` row after its keys.
+fn procedure_cells(thesis: [f64; 2], under_thesis: [f64; 3], ours: [f64; 3]) -> Vec<Cell> {
+    let mut row = Vec::new();
+    for i in 0..2 {
+        row.extend([
+            Cell::Value(thesis[i]),
+            Cell::Value(under_thesis[i]),
+            Cell::Value(under_thesis[i] / thesis[i]),
+            Cell::Value(ours[i]),
+            Cell::Value(ours[i] / thesis[i]),
+        ]);
+    }
+    row.extend([Cell::Value(under_thesis[2]), Cell::Value(ours[2])]);
+    let ratio = under_thesis[0] / thesis[0];
+    // A cell the thesis lacks (a NaN ratio) is not marked.
+    let off = ratio.is_finite()
+        && !(1.0 / PROCEDURE_MARK_FACTOR..=PROCEDURE_MARK_FACTOR).contains(&ratio);
+    row.push(Cell::Text(if off { "yes" } else { "" }.into()));
+    row
+}
+
+/// The runs of one bearing.
+fn of_bearing<'r>(rows: &'r [RunRow], bearing: &str) -> Vec<&'r RunRow> {
+    rows.iter().filter(|r| r.key.bearing == bearing).collect()
+}
+
+/// A number of a reference table (NaN where it has none).
+fn reference_number(t: &RefTable, keys: &[(&str, &str)], column: &str) -> f64 {
+    reference_values(&[t.lookup(keys, column)])[0]
+}
+
+/// Table `procedures` (issue 16): per cell and over all trials of a bearing, the thesis's
+/// median amplitude and phase errors, ours under the thesis's procedure (the campaign `under`,
+/// run with `procedure = "thesis"`) and ours under this campaign's procedure, each with its
+/// ratio to the thesis's; the failure shares; and a mark where the thesis procedure's amplitude
+/// median is off the thesis's by more than [`PROCEDURE_MARK_FACTOR`].
+fn procedures_table(
+    ours: (&[RunRow], &Cells<'_>),
+    under: (&[RunRow], &Cells<'_>),
+    refs: &References,
+    conf: f64,
+) -> Table {
+    let mut cols = vec![
+        Column::csv_only("bearing"),
+        Column::csv_only("load"),
+        Column::new("freq_rad_s", "freq (rad/s)"),
+    ];
+    for (q, unit) in [("amp", "%"), ("phase", "deg")] {
+        let u = if unit == "%" { "pct" } else { "deg" };
+        cols.extend([
+            Column::new(
+                &format!("thesis_{q}_median_{u}"),
+                &format!("{q} thesis ({unit})"),
+            ),
+            Column::new(
+                &format!("thesis_procedure_{q}_median_{u}"),
+                &format!("{q} thesis proc. ({unit})"),
+            ),
+            Column::new(&format!("thesis_procedure_{q}_ratio"), "ratio"),
+            Column::new(
+                &format!("ours_{q}_median_{u}"),
+                &format!("{q} ours ({unit})"),
+            ),
+            Column::new(&format!("ours_{q}_ratio"), "ratio"),
+        ]);
+    }
+    cols.extend([
+        Column::new("thesis_procedure_failure_pct", "fail. thesis proc. (%)"),
+        Column::new("ours_failure_pct", "fail. ours (%)"),
+        Column::new("off_3x", "off > 3×"),
+    ]);
+    let mut t = Table::new(
+        "Thesis, thesis procedure and ours: median absolute errors (issue 16)",
+        cols,
+    );
+    let (ours_rows, ours_cells) = ours;
+    let (under_rows, under_cells) = under;
+    let mut overall = Section {
+        heading: Some("All trials of a bearing (Table 10)".into()),
+        rows: Vec::new(),
+    };
+    for b in &ours_cells.bearings {
+        let keys = [("bearing", b.as_str())];
+        let thesis = [
+            reference_number(&refs.overall, &keys, "amp_err_median_pct"),
+            reference_number(&refs.overall, &keys, "phase_err_median_deg"),
+        ];
+        let mut row = vec![
+            Cell::Text(b.clone()),
+            Cell::Text("all".into()),
+            Cell::Text("all".into()),
+        ];
+        row.extend(procedure_cells(
+            thesis,
+            medians(&of_bearing(under_rows, b), conf),
+            medians(&of_bearing(ours_rows, b), conf),
+        ));
+        overall.rows.push(row);
+    }
+    t.sections.push(overall);
+    for (b, l) in bearing_loads(ours_cells) {
+        let mut section = Section {
+            heading: Some(format!("Bearing {b}, load {l}")),
+            rows: Vec::new(),
+        };
+        for (f, v) in ours_cells.of(b, l) {
+            let fs = format!("{f}");
+            let keys = cell_keys(b, l, &fs);
+            let thesis = [
+                reference_number(&refs.errors, &keys, "amp_err_median_pct"),
+                reference_number(&refs.errors, &keys, "phase_err_median_deg"),
+            ];
+            let key = (b.to_string(), l.to_string(), f.to_bits());
+            let under_v: &[&RunRow] = under_cells.cells.get(&key).map_or(&[], |x| x);
+            let mut row = vec![Cell::Text(b.into()), Cell::Text(l.into()), Cell::Key(f)];
+            row.extend(procedure_cells(
+                thesis,
+                medians(under_v, conf),
+                medians(v, conf),
+            ));
+            section.rows.push(row);
+        }
+        t.sections.push(section);
+    }
     t
 }
 
@@ -1055,6 +1221,13 @@ pub fn report(dir: &Path, opts: &ReportOptions) -> Result<Vec<PathBuf>, ReportEr
     }
     sections.push(out.table("coefficients", &coefficients_table(&coefficients))?);
     sections.push(out.table("uncertainty", &uncertainty_table(&cells))?);
+    if let Some(under_dir) = &opts.thesis_procedure_dir {
+        let mut under_rows = read_runs(&under_dir.join("runs.csv"))?.rows;
+        under_rows.sort_by(|a, b| a.key.canonical_cmp(&b.key));
+        let under_cells = group(&under_rows);
+        let table = procedures_table((&rows, &cells), (&under_rows, &under_cells), &refs, conf);
+        sections.push(out.table("procedures", &table)?);
+    }
 
     let run = convergence_run(&rows, opts);
     out.write("convergence-run.svg", &convergence_run_figure(run))?;

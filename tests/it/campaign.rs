@@ -769,3 +769,118 @@ fn the_golden_campaign_gives_the_pinned_rows() {
         }
     }
 }
+
+/// The small campaign with a third load, 50 N, so that the coefficient pool has a load to
+/// leave out.
+fn three_load_profile(dir: &Path, runs_per_cell: u32) -> CampaignProfile {
+    let small = small_profile(dir, runs_per_cell);
+    let text = small.text.replace(
+        "fixed_amplitudes_n = [350.0]",
+        "fixed_amplitudes_n = [350.0, 50.0]",
+    );
+    assert_ne!(text, small.text);
+    let path = dir.join("three.toml");
+    std::fs::write(&path, &text).unwrap();
+    CampaignProfile::load(&path).unwrap()
+}
+
+#[test]
+fn the_coefficient_table_pools_the_compensated_and_350_n_runs_only() {
+    let root = scratch("pooling");
+    let profile = three_load_profile(&root, 6);
+    assert_eq!(profile.loads.len(), 3);
+    let dir = root.join("run");
+    seed_compensation(&dir);
+    run_campaign(&profile, &options(&dir, 2, None), fake_runner).unwrap();
+    alc::report::report(&dir, &alc::report::ReportOptions::default()).unwrap();
+    let rows = read_runs(&dir.join("runs.csv")).unwrap().rows;
+    let coefficients = std::fs::read_to_string(dir.join("coefficients.csv")).unwrap();
+    for bearing in ["soft", "stiff"] {
+        for freq in [120.0, 205.0] {
+            let of_cell = |loads: &[&str]| {
+                rows.iter()
+                    .filter(|r| r.key.bearing == bearing && r.key.freq_rad_s == freq)
+                    .filter(|r| loads.contains(&r.key.load.as_str()))
+                    .filter(|r| r.result != ResultClass::Failure)
+                    .count()
+            };
+            let pooled = of_cell(&["compensated", "350"]);
+            let all = of_cell(&["compensated", "350", "50"]);
+            assert!(pooled < all, "the 50 N runs must be there to leave out");
+            let prefix = format!("{bearing},{freq:?},");
+            let line = coefficients
+                .lines()
+                .find(|l| l.starts_with(&prefix))
+                .unwrap_or_else(|| panic!("{prefix} in {coefficients}"));
+            let n: usize = line.split(',').nth(2).unwrap().parse().unwrap();
+            assert_eq!(n, pooled, "{line}");
+            for r in rows
+                .iter()
+                .filter(|r| r.key.bearing == bearing && r.key.freq_rad_s == freq)
+            {
+                let want = r.result != ResultClass::Failure && r.key.load != "50";
+                assert_eq!(alc::report::in_coefficient_pool(r), want, "{}", r.key);
+            }
+        }
+    }
+    let md = std::fs::read_to_string(dir.join("coefficients.md")).unwrap();
+    assert!(md.contains("compensated and 350 N loads pooled"), "{md}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
+#[test]
+fn the_procedures_table_sets_the_thesis_beside_both_procedures() {
+    let root = scratch("procedures");
+    let profile = small_profile(&root, 6);
+    let ours = root.join("ours");
+    let under = root.join("under");
+    for d in [&ours, &under] {
+        seed_compensation(d);
+        run_campaign(&profile, &options(d, 2, None), fake_runner).unwrap();
+    }
+    let opts = alc::report::ReportOptions {
+        thesis_procedure_dir: Some(under.clone()),
+        ..alc::report::ReportOptions::default()
+    };
+    let written = alc::report::report(&ours, &opts).unwrap();
+    assert!(written.iter().any(|p| p.ends_with("procedures.csv")));
+    let csv = std::fs::read_to_string(ours.join("procedures.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let col = |name: &str| header.iter().position(|h| *h == name).unwrap();
+    let rows: Vec<Vec<&str>> = lines.map(|l| l.split(',').collect()).collect();
+    // Soft, compensated, 120 rad/s: the thesis's Table 7 median is 1.63 %.
+    let cell = rows
+        .iter()
+        .find(|r| r[0] == "soft" && r[1] == "compensated" && r[2] == "120.0")
+        .unwrap_or_else(|| panic!("{csv}"));
+    assert_eq!(cell[col("thesis_amp_median_pct")], "1.63");
+    // Both campaigns are the same fake runs: the two medians and ratios agree, and the
+    // ratio is the median over the thesis's figure.
+    let get = |r: &Vec<&str>, c: &str| r[col(c)].parse::<f64>().unwrap();
+    for r in &rows {
+        let theirs = get(r, "thesis_amp_median_pct");
+        let under_m = get(r, "thesis_procedure_amp_median_pct");
+        assert_eq!(under_m, get(r, "ours_amp_median_pct"), "{r:?}");
+        assert_eq!(
+            get(r, "thesis_procedure_amp_ratio"),
+            get(r, "ours_amp_ratio")
+        );
+        assert!((get(r, "thesis_procedure_amp_ratio") - under_m / theirs).abs() < 1e-12);
+        let ratio = under_m / theirs;
+        let off = ratio.is_finite() && !(1.0 / 3.0..=3.0).contains(&ratio);
+        assert_eq!(r[col("off_3x")] == "yes", off, "{r:?}");
+    }
+    // The overall rows per bearing use Table 10.
+    let all = rows
+        .iter()
+        .find(|r| r[0] == "stiff" && r[1] == "all")
+        .unwrap();
+    assert_eq!(all[col("thesis_amp_median_pct")], "0.32");
+    assert!(
+        std::fs::read_to_string(ours.join("report.md"))
+            .unwrap()
+            .contains("thesis proc.")
+    );
+    let _ = std::fs::remove_dir_all(&root);
+}
