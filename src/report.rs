@@ -913,10 +913,6 @@ fn procedures_table(
     );
     let (ours_rows, ours_cells) = ours;
     let (under_rows, under_cells) = under;
-    let mut overall = Section {
-        heading: Some("All trials of a bearing (Table 10)".into()),
-        rows: Vec::new(),
-    };
     for b in &ours_cells.bearings {
         let keys = [("bearing", b.as_str())];
         let thesis = [
@@ -933,9 +929,11 @@ fn procedures_table(
             medians(&of_bearing(under_rows, b), conf),
             medians(&of_bearing(ours_rows, b), conf),
         ));
-        overall.rows.push(row);
+        t.sections.push(Section {
+            heading: Some(format!("Bearing {b}, all trials (Table 10)")),
+            rows: vec![row],
+        });
     }
-    t.sections.push(overall);
     for (b, l) in bearing_loads(ours_cells) {
         let mut section = Section {
             heading: Some(format!("Bearing {b}, load {l}")),
