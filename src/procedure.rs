@@ -108,7 +108,13 @@ pub struct ProcedureProfile {
 
 /// The names of the procedures under `profiles/procedures/`, sorted.
 pub fn names() -> Vec<String> {
-    let mut names: Vec<String> = std::fs::read_dir(profiles_dir().join(KIND))
+    profile_names(KIND)
+}
+
+/// The names of the profiles under `profiles/<kind>/` (their `.toml` files' stems), sorted;
+/// none when the folder cannot be read.
+pub fn profile_names(kind: &str) -> Vec<String> {
+    let mut names: Vec<String> = std::fs::read_dir(profiles_dir().join(kind))
         .map(|rd| {
             rd.filter_map(|e| e.ok().map(|e| e.path()))
                 .filter(|p| p.extension().is_some_and(|x| x == "toml"))

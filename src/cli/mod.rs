@@ -193,15 +193,7 @@ pub fn profile_path(kind: &str, name_or_path: &str) -> Result<std::path::PathBuf
         return Ok(p);
     }
     let dir = alc_sim::profile::profiles_dir().join(kind);
-    let mut names: Vec<String> = std::fs::read_dir(&dir)
-        .map(|rd| {
-            rd.filter_map(|e| e.ok().map(|e| e.path()))
-                .filter(|p| p.extension().is_some_and(|x| x == "toml"))
-                .filter_map(|p| p.file_stem().map(|s| s.to_string_lossy().into_owned()))
-                .collect()
-        })
-        .unwrap_or_default();
-    names.sort();
+    let names = alc::procedure::profile_names(kind);
     if names.is_empty() {
         bad_input!(
             "no profile '{name_or_path}': '{}' holds no profiles",

@@ -1607,13 +1607,14 @@ fn the_thesis_procedure_with_an_influence_error_contracts_by_one_minus_t_over_t_
         ),
     ] {
         let factor = (Phasor::new(1.0, 0.0) - r).norm();
+        let model = Model {
+            noise_rms_m_s2: 0.0,
+            transient_s: 0.02,
+            influence_change: Some((4, vec![t_phasor * r])),
+            ..Model::default()
+        };
         let t = check(&Scenario {
-            model: Model {
-                noise_rms_m_s2: 0.0,
-                transient_s: 0.02,
-                influence_change: Some((4, vec![t_phasor * r])),
-                ..Model::default()
-            },
+            model: model.clone(),
             plan: TestPlan {
                 procedure: thesis_procedure(stop_m_s2),
                 ..TestPlan::default()
@@ -1638,12 +1639,7 @@ fn the_thesis_procedure_with_an_influence_error_contracts_by_one_minus_t_over_t_
         // The ALC procedure's secant update learns r·T from the first step and gets there in
         // fewer iterations.
         let alc = check(&Scenario {
-            model: Model {
-                noise_rms_m_s2: 0.0,
-                transient_s: 0.02,
-                influence_change: Some((4, vec![t_phasor * r])),
-                ..Model::default()
-            },
+            model,
             ..Scenario::default()
         });
         let alc_iterations = alc.report().outcome.as_ref().unwrap().iterations;
