@@ -107,6 +107,21 @@ const COMMANDS: &[Entry] = &[
         how: How::Run(&[0]),
     },
     Entry {
+        readme: "alc run --freq-rad-s 120 --force-n 50 --errors thesis-table2 --procedure thesis",
+        subs: &[],
+        how: How::Run(&[0, 3]),
+    },
+    Entry {
+        readme: "alc campaign thesis-procedure --out campt/",
+        subs: &[("campt/", "campt/ --shard 1/500")],
+        how: How::Run(&[0]),
+    },
+    Entry {
+        readme: "alc report camp/ --thesis-procedure campt/",
+        subs: &[],
+        how: How::Run(&[0]),
+    },
+    Entry {
         readme: "alc compensate --bearing soft --target-m 5e-6 --out comp.csv",
         subs: &[],
         how: How::Run(&[0]),
