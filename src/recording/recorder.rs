@@ -882,6 +882,54 @@ impl Recorder {
         self.finish(&result, wall_time_s)
     }
 
+    /// Records a run that ended in a console session, where one recording (one connection)
+    /// may hold several runs: its stages as stage marks (labelled `run <number> <stage> <k>`),
+    /// its record as `run-<number>/result.json` (the JSON `alc run --json` prints) and an entry
+    /// in `meta.json`'s `runs`. Returns the result file's path. The result is written even when
+    /// recording is paused, as [`Recorder::finish`] does.
+    pub fn record_run(
+        &mut self,
+        number: u32,
+        run: &RunRecord,
+        wall_time_s: f64,
+    ) -> Result<PathBuf, RecordError> {
+        for (k, s) in run.stages.iter().enumerate() {
+            let stage = serde_json::to_value(s.stage)
+                .ok()
+                .and_then(|v| v.as_str().map(String::from))
+                .unwrap_or_default();
+            let data = serde_json::to_value(s).unwrap_or(Value::Null);
+            self.record_stage(&format!("run {number} {stage} {k}"), &data, wall_time_s);
+        }
+        let folder = format!("run-{number}");
+        let dir = self.dir.join(&folder);
+        std::fs::create_dir_all(&dir).map_err(|source| RecordError::Write {
+            path: dir.clone(),
+            source,
+        })?;
+        let name = format!("{folder}/{RESULT_FILE}");
+        let result = serde_json::to_value(run).unwrap_or(Value::Null);
+        self.write_json(&name, &result)?;
+        let entry = json!({
+            "number": number,
+            "result": run.result.as_str(),
+            "reason": run.reason,
+            "result_json": name,
+            "wall_time_s": wall_time_s,
+        });
+        if let Some(m) = self.meta.as_object_mut() {
+            match m.get_mut("runs").and_then(Value::as_array_mut) {
+                Some(runs) => runs.push(entry),
+                None => {
+                    m.insert("runs".into(), json!([entry]));
+                }
+            }
+        }
+        // Meta is small and says where the result is: written even when paused.
+        self.write_json(META_FILE, &self.meta)?;
+        Ok(self.dir.join(name))
+    }
+
     /// Writes what is buffered and patches the headers now, unless that would pass the size
     /// cap or the free-space margin (then recording pauses).
     pub fn flush(&mut self, wall_time_s: f64) {
@@ -964,7 +1012,9 @@ impl Recorder {
     /// leaves the old or the new version; on a failure the temporary file is removed.
     fn write_json(&self, name: &str, value: &Value) -> Result<(), RecordError> {
         let path = self.dir.join(name);
-        let tmp = self.dir.join(format!(".{name}.tmp"));
+        // `name` may name a sub-folder (`run-1/result.json`): the temporary file sits beside it.
+        let file = path.file_name().map(|f| f.to_string_lossy().into_owned());
+        let tmp = path.with_file_name(format!(".{}.tmp", file.unwrap_or_default()));
         let text = serde_json::to_string_pretty(value).unwrap_or_default();
         let written = std::fs::write(&tmp, text + "\n").and_then(|()| std::fs::rename(&tmp, &path));
         written.map_err(|source| {
@@ -1161,6 +1211,58 @@ mod tests {
             std::env::temp_dir().join(format!("alc-recorder-unit-{}-{tag}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         dir
+    }
+
+    /// A console session: two runs in one recording, each with its own `result.json`, their
+    /// stages and entries in `meta.json`, which a clean close marks finished.
+    #[test]
+    fn a_console_recording_holds_each_run_s_result_and_stages_and_closes_finished() {
+        let dir = scratch("console-runs");
+        let mut rec = Recorder::create(&dir, &info(), &[]).unwrap();
+        rec.record_block(&commanded(0), 100.0);
+        let spec = alc_engine::record::RunSpec {
+            bearing: "soft".into(),
+            freq_rad_s: 650.0,
+            excitation_n: 350.0,
+            excitation_phase_deg: 0.0,
+            static_n: 175.0,
+            error_seed: None,
+        };
+        let refusal = alc_plant::LimitError::NotFinite {
+            quantity: "force",
+            value: f64::NAN,
+            unit: "N",
+        };
+        let mut run = alc_engine::run::refused_record(&spec, &refusal, 0.5);
+        run.stages.push(alc_engine::record::StageRecord {
+            stage: alc_engine::record::StageName::Uncontrolled,
+            u: [0.0, 0.0],
+            x: [1.0, 2.0],
+        });
+        let first = rec.record_run(1, &run, 101.0).unwrap();
+        run.freq_rad_s = 700.0;
+        let second = rec.record_run(2, &run, 102.0).unwrap();
+        assert_eq!(first, dir.join("run-1").join(RESULT_FILE));
+        assert_eq!(second, dir.join("run-2").join(RESULT_FILE));
+        let back: RunRecord =
+            serde_json::from_str(&std::fs::read_to_string(&second).unwrap()).unwrap();
+        assert_eq!(back, run);
+        rec.close(103.0);
+        let meta: Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join(META_FILE)).unwrap()).unwrap();
+        assert_eq!(meta["finished"], json!(true));
+        let labels: Vec<&str> = meta["stages"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .map(|s| s["label"].as_str().unwrap())
+            .collect();
+        assert_eq!(labels, ["run 1 uncontrolled 0", "run 2 uncontrolled 0"]);
+        assert_eq!(meta["runs"][1]["result_json"], json!("run-2/result.json"));
+        assert_eq!(meta["runs"][0]["result"], json!("failure"));
+        // No temporary file is left behind.
+        assert!(!dir.join("run-1").join(".result.json.tmp").exists());
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     #[test]
