@@ -17,6 +17,7 @@ use super::alarms::{Alarm, Level, Thresholds, assess, shakers_on};
 use super::form::{Bearing, Form, FormInput};
 use super::keymap::{self, Command, Context, KeyState};
 use super::picker::{Picker, PickerInput, PlantList};
+use super::results::{ExportPrompt, History, HistoryInput, HistoryView, PromptInput, ResultRow};
 use super::ring::Ring;
 use super::summary::{BlockSummary, EngineView, InfluenceView};
 use alc_engine::sequence::{AbortCause, Action, Mode, Stage, TestPoint};
@@ -75,6 +76,14 @@ pub enum Msg {
     Shutdown(&'static str),
     /// The terminal is gone (a draw or read failed).
     TerminalLost(String),
+    /// A run ended (reached its report or was aborted); the shell has saved it.
+    RunEnded(Box<ResultRow>),
+    /// The export into `dir` wrote `files`, or failed (`error`, in full).
+    Exported {
+        dir: std::path::PathBuf,
+        files: Vec<std::path::PathBuf>,
+        error: Option<String>,
+    },
 }
 
 /// What `update` asks the shell to do.
@@ -99,6 +108,8 @@ pub enum Effect {
     RestartSim(Bearing),
     /// Leave (after an `AllStop`).
     Quit,
+    /// Write the session's report into this directory (answered by [`Msg::Exported`]).
+    Export(std::path::PathBuf),
 }
 
 /// The connection to the plant.
@@ -126,6 +137,10 @@ pub enum Overlay {
     Confirm(Pending),
     Form(Form),
     Picker(Picker),
+    /// The report of this run (an index into `App::results.rows`).
+    Report(usize),
+    History(HistoryView),
+    Export(ExportPrompt),
 }
 
 impl Overlay {
@@ -137,6 +152,9 @@ impl Overlay {
             Overlay::Confirm(_) => Context::Confirm,
             Overlay::Form(_) => Context::Form,
             Overlay::Picker(_) => Context::Picker,
+            Overlay::Report(_) => Context::Report,
+            Overlay::History(_) => Context::History,
+            Overlay::Export(_) => Context::Export,
         }
     }
 }
@@ -180,6 +198,8 @@ pub enum Refusal {
     Measuring,
     #[error("only while adapting or at the report")]
     NotAdapting,
+    #[error("no run has ended in this session yet")]
+    NoRun,
 }
 
 /// The console's whole state.
@@ -221,6 +241,8 @@ pub struct App {
     link_flags: u32,
     pub overlay: Overlay,
     pub log: VecDeque<LogEntry>,
+    /// Every run of the session, across plant switches (the shell names the session).
+    pub results: History,
 }
 
 impl Default for App {
@@ -260,6 +282,7 @@ impl App {
             link_flags: 0,
             overlay: Overlay::None,
             log: VecDeque::new(),
+            results: History::default(),
         }
     }
 
@@ -510,6 +533,8 @@ pub fn update(app: &mut App, msg: Msg) -> Vec<Effect> {
             let _ = why;
             vec![Effect::AllStop("terminal lost"), Effect::Quit]
         }
+        Msg::RunEnded(row) => run_ended(app, *row),
+        Msg::Exported { dir, files, error } => exported(app, dir, files, error),
     }
 }
 
@@ -616,6 +641,13 @@ fn key(app: &mut App, k: KeyEvent) -> Vec<Effect> {
         Overlay::Confirm(p) => confirm_key(app, p, k),
         Overlay::Form(f) => form_key(app, f, k),
         Overlay::Picker(p) => picker_key(app, p, k),
+        // The report is read, not typed into: other keys leave it open, as the help's do.
+        Overlay::Report(i) => {
+            app.overlay = Overlay::Report(i);
+            vec![]
+        }
+        Overlay::History(v) => history_key(app, v, k),
+        Overlay::Export(p) => export_key(app, p, k),
     }
 }
 
@@ -731,6 +763,24 @@ fn command(app: &mut App, cmd: Command) -> Vec<Effect> {
             }
             vec![]
         }
+        Command::Report => match app.results.rows.len() {
+            0 => app.refuse("report", Refusal::NoRun),
+            n => {
+                app.overlay = Overlay::Report(n - 1);
+                vec![]
+            }
+        },
+        Command::History => {
+            app.overlay = match app.overlay {
+                Overlay::History(_) => Overlay::None,
+                _ => Overlay::History(HistoryView::newest(app.results.rows.len())),
+            };
+            vec![]
+        }
+        Command::Export => {
+            app.overlay = Overlay::Export(ExportPrompt::new(&app.results.default_export_dir));
+            vec![]
+        }
     }
 }
 
@@ -827,6 +877,100 @@ fn picker_key(app: &mut App, mut p: Picker, k: KeyEvent) -> Vec<Effect> {
         }
     }
     app.overlay = Overlay::Picker(p);
+    vec![]
+}
+
+/// A run ended: it joins the history, and its report opens unless a dialog is up (then the log
+/// says `r` shows it).
+fn run_ended(app: &mut App, row: ResultRow) -> Vec<Effect> {
+    let r = &row.record;
+    let force = r
+        .identified_force
+        .map(|f| format!(", {:.2} N", f.amplitude_n))
+        .unwrap_or_default();
+    let saved = row
+        .saved
+        .as_ref()
+        .map(|p| format!(", saved in {}", p.display()))
+        .unwrap_or_default();
+    let level = match r.result {
+        alc_engine::record::ResultClass::Failure => Level::Warn,
+        _ => Level::Ok,
+    };
+    app.log(
+        level,
+        format!("run {} {}{force}{saved}", row.number, r.result.as_str()),
+    );
+    app.results.rows.push(row);
+    let index = app.results.rows.len() - 1;
+    match app.overlay {
+        Overlay::None | Overlay::Report(_) => app.overlay = Overlay::Report(index),
+        _ => app.log(Level::Ok, "r shows the run's report"),
+    }
+    vec![]
+}
+
+/// The export prompt: Enter asks the shell to write (the prompt waits for its answer), Esc
+/// closes it.
+fn export_key(app: &mut App, mut p: ExportPrompt, k: KeyEvent) -> Vec<Effect> {
+    match p.key(k) {
+        PromptInput::Stay => {}
+        PromptInput::Cancel => {
+            app.log(Level::Ok, "export cancelled");
+            return vec![];
+        }
+        PromptInput::Submit(dir) => {
+            app.overlay = Overlay::Export(p);
+            return vec![Effect::Export(dir)];
+        }
+    }
+    app.overlay = Overlay::Export(p);
+    vec![]
+}
+
+/// The shell's answer to an export: the files written are logged and the prompt closes; an
+/// error is logged and shown in the prompt, in full, for another try.
+fn exported(
+    app: &mut App,
+    dir: std::path::PathBuf,
+    files: Vec<std::path::PathBuf>,
+    error: Option<String>,
+) -> Vec<Effect> {
+    match error {
+        Some(e) => {
+            app.log(Level::Warn, format!("export: {e}"));
+            if let Overlay::Export(p) = &mut app.overlay {
+                p.busy = false;
+                p.error = Some(e);
+            }
+        }
+        None => {
+            let names: Vec<String> = files.iter().map(|f| f.display().to_string()).collect();
+            app.log(
+                Level::Ok,
+                format!(
+                    "report written into {}: {}",
+                    dir.display(),
+                    names.join(", ")
+                ),
+            );
+            if matches!(app.overlay, Overlay::Export(_)) {
+                app.overlay = Overlay::None;
+            }
+        }
+    }
+    vec![]
+}
+
+/// The history screen: its own keys scroll; Enter opens a run's report, Esc/`q` close.
+fn history_key(app: &mut App, mut v: HistoryView, k: KeyEvent) -> Vec<Effect> {
+    if matches!(k.code, KeyCode::Esc | KeyCode::Char('q')) {
+        return vec![];
+    }
+    app.overlay = match v.key(k, app.results.rows.len()) {
+        HistoryInput::Stay => Overlay::History(v),
+        HistoryInput::Open(i) => Overlay::Report(i),
+    };
     vec![]
 }
 
@@ -1139,5 +1283,123 @@ mod tests {
                 .collect();
             assert!(labels.contains(&label), "{labels:?}");
         }
+    }
+
+    /// Runs join the history across a plant switch; the report opens after each, `r`, `h`
+    /// and Enter reach it again, and the history scrolls.
+    #[test]
+    fn runs_are_kept_across_plant_switches_and_their_reports_reopen() {
+        use crate::console::results::tests::{failed_row, strong_row};
+        let mut app = live();
+        assert!(update(&mut app, key_msg('r')).is_empty());
+        assert!(app.log.back().unwrap().text.contains("no run has ended"));
+        update(&mut app, Msg::RunEnded(Box::new(strong_row(1, "sim-1"))));
+        assert_eq!(app.overlay, Overlay::Report(0));
+        assert!(
+            app.log
+                .back()
+                .unwrap()
+                .text
+                .starts_with("run 1 strong, 351.23 N")
+        );
+        update(&mut app, code(KeyCode::Esc));
+        assert_eq!(app.overlay, Overlay::None);
+        // Another plant: the App stays, and so does the history.
+        let mut other = crate::console::fixtures::info();
+        other.name = "sim-2".into();
+        update(&mut app, Msg::Connecting("sim-2".into()));
+        update(
+            &mut app,
+            Msg::Connected {
+                info: other,
+                lease: true,
+                sim_bearing: None,
+            },
+        );
+        // A run that ends while the picker is up does not hide it.
+        update(&mut app, key_msg('p'));
+        update(&mut app, Msg::RunEnded(Box::new(failed_row(2, "sim-2"))));
+        assert!(matches!(app.overlay, Overlay::Picker(_)));
+        update(&mut app, code(KeyCode::Esc));
+        assert_eq!(app.results.rows.len(), 2);
+        update(&mut app, key_msg('r'));
+        assert_eq!(app.overlay, Overlay::Report(1));
+        update(&mut app, key_msg('h'));
+        assert_eq!(app.overlay, Overlay::History(HistoryView { selected: 1 }));
+        update(&mut app, code(KeyCode::Up));
+        update(&mut app, code(KeyCode::Enter));
+        assert_eq!(app.overlay, Overlay::Report(0));
+        update(&mut app, key_msg('h'));
+        update(&mut app, key_msg('h'));
+        assert_eq!(app.overlay, Overlay::None, "h closes the history");
+        update(&mut app, key_msg('h'));
+        update(&mut app, key_msg('q'));
+        assert_eq!(app.overlay, Overlay::None);
+        assert!(!app.quit, "q closes the history, it does not quit");
+        // The all-stop reaches the report and the history.
+        for open in ['r', 'h'] {
+            update(&mut app, key_msg(open));
+            assert_eq!(
+                update(&mut app, key_msg('x')),
+                vec![Effect::AllStop("operator")]
+            );
+            update(&mut app, code(KeyCode::Esc));
+        }
+    }
+
+    /// `e` offers the default directory; Enter asks the shell, whose error stays in the
+    /// prompt in full; a success closes it. Letters are typed, Ctrl-C all-stops.
+    #[test]
+    fn export_asks_for_a_directory_and_shows_the_outcome() {
+        let mut app = live();
+        app.results = History::new("s", std::path::PathBuf::from("rec/report-s"));
+        update(&mut app, key_msg('e'));
+        let Overlay::Export(p) = &app.overlay else {
+            panic!("{:?}", app.overlay)
+        };
+        assert_eq!(p.text, "rec/report-s");
+        for c in "/x".chars() {
+            update(&mut app, key_msg(c));
+        }
+        let effects = update(&mut app, code(KeyCode::Enter));
+        assert_eq!(
+            effects,
+            vec![Effect::Export(std::path::PathBuf::from("rec/report-s/x"))]
+        );
+        let long = format!("'{}' is a file, not a directory", "d/".repeat(60));
+        update(
+            &mut app,
+            Msg::Exported {
+                dir: "rec/report-s/x".into(),
+                files: vec![],
+                error: Some(long.clone()),
+            },
+        );
+        let Overlay::Export(p) = &app.overlay else {
+            panic!("{:?}", app.overlay)
+        };
+        assert_eq!(p.error.as_deref(), Some(long.as_str()));
+        assert!(!p.busy);
+        assert!(app.log.back().unwrap().text.ends_with(&long));
+        update(&mut app, code(KeyCode::Enter));
+        update(
+            &mut app,
+            Msg::Exported {
+                dir: "d".into(),
+                files: vec!["d/report.md".into(), "d/results.csv".into()],
+                error: None,
+            },
+        );
+        assert_eq!(app.overlay, Overlay::None);
+        assert!(
+            app.log
+                .back()
+                .unwrap()
+                .text
+                .contains("d/report.md, d/results.csv")
+        );
+        update(&mut app, key_msg('e'));
+        let ctrl_c = Msg::Key(KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL));
+        assert_eq!(update(&mut app, ctrl_c), vec![Effect::AllStop("operator")]);
     }
 }

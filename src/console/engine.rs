@@ -17,6 +17,7 @@ use super::app::Msg;
 use super::summary::{BlockSummary, EngineView, ForceView, InfluenceView};
 use alc_engine::link::CommandLink;
 use alc_engine::measure::{SyncBank, SyncWindow};
+use alc_engine::record::RunRecord;
 use alc_engine::run::TestPlan;
 use alc_engine::sequence::{AbortCause, Action, Mode, Sequence, SequenceError, Stage, TestPoint};
 
@@ -154,7 +155,18 @@ pub struct EngineCore {
     link: CommandLink,
     sync: SyncTracker,
     last_view: Option<EngineView>,
+    /// Runs that ended, for the shell to save and show ([`EngineCore::take_finished`]).
+    finished: Vec<RunRecord>,
+    /// The sequence's current report has been made a record already.
+    reported: bool,
+    /// Arrival of the run's first block and of the last block, in console milliseconds (the
+    /// run's wall time; the engine reads no clock).
+    run_started_ms: Option<u64>,
+    last_ms: u64,
 }
+
+/// The bearing of a record whose plant does not say (the shell names it when it knows).
+pub const UNKNOWN_BEARING: &str = "unknown";
 
 /// A short name of a command for the event log.
 pub fn command_label(kind: &CommandKind) -> String {
@@ -195,11 +207,20 @@ impl EngineCore {
             link: CommandLink::new(),
             sync: SyncTracker::new(),
             last_view: None,
+            finished: Vec::new(),
+            reported: false,
+            run_started_ms: None,
+            last_ms: 0,
         })
     }
 
     pub fn sequence(&self) -> &Sequence {
         &self.seq
+    }
+
+    /// The plant this engine runs on.
+    pub fn info(&self) -> &PlantInfo {
+        &self.info
     }
 
     /// Sends commands in order; acknowledgements go to the sequence and to `out`. A refusal
@@ -284,6 +305,10 @@ impl EngineCore {
         lease: bool,
         out: &mut Vec<Msg>,
     ) -> BlockSummary {
+        self.last_ms = arrived_ms;
+        if self.running() {
+            self.run_started_ms.get_or_insert(arrived_ms);
+        }
         let cmds = self.seq.block(b);
         if !cmds.is_empty() {
             let _ = self.send(plant, cmds, out);
@@ -300,11 +325,46 @@ impl EngineCore {
 
     /// Pushes the engine view when it changed.
     fn push_view(&mut self, out: &mut Vec<Msg>) {
+        self.note_report();
         let v = self.view();
         if self.last_view.as_ref() != Some(&v) {
             self.last_view = Some(v.clone());
             out.push(Msg::Engine(Box::new(v)));
         }
+    }
+
+    /// A report the sequence made since the last look becomes a run record (the same
+    /// `run::record` as `alc run`'s, so the console's result is the one `alc run --json` would
+    /// print), kept until [`EngineCore::take_finished`]. A re-identification at the report
+    /// makes a new report, so a new run.
+    fn note_report(&mut self) {
+        let Some(report) = self.seq.report() else {
+            self.reported = false;
+            return;
+        };
+        if self.reported {
+            return;
+        }
+        self.reported = true;
+        let wall_s = self
+            .run_started_ms
+            .take()
+            .map_or(0.0, |t0| self.last_ms.saturating_sub(t0) as f64 / 1e3);
+        self.finished.push(alc_engine::run::record(
+            UNKNOWN_BEARING,
+            report,
+            &self.seq,
+            self.info.limits.housing_mass_kg,
+            self.info.sample_rate_hz,
+            wall_s,
+            None,
+            &TestPlan::default(),
+        ));
+    }
+
+    /// The runs that ended since the last call, oldest first.
+    pub fn take_finished(&mut self) -> Vec<RunRecord> {
+        std::mem::take(&mut self.finished)
     }
 
     /// What the engine looks like now.
@@ -428,6 +488,30 @@ mod tests {
         let v = core.view();
         assert_eq!(v.stage, Stage::Report, "{:?} after {labels:?}", v.result);
         assert!(nexts >= 4, "{labels:?}");
+        // The run's record, once: the view's force, class and intervals, and k and c.
+        let runs = core.take_finished();
+        assert_eq!(runs.len(), 1);
+        let r = &runs[0];
+        assert_eq!(
+            Some(r.result.as_str()),
+            v.result.as_ref().map(|c| c.0.as_str())
+        );
+        let f = v.force.unwrap();
+        assert_eq!(r.identified_force.unwrap().amplitude_n, f.identified_n);
+        assert_eq!(r.uncertainty, f.uncertainty);
+        let kc = r.coefficients.unwrap();
+        assert!(
+            kc.stiffness_n_m.is_finite() && kc.damping_n_s_m.is_finite(),
+            "{kc:?}"
+        );
+        assert!(r.uncertainty.stiffness_pct.is_some(), "{:?}", r.uncertainty);
+        assert!(r.attempts >= 1 && !r.stages.is_empty(), "{r:?}");
+        assert_eq!(r.bearing, UNKNOWN_BEARING);
+        for _ in 0..10 {
+            plant.next_block(&mut b, Duration::from_secs(1)).unwrap();
+            core.block(&mut plant, &b, 0, true, &mut out);
+        }
+        assert!(core.take_finished().is_empty(), "a report is one run");
         let f = v.force.unwrap();
         let (t, _) = f.truth.unwrap();
         assert!((f.identified_n - t).abs() < 0.01 * t, "{f:?}");
@@ -552,6 +636,17 @@ mod tests {
             reason.starts_with("the plant was lost at stage adapt") && reason.ends_with(&why),
             "{reason}"
         );
+        // The aborted run is a run of the session too: a failure that claims no force.
+        let runs = core.take_finished();
+        assert_eq!(runs.len(), 1);
+        let r = &runs[0];
+        assert_eq!(r.result, alc_engine::record::ResultClass::Failure);
+        assert_eq!(r.reason.as_deref(), Some(reason.as_str()));
+        assert!(
+            r.identified_force.is_none() && r.coefficients.is_none(),
+            "{r:?}"
+        );
+        assert!(r.plant_fault);
         // Later blocks and actions send nothing either.
         for _ in 0..20 {
             plant.next_block(&mut b, Duration::from_secs(1)).unwrap();

@@ -61,15 +61,23 @@ pub enum Context {
     Confirm,
     Form,
     Picker,
+    /// A run's report screen.
+    Report,
+    /// The session history.
+    History,
+    /// The export prompt: letters are typed into its path, so only Ctrl-C all-stops there.
+    Export,
 }
 
-/// Every context: for the all-stop.
+/// Every context where `x` is not typed: for the all-stop.
 const EVERYWHERE: &[Context] = &[
     Context::Main,
     Context::Help,
     Context::Confirm,
     Context::Form,
     Context::Picker,
+    Context::Report,
+    Context::History,
 ];
 
 /// What a key asks for; `app` carries it out (or says why not).
@@ -87,6 +95,12 @@ pub enum Command {
     Help,
     CloseHelp,
     Quit,
+    /// The last run's report screen.
+    Report,
+    /// The session history (opens and closes it).
+    History,
+    /// The export prompt (the session's report as Markdown and CSV).
+    Export,
 }
 
 /// When the footer shows a binding. The key is read in its contexts whatever the state: when
@@ -286,9 +300,41 @@ pub const KEYS: &[KeyBinding] = &[
     KeyBinding {
         keys: &[Key::Esc, Key::Char('q'), Key::Enter],
         command: Command::CloseHelp,
-        contexts: &[Context::Help],
+        contexts: &[Context::Help, Context::Report],
         footer: Label::Hidden,
-        help: "close this help",
+        help: "close this help or the report",
+        when: When::Always,
+    },
+    KeyBinding {
+        keys: &[Key::Char('r')],
+        command: Command::Report,
+        contexts: &[Context::Main, Context::History],
+        footer: Label::Hidden,
+        help: "the last run's report: force, k, c, intervals",
+        when: When::Always,
+    },
+    KeyBinding {
+        keys: &[Key::Char('h')],
+        command: Command::History,
+        contexts: &[Context::Main, Context::Report, Context::History],
+        footer: Label::Hidden,
+        help: "session history (↑↓ PgUp PgDn, Enter, Esc)",
+        when: When::Always,
+    },
+    KeyBinding {
+        keys: &[Key::Char('e')],
+        command: Command::Export,
+        contexts: &[Context::Main, Context::Report, Context::History],
+        footer: Label::Hidden,
+        help: "export the session report (Markdown + CSV)",
+        when: When::Always,
+    },
+    KeyBinding {
+        keys: &[Key::Ctrl('c')],
+        command: Command::AllStop,
+        contexts: &[Context::Export],
+        footer: Label::Hidden,
+        help: "ALL-STOP in the export prompt (x is typed)",
         when: When::Always,
     },
 ];
@@ -337,12 +383,14 @@ mod tests {
     use ratatui::Terminal;
     use ratatui::backend::TestBackend;
 
-    const CONTEXTS: [Context; 5] = [
+    const CONTEXTS: [Context; 7] = [
         Context::Main,
         Context::Help,
         Context::Confirm,
         Context::Form,
         Context::Picker,
+        Context::Report,
+        Context::History,
     ];
 
     fn screen(app: &App) -> Vec<String> {
@@ -486,5 +534,12 @@ mod tests {
         assert_eq!(lookup(Context::Main, &q), Some(Command::Quit));
         assert_eq!(lookup(Context::Form, &q), None);
         assert_eq!(lookup(Context::Main, &probe[3]), None);
+        // The export prompt takes letters as text: only Ctrl-C all-stops there.
+        assert_eq!(lookup(Context::Export, &probe[0]), None);
+        assert_eq!(lookup(Context::Export, &probe[2]), Some(Command::AllStop));
+        for c in ['h', 'e', 'q', 'r'] {
+            let k = KeyEvent::new(KeyCode::Char(c), KeyModifiers::NONE);
+            assert_eq!(lookup(Context::Export, &k), None, "{c}");
+        }
     }
 }

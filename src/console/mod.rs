@@ -13,13 +13,18 @@
 //! - `engine`: the sequence fed with every block on the plant thread, its commands and
 //!   acknowledgements (through `CommandLink`), the block summaries and engine views. Any `Plant`.
 //! - `view`: render functions, one per panel; reads only `&App` and the theme.
+//! - `results`: the session's runs (history, its scrolling, the export prompt, the CSV and
+//!   report rows); `report_view`: the report, history and export screens; `export`: writes
+//!   the session's `results.csv` row of each run and the report `e` asks for.
 //! - `shell`: terminal setup and restore, the input, signal and plant threads, the loop, the
 //!   console-started `alc-sim`.
 //!
 //! Invariants, stated as absences: `app`, `keymap`, `alarms`, `form`, `picker`, `summary`,
-//! `ring` and `view` do no I/O and never read the clock; only `shell` touches the terminal,
-//! threads or processes; only this module names ratatui. No key is written outside `keymap`'s
-//! table but a dialog's own (the confirm's `y`, the form's and the picker's keys).
+//! `ring`, `results`, `report_view` and `view` do no I/O and never read the clock; only `shell`
+//! (and `export`, which it calls to write results) touches files, and only `shell` the
+//! terminal, threads or processes; only this module names ratatui. No key is written outside
+//! `keymap`'s table but a dialog's own (the confirm's `y`, the form's, the picker's, the
+//! history's and the export prompt's keys).
 //! Leaving by quit, a signal (SIGHUP, SIGTERM, SIGINT, SIGQUIT), a lost terminal or a panic
 //! all-stops the plant first.
 
@@ -28,11 +33,14 @@ use std::path::PathBuf;
 pub mod alarms;
 pub mod app;
 pub mod engine;
+pub mod export;
 #[cfg(test)]
 mod fixtures;
 pub mod form;
 pub mod keymap;
 pub mod picker;
+pub mod report_view;
+pub mod results;
 pub mod ring;
 mod shell;
 pub mod summary;

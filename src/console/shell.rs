@@ -32,6 +32,7 @@ use signal_hook::iterator::Signals;
 use super::Settings;
 use super::app::{self, App, Effect, Msg, update};
 use super::engine::EngineCore;
+use super::export::{self, RunSaver};
 use super::form::Bearing;
 use super::picker::PlantList;
 use super::view::{Theme, view};
@@ -141,6 +142,35 @@ fn stop_child(child: &mut Child) {
     let _ = child.wait();
 }
 
+/// The rig and error-model profiles a console-started simulation is built from (with the
+/// bearing the operator picks); the recording keeps their text.
+const SIM_RIG: &str = "alctr-2017";
+const SIM_ERRORS: &str = "thesis-table2";
+
+/// The profiles a console-started simulation was built from, as (path, text) for its
+/// recording's `meta.json` and attributes; none for a plant the console did not start (it
+/// cannot know them) or a profile it cannot read.
+fn sim_profiles(plant: &str) -> Vec<(String, String)> {
+    let Some(bearing) = SIMS
+        .get()
+        .and_then(|s| s.lock().ok().and_then(|s| s.get(plant).map(|(_, b)| *b)))
+    else {
+        return Vec::new();
+    };
+    [
+        ("rig", SIM_RIG),
+        ("bearings", bearing.name()),
+        ("errors", SIM_ERRORS),
+    ]
+    .into_iter()
+    .filter_map(|(kind, name)| {
+        let path = alc_sim::profile::resolve(kind, name);
+        let text = std::fs::read_to_string(&path).ok()?;
+        Some((path.display().to_string(), text))
+    })
+    .collect()
+}
+
 /// Starts `alc-sim` (found beside this executable) as plant `name`.
 fn spawn_sim(name: &str, bearing: Bearing, pace: &str) -> Result<Child> {
     let exe = std::env::current_exe().map_err(ConsoleError::CurrentExe)?;
@@ -160,6 +190,10 @@ fn spawn_sim(name: &str, bearing: Bearing, pace: &str) -> Result<Child> {
         .args([
             "--name",
             name,
+            "--rig",
+            SIM_RIG,
+            "--errors",
+            SIM_ERRORS,
             "--bearing",
             bearing.name(),
             "--pace",
@@ -208,6 +242,10 @@ pub fn run(opts: Settings) -> Result<()> {
         start_sim(Bearing::Soft, None)?
     };
 
+    // The session's name: its runs' rows and the default export directory carry it.
+    let session = format!("{}-{pid}", wall_clock_s().floor() as u64);
+    let saver = RunSaver::new(opts.record_dir.as_deref(), session.clone());
+
     let (tx, rx) = mpsc::sync_channel::<Msg>(1024);
     let (plant_tx, plant_rx) = mpsc::channel::<PlantCmd>();
 
@@ -231,7 +269,7 @@ pub fn run(opts: Settings) -> Result<()> {
         thread::Builder::new()
             .name("plant".into())
             .spawn(move || {
-                plant_thread(plant_rx, tx, t0, sims, record_dir);
+                plant_thread(plant_rx, tx, t0, sims, record_dir, saver);
                 let _ = done_tx.send(());
             })
             .map_err(|source| ConsoleError::Thread {
@@ -298,6 +336,8 @@ pub fn run(opts: Settings) -> Result<()> {
         Theme::color()
     };
     let mut app = App::new();
+    let default_export = export::default_export_dir(opts.record_dir.as_deref(), &session);
+    app.results = super::results::History::new(session, default_export);
     let result = event_loop(
         &mut app,
         &mut terminal,
@@ -400,6 +440,14 @@ fn event_loop(
                     }
                 },
                 Effect::Quit => {}
+                Effect::Export(dir) => {
+                    let (files, error) =
+                        match export::write_report(&dir, &app.results, wall_clock_s()) {
+                            Ok(files) => (files, None),
+                            Err(e) => (Vec::new(), Some(chain(&e))),
+                        };
+                    update(app, Msg::Exported { dir, files, error });
+                }
             }
         }
         if app.quit || SHUTDOWN.load(Ordering::SeqCst) {
@@ -480,6 +528,7 @@ fn plant_thread(
     t0: Instant,
     sims: Sims,
     record_dir: Option<(PathBuf, RecordLimits)>,
+    mut saver: RunSaver,
 ) {
     let mut plant: Option<Link> = None;
     let mut core: Option<EngineCore> = None;
@@ -543,6 +592,14 @@ fn plant_thread(
                     }
                 }
                 PlantCmd::Connect(name) => {
+                    // The old plant's last run goes into its own recording.
+                    save_runs(
+                        plant.as_mut(),
+                        core.as_mut(),
+                        &mut saver,
+                        &sims,
+                        &mut outbox,
+                    );
                     // The old plant was all-stopped by the effect before this one; dropping
                     // it releases the lease.
                     if let Some(old) = plant.take() {
@@ -631,6 +688,7 @@ fn plant_thread(
                         // nothing more of it is sent. A fresh engine.
                         let cause = AbortCause::Plant(format!("it restarted: {why}"));
                         let _ = c.abort(p.dyn_plant(), cause, &mut out);
+                        save_runs(Some(&mut *p), Some(&mut *c), &mut saver, &sims, &mut outbox);
                         if let Ok(fresh) = EngineCore::new(p.ipc().describe(), point, mode) {
                             *c = fresh;
                         }
@@ -651,13 +709,62 @@ fn plant_thread(
             _ => thread::sleep(Duration::from_millis(20)),
         }
         outbox.extend(out.drain(..));
+        save_runs(
+            plant.as_mut(),
+            core.as_mut(),
+            &mut saver,
+            &sims,
+            &mut outbox,
+        );
         flush(&tx, &mut outbox);
     }
     outbox.extend(out.drain(..));
+    // A run the leaving all-stop ended is saved before its recording closes.
+    save_runs(
+        plant.as_mut(),
+        core.as_mut(),
+        &mut saver,
+        &sims,
+        &mut outbox,
+    );
     flush(&tx, &mut outbox);
     if let Some(mut p) = plant {
         p.ipc_mut().release_lease();
         p.close();
+    }
+}
+
+/// Saves the runs the engine finished (see `export::RunSaver`) into the connection's
+/// recording and the session's `results.csv`, and hands them to the loop's history. The
+/// bearing is the one the console started the simulation with, else unknown.
+fn save_runs(
+    link: Option<&mut Link>,
+    core: Option<&mut EngineCore>,
+    saver: &mut RunSaver,
+    sims: &Sims,
+    outbox: &mut VecDeque<Msg>,
+) {
+    let Some(core) = core else { return };
+    let runs = core.take_finished();
+    if runs.is_empty() {
+        return;
+    }
+    let mut link = link;
+    let info = core.info().clone();
+    let bearing = sims
+        .lock()
+        .ok()
+        .and_then(|s| s.get(&info.name).map(|(_, b)| b.name().to_string()));
+    for mut record in runs {
+        if let Some(b) = &bearing {
+            record.bearing = b.clone();
+        }
+        let recorder = link.as_deref_mut().and_then(Link::recorder_mut);
+        let (row, warnings) = saver.save(record, &info, recorder, wall_clock_s());
+        for w in warnings {
+            outbox.push_back(Msg::Log(format!("warning: {w}")));
+        }
+        outbox.push_back(Msg::RunEnded(Box::new(row)));
     }
 }
 
@@ -693,7 +800,7 @@ impl Link {
             })
             .find(|p| !p.exists())
             .unwrap_or_else(|| dir.join(format!("{stamp}-{}", info.name)));
-        match Recorder::create_with(&path, &info, &[], *limits) {
+        match Recorder::create_with(&path, &info, &sim_profiles(&info.name), *limits) {
             Ok(rec) => {
                 say(Msg::Log(format!("recording into {}", path.display())));
                 Some(rec)
@@ -711,6 +818,14 @@ impl Link {
             && let Some(rec) = Link::recorder(r.plant(), d, say)
         {
             r.replace_recorder(rec).close(wall_clock_s());
+        }
+    }
+
+    /// The connection's recorder, when it records.
+    fn recorder_mut(&mut self) -> Option<&mut Recorder> {
+        match self {
+            Link::Plain(_) => None,
+            Link::Recorded(r) => Some(r.recorder_mut()),
         }
     }
 

@@ -79,7 +79,7 @@ impl Theme {
 /// A bordered panel. A stale one (its data frozen: the plant is lost, or the run it shows
 /// belongs to a plant instance or run that is gone) is grey and its title begins with "stale"
 /// (first, so that a narrow screen that cuts the title still shows it).
-fn panel<'a>(title: &str, stale: bool, t: &Theme) -> Block<'a> {
+pub(super) fn panel<'a>(title: &str, stale: bool, t: &Theme) -> Block<'a> {
     if stale {
         Block::bordered()
             .title(Span::styled(format!("stale · {title}"), t.dim))
@@ -164,6 +164,9 @@ pub fn view(f: &mut Frame, app: &App, t: &Theme) {
         Overlay::Confirm(p) => confirm(f, area, app, p, t),
         Overlay::Form(_) => form(f, area, app, t),
         Overlay::Picker { .. } => picker(f, area, app, t),
+        Overlay::Report(i) => super::report_view::report(f, area, app, *i, t),
+        Overlay::History(v) => super::report_view::history(f, area, app, v, t),
+        Overlay::Export(p) => super::report_view::export_prompt(f, area, p, t),
     }
 }
 
@@ -626,7 +629,7 @@ fn footer_line(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
     f.render_widget(Line::from(spans), area);
 }
 
-fn popup(f: &mut Frame, area: Rect, w: u16, h: u16) -> Rect {
+pub(super) fn popup(f: &mut Frame, area: Rect, w: u16, h: u16) -> Rect {
     let r = area.centered(
         Constraint::Length(w.min(area.width)),
         Constraint::Length(h.min(area.height)),
