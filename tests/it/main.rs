@@ -8,6 +8,8 @@ mod campaign;
 mod cli;
 mod common;
 mod console;
+mod console_pty;
+mod console_results;
 mod engine;
 mod ipc;
 mod readme;
