@@ -880,8 +880,9 @@ fn picker_key(app: &mut App, mut p: Picker, k: KeyEvent) -> Vec<Effect> {
     vec![]
 }
 
-/// A run ended: it joins the history, and its report opens unless a dialog is up (then the log
-/// says `r` shows it).
+/// A run ended: it joins the history, and the report of a run that reached it opens unless a
+/// dialog is up (else the log says `r` shows it; an aborted run leaves the frozen panels and
+/// the reason in the status line in sight).
 fn run_ended(app: &mut App, row: ResultRow) -> Vec<Effect> {
     let r = &row.record;
     let force = r
@@ -904,7 +905,9 @@ fn run_ended(app: &mut App, row: ResultRow) -> Vec<Effect> {
     app.results.rows.push(row);
     let index = app.results.rows.len() - 1;
     match app.overlay {
-        Overlay::None | Overlay::Report(_) => app.overlay = Overlay::Report(index),
+        Overlay::None | Overlay::Report(_) if !app.results.rows[index].aborted => {
+            app.overlay = Overlay::Report(index)
+        }
         _ => app.log(Level::Ok, "r shows the run's report"),
     }
     vec![]
@@ -1316,10 +1319,16 @@ mod tests {
                 sim_bearing: None,
             },
         );
-        // A run that ends while the picker is up does not hide it.
+        // A run that ends while the picker is up does not hide it; an aborted one's report
+        // waits for `r`.
         update(&mut app, key_msg('p'));
-        update(&mut app, Msg::RunEnded(Box::new(failed_row(2, "sim-2"))));
+        update(&mut app, Msg::RunEnded(Box::new(strong_row(2, "sim-2"))));
         assert!(matches!(app.overlay, Overlay::Picker(_)));
+        update(&mut app, code(KeyCode::Esc));
+        app.results.rows.pop();
+        update(&mut app, Msg::RunEnded(Box::new(failed_row(2, "sim-2"))));
+        assert_eq!(app.overlay, Overlay::None);
+        assert!(app.log.back().unwrap().text.contains("r shows"));
         update(&mut app, code(KeyCode::Esc));
         assert_eq!(app.results.rows.len(), 2);
         update(&mut app, key_msg('r'));

@@ -156,13 +156,24 @@ pub struct EngineCore {
     sync: SyncTracker,
     last_view: Option<EngineView>,
     /// Runs that ended, for the shell to save and show ([`EngineCore::take_finished`]).
-    finished: Vec<RunRecord>,
+    finished: Vec<FinishedRun>,
+    /// The operator started a run whose report has not been made a record yet (a refusal
+    /// between runs also makes the sequence report a failure, but that is no run).
+    started: bool,
     /// The sequence's current report has been made a record already.
     reported: bool,
     /// Arrival of the run's first block and of the last block, in console milliseconds (the
     /// run's wall time; the engine reads no clock).
     run_started_ms: Option<u64>,
     last_ms: u64,
+}
+
+/// A run that ended: its record, and whether it was aborted (the operator, an alarm, the
+/// plant) rather than reaching its report.
+#[derive(Debug, Clone, PartialEq)]
+pub struct FinishedRun {
+    pub record: RunRecord,
+    pub aborted: bool,
 }
 
 /// The bearing of a record whose plant does not say (the shell names it when it knows).
@@ -208,6 +219,7 @@ impl EngineCore {
             sync: SyncTracker::new(),
             last_view: None,
             finished: Vec::new(),
+            started: false,
             reported: false,
             run_started_ms: None,
             last_ms: 0,
@@ -258,6 +270,9 @@ impl EngineCore {
         action: Action,
         out: &mut Vec<Msg>,
     ) -> Result<(), PlantError> {
+        if action == Action::Start && !self.running() {
+            self.started = true;
+        }
         let cmds = self.seq.action(action);
         self.send_and_show(plant, cmds, out)
     }
@@ -342,7 +357,7 @@ impl EngineCore {
             self.reported = false;
             return;
         };
-        if self.reported {
+        if self.reported || !std::mem::take(&mut self.started) {
             return;
         }
         self.reported = true;
@@ -350,7 +365,7 @@ impl EngineCore {
             .run_started_ms
             .take()
             .map_or(0.0, |t0| self.last_ms.saturating_sub(t0) as f64 / 1e3);
-        self.finished.push(alc_engine::run::record(
+        let record = alc_engine::run::record(
             UNKNOWN_BEARING,
             report,
             &self.seq,
@@ -359,11 +374,15 @@ impl EngineCore {
             wall_s,
             None,
             &TestPlan::default(),
-        ));
+        );
+        self.finished.push(FinishedRun {
+            record,
+            aborted: self.seq.stage() == Stage::Aborted,
+        });
     }
 
     /// The runs that ended since the last call, oldest first.
-    pub fn take_finished(&mut self) -> Vec<RunRecord> {
+    pub fn take_finished(&mut self) -> Vec<FinishedRun> {
         std::mem::take(&mut self.finished)
     }
 
@@ -491,7 +510,8 @@ mod tests {
         // The run's record, once: the view's force, class and intervals, and k and c.
         let runs = core.take_finished();
         assert_eq!(runs.len(), 1);
-        let r = &runs[0];
+        assert!(!runs[0].aborted);
+        let r = &runs[0].record;
         assert_eq!(
             Some(r.result.as_str()),
             v.result.as_ref().map(|c| c.0.as_str())
@@ -639,7 +659,8 @@ mod tests {
         // The aborted run is a run of the session too: a failure that claims no force.
         let runs = core.take_finished();
         assert_eq!(runs.len(), 1);
-        let r = &runs[0];
+        assert!(runs[0].aborted);
+        let r = &runs[0].record;
         assert_eq!(r.result, alc_engine::record::ResultClass::Failure);
         assert_eq!(r.reason.as_deref(), Some(reason.as_str()));
         assert!(

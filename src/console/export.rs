@@ -88,6 +88,7 @@ impl RunSaver {
     pub fn save(
         &mut self,
         record: RunRecord,
+        aborted: bool,
         plant: &PlantInfo,
         recorder: Option<&mut Recorder>,
         now_unix_s: f64,
@@ -112,6 +113,7 @@ impl RunSaver {
             plant_kind: plant.kind.to_string(),
             record,
             saved,
+            aborted,
         };
         if let Some(csv) = &self.session_csv
             && let Err(e) = append_session_csv(csv, &self.session, &row)

@@ -274,6 +274,12 @@ mod tests {
         let mut row = failed_row(1, "sim-1");
         row.record.reason = Some(format!("aborted by an alarm: {}", "coil Bb ".repeat(20)));
         update(&mut app, Msg::RunEnded(Box::new(row)));
+        assert_eq!(
+            app.overlay,
+            Overlay::None,
+            "an aborted run's report waits for r"
+        );
+        update(&mut app, key_msg('r'));
         let s = screen(&app, 80, 24);
         assert!(s.contains("FAILURE: aborted by an alarm"), "{s}");
         // The reason wraps: its end is on screen too.

@@ -28,6 +28,9 @@ pub struct ResultRow {
     pub record: RunRecord,
     /// Where its `result.json` was saved, if it was (the console records).
     pub saved: Option<PathBuf>,
+    /// Ended by an abort (the operator, an alarm, the plant) rather than at its report: its
+    /// report screen does not open by itself, so that the frozen panels stay in sight.
+    pub aborted: bool,
 }
 
 /// Every run of the session, oldest first.
@@ -571,6 +574,7 @@ pub(crate) mod tests {
                 stages: Vec::new(),
             },
             saved: Some(PathBuf::from("rec/1-sim/run-1/result.json")),
+            aborted: false,
         }
     }
 
@@ -586,6 +590,7 @@ pub(crate) mod tests {
         rec.uncertainty = Uncertainty::default();
         rec.residual_force_fraction = None;
         r.saved = None;
+        r.aborted = true;
         r
     }
 

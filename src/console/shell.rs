@@ -755,12 +755,13 @@ fn save_runs(
         .lock()
         .ok()
         .and_then(|s| s.get(&info.name).map(|(_, b)| b.name().to_string()));
-    for mut record in runs {
+    for run in runs {
+        let mut record = run.record;
         if let Some(b) = &bearing {
             record.bearing = b.clone();
         }
         let recorder = link.as_deref_mut().and_then(Link::recorder_mut);
-        let (row, warnings) = saver.save(record, &info, recorder, wall_clock_s());
+        let (row, warnings) = saver.save(record, run.aborted, &info, recorder, wall_clock_s());
         for w in warnings {
             outbox.push_back(Msg::Log(format!("warning: {w}")));
         }

@@ -40,6 +40,12 @@ fn console_runs_a_manual_identification_switches_plants_and_quits() {
     let mut steps = 0;
     let screen = loop {
         let s = tui.screen();
+        // The report screen opens at the end of the run (console_results checks it); Esc
+        // shows the panels again.
+        if s.contains("report · run ") {
+            tui.press("\x1b");
+            continue;
+        }
         if s.contains("REPORT") && s.contains("force · report") {
             break s;
         }
