@@ -224,38 +224,74 @@ pub struct SyncFit {
     pub sensor_noise_floor: f64,
 }
 
-/// A sum with Neumaier compensation, so that long runs of small terms keep full precision.
-#[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct CompensatedSum {
-    sum: f64,
-    compensation: f64,
+/// `N` independent sums with Neumaier compensation, so that long runs of small terms keep full
+/// precision. The lanes are added together, element by element, so that the compiler can use
+/// vector instructions; each lane's arithmetic is that of one scalar compensated sum.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct CompensatedSums<const N: usize> {
+    sum: [f64; N],
+    compensation: [f64; N],
 }
+
+impl<const N: usize> Default for CompensatedSums<N> {
+    fn default() -> Self {
+        Self {
+            sum: [0.0; N],
+            compensation: [0.0; N],
+        }
+    }
+}
+
+impl<const N: usize> CompensatedSums<N> {
+    #[inline(always)]
+    fn add(&mut self, values: [f64; N]) {
+        for ((sum, compensation), value) in self
+            .sum
+            .iter_mut()
+            .zip(self.compensation.iter_mut())
+            .zip(values)
+        {
+            let total = *sum + value;
+            // The larger addend first, chosen without a branch (a select), so that a run of
+            // mixed magnitudes costs no mispredicted jumps; the arithmetic is Neumaier's.
+            let (large, small) = if sum.abs() >= value.abs() {
+                (*sum, value)
+            } else {
+                (value, *sum)
+            };
+            *compensation += (large - total) + small;
+            *sum = total;
+        }
+    }
+
+    fn value(&self, lane: usize) -> f64 {
+        self.sum[lane] + self.compensation[lane]
+    }
+}
+
+/// One compensated sum.
+type CompensatedSum = CompensatedSums<1>;
 
 impl CompensatedSum {
-    fn add(&mut self, value: f64) {
-        let total = self.sum + value;
-        if self.sum.abs() >= value.abs() {
-            self.compensation += (self.sum - total) + value;
-        } else {
-            self.compensation += (value - total) + self.sum;
-        }
-        self.sum = total;
-    }
-
-    fn value(&self) -> f64 {
-        self.sum + self.compensation
+    fn add_one(&mut self, value: f64) {
+        self.add([value]);
     }
 }
+
+/// The lanes of [`ChannelSums::moments`].
+const Y_COS: usize = 0;
+const Y_SIN: usize = 1;
+const Y: usize = 2;
+const Y_Y: usize = 3;
 
 /// The running sums of one channel, of the centred value `y − y_ref`.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct ChannelSums {
     /// The first value seen, subtracted from every value to avoid cancellation.
     reference: Option<f64>,
-    y_cos: CompensatedSum,
-    y_sin: CompensatedSum,
-    y: CompensatedSum,
-    y_y: CompensatedSum,
+    /// The sums of `y cos ωt`, `y sin ωt`, `y` and `y²`, in lanes [`Y_COS`], [`Y_SIN`], [`Y`]
+    /// and [`Y_Y`].
+    moments: CompensatedSums<4>,
     /// The last two centred values, for the second difference.
     previous: [f64; 2],
     /// Consecutive samples seen in the current run (a gap in the indices restarts it).
@@ -272,11 +308,90 @@ struct ChannelSums {
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct BasisSums {
     count: u64,
-    cos_cos: CompensatedSum,
-    sin_sin: CompensatedSum,
-    cos_sin: CompensatedSum,
-    cos: CompensatedSum,
-    sin: CompensatedSum,
+    /// The sums of `cos²`, `sin²`, `cos sin`, `cos` and `sin`, in that order.
+    moments: CompensatedSums<5>,
+}
+
+/// The spacing of the anchors of [`Basis`], in samples: a power of two, so that an index splits
+/// into its anchor and its offset with a mask. The cost of a window of `N` samples is about
+/// `N / ANCHOR_SAMPLES + ANCHOR_SAMPLES` sine-cosine pairs (the anchors and the table), least
+/// near `ANCHOR_SAMPLES = √N`; 32 suits the windows of 1,000 to 10,000 samples of DESIGN §5.
+const ANCHOR_SAMPLES: u64 = 32;
+
+/// `cos ωt` and `sin ωt` at any absolute sample index, without a sine and a cosine per sample.
+///
+/// Sample `n` splits into an anchor `m = n − k`, a multiple of [`ANCHOR_SAMPLES`], and an offset
+/// `k < ANCHOR_SAMPLES`. The anchor's `e^{jθ(m)}` comes from the exact phase clock (one
+/// sine-cosine pair per anchor, cached), the offset's `e^{jθ(k)}` from a table built once from
+/// the same clock, and `e^{jθ(n)}` is their complex product: `θ(m) + θ(k) = θ(n)` exactly, since
+/// the clock's angle is linear in the index.
+///
+/// Accuracy: both factors are within about 1.2e-16 (the clock's angle error, near 1e-16 rad for
+/// any index below 2^53) plus half an ulp (the sine and cosine) of the exact values, and each
+/// component of the product `c_m c_k − s_m s_k` (fused) adds under one ulp, so every value is
+/// within about 5e-16 of `sin_cos(angle_rad(n))` — whatever the block length, since nothing is
+/// propagated from one sample to the next (a recurrence would let the error grow with the
+/// distance from its start). The value of a sample depends on its index alone, so a block fed
+/// whole and the same samples fed one by one accumulate the same sums bit for bit.
+#[derive(Debug, Clone)]
+struct Basis {
+    /// The angle of the test frequency at each sample.
+    clock: PhaseClock,
+    /// `(cos, sin)` of `θ(k)` for every offset `k < ANCHOR_SAMPLES`.
+    offsets: Vec<(f64, f64)>,
+    /// The last anchor used and its `(cos, sin)`.
+    anchor: Option<(u64, f64, f64)>,
+}
+
+/// Two bases are equal when their clocks are: the table follows from the clock, and the cached
+/// anchor is a cache.
+impl PartialEq for Basis {
+    fn eq(&self, other: &Self) -> bool {
+        self.clock == other.clock
+    }
+}
+
+impl Basis {
+    fn new(clock: PhaseClock) -> Self {
+        let offsets = (0..ANCHOR_SAMPLES)
+            .map(|k| {
+                let (sin, cos) = clock.angle_rad(k).sin_cos();
+                (cos, sin)
+            })
+            .collect();
+        Self {
+            clock,
+            offsets,
+            anchor: None,
+        }
+    }
+
+    /// Returns `(cos θ(n), sin θ(n))` of absolute sample `n`.
+    fn cos_sin(&mut self, sample_index: u64) -> (f64, f64) {
+        let offset = sample_index % ANCHOR_SAMPLES;
+        let anchor_index = sample_index - offset;
+        let (cos_m, sin_m) = match self.anchor {
+            Some((index, cos, sin)) if index == anchor_index => (cos, sin),
+            _ => {
+                let (sin, cos) = self.clock.angle_rad(anchor_index).sin_cos();
+                self.anchor = Some((anchor_index, cos, sin));
+                (cos, sin)
+            }
+        };
+        // The index is below ANCHOR_SAMPLES, so the table always has it.
+        let (cos_k, sin_k) = self.offsets[offset as usize];
+        (
+            cos_m.mul_add(cos_k, -(sin_m * sin_k)),
+            sin_m.mul_add(cos_k, cos_m * sin_k),
+        )
+    }
+
+    /// Fills `cos` and `sin` with the basis of the consecutive samples from `first_sample`.
+    fn fill(&mut self, first_sample: u64, cos: &mut [f64], sin: &mut [f64]) {
+        for (i, (c, s)) in cos.iter_mut().zip(sin.iter_mut()).enumerate() {
+            (*c, *s) = self.cos_sin(first_sample + i as u64);
+        }
+    }
 }
 
 /// A synchronous least-squares fit on several channels that share one time basis.
@@ -284,8 +399,8 @@ struct BasisSums {
 pub struct SyncBank {
     freq_rad_s: f64,
     sample_rate_hz: f64,
-    /// The angle of the test frequency at each sample.
-    clock: PhaseClock,
+    /// `cos ωt` and `sin ωt` of the test frequency at each sample.
+    basis_values: Basis,
     basis: BasisSums,
     channels: Vec<ChannelSums>,
 }
@@ -302,7 +417,7 @@ impl SyncBank {
         Ok(Self {
             freq_rad_s,
             sample_rate_hz,
-            clock: PhaseClock::new(freq_rad_s, sample_rate_hz),
+            basis_values: Basis::new(PhaseClock::new(freq_rad_s, sample_rate_hz)),
             basis: BasisSums::default(),
             channels: vec![ChannelSums::default(); channels],
         })
@@ -340,7 +455,7 @@ impl SyncBank {
     /// The product is formed in double-double arithmetic and reduced with a two-part 2π, so the
     /// error stays near 1e-16 rad for any index below 2^53.
     pub fn angle_rad(&self, sample_index: u64) -> f64 {
-        self.clock.angle_rad(sample_index)
+        self.basis_values.clock.angle_rad(sample_index)
     }
 
     /// Accumulates one sample of every channel, taken at absolute sample index `sample_index`.
@@ -357,10 +472,10 @@ impl SyncBank {
                 sample_index,
             });
         }
-        let (sin, cos) = self.angle_rad(sample_index).sin_cos();
-        self.add_basis(cos, sin);
+        let (cos, sin) = self.basis_values.cos_sin(sample_index);
+        self.add_basis(&[cos], &[sin]);
         for (sums, &value) in self.channels.iter_mut().zip(values) {
-            add_channel(sums, sample_index, value, cos, sin);
+            add_channel(sums, sample_index, &[value], &[cos], &[sin]);
         }
         Ok(())
     }
@@ -394,11 +509,18 @@ impl SyncBank {
                 });
             }
         }
-        for i in 0..len {
-            let (sin, cos) = self.angle_rad(first_sample + i as u64).sin_cos();
+        // The basis in chunks on the stack, then each channel's sums over a chunk: the order of
+        // the terms of every sum is the sample order, as in `feed_sample`.
+        const CHUNK: usize = 256;
+        let (mut cos, mut sin) = ([0.0; CHUNK], [0.0; CHUNK]);
+        for start in (0..len).step_by(CHUNK) {
+            let end = (start + CHUNK).min(len);
+            let (cos, sin) = (&mut cos[..end - start], &mut sin[..end - start]);
+            let first = first_sample + start as u64;
+            self.basis_values.fill(first, cos, sin);
             self.add_basis(cos, sin);
             for (sums, samples) in self.channels.iter_mut().zip(channels) {
-                add_channel(sums, first_sample + i as u64, samples[i], cos, sin);
+                add_channel(sums, first, &samples[start..end], cos, sin);
             }
         }
         Ok(())
@@ -434,14 +556,15 @@ impl SyncBank {
             .collect())
     }
 
-    fn add_basis(&mut self, cos: f64, sin: f64) {
+    /// Adds the basis of consecutive samples to the shared sums.
+    fn add_basis(&mut self, cos: &[f64], sin: &[f64]) {
         let basis = &mut self.basis;
-        basis.count += 1;
-        basis.cos_cos.add(cos * cos);
-        basis.sin_sin.add(sin * sin);
-        basis.cos_sin.add(cos * sin);
-        basis.cos.add(cos);
-        basis.sin.add(sin);
+        basis.count += cos.len() as u64;
+        for (&cos, &sin) in cos.iter().zip(sin) {
+            basis
+                .moments
+                .add([cos * cos, sin * sin, cos * sin, cos, sin]);
+        }
     }
 
     /// Factors the shared normal matrix once for all channels.
@@ -455,12 +578,7 @@ impl SyncBank {
             });
         }
         let count = basis.count as f64;
-        let (cc, ss, cs) = (
-            basis.cos_cos.value(),
-            basis.sin_sin.value(),
-            basis.cos_sin.value(),
-        );
-        let (c, s) = (basis.cos.value(), basis.sin.value());
+        let [cc, ss, cs, c, s] = std::array::from_fn(|lane| basis.moments.value(lane));
         let normal = Matrix3::new(cc, cs, c, cs, ss, s, c, s, count);
         // The scaled matrix has eigenvalues near 1/2, 1/2 and 1 over whole periods.
         let eigen = (normal / count).symmetric_eigenvalues();
@@ -478,29 +596,36 @@ impl SyncBank {
     }
 }
 
-/// Adds one centred sample to a channel's sums.
-fn add_channel(sums: &mut ChannelSums, index: u64, value: f64, cos: f64, sin: f64) {
-    let reference = *sums.reference.get_or_insert(value);
-    let centred = value - reference;
-    sums.y_cos.add(centred * cos);
-    sums.y_sin.add(centred * sin);
-    sums.y.add(centred);
-    sums.y_y.add(centred * centred);
-    // Lost samples (a gap in the indices) restart the chain of second differences.
+/// Adds consecutive centred samples, the first at absolute index `first_index`, to a channel's
+/// sums, with the basis `cos` and `sin` of the same samples.
+fn add_channel(sums: &mut ChannelSums, first_index: u64, values: &[f64], cos: &[f64], sin: &[f64]) {
+    let Some(&first) = values.first() else {
+        return;
+    };
+    let reference = *sums.reference.get_or_insert(first);
+    // Lost samples (a gap in the indices) restart the chain of second differences; within the
+    // run of values the indices are consecutive.
     if sums
         .last_index
-        .is_some_and(|last| last.wrapping_add(1) != index)
+        .is_some_and(|last| last.wrapping_add(1) != first_index)
     {
         sums.seen = 0;
     }
-    sums.last_index = Some(index);
-    if sums.seen >= 2 {
-        let d2 = centred - 2.0 * sums.previous[1] + sums.previous[0];
-        sums.second_difference_sq.add(d2 * d2);
-        sums.second_difference_terms += 1;
+    sums.last_index = Some(first_index + values.len() as u64 - 1);
+    let [mut before, mut last] = sums.previous;
+    for ((&value, &cos), &sin) in values.iter().zip(cos).zip(sin) {
+        let centred = value - reference;
+        sums.moments
+            .add([centred * cos, centred * sin, centred, centred * centred]);
+        if sums.seen >= 2 {
+            let d2 = centred - 2.0 * last + before;
+            sums.second_difference_sq.add_one(d2 * d2);
+            sums.second_difference_terms += 1;
+        }
+        (before, last) = (last, centred);
+        sums.seen += 1;
     }
-    sums.previous = [sums.previous[1], centred];
-    sums.seen += 1;
+    sums.previous = [before, last];
 }
 
 /// The factored normal equations of a bank.
@@ -511,18 +636,19 @@ struct Solver {
 
 impl Solver {
     fn fit(&self, sums: &ChannelSums, second_difference_gain: f64) -> SyncFit {
-        let rhs = Vector3::new(sums.y_cos.value(), sums.y_sin.value(), sums.y.value());
+        let moments = &sums.moments;
+        let rhs = Vector3::new(moments.value(Y_COS), moments.value(Y_SIN), moments.value(Y));
         let coefficients = self.cholesky.solve(&rhs);
         let (a, b, c) = (coefficients[0], coefficients[1], coefficients[2]);
         // For the least-squares solution, RSS = yᵀy − βᵀXᵀy; rounding may make it slightly negative.
-        let rss = (sums.y_y.value() - coefficients.dot(&rhs)).max(0.0);
+        let rss = (moments.value(Y_Y) - coefficients.dot(&rhs)).max(0.0);
         let count = self.count as f64;
         let residual_std = (rss / (count - UNKNOWNS as f64)).sqrt();
         let sensor_noise_std = if sums.second_difference_terms > 0 {
             // The fitted sinusoid's own second differences are known: take them out.
             let terms = sums.second_difference_terms as f64;
             let synchronous = second_difference_gain * 0.5 * (a * a + b * b) * terms;
-            ((sums.second_difference_sq.value() - synchronous).max(0.0) / (6.0 * terms)).sqrt()
+            ((sums.second_difference_sq.value(0) - synchronous).max(0.0) / (6.0 * terms)).sqrt()
         } else {
             0.0
         };
@@ -582,6 +708,50 @@ mod tests {
             let diff = diff.min(TAU - diff);
             assert!(diff < 1e-14, "n = {n}: angle off by {diff:e} rad");
         }
+    }
+
+    #[test]
+    fn the_anchored_basis_matches_a_sine_and_cosine_per_sample() {
+        // 10,000 consecutive samples at a late start, an early one and one a day into a run, at
+        // every thesis test frequency and two odd ones, against `sin_cos` of the exact clock.
+        const TOLERANCE: f64 = 1e-15;
+        let mut worst = 0.0_f64;
+        for freq_rad_s in [
+            120.0, 205.0, 300.0, 440.0, 650.0, 1280.0, 1800.0, 2340.0, 2750.0, 31_415.9, 0.01,
+        ] {
+            let clock = PhaseClock::new(freq_rad_s, FS_HZ);
+            let mut basis = Basis::new(clock);
+            for start in [0, START + 17, 86_400 * 10_000 + 5] {
+                let (mut cos, mut sin) = (vec![0.0; 10_000], vec![0.0; 10_000]);
+                basis.fill(start, &mut cos, &mut sin);
+                for (i, (c, s)) in cos.iter().zip(&sin).enumerate() {
+                    let (want_sin, want_cos) = clock.angle_rad(start + i as u64).sin_cos();
+                    worst = worst.max((c - want_cos).abs()).max((s - want_sin).abs());
+                }
+            }
+        }
+        assert!(worst < TOLERANCE, "basis off by {worst:e}");
+    }
+
+    #[test]
+    fn a_long_block_equals_its_samples_fed_one_by_one() {
+        let samples = 10_000_u64;
+        let start = 86_400 * 10_000 + 3;
+        let mut rng = ChaCha8Rng::seed_from_u64(11);
+        let noise = Normal::new(0.0, 0.05).unwrap();
+        let clock = PhaseClock::new(OMEGA_RAD_S, FS_HZ);
+        let ys: Vec<f64> = (start..start + samples)
+            .map(|n| 1.5 * (clock.angle_rad(n) - 0.2).cos() + 0.1 + rng.sample(noise))
+            .collect();
+        let mut by_block = SyncBank::try_new(OMEGA_RAD_S, FS_HZ, 1).unwrap();
+        by_block.feed_block(start, &[&ys]).unwrap();
+        let mut by_sample = SyncBank::try_new(OMEGA_RAD_S, FS_HZ, 1).unwrap();
+        for (i, &y) in ys.iter().enumerate() {
+            by_sample.feed_sample(start + i as u64, &[y]).unwrap();
+        }
+        assert_eq!(by_block.fit(0).unwrap(), by_sample.fit(0).unwrap());
+        let fit = by_block.fit(0).unwrap();
+        assert!((fit.phasor - Phasor::from_polar(1.5, -0.2)).norm() < 0.01);
     }
 
     #[test]
