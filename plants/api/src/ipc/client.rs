@@ -27,7 +27,7 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PublishSu
 use iceoryx2::service::port_factory::request_response::PortFactory as RequestResponse;
 
 use super::discovery::{PlantNode, plant_node};
-use super::server::{MIN_WAIT, TELEMETRY_BUFFER};
+use super::server::{MIN_WAIT, TELEMETRY_BUFFER, yield_while_idle};
 use super::wire::{Reply, TelemetryHeader, WireAck, WireCommand, WireInfo, event};
 use super::{IpcError, Names, Pace, iox, iox_config, unix_ns};
 use crate::{
@@ -595,6 +595,7 @@ impl Connection {
             self.last_request = Instant::now();
             self.last_alive = self.last_request;
         }
+        let mut polling = stepping;
         loop {
             if let Some(done) = self.receive(out, stepping, stats)? {
                 return done;
@@ -628,11 +629,12 @@ impl Connection {
             if now >= deadline {
                 return Err(Fault::Plant(PlantError::Timeout(timeout)));
             }
-            if stepping && now < self.last_request + STEP_SPIN {
+            if polling && now < self.last_request + STEP_SPIN {
                 // The block asked for takes the plant tens of microseconds: poll rather than
                 // pay a sleep and a wake-up across processes. Yield, not spin: on a busy machine
-                // the plant may be waiting for this very core.
-                std::thread::yield_now();
+                // the plant may be waiting for this very core; and once a yield shows the
+                // machine busy, sleep until the plant notifies (see `yield_while_idle`).
+                polling = yield_while_idle();
                 continue;
             }
             let check_at = (self.last_alive + self.suspicion).max(self.next_node_check);

@@ -43,6 +43,26 @@ const CLEANUP: Duration = Duration::from_secs(1);
 /// microseconds, while a sleep and a wake-up across processes cost tens of microseconds each
 /// (`alc bench --ipc` measures what this buys). Bounded so that an idle plant does not spin.
 pub(super) const LOCKSTEP_SPIN: Duration = Duration::from_micros(300);
+/// A yield that took longer than this gave the core to other work: the machine is busy.
+pub(super) const BUSY_YIELD: Duration = Duration::from_micros(20);
+
+/// Yields the core once, for a lockstep poll; `false` when other work ran meanwhile (the yield
+/// took longer than [`BUSY_YIELD`]): the sign to stop polling and sleep until woken.
+///
+/// On an idle machine a yield returns at once and polling saves a sleep and a wake-up across
+/// processes per block. On a busy one each yield lets every other runnable task take its slice
+/// first (milliseconds), and the poller, never asleep, gets no wake-up preference when the other
+/// side answers: `alc bench --ipc` at load 12-14 on 2 cores measured 1-3 % of the in-process pace
+/// in three runs of five with the polls of 500 µs and 300 µs (49-50 % in the other two), and
+/// 18-39 % in five of five when both sides slept at once. Polling while the yields come back
+/// quickly keeps the idle figure (the yields return at once there) and sleeps under load. At
+/// load 19-20 every policy measured 0-2 %: a wake-up then waits for the slices of the ~10
+/// runnable tasks of its core, milliseconds for a block the plant computes in ~25 µs.
+pub(super) fn yield_while_idle() -> bool {
+    let start = Instant::now();
+    std::thread::yield_now();
+    start.elapsed() < BUSY_YIELD
+}
 /// Shorter waits are polls (a zero socket timeout would mean "forever"), or are not worth a sleep.
 pub(super) const MIN_WAIT: Duration = Duration::from_micros(10);
 
@@ -365,9 +385,13 @@ impl<P: Plant> Server<P> {
             // Lockstep, a block just went out: poll for the next request a moment.
             let served = self.stats.blocks;
             while self.stats.blocks == served && Instant::now() < until.min(wake) {
-                // Yield, not spin: on a busy machine the commander may need this core.
-                std::thread::yield_now();
+                // Yield, not spin: on a busy machine the commander may need this core; and
+                // once a yield shows the machine busy, sleep instead (see `yield_while_idle`).
+                let idle = yield_while_idle();
                 self.handle_requests()?;
+                if !idle {
+                    break;
+                }
             }
             if self.stats.blocks != served {
                 return Ok(true);
