@@ -149,26 +149,104 @@ fn bench_ipc(m: &std::sync::Arc<alc_sim::RigModel>) -> Result<()> {
             bail!("the benchmark plant refused {kind:?}: {}", ack.reason());
         }
     }
-    // Three rounds of 10 s of plant time in-process, then 1000 blocks (10 s) across processes:
-    // the fastest of each, so that both see the same load on a shared machine.
-    let n = 1000;
-    let mut best = f64::INFINITY;
-    let mut in_process = 0.0_f64;
-    for _ in 0..3 {
-        let r = alc_sim::bench::plant::<alc_sim::model::BlockStepper>(m, 10.0, 1, 1)?;
-        in_process = in_process.max(r.real_time_factor);
-        let t0 = Instant::now();
-        for _ in 0..n {
-            p.next_block(&mut b, Duration::from_millis(500))?;
-        }
-        best = best.min(t0.elapsed().as_secs_f64());
-    }
-    let blocks_per_s = n as f64 / best;
-    let rtf = blocks_per_s * alc_plant::BLOCK_LEN as f64 / p.describe().sample_rate_hz;
-    outln!(
-        "alc-sim --pace max with one subscriber: {blocks_per_s:.0} blocks/s = {rtf:.0}x real time; \
-         in-process in the same rounds {in_process:.0}x; ratio {:.0} %",
-        100.0 * rtf / in_process
-    );
+    let rounds = interleaved_rounds(m, &mut p, &mut b)?;
+    let rate_hz = p.describe().sample_rate_hz;
+    outln!("{}", rounds.line(rate_hz, &load_average()));
     Ok(())
+}
+
+/// Rounds of the interleaved comparison, and blocks per round: 30 × 100 blocks = 30 s of plant
+/// time each way.
+const ROUNDS: usize = 30;
+const ROUND_BLOCKS: usize = 100;
+
+/// Wall time of the same number of blocks in-process and across processes, in alternating rounds.
+#[derive(Debug, Default)]
+struct Interleaved {
+    in_process_s: Vec<f64>,
+    ipc_s: Vec<f64>,
+}
+
+/// Times [`ROUNDS`] rounds of [`ROUND_BLOCKS`] blocks of the benchmark's test point, alternately
+/// on an in-process rig of this thread and on the lockstep plant process `p`.
+///
+/// On a shared machine the load changes within a second (compilers start and stop), so rounds of
+/// a few tens of milliseconds, alternated, let both sides see the same load: the ratio of the
+/// summed times is then the price of crossing processes, not of the moment each side ran.
+fn interleaved_rounds(
+    m: &std::sync::Arc<alc_sim::RigModel>,
+    p: &mut alc_plant::ipc::IpcPlant,
+    b: &mut SampleBlock,
+) -> Result<Interleaved> {
+    let mut rig: alc_sim::SimRig = alc_sim::SimRig::new(
+        std::sync::Arc::clone(m),
+        "bench",
+        alc_sim::Start::Levitating,
+    )?;
+    let mut link = alc_engine::link::CommandLink::new();
+    for kind in alc_sim::bench::commands(m, 1) {
+        let ack = link.send(&mut rig, kind)?;
+        if !ack.accepted {
+            bail!("the in-process rig refused {kind:?}: {}", ack.reason());
+        }
+    }
+    let mut out = Interleaved::default();
+    for _ in 0..ROUNDS {
+        let t0 = Instant::now();
+        for _ in 0..ROUND_BLOCKS {
+            rig.next_block(b, Duration::from_millis(500))?;
+        }
+        out.in_process_s.push(t0.elapsed().as_secs_f64());
+        let t0 = Instant::now();
+        for _ in 0..ROUND_BLOCKS {
+            p.next_block(b, Duration::from_millis(500))?;
+        }
+        out.ipc_s.push(t0.elapsed().as_secs_f64());
+    }
+    Ok(out)
+}
+
+impl Interleaved {
+    /// Real-time factor of `seconds` of wall time for `rounds` rounds.
+    fn factor(rounds: usize, seconds: f64, rate_hz: f64) -> f64 {
+        (rounds * ROUND_BLOCKS * alc_plant::BLOCK_LEN) as f64 / rate_hz / seconds
+    }
+
+    /// The summed figures, and the median of the per-round ratios.
+    fn line(&self, rate_hz: f64, load: &str) -> String {
+        let total = |v: &[f64]| v.iter().sum::<f64>();
+        let (local_s, ipc_s) = (total(&self.in_process_s), total(&self.ipc_s));
+        let rounds = self.ipc_s.len();
+        let ipc = Self::factor(rounds, ipc_s, rate_hz);
+        let local = Self::factor(rounds, local_s, rate_hz);
+        let mut ratios: Vec<f64> = self
+            .in_process_s
+            .iter()
+            .zip(&self.ipc_s)
+            .map(|(l, i)| l / i)
+            .collect();
+        ratios.sort_by(f64::total_cmp);
+        let median = ratios.get(ratios.len() / 2).copied().unwrap_or(f64::NAN);
+        format!(
+            "alc-sim --pace max with one subscriber: {:.0} blocks/s = {ipc:.0}x real time; \
+             in-process in the same {rounds} alternating rounds {local:.0}x; ratio {:.0} % \
+             (median of the rounds {:.0} %; load average {load})",
+            (rounds * ROUND_BLOCKS) as f64 / ipc_s,
+            100.0 * ipc / local,
+            100.0 * median
+        )
+    }
+}
+
+/// The 1, 5 and 15 minute load averages, as the OS gives them (`?` where it does not).
+fn load_average() -> String {
+    std::fs::read_to_string("/proc/loadavg")
+        .ok()
+        .map(|text| {
+            text.split_whitespace()
+                .take(3)
+                .collect::<Vec<_>>()
+                .join(" ")
+        })
+        .unwrap_or_else(|| "?".into())
 }
