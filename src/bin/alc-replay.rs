@@ -56,6 +56,7 @@ fn run() -> Result<()> {
     );
     let config = ServeConfig {
         pace,
+        profile: format!("replay of {}", args.dir.display()),
         ..ServeConfig::default()
     };
     let mut server = Server::new(plant, &args.name, config)?;

@@ -25,6 +25,11 @@ pub struct ConsoleArgs {
     /// warning in the event log and the console goes on.
     #[arg(long, default_value_t = alc::recording::DEFAULT_MAX_MB)]
     record_max_mb: u64,
+    /// Observe the plant named by --plant without taking its lease: every command key is
+    /// refused, the all-stop too (an observer never commands; stop the rig from its
+    /// commanding console or its emergency stop).
+    #[arg(long, requires = "plant")]
+    observe: bool,
 }
 
 pub fn console(a: ConsoleArgs) -> Result<()> {
@@ -34,5 +39,6 @@ pub fn console(a: ConsoleArgs) -> Result<()> {
         no_color: std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty()),
         record_dir: (!a.no_record).then_some(a.record_dir),
         record_max_mb: a.record_max_mb,
+        observe: a.observe,
     })?)
 }

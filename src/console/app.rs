@@ -25,6 +25,8 @@ use alc_engine::sequence::{AbortCause, Action, Mode, Stage, TestPoint};
 pub const TRACE_LEN: usize = 2048;
 /// Entries kept in the event log.
 pub const LOG_LEN: usize = 200;
+/// Entries one PgUp/PgDn scrolls the event log by.
+pub const LOG_PAGE: usize = 3;
 /// Silence after which the console itself calls a connected plant lost, in milliseconds (the
 /// transport says so after 200 ms; this catches a plant thread that is stuck).
 pub const STALL_MS: u64 = 600;
@@ -75,6 +77,10 @@ pub enum Msg {
     Shutdown(&'static str),
     /// The terminal is gone (a draw or read failed).
     TerminalLost(String),
+    /// Blocks the plant sent that this console did not get (the transport's count).
+    Missed(u64),
+    /// Who runs the connected plant, as it publishes it (`None`: it does not say).
+    About(Option<alc_plant::ipc::PlantAbout>),
 }
 
 /// What `update` asks the shell to do.
@@ -99,6 +105,8 @@ pub enum Effect {
     RestartSim(Bearing),
     /// Leave (after an `AllStop`).
     Quit,
+    /// Take the control lease of the connected plant over (its holder must be gone).
+    TakeLease,
 }
 
 /// The connection to the plant.
@@ -116,6 +124,10 @@ pub enum Conn {
 pub enum Pending {
     Start,
     Switch(String),
+    /// Quit during a run (the run was all-stopped when `q` was pressed).
+    Quit,
+    /// Take the lease over.
+    TakeLease,
 }
 
 /// The overlay on top of the panels, if any.
@@ -159,8 +171,10 @@ pub struct LogEntry {
 /// Why an operator command is refused; logged as `<what>: <why>`, nothing is sent.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Refusal {
-    #[error("this console only observes (another one holds the lease)")]
+    #[error("this console only observes (another one holds the lease; T takes it over from a console that is gone)")]
     Observing,
+    #[error("observe mode (--observe): this console never commands the plant")]
+    ObserveMode,
     #[error("the plant is lost")]
     PlantLost,
     #[error("still connecting")]
@@ -221,6 +235,21 @@ pub struct App {
     link_flags: u32,
     pub overlay: Overlay,
     pub log: VecDeque<LogEntry>,
+    /// Observe mode (`--observe`): connected without the lease, every command key refused.
+    pub observe: bool,
+    /// The operator's user name (the shell sets it): a plant another user started is named
+    /// so before a switch to it.
+    pub user: String,
+    /// What the confirm of a plant switch warns of (another user's plant, a held lease).
+    pub switch_warning: Option<String>,
+    /// How many entries of the event log are scrolled past (0: the newest is at the bottom).
+    pub log_scroll: usize,
+    /// Blocks the plant sent that this console missed, since the connection.
+    pub missed: u64,
+    /// Who runs the connected plant and what it serves.
+    pub about: Option<alc_plant::ipc::PlantAbout>,
+    /// Plant sample at which the engine's current stage began (as far as the console saw).
+    pub stage_since: Option<u64>,
 }
 
 impl Default for App {
@@ -260,12 +289,22 @@ impl App {
             link_flags: 0,
             overlay: Overlay::None,
             log: VecDeque::new(),
+            observe: false,
+            user: String::new(),
+            switch_warning: None,
+            log_scroll: 0,
+            missed: 0,
+            about: None,
+            stage_since: None,
         }
     }
 
     pub fn log(&mut self, level: Level, text: impl Into<String>) {
         if self.log.len() == LOG_LEN {
             self.log.pop_front();
+        } else if self.log_scroll > 0 {
+            // Scrolled back, the view stays on the entries it shows.
+            self.log_scroll += 1;
         }
         self.log.push_back(LogEntry {
             at_ms: self.now_ms,
@@ -295,6 +334,9 @@ impl App {
 
     /// Whether commands can be sent now; otherwise why not.
     fn can_command(&self) -> Result<(), Refusal> {
+        if self.observe {
+            return Err(Refusal::ObserveMode);
+        }
         match &self.conn {
             Conn::Live if self.lease => Ok(()),
             Conn::Live => Err(Refusal::Observing),
@@ -395,6 +437,8 @@ pub fn update(app: &mut App, msg: Msg) -> Vec<Effect> {
             );
             app.plant_name = Some(info.name.clone());
             app.info = Some(info);
+            app.about = None;
+            app.missed = 0;
             app.lease = lease;
             app.sim_bearing = sim_bearing;
             app.conn = Conn::Live;
@@ -420,6 +464,7 @@ pub fn update(app: &mut App, msg: Msg) -> Vec<Effect> {
         Msg::Engine(view) => {
             let view = *view;
             if view.stage != app.engine.stage {
+                app.stage_since = app.last.as_ref().map(|b| b.first_sample);
                 app.log(Level::Ok, format!("stage {}", view.stage.label()));
                 if view.stage == Stage::Report
                     && let Some(f) = &view.force
@@ -509,6 +554,14 @@ pub fn update(app: &mut App, msg: Msg) -> Vec<Effect> {
             app.quit = true;
             let _ = why;
             vec![Effect::AllStop("terminal lost"), Effect::Quit]
+        }
+        Msg::Missed(n) => {
+            app.missed = n;
+            vec![]
+        }
+        Msg::About(about) => {
+            app.about = about;
+            vec![]
         }
     }
 }
@@ -643,12 +696,25 @@ fn command(app: &mut App, cmd: Command) -> Vec<Effect> {
             if matches!(app.overlay, Overlay::Confirm(_)) {
                 app.overlay = Overlay::None;
             }
+            if app.observe {
+                // An observer never commands, not even the all-stop: on a real rig the
+                // commanding console, or the rig's own emergency stop, stops it.
+                app.log(
+                    Level::Abort,
+                    "ALL-STOP not sent: this console only observes (--observe); stop the rig \
+                     from its commanding console or with its emergency stop",
+                );
+                return vec![];
+            }
             app.all_stop("operator")
         }
         Command::Quit => {
-            app.log(Level::Ok, "quit");
-            app.quit = true;
-            vec![Effect::AllStop("quit"), Effect::Quit]
+            if app.engine.running() {
+                // Stopped at once, as any quit; leaving is asked.
+                app.overlay = Overlay::Confirm(Pending::Quit);
+                return app.all_stop("quit asked during a run");
+            }
+            quit(app)
         }
         Command::Help => {
             app.overlay = match app.overlay {
@@ -680,6 +746,9 @@ fn command(app: &mut App, cmd: Command) -> Vec<Effect> {
             }
         }
         Command::TestPoint => {
+            if app.observe {
+                return app.refuse("test point", Refusal::ObserveMode);
+            }
             if app.engine.running() {
                 return app.refuse("test point", Refusal::PointBetweenRuns);
             }
@@ -704,6 +773,9 @@ fn command(app: &mut App, cmd: Command) -> Vec<Effect> {
             vec![Effect::Engine(Action::Next)]
         }
         Command::ToggleMode => {
+            if app.observe {
+                return app.refuse("mode", Refusal::ObserveMode);
+            }
             app.mode = match app.mode {
                 Mode::Manual => Mode::Auto,
                 Mode::Auto => Mode::Manual,
@@ -731,13 +803,56 @@ fn command(app: &mut App, cmd: Command) -> Vec<Effect> {
             }
             vec![]
         }
+        Command::LogOlder => {
+            app.log_scroll = (app.log_scroll + LOG_PAGE).min(app.log.len().saturating_sub(1));
+            vec![]
+        }
+        Command::LogNewer => {
+            app.log_scroll = app.log_scroll.saturating_sub(LOG_PAGE);
+            vec![]
+        }
+        Command::TakeLease => take_lease(app),
+    }
+}
+
+/// Leaves: all-stop, then quit.
+fn quit(app: &mut App) -> Vec<Effect> {
+    app.log(Level::Ok, "quit");
+    app.quit = true;
+    vec![Effect::AllStop("quit"), Effect::Quit]
+}
+
+/// `T`: asks to take the lease over, when this console could command but another holds it.
+fn take_lease(app: &mut App) -> Vec<Effect> {
+    if app.observe {
+        return app.refuse("take-over", Refusal::ObserveMode);
+    }
+    match &app.conn {
+        Conn::Live if app.lease => {
+            app.log(Level::Ok, "take-over: this console holds the lease already");
+            vec![]
+        }
+        Conn::Live => {
+            app.overlay = Overlay::Confirm(Pending::TakeLease);
+            vec![]
+        }
+        Conn::Lost(_) => app.refuse("take-over", Refusal::PlantLost),
+        Conn::Connecting(_) => app.refuse("take-over", Refusal::Connecting),
+        Conn::None => app.refuse("take-over", Refusal::NoPlant),
     }
 }
 
 /// The confirm dialog: `y` carries out the pending action, any other key cancels it.
 fn confirm_key(app: &mut App, p: Pending, k: KeyEvent) -> Vec<Effect> {
     if k.code != CONFIRM_KEY {
-        app.log(Level::Ok, "cancelled");
+        app.log(
+            Level::Ok,
+            if p == Pending::Quit {
+                "quit cancelled: the run stays all-stopped"
+            } else {
+                "cancelled"
+            },
+        );
         return vec![];
     }
     match p {
@@ -764,6 +879,11 @@ fn confirm_key(app: &mut App, p: Pending, k: KeyEvent) -> Vec<Effect> {
             app.plant_name = Some(name.clone());
             app.last = None;
             vec![Effect::AllStop("plant switch"), Effect::Connect(name)]
+        }
+        Pending::Quit => quit(app),
+        Pending::TakeLease => {
+            app.log(Level::Warn, "taking the lease over");
+            vec![Effect::TakeLease]
         }
     }
 }
@@ -822,6 +942,7 @@ fn picker_key(app: &mut App, mut p: Picker, k: KeyEvent) -> Vec<Effect> {
                 app.log(Level::Ok, format!("already on '{name}'"));
                 return vec![];
             }
+            app.switch_warning = p.warning(&name, &app.user);
             app.overlay = Overlay::Confirm(Pending::Switch(name));
             return vec![];
         }

@@ -100,6 +100,7 @@ pub fn entry(name: &str) -> PlantEntry {
         pace: Pace::Realtime,
         controlled: false,
         pid: 1,
+        about: None,
     }
 }
 

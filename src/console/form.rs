@@ -62,6 +62,12 @@ pub enum FormError {
     Limits(#[from] alc_plant::LimitError),
     #[error("{what} '{value_n} N' must not be negative")]
     Negative { what: &'static str, value_n: f64 },
+    /// A key that is no part of a number, typed into a number field (it is not taken).
+    #[error("'{key}' is not taken: the {what} is a number (digits, '.', '-', 'e')")]
+    NotANumberKey { what: &'static str, key: char },
+    /// The field is full (it is not taken).
+    #[error("the {what} holds at most {FIELD_LEN} characters")]
+    FieldFull { what: &'static str },
 }
 
 /// What a key did to the form.
@@ -111,6 +117,16 @@ impl Form {
         f
     }
 
+    /// The focused field as a message names it.
+    fn focus_name(&self) -> &'static str {
+        match self.focus {
+            Field::Freq => "frequency",
+            Field::Force => "force",
+            Field::Static => "static load",
+            Field::Bearing => "bearing",
+        }
+    }
+
     fn text_mut(&mut self) -> Option<&mut String> {
         match self.focus {
             Field::Freq => Some(&mut self.freq),
@@ -148,14 +164,26 @@ impl Form {
             }
             KeyCode::Char(c) if c.is_ascii_digit() || c == '.' || c == '-' || c == 'e' => {
                 let fresh = std::mem::replace(&mut self.fresh, false);
+                let what = self.focus_name();
+                let mut full = false;
                 if let Some(t) = self.text_mut() {
                     if fresh {
                         t.clear();
                     }
                     if t.len() < FIELD_LEN {
                         t.push(c);
+                    } else {
+                        full = true;
                     }
                 }
+                self.error = full.then_some(FormError::FieldFull { what });
+            }
+            // Refused with a message, never dropped silently.
+            KeyCode::Char(key) if self.focus != Field::Bearing => {
+                self.error = Some(FormError::NotANumberKey {
+                    what: self.focus_name(),
+                    key,
+                });
             }
             _ => {}
         }

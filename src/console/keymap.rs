@@ -23,6 +23,8 @@ pub enum Key {
     Ctrl(char),
     Esc,
     Enter,
+    PageUp,
+    PageDown,
 }
 
 impl Key {
@@ -39,6 +41,8 @@ impl Key {
             }
             Key::Esc => k.code == KeyCode::Esc,
             Key::Enter => k.code == KeyCode::Enter,
+            Key::PageUp => k.code == KeyCode::PageUp,
+            Key::PageDown => k.code == KeyCode::PageDown,
         }
     }
 
@@ -49,6 +53,8 @@ impl Key {
             Key::Ctrl(c) => format!("Ctrl-{}", c.to_ascii_uppercase()),
             Key::Esc => "Esc".into(),
             Key::Enter => "Enter".into(),
+            Key::PageUp => "PgUp".into(),
+            Key::PageDown => "PgDn".into(),
         }
     }
 }
@@ -87,6 +93,12 @@ pub enum Command {
     Help,
     CloseHelp,
     Quit,
+    /// Scroll the event log back (older messages).
+    LogOlder,
+    /// Scroll the event log forth (newer messages).
+    LogNewer,
+    /// Take the control lease over from a console that is gone (asks y).
+    TakeLease,
 }
 
 /// When the footer shows a binding. The key is read in its contexts whatever the state: when
@@ -284,6 +296,30 @@ pub const KEYS: &[KeyBinding] = &[
         when: When::Always,
     },
     KeyBinding {
+        keys: &[Key::PageUp],
+        command: Command::LogOlder,
+        contexts: &[Context::Main],
+        footer: Label::Hidden,
+        help: "event log: older messages (each shown in full)",
+        when: When::Always,
+    },
+    KeyBinding {
+        keys: &[Key::PageDown],
+        command: Command::LogNewer,
+        contexts: &[Context::Main],
+        footer: Label::Hidden,
+        help: "event log: newer messages",
+        when: When::Always,
+    },
+    KeyBinding {
+        keys: &[Key::Char('T')],
+        command: Command::TakeLease,
+        contexts: &[Context::Main],
+        footer: Label::Hidden,
+        help: "take the lease over from a console that is gone (asks y)",
+        when: When::Always,
+    },
+    KeyBinding {
         keys: &[Key::Esc, Key::Char('q'), Key::Enter],
         command: Command::CloseHelp,
         contexts: &[Context::Help],
@@ -467,6 +503,8 @@ mod tests {
                         Key::Ctrl(c) => KeyEvent::new(KeyCode::Char(c), KeyModifiers::CONTROL),
                         Key::Esc => KeyEvent::new(KeyCode::Esc, KeyModifiers::NONE),
                         Key::Enter => KeyEvent::new(KeyCode::Enter, KeyModifiers::NONE),
+                        Key::PageUp => KeyEvent::new(KeyCode::PageUp, KeyModifiers::NONE),
+                        Key::PageDown => KeyEvent::new(KeyCode::PageDown, KeyModifiers::NONE),
                     };
                     assert_eq!(lookup(ctx, &ev), Some(b.command), "{} in {ctx:?}", k.name());
                 }

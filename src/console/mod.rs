@@ -60,6 +60,10 @@ pub struct ConsoleOptions {
     pub record_dir: Option<PathBuf>,
     /// Size cap of each recording, in MB (10^6 bytes).
     pub record_max_mb: u64,
+    /// Connect without taking the lease and refuse every command key (the all-stop too: an
+    /// observer never commands). Meant with `plant`: without it the console observes the
+    /// simulation it started itself, which nobody commands.
+    pub observe: bool,
 }
 
 impl Default for ConsoleOptions {
@@ -70,6 +74,7 @@ impl Default for ConsoleOptions {
             no_color: false,
             record_dir: Some(PathBuf::from("recordings")),
             record_max_mb: crate::recording::DEFAULT_MAX_MB,
+            observe: false,
         }
     }
 }
@@ -85,6 +90,7 @@ pub(crate) struct Settings {
     pub safe_log: Option<PathBuf>,
     pub record_dir: Option<PathBuf>,
     pub record_max_mb: u64,
+    pub observe: bool,
 }
 
 /// Runs the console until the operator quits or a signal ends it.
@@ -99,5 +105,6 @@ pub fn run(opts: ConsoleOptions) -> Result<(), ConsoleError> {
         safe_log: env("ALC_CONSOLE_SAFE_LOG").map(PathBuf::from),
         record_dir: opts.record_dir,
         record_max_mb: opts.record_max_mb,
+        observe: opts.observe,
     })
 }

@@ -1,12 +1,17 @@
 //! The plant picker: the running plants as listed ([`Picker`]), what its keys do
-//! ([`Picker::key`]) and why a listing failed ([`PlantListError`]).
+//! ([`Picker::key`]), how a plant is described ([`describe`]) and why a listing failed
+//! ([`PlantListError`]).
 //!
 //! Pure: `app` opens it, asks the shell for the list and confirms a switch. Its keys are its
 //! own and are shown in its hint line, [`HINT`]; only the all-stop of the keymap reaches past it.
+//! Each plant takes two lines: name, kind, pace, who started it (user@host, pid) and when; then
+//! its profile and who holds its lease, as the plant itself publishes them (`alc_plant::ipc`
+//! discovery). A switch to a plant another user started, or whose lease another console holds,
+//! names that in the confirmation ([`Picker::warning`]).
 
 use std::sync::Arc;
 
-use alc_plant::ipc::{IpcError, PlantEntry};
+use alc_plant::ipc::{IpcError, PlantAbout, PlantEntry};
 use crossterm::event::{KeyCode, KeyEvent};
 
 /// The picker's keys, as its last line shows them.
@@ -106,6 +111,94 @@ impl Picker {
     }
 }
 
+impl Picker {
+    /// What a switch to `name` must warn of: a plant another user than `user` started, a
+    /// lease another console holds. `None` when there is nothing to say.
+    pub fn warning(&self, name: &str, user: &str) -> Option<String> {
+        let Some(Ok(list)) = &self.entries else {
+            return None;
+        };
+        let e = list.iter().find(|e| e.name == name)?;
+        let mut notes = Vec::new();
+        match &e.about {
+            Some(a) => {
+                if a.user != user {
+                    notes.push(format!(
+                        "'{name}' was started by another user: {}@{} (pid {})",
+                        a.user, a.host, a.pid
+                    ));
+                }
+                if let Some(h) = &a.holder {
+                    notes.push(format!("its lease is held by {h}: you will only observe"));
+                }
+            }
+            None if e.controlled => {
+                notes.push("another console holds its lease: you will only observe".into());
+            }
+            None => notes.push(format!("'{name}' does not say who started it")),
+        }
+        (!notes.is_empty()).then(|| notes.join("; "))
+    }
+}
+
+/// The two lines of a plant in the picker:
+/// `sim-42  sim realtime  alice@rig-pc pid 4242 since 2026-12-15 14:02 UTC` and
+/// `bearing soft · lease bob@desk pid 77` (or `lease free`).
+pub fn describe(e: &PlantEntry) -> (String, String) {
+    let head = format!("{:<16} {:<4} {:<9}", e.name, e.kind.to_string(), e.pace.to_string());
+    match &e.about {
+        Some(PlantAbout {
+            user,
+            host,
+            pid,
+            started_unix_s,
+            profile,
+            holder,
+        }) => {
+            let lease = holder
+                .as_ref()
+                .map_or("lease free".to_string(), |h| format!("lease {h}"));
+            let profile = if profile.is_empty() { "—" } else { profile };
+            (
+                format!(
+                    "{head} {user}@{host} pid {pid} since {}",
+                    utc(*started_unix_s)
+                ),
+                format!("{profile} · {lease}"),
+            )
+        }
+        None => (
+            format!("{head} pid {}", e.pid),
+            format!(
+                "(no about record) · lease {}",
+                if e.controlled { "held" } else { "free" }
+            ),
+        ),
+    }
+}
+
+/// Seconds since the Unix epoch as `YYYY-MM-DD HH:MM UTC` (the civil calendar, proleptic
+/// Gregorian).
+pub fn utc(unix_s: u64) -> String {
+    let days = (unix_s / 86_400) as i64;
+    let secs = unix_s % 86_400;
+    // Days to civil date (H. Hinnant's algorithm).
+    let z = days + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z.rem_euclid(146_097);
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let d = doy - (153 * mp + 2) / 5 + 1;
+    let m = if mp < 10 { mp + 3 } else { mp - 9 };
+    let y = yoe + era * 400 + i64::from(m <= 2);
+    format!(
+        "{y:04}-{m:02}-{d:02} {:02}:{:02} UTC",
+        secs / 3600,
+        (secs % 3600) / 60
+    )
+}
+
 impl Default for Picker {
     fn default() -> Self {
         Picker::new()
@@ -167,6 +260,64 @@ mod tests {
         assert_eq!(update(&mut app, key_msg('r')), vec![Effect::ListPlants]);
         update(&mut app, code(KeyCode::Esc));
         assert_eq!(app.overlay, Overlay::None);
+    }
+
+    fn foreign(name: &str, user: &str, holder: bool) -> PlantEntry {
+        let mut e = entry(name);
+        e.about = Some(PlantAbout {
+            user: user.into(),
+            host: "rig-pc".into(),
+            pid: 4242,
+            started_unix_s: 1_765_807_320,
+            profile: "rig alctr-2017, bearing soft".into(),
+            holder: holder.then(|| alc_plant::ipc::LeaseHolder {
+                who: "bob@desk".into(),
+                pid: 77,
+                silent: false,
+            }),
+        });
+        e.controlled = holder;
+        e
+    }
+
+    #[test]
+    fn a_plant_is_described_by_who_started_it_and_who_holds_its_lease() {
+        let (a, b) = describe(&foreign("rig-b", "alice", true));
+        assert!(
+            a.contains("rig-b") && a.contains("alice@rig-pc pid 4242"),
+            "{a}"
+        );
+        assert!(a.contains("since 2025-12-15 14:02 UTC"), "{a}");
+        assert_eq!(b, "rig alctr-2017, bearing soft · lease bob@desk pid 77");
+        let (_, b) = describe(&foreign("rig-b", "alice", false));
+        assert!(b.ends_with("lease free"), "{b}");
+        let (a, b) = describe(&entry("old"));
+        assert!(a.contains("pid 1") && b.contains("no about record"), "{a} {b}");
+        assert_eq!(utc(0), "1970-01-01 00:00 UTC");
+        assert_eq!(utc(951_782_400 + 3_661), "2000-02-29 01:01 UTC");
+    }
+
+    #[test]
+    fn a_switch_to_another_users_plant_warns_in_the_confirmation() {
+        let mut app = live();
+        app.user = "carol".into();
+        update(&mut app, key_msg('p'));
+        update(
+            &mut app,
+            Msg::PlantList(Ok(vec![foreign("rig-b", "alice", true), entry("sim-1")])),
+        );
+        update(&mut app, key_msg('1'));
+        assert_eq!(
+            app.overlay,
+            Overlay::Confirm(Pending::Switch("rig-b".into()))
+        );
+        let w = app.switch_warning.clone().unwrap();
+        assert!(w.contains("started by another user: alice@rig-pc (pid 4242)"), "{w}");
+        assert!(w.contains("lease is held by bob@desk pid 77"), "{w}");
+        let mut p = Picker::new();
+        p.listed(Ok(vec![foreign("mine", "carol", false)]), None);
+        assert_eq!(p.warning("mine", "carol"), None);
+        assert_eq!(p.warning("absent", "carol"), None);
     }
 
     #[test]

@@ -87,6 +87,8 @@ enum PlantCmd {
     Abort(AbortCause),
     Command(CommandKind),
     Shutdown(&'static str),
+    /// Take the lease of the connected plant over.
+    TakeLease,
 }
 
 /// The simulations the console started, by plant name.
@@ -224,6 +226,7 @@ pub fn run(opts: Settings) -> Result<()> {
         let tx = tx.clone();
         let (done_tx, done_rx) = mpsc::channel::<()>();
         let sims = Arc::clone(&sims);
+        let observe = opts.observe;
         let record_dir = opts
             .record_dir
             .clone()
@@ -231,7 +234,7 @@ pub fn run(opts: Settings) -> Result<()> {
         thread::Builder::new()
             .name("plant".into())
             .spawn(move || {
-                plant_thread(plant_rx, tx, t0, sims, record_dir);
+                plant_thread(plant_rx, tx, t0, sims, record_dir, observe);
                 let _ = done_tx.send(());
             })
             .map_err(|source| ConsoleError::Thread {
@@ -298,6 +301,14 @@ pub fn run(opts: Settings) -> Result<()> {
         Theme::color()
     };
     let mut app = App::new();
+    app.observe = opts.observe;
+    app.user = alc_plant::ipc::this_user();
+    if opts.observe {
+        app.log(
+            super::alarms::Level::Warn,
+            "observe mode: the lease is never taken and every command key is refused",
+        );
+    }
     let result = event_loop(
         &mut app,
         &mut terminal,
@@ -379,6 +390,9 @@ fn event_loop(
                     let _ = plant_tx.send(PlantCmd::Connect(name));
                 }
                 Effect::ListPlants => list_in_background(),
+                Effect::TakeLease => {
+                    let _ = plant_tx.send(PlantCmd::TakeLease);
+                }
                 Effect::RestartSim(bearing) => match start_sim(bearing, None) {
                     Ok(name) => {
                         let old = app.plant_name.clone();
@@ -480,6 +494,7 @@ fn plant_thread(
     t0: Instant,
     sims: Sims,
     record_dir: Option<(PathBuf, RecordLimits)>,
+    observe: bool,
 ) {
     let mut plant: Option<Link> = None;
     let mut core: Option<EngineCore> = None;
@@ -490,6 +505,10 @@ fn plant_thread(
     let mut dropped = 0u64;
     let mut block = Box::new(SampleBlock::empty());
     let mut reconnections = 0u64;
+    // The plant process connected to: a reconnection to the same one (after a stall) is no
+    // new plant, and claims nothing.
+    let mut instance: Option<u64> = None;
+    let mut last_missed = 0u64;
     let mut lost_reported = false;
     let safe_stop =
         |plant: &mut Option<Link>, core: &mut Option<EngineCore>, out: &mut Vec<Msg>, why: &str| {
@@ -532,6 +551,12 @@ fn plant_thread(
                         let _ = c.action(p.dyn_plant(), a, &mut out);
                     }
                 }
+                PlantCmd::TakeLease => {
+                    if let Some(p) = plant.as_mut() {
+                        let msg = take_over(p.ipc_mut());
+                        out.push(Msg::Log(msg));
+                    }
+                }
                 PlantCmd::Abort(cause) => {
                     if let (Some(p), Some(c)) = (plant.as_mut(), core.as_mut()) {
                         let _ = c.abort(p.dyn_plant(), cause, &mut out);
@@ -556,6 +581,7 @@ fn plant_thread(
                         Instant::now() + Duration::from_secs(if spawned { 30 } else { 3 });
                     let cfg = ClientConfig {
                         connect_timeout: Duration::from_millis(300),
+                        observe_only: observe,
                         ..ClientConfig::default()
                     };
                     loop {
@@ -572,6 +598,7 @@ fn plant_thread(
                                     }
                                 }
                                 reconnections = p.reconnections();
+                                instance = p.instance();
                                 lost_reported = false;
                                 push(
                                     &tx,
@@ -585,6 +612,8 @@ fn plant_thread(
                                 plant = Some(Link::open(p, record_dir.as_ref(), &mut |m| {
                                     push(&tx, &mut outbox, m)
                                 }));
+                                let about = alc_plant::ipc::plant_about(&name).ok().flatten();
+                                push(&tx, &mut outbox, Msg::About(about));
                                 break;
                             }
                             Err(e) if Instant::now() >= deadline => {
@@ -612,6 +641,14 @@ fn plant_thread(
                         out.push(Msg::Log(format!("warning: {w}; the console goes on")));
                     }
                     let lease = p.ipc().holds_lease();
+                    let missed = p.ipc().stats().blocks_missed;
+                    if missed < last_missed {
+                        last_missed = 0; // a new connection counts from 0
+                    }
+                    if missed != last_missed {
+                        last_missed = missed;
+                        out.push(Msg::Missed(missed));
+                    }
                     let arrived = t0.elapsed().as_millis() as u64;
                     let mut s = c.block(p.dyn_plant(), &block, arrived, lease, &mut out);
                     s.dropped = dropped;
@@ -625,8 +662,21 @@ fn plant_thread(
                 }
                 Err(PlantError::Timeout(_)) => {}
                 Err(PlantError::Lost(why)) => {
-                    if p.ipc().reconnections() > reconnections {
+                    let same = p.ipc().instance() == instance;
+                    if p.ipc().reconnections() > reconnections && same {
+                        // The same process after a stall: the run ended when it was lost;
+                        // blocks arrive again from the plant that was there.
                         reconnections = p.ipc().reconnections();
+                        push(
+                            &tx,
+                            &mut outbox,
+                            Msg::Log(
+                                "the plant answers again: the same instance, after a stall".into(),
+                            ),
+                        );
+                    } else if p.ipc().reconnections() > reconnections {
+                        reconnections = p.ipc().reconnections();
+                        instance = p.ipc().instance();
                         // Another instance: what was identified is stale, the run ends and
                         // nothing more of it is sent. A fresh engine.
                         let cause = AbortCause::Plant(format!("it restarted: {why}"));
@@ -658,6 +708,30 @@ fn plant_thread(
     if let Some(mut p) = plant {
         p.ipc_mut().release_lease();
         p.close();
+    }
+}
+
+/// Takes the lease of `p` over; what happened, for the event log. The plant frees the lease
+/// of a console that died (its node is dead) within its housekeeping period, so a take-over
+/// succeeds once the holder is gone; a live holder, even a stopped or silent one, keeps its
+/// command port, and the take-over is refused naming it.
+fn take_over(p: &mut IpcPlant) -> String {
+    if p.take_lease() {
+        return "lease taken over: this console commands now".into();
+    }
+    let name = p.describe().name.clone();
+    match alc_plant::ipc::lease_holder(&name) {
+        Ok(Some(h)) => format!(
+            "take-over refused: the lease is held by {h}, which is alive{}: it must quit or be \
+             stopped first",
+            if h.silent {
+                " but silent (the plant's watchdog has ramped the shakers down)"
+            } else {
+                " and commanding"
+            }
+        ),
+        Ok(None) => "take-over refused: another console holds the lease".into(),
+        Err(e) => format!("take-over refused: {}", chain(&e)),
     }
 }
 

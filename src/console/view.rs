@@ -92,6 +92,27 @@ fn panel<'a>(title: &str, stale: bool, t: &Theme) -> Block<'a> {
     }
 }
 
+/// The first of `candidates` (longest first) that fits a panel `width` wide as its title with
+/// a border cell to spare, counting the "stale · " a stale panel puts before it; else the last.
+fn fit(width: u16, stale: bool, candidates: &[String]) -> String {
+    let room = (width as usize).saturating_sub(3 + if stale { 8 } else { 0 });
+    candidates
+        .iter()
+        .find(|c| c.chars().count() <= room)
+        .or(candidates.last())
+        .cloned()
+        .unwrap_or_default()
+}
+
+/// Whether the run has identified a force: the adaptive stage has measured (before it, a
+/// stage measures the residual only, and the force it implies is no identification).
+fn force_identified(app: &App) -> bool {
+    app.engine
+        .convergence
+        .iter()
+        .any(|(label, _)| label.starts_with("adapt"))
+}
+
 /// Whether the plant's readings on screen are frozen: the plant is lost.
 fn readings_stale(app: &App) -> bool {
     matches!(app.conn, Conn::Lost(_)) && app.last.is_some()
@@ -130,16 +151,19 @@ pub fn view(f: &mut Frame, app: &App, t: &Theme) {
     let big = area.height >= 32;
     let top_h = if big { 12 } else { 8 };
     let mid_h = if big { 10 } else { 7 };
-    let [header, status, top, mid, events, footer] = area.layout(&Layout::vertical([
+    let status_text = status_lines(app, area.width, t);
+    let [header, point, status, top, mid, events, footer] = area.layout(&Layout::vertical([
         Constraint::Length(1),
         Constraint::Length(1),
+        Constraint::Length(status_text.len() as u16),
         Constraint::Length(top_h),
         Constraint::Length(mid_h),
-        Constraint::Fill(1),
+        Constraint::Min(3),
         Constraint::Length(1),
     ]));
     header_line(f, header, app, t);
-    status_line(f, status, app, t);
+    f.render_widget(Line::styled(header_point(app), t.accent), point);
+    f.render_widget(Paragraph::new(status_text), status);
     let [gaps, coils, accel] = top.layout(&Layout::horizontal([
         Constraint::Length(22),
         Constraint::Length(22),
@@ -217,44 +241,69 @@ fn header_line(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
     )));
     s.push(if app.lease {
         Span::styled("LEASE", t.ok)
+    } else if app.observe {
+        Span::styled("OBSERVE", t.warn)
     } else {
-        Span::styled("observer", t.warn)
+        Span::styled("observer · T take over", t.warn)
     });
     f.render_widget(Line::from(s), area);
 }
 
 /// ```text
-///  IDENTIFY 1/2 [HOLD n] manual │ ■ ABORT: coil Bb 7.90 A … LATCHED a re-arm  (or ▲ warning, ■ SAFE)
+///  soft bearing │ 650 rad/s 103.4 Hz 350 N static 175 N │ missed 0 dropped 0
 /// ```
-fn status_line(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
-    let mut spans = vec![Span::styled(
-        format!(" {}", app.engine.stage.label().to_uppercase()),
-        t.title,
-    )];
-    if app.engine.holding {
-        spans.push(Span::styled(" [HOLD n]", t.key));
-    }
-    spans.push(Span::raw(format!(" {} │", mode_name(app.mode))));
-    let line = if let Some(l) = &app.latched {
-        Line::from(vec![
-            Span::styled(format!(" ■ {l} — LATCHED "), t.alarm),
-            Span::styled(" a re-arm", t.key),
-        ])
+/// The second header line: what the rig serves, the test point (rad/s and Hz), and the
+/// blocks this console missed (the transport's count) and summaries it dropped (a busy screen).
+fn header_point(app: &App) -> String {
+    let profile = match (app.sim_bearing, &app.about) {
+        (Some(b), _) => format!("{} bearing", b.name()),
+        (None, Some(a)) if !a.profile.is_empty() => a.profile.clone(),
+        _ => "profile not stated".into(),
+    };
+    let p = &app.point;
+    format!(
+        " {profile} │ {:.0} rad/s {:.1} Hz {:.0} N static {:.0} N │ missed {} dropped {}",
+        p.freq_rad_s,
+        p.freq_rad_s / std::f64::consts::TAU,
+        p.excitation_n,
+        p.static_n,
+        app.missed,
+        app.dropped
+    )
+}
+
+/// How long the latest warning of the event log stands in the status line, in milliseconds.
+pub const RECENT_MS: u64 = 8000;
+/// Most lines the status takes (a long message continues below the first line).
+const STATUS_MAX_LINES: usize = 6;
+
+/// What the status line says after the stage, and in which style: a latched abort, the
+/// latest warning or refusal of the log (for [`RECENT_MS`]), a lost plant, stale data, the
+/// worst alarm, the result, or that the shakers are on or off.
+fn status_message(app: &App, t: &Theme) -> (String, Style) {
+    let recent = app
+        .log
+        .back()
+        .filter(|e| e.level >= Level::Warn && app.now_ms.saturating_sub(e.at_ms) < RECENT_MS);
+    if let Some(l) = &app.latched {
+        (format!("■ {l} — LATCHED · a re-arm"), t.alarm)
+    } else if let Some(e) = recent {
+        (format!("▲ {}", e.text), t.level(e.level))
     } else if let Conn::Lost(why) = &app.conn {
-        Line::styled(format!(" ▲ plant lost: {why}"), t.alarm)
+        (format!("▲ plant lost: {why}"), t.alarm)
     } else if let Some(s) = &app.stale {
-        Line::styled(format!(" ▲ {s}"), t.warn)
+        (format!("▲ {s}"), t.warn)
     } else if let Some(a) = app.alarms.iter().max_by_key(|a| a.level) {
         let more = if app.alarms.len() > 1 {
             format!(" (+{})", app.alarms.len() - 1)
         } else {
             String::new()
         };
-        Line::styled(format!(" ▲ {}{more}", a.text), t.level(a.level))
+        (format!("▲ {}{more}", a.text), t.level(a.level))
     } else if let Some((class, reason)) = &app.engine.result {
-        Line::styled(
+        (
             format!(
-                " ■ result {class}{}",
+                "■ result {class}{}",
                 reason
                     .as_ref()
                     .map(|r| format!(": {r}"))
@@ -263,12 +312,49 @@ fn status_line(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
             t.text,
         )
     } else if app.last.as_ref().is_some_and(|b| shakers_on(&b.settings)) {
-        Line::styled(" ● SHAKERS ON", t.warn)
+        ("● SHAKERS ON".into(), t.warn)
     } else {
-        Line::styled(" ■ SAFE: shakers off", t.ok)
-    };
-    spans.extend(line.spans);
-    f.render_widget(Line::from(spans), area);
+        ("■ SAFE: shakers off".into(), t.ok)
+    }
+}
+
+/// ```text
+///  IDENTIFY 1/2 [HOLD n] manual │ ▲ start: a run is going on           (or ■ SAFE …)
+///  … a message too long for one line goes on, in full, on the lines below
+/// ```
+/// The status: the stage, then [`status_message`], word-wrapped in full onto as many lines
+/// as it needs (at most [`STATUS_MAX_LINES`]).
+fn status_lines(app: &App, width: u16, t: &Theme) -> Vec<Line<'static>> {
+    let mut spans = vec![Span::styled(
+        format!(" {}", app.engine.stage.label().to_uppercase()),
+        t.title,
+    )];
+    if let (true, Some(n0), Some(b)) = (app.engine.running(), app.stage_since, &app.last) {
+        // Plant time in the stage.
+        spans.push(Span::raw(format!(
+            " +{:.1} s",
+            b.first_sample.saturating_sub(n0) as f64 / b.sample_rate_hz
+        )));
+    }
+    if app.engine.holding {
+        spans.push(Span::styled(" [HOLD n]", t.key));
+    }
+    spans.push(Span::raw(format!(" {} │ ", mode_name(app.mode))));
+    let prefix: usize = spans.iter().map(Span::width).sum();
+    let (text, style) = status_message(app, t);
+    let width = width as usize;
+    let mut parts = wrap_widths(&text, width.saturating_sub(prefix), width.saturating_sub(1));
+    parts.truncate(STATUS_MAX_LINES);
+    let mut lines = Vec::new();
+    for (i, part) in parts.into_iter().enumerate() {
+        if i == 0 {
+            spans.push(Span::styled(part, style));
+            lines.push(Line::from(std::mem::take(&mut spans)));
+        } else {
+            lines.push(Line::from(vec![Span::raw(" "), Span::styled(part, style)]));
+        }
+    }
+    lines
 }
 
 /// ```text
@@ -372,11 +458,18 @@ fn accel_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
         .map(|b| b.settings.freq_rad_s)
         .filter(|w| *w > 0.0)
         .unwrap_or(app.point.freq_rad_s);
-    let title = format!(
-        "accel m/s² · sync {} @{:.0} rad/s",
-        app.sync_accel_m_s2
-            .map_or("—".into(), |a| format!("{a:.3}")),
-        freq,
+    let sync = app
+        .sync_accel_m_s2
+        .map_or("—".into(), |a| format!("{a:.3}"));
+    let title = fit(
+        area.width,
+        readings_stale(app),
+        &[
+            format!("accel m/s² · sync {sync} @{freq:.0} rad/s"),
+            format!("accel m/s² sync {sync} @{freq:.0}"),
+            format!("accel m/s² sync {sync}"),
+            "accel m/s²".into(),
+        ],
     );
     let samples: Vec<f64> = app.trace.iter().collect();
     let buckets = (area.width.saturating_sub(8) as usize * 2).max(1);
@@ -418,7 +511,17 @@ fn force_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
     } else {
         "force · last stage"
     };
-    if let Some(v) = &app.engine.force {
+    let measured = app.engine.force.as_ref().filter(|_| !force_identified(app));
+    if let Some(v) = measured {
+        // Before the adaptive stage: the residual is measured, no force is identified.
+        let p = &app.point;
+        lines.push(Line::raw(format!(
+            "test point {:.0} rad/s {:.0} N",
+            p.freq_rad_s, p.excitation_n
+        )));
+        lines.push(Line::raw(format!("|x| {} m/s²", fmt(v.residual_m_s2, 4))));
+        lines.push(Line::styled("force: from the adapt stage", t.dim));
+    } else if let Some(v) = &app.engine.force {
         lines.push(Line::from(vec![
             Span::raw("identified "),
             Span::styled(
@@ -468,9 +571,9 @@ fn force_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
         }
         lines.push(Line::styled(
             format!(
-                "residual {} m/s² {:.2} %",
+                "residual {} m/s² {} %",
                 fmt(v.residual_m_s2, 4),
-                v.residual_fraction * 100.0
+                fmt(v.residual_fraction * 100.0, 2)
             ),
             t.dim,
         ));
@@ -514,10 +617,18 @@ fn convergence_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
         .ceil()
         .max(lo + 1.0);
     let n = pts.len().max(2) as f64;
-    let title = match app.engine.convergence.last() {
-        Some((label, x)) => format!("|x| {label} {x:.1e}"),
-        None => "convergence |x| m/s² (log)".into(),
-    };
+    let title = fit(
+        area.width,
+        results_stale(app),
+        &match app.engine.convergence.last() {
+            Some((label, x)) => vec![
+                format!("|x| m/s² {label} {x:.1e}"),
+                format!("|x| {label} {x:.1e}"),
+                format!("|x| {x:.1e}"),
+            ],
+            None => vec!["convergence |x| m/s² (log)".into(), "|x| m/s² log".into()],
+        },
+    );
     let ds = Dataset::default()
         .marker(Marker::Braille)
         .graph_type(GraphType::Line)
@@ -578,33 +689,58 @@ fn influence_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
 }
 
 /// ```text
-/// ┌events─────────────────────────────────────┐
-/// │ 00:12.3 connected to 'sim-42' (sim, …)    │  newest at the bottom
+/// ┌events · PgUp older────────────────────────┐
+/// │ 00:12.3 connected to 'sim-42' (sim, …)    │  newest at the bottom, each message in
+/// │         full, wrapped under its text      │  full; PgUp/PgDn scroll back and forth
 /// └───────────────────────────────────────────┘
 /// ```
 fn events_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
     let rows = area.height.saturating_sub(2) as usize;
-    let skip = app.log.len().saturating_sub(rows);
-    let lines: Vec<Line> = app
-        .log
-        .iter()
-        .skip(skip)
-        .map(|e| {
-            let s = e.at_ms / 1000;
-            Line::from(vec![
-                Span::styled(
-                    format!("{:02}:{:02}.{} ", s / 60, s % 60, (e.at_ms % 1000) / 100),
-                    t.dim,
-                ),
-                Span::styled(e.text.clone(), t.level(e.level)),
-            ])
-        })
-        .collect();
-    let title = if app.dropped > 0 {
-        format!("events · {} summaries dropped", app.dropped)
-    } else {
-        "events".into()
-    };
+    let inner = area.width.saturating_sub(2) as usize;
+    const STAMP: usize = 9;
+    let shown = app.log.len().saturating_sub(app.log_scroll);
+    // From the newest entry shown upwards, until the panel is full.
+    let mut lines: Vec<Line> = Vec::new();
+    let mut older = false;
+    for (i, e) in app.log.iter().take(shown).enumerate().rev() {
+        if lines.len() >= rows {
+            older = true;
+            break;
+        }
+        let s = e.at_ms / 1000;
+        let stamp = format!("{:02}:{:02}.{} ", s / 60, s % 60, (e.at_ms % 1000) / 100);
+        let mut entry: Vec<Line> = wrap(&e.text, inner.saturating_sub(STAMP).max(8))
+            .into_iter()
+            .enumerate()
+            .map(|(k, part)| {
+                let lead = if k == 0 {
+                    Span::styled(format!(" {stamp}"), t.dim)
+                } else {
+                    Span::raw(" ".repeat(STAMP))
+                };
+                Line::from(vec![lead, Span::styled(part, t.level(e.level))])
+            })
+            .collect();
+        // An entry taller than what is left shows its beginning; PgUp shows it whole.
+        let room = rows - lines.len();
+        if entry.len() > room {
+            entry.truncate(room);
+            older = older || i > 0;
+        }
+        entry.reverse();
+        lines.extend(entry);
+    }
+    lines.reverse();
+    let mut title = String::from("events");
+    if older || shown < app.log.len() {
+        title.push_str(" · PgUp/PgDn scroll");
+    }
+    if app.log_scroll > 0 {
+        title.push_str(&format!(" · {} newer", app.log_scroll));
+    }
+    if app.dropped > 0 {
+        title.push_str(&format!(" · {} summaries dropped", app.dropped));
+    }
     f.render_widget(Paragraph::new(lines).block(panel(&title, false, t)), area);
 }
 
@@ -684,15 +820,75 @@ fn confirm(f: &mut Frame, area: Rect, app: &App, p: &Pending, t: &Theme) {
         Pending::Switch(name) => {
             format!("Switch to '{name}'? The current plant is all-stopped first.")
         }
+        Pending::Quit => {
+            "A run was going on: it is all-stopped. Quit the console?".to_string()
+        }
+        Pending::TakeLease => format!(
+            "Take the lease of '{}' over? Only the lease of a console that is gone can be taken: \
+             a live console's (even a silent one's) is refused. The plant's watchdog has ramped \
+             its shakers down.",
+            app.plant_name.as_deref().unwrap_or("?")
+        ),
     };
-    let lines = vec![Line::styled(q, t.title), Line::styled(CONFIRM_HINT, t.key)];
-    let r = popup(f, area, 66, 4);
-    f.render_widget(
-        Paragraph::new(lines)
-            .wrap(Wrap { trim: true })
-            .block(panel("confirm", false, t)),
-        r,
-    );
+    let w = 66.min(area.width);
+    let inner = w.saturating_sub(2) as usize;
+    let mut lines: Vec<Line> = wrap(&q, inner)
+        .into_iter()
+        .map(|l| Line::styled(l, t.title))
+        .collect();
+    if let (Pending::Switch(_), Some(warn)) = (p, &app.switch_warning) {
+        lines.extend(
+            wrap(&format!("▲ {warn}"), inner)
+                .into_iter()
+                .map(|l| Line::styled(l, t.warn)),
+        );
+    }
+    lines.push(Line::styled(CONFIRM_HINT, t.key));
+    let r = popup(f, area, w, lines.len() as u16 + 2);
+    f.render_widget(Paragraph::new(lines).block(panel("confirm", false, t)), r);
+}
+
+/// `text` word-wrapped into lines of at most `width` characters; a word longer than a line
+/// is cut across lines. Nothing is dropped: the lines joined by spaces give the text again
+/// (up to runs of spaces).
+pub fn wrap(text: &str, width: usize) -> Vec<String> {
+    wrap_widths(text, width, width)
+}
+
+/// [`wrap`] with a first line of `first` characters and the others of `rest`.
+pub fn wrap_widths(text: &str, first: usize, rest: usize) -> Vec<String> {
+    let mut lines: Vec<String> = Vec::new();
+    let mut line = String::new();
+    let mut len = 0usize;
+    for word in text.split_whitespace() {
+        let mut chars: Vec<char> = word.chars().collect();
+        let mut width = if lines.is_empty() { first } else { rest }.max(1);
+        // A word longer than a line is cut across lines.
+        while chars.len() > width {
+            if len > 0 {
+                lines.push(std::mem::take(&mut line));
+                len = 0;
+            }
+            let tail = chars.split_off(width);
+            lines.push(chars.into_iter().collect());
+            chars = tail;
+            width = rest.max(1);
+        }
+        if len > 0 && len + 1 + chars.len() > width {
+            lines.push(std::mem::take(&mut line));
+            len = 0;
+        }
+        if len > 0 {
+            line.push(' ');
+            len += 1;
+        }
+        len += chars.len();
+        line.extend(chars);
+    }
+    if !line.is_empty() || lines.is_empty() {
+        lines.push(line);
+    }
+    lines
 }
 
 /// ```text
@@ -734,25 +930,27 @@ fn form(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
             ])
         })
         .collect();
+    let w = 60.min(area.width);
     if let Some(e) = &form.error {
-        lines.push(Line::styled(e.to_string(), t.warn));
+        // Wrapped here, so that the popup grows with it and the hint stays inside.
+        for part in wrap(&e.to_string(), w.saturating_sub(2) as usize) {
+            lines.push(Line::styled(part, t.warn));
+        }
     }
     lines.push(Line::styled(form::HINT, t.dim));
-    let r = popup(f, area, 60, lines.len() as u16 + 2);
-    f.render_widget(
-        Paragraph::new(lines)
-            .wrap(Wrap { trim: true })
-            .block(panel("test point", false, t)),
-        r,
-    );
+    let r = popup(f, area, w, lines.len() as u16 + 2);
+    // Not wrapped nor trimmed: the unfocused rows keep their indent.
+    f.render_widget(Paragraph::new(lines).block(panel("test point", false, t)), r);
 }
 
 /// ```text
-/// ┌plants────────────────────────────────┐
-/// │> 1 sim-42   sim  realtime  leased    │
-/// │  2 rig-b    sim  10        free      │
-/// │1-9/Enter pick · r refresh · Esc      │
-/// └──────────────────────────────────────┘
+/// ┌plants──────────────────────────────────────────────────────────────────────┐
+/// │> 1 sim-42           sim  realtime  alice@pc pid 42 since 2026-12-15 14:02 UTC│
+/// │      rig alctr-2017, bearing soft · lease alice@pc pid 40 (this)           │
+/// │  2 rig-b            sim  realtime  bob@pc pid 77 since 2026-12-15 09:10 UTC │
+/// │      bearing stiff · lease free                                            │
+/// │1-9/Enter pick · r refresh · Esc                                            │
+/// └────────────────────────────────────────────────────────────────────────────┘
 /// ```
 fn picker(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
     let Overlay::Picker(p) = &app.overlay else {
@@ -771,24 +969,25 @@ fn picker(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
                 } else {
                     t.text
                 };
+                let (head, detail) = picker::describe(e);
                 lines.push(Line::styled(
                     format!(
-                        "{} {} {:<22} {:<8} {:<8} {}{}",
+                        "{} {} {head}",
                         if i == p.selected { ">" } else { " " },
                         i + 1,
-                        e.name,
-                        e.kind.to_string(),
-                        e.pace.to_string(),
-                        if e.controlled { "leased" } else { "free" },
-                        if cur { " (this)" } else { "" }
                     ),
                     style,
+                ));
+                lines.push(Line::styled(
+                    format!("      {detail}{}", if cur { " (this)" } else { "" }),
+                    t.dim,
                 ));
             }
         }
     }
     lines.push(Line::styled(picker::HINT, t.dim));
-    let r = popup(f, area, 66, lines.len() as u16 + 2);
+    let w = lines.iter().map(Line::width).max().unwrap_or(0) as u16 + 2;
+    let r = popup(f, area, w.max(66), lines.len() as u16 + 2);
     f.render_widget(Paragraph::new(lines).block(panel("plants", false, t)), r);
 }
 
@@ -932,7 +1131,7 @@ mod tests {
             "stale · coils A ≤8.0",
             "stale · accel m/s²",
             "stale · force · last stage",
-            "stale · |x| adapt 1 3.1e-3",
+            "stale · |x| m/s² adapt 1 3.1e-3",
             "stale · influence T̂",
         ] {
             assert!(text.contains(title), "no '{title}' in:\n{text}");

@@ -13,6 +13,7 @@
 //! | `alc/plant/<name>/command` | request-response | command, step and lease requests → acknowledgements; `max_clients(1)`: the one client is the control lease |
 //! | `alc/plant/<name>/command` | event | a console wakes the plant after each request |
 //! | `alc/plant/<name>/info` | publish-subscribe | the plant's [`PlantInfo`], its pace and its instance id (history 1) |
+//! | `alc/plant/<name>/about` | publish-subscribe | who runs it (user, host, pid, start, profile) and who holds its lease (history 1; `discovery`) |
 //!
 //! Pacing ([`Pace`], of the crate root): [`Pace::Realtime`] and [`Pace::Factor`] compute blocks
 //! at a steady rate against the wall clock; [`Pace::Lockstep`] computes a block only when the
@@ -47,7 +48,10 @@ mod server;
 mod wire;
 
 pub use client::{ClientConfig, ClientStats, IpcPlant, LEASE_TAKEN, OBSERVE_ONLY};
-pub use discovery::{PlantEntry, list_plants};
+pub use discovery::{
+    LeaseHolder, PlantAbout, PlantEntry, console_node_name, lease_holder, list_plants, plant_about, this_host,
+    this_user,
+};
 pub use server::{PaceStats, ServeConfig, Server, serve};
 
 /// Id of the all-stop command the plant's lease watchdog sends into the wrapped plant.

@@ -66,7 +66,8 @@ pub struct ClientConfig {
     pub heartbeat_interval: Duration,
     /// Never take the control lease.
     pub observe_only: bool,
-    /// Name of the client's node, for diagnostics.
+    /// Name of the client's node: the plant publishes it as the lease holder's (default
+    /// `alc/console/<user>@<host>`, see `discovery`).
     pub node_name: String,
 }
 
@@ -78,7 +79,7 @@ impl Default for ClientConfig {
             ack_timeout: Duration::from_millis(500),
             heartbeat_interval: Duration::from_millis(100),
             observe_only: false,
-            node_name: "alc/console".to_string(),
+            node_name: super::console_node_name(),
         }
     }
 }
@@ -180,6 +181,13 @@ impl IpcPlant {
             conn.client = None;
             conn.step_token = None;
         }
+    }
+
+    /// The instance id of the plant process connected to (it changes with every start of a
+    /// plant process); `None` between a loss and the next reconnection. A reconnection to the
+    /// same instance (after a stall) finds the same plant state; another instance does not.
+    pub fn instance(&self) -> Option<u64> {
+        self.conn.as_ref().map(|c| c.instance)
     }
 
     /// How many times the client reconnected to a plant of its name. Whatever was identified

@@ -21,7 +21,7 @@ use iceoryx2::prelude::*;
 use iceoryx2::service::port_factory::request_response::PortFactory as RequestResponse;
 use iceoryx2::waitset::WaitSetRunResult;
 
-use super::discovery::{PlantNode, plant_node};
+use super::discovery::{AboutPublisher, LeaseHolder, PlantNode, holder_node, plant_node};
 use super::wire::{Refusal, Request, TelemetryHeader, WireAck, WireCommand, WireInfo, event};
 use super::{IpcError, Names, Pace, WATCHDOG_COMMAND_ID, iox, iox_config, unix_ns};
 use crate::pace::Schedule;
@@ -62,6 +62,9 @@ pub struct ServeConfig {
     pub max_consoles: usize,
     /// Timeout passed to the wrapped plant's `next_block`.
     pub plant_timeout: Duration,
+    /// What the plant serves, for the plant pickers of consoles (a simulation's bearing, a
+    /// bridge's controller); published in its about record.
+    pub profile: String,
 }
 
 impl Default for ServeConfig {
@@ -73,6 +76,7 @@ impl Default for ServeConfig {
             log: true,
             max_consoles: 8,
             plant_timeout: Duration::from_secs(1),
+            profile: String::new(),
         }
     }
 }
@@ -119,6 +123,8 @@ pub struct Server<P: Plant> {
     notifier: Notifier<ipc::Service>,
     publisher: Publisher<ipc::Service, SampleBlock, TelemetryHeader>,
     info_publisher: Publisher<ipc::Service, WireInfo, ()>,
+    /// Who runs the plant and who holds its lease (see `discovery`).
+    about: AboutPublisher,
     responder: Responder<ipc::Service, WireCommand, (), WireAck, ()>,
     requests: Listener<ipc::Service>,
     waitset: WaitSet<ipc::Service>,
@@ -273,6 +279,7 @@ impl<P: Plant> Server<P> {
         info_publisher
             .send_copy(WireInfo::new(&info, pace, instance))
             .map_err(iox("publish the plant info"))?;
+        let about = AboutPublisher::create(&node, name, &config.profile, config.max_consoles)?;
         let publisher = telemetry
             .publisher_builder()
             .max_loaned_samples(1)
@@ -302,6 +309,7 @@ impl<P: Plant> Server<P> {
             notifier,
             publisher,
             info_publisher,
+            about,
             responder,
             requests,
             waitset,
@@ -562,6 +570,7 @@ impl<P: Plant> Server<P> {
     fn housekeeping(&mut self, now: Instant) {
         self.next_housekeeping = now + HOUSEKEEPING;
         self.check_lease(now);
+        self.about.update_connections();
         if now >= self.next_cleanup {
             self.next_cleanup = now + CLEANUP;
             self.node.try_cleanup_dead_nodes();
@@ -580,11 +589,13 @@ impl<P: Plant> Server<P> {
             CallbackProgression::Stop
         });
         let mut died = false;
+        let mut holder_id = None;
         if let Some((_, node_id)) = client {
             // A failed listing (an interrupt) is retried on the next pass.
             let _ = self.command.nodes(|state| {
                 if *state.node_id() == node_id {
                     died = matches!(state, NodeState::Dead(_));
+                    holder_id = holder_node(&state, &node_id);
                     CallbackProgression::Stop
                 } else {
                     CallbackProgression::Continue
@@ -628,6 +639,22 @@ impl<P: Plant> Server<P> {
                 self.lease.last_heard = now;
             }
         }
+        self.publish_holder(client.is_some().then_some(holder_id).flatten(), now);
+    }
+
+    /// Publishes who holds the lease (name and pid of its node) and whether it went silent,
+    /// when that changed. A holder whose node details cannot be read keeps the last record.
+    fn publish_holder(&mut self, node: Option<(String, u32)>, now: Instant) {
+        let holder = match node {
+            Some((who, pid)) => {
+                let silent = self.schedule.is_some()
+                    && now.duration_since(self.lease.last_heard) > self.config.lease_timeout;
+                Some(LeaseHolder { who, pid, silent })
+            }
+            None if self.lease.holder.is_some() && self.about.holder().is_some() => return,
+            None => None,
+        };
+        self.about.set_holder(holder);
     }
 
     /// Ramps the shakers down (once per lapse); levitation goes on.

@@ -78,6 +78,7 @@ fn run() -> Result<()> {
         ServeConfig {
             pace,
             plant_timeout: block_wait,
+            profile: format!("controller {}", args.controller),
             ..ServeConfig::default()
         },
     )?;

@@ -135,6 +135,7 @@ fn run() -> Result<()> {
             }
             let config = alc_plant::ipc::ServeConfig {
                 pace,
+                profile: format!("rig {}, bearing {}", args.rig, args.bearing),
                 ..alc_plant::ipc::ServeConfig::default()
             };
             alc_plant::ipc::serve(rig, &name, config)?;
