@@ -171,7 +171,9 @@ pub struct LogEntry {
 /// Why an operator command is refused; logged as `<what>: <why>`, nothing is sent.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Refusal {
-    #[error("this console only observes (another one holds the lease; T takes it over from a console that is gone)")]
+    #[error(
+        "this console only observes (another one holds the lease; T takes it over from a console that is gone)"
+    )]
     Observing,
     #[error("observe mode (--observe): this console never commands the plant")]
     ObserveMode,
@@ -590,6 +592,14 @@ fn link_events(app: &mut App, flags: StatusFlags) {
 fn block(app: &mut App, s: BlockSummary) -> Vec<Effect> {
     if app.conn != Conn::Live && matches!(app.conn, Conn::Lost(_)) {
         app.log(Level::Ok, "plant is back: blocks arrive again");
+        // The panels are live again; a run that ended stays ended (its result says so).
+        if app
+            .stale
+            .as_deref()
+            .is_some_and(|s| s.starts_with("plant lost"))
+        {
+            app.stale = None;
+        }
     }
     app.conn = Conn::Live;
     app.last_block_ms = s.arrived_ms.max(app.now_ms);
@@ -1247,6 +1257,88 @@ mod tests {
         let mut app = live();
         assert!(update(&mut app, Msg::PlantLost(why)).is_empty());
         assert_eq!(app.engine.stage, Stage::Idle);
+    }
+
+    #[test]
+    fn observe_mode_refuses_every_command_key_and_sends_no_all_stop() {
+        let mut app = live();
+        app.observe = true;
+        for (k, what) in [
+            ('l', "levitate"),
+            ('s', "start"),
+            ('t', "test point"),
+            ('m', "mode"),
+            ('n', "next"),
+            ('i', "re-identify"),
+            ('T', "take-over"),
+        ] {
+            assert!(update(&mut app, key_msg(k)).is_empty(), "{k}");
+            assert_eq!(app.overlay, Overlay::None, "{k}");
+            let last = &app.log.back().unwrap().text;
+            assert_eq!(last, &format!("{what}: {}", Refusal::ObserveMode), "{k}");
+        }
+        assert!(update(&mut app, key_msg('x')).is_empty());
+        assert!(app.log.back().unwrap().text.contains("ALL-STOP not sent"));
+    }
+
+    #[test]
+    fn quit_during_a_run_all_stops_and_asks() {
+        let mut app = live();
+        running(&mut app, Stage::Adapt { iteration: 1 }, false);
+        assert_eq!(
+            update(&mut app, key_msg('q')),
+            vec![Effect::AllStop("quit asked during a run")]
+        );
+        assert_eq!(app.overlay, Overlay::Confirm(Pending::Quit));
+        assert!(!app.quit);
+        assert!(update(&mut app, key_msg('n')).is_empty());
+        assert!(!app.quit);
+        assert!(app.log.back().unwrap().text.contains("quit cancelled"));
+        update(&mut app, key_msg('q'));
+        assert_eq!(
+            update(&mut app, key_msg('y')),
+            vec![Effect::AllStop("quit"), Effect::Quit]
+        );
+        assert!(app.quit);
+    }
+
+    #[test]
+    fn the_lease_take_over_asks_and_only_without_the_lease() {
+        let mut app = live();
+        assert!(update(&mut app, key_msg('T')).is_empty());
+        assert_eq!(app.overlay, Overlay::None, "the lease is held already");
+        let mut s = summary(31, true);
+        s.lease = false;
+        update(&mut app, Msg::Block(Box::new(s)));
+        update(&mut app, key_msg('T'));
+        assert_eq!(app.overlay, Overlay::Confirm(Pending::TakeLease));
+        assert_eq!(update(&mut app, key_msg('y')), vec![Effect::TakeLease]);
+        update(&mut app, Msg::PlantLost("gone".into()));
+        update(&mut app, key_msg('T'));
+        assert_eq!(app.overlay, Overlay::None);
+        assert!(app.log.back().unwrap().text.contains("the plant is lost"));
+    }
+
+    #[test]
+    fn the_event_log_scrolls_and_stays_on_what_it_shows() {
+        let mut app = live();
+        for i in 0..10 {
+            app.log(Level::Ok, format!("entry {i}"));
+        }
+        let up = Msg::Key(KeyEvent::from(KeyCode::PageUp));
+        let down = Msg::Key(KeyEvent::from(KeyCode::PageDown));
+        update(&mut app, up.clone());
+        assert_eq!(app.log_scroll, LOG_PAGE);
+        app.log(Level::Ok, "newer");
+        assert_eq!(app.log_scroll, LOG_PAGE + 1, "anchored on the same entries");
+        for _ in 0..100 {
+            update(&mut app, up.clone());
+        }
+        assert_eq!(app.log_scroll, app.log.len() - 1);
+        for _ in 0..100 {
+            update(&mut app, down.clone());
+        }
+        assert_eq!(app.log_scroll, 0);
     }
 
     #[test]

@@ -461,4 +461,23 @@ mod tests {
         };
         assert_eq!(f.bearing, None);
     }
+
+    #[test]
+    fn a_letter_in_a_number_field_is_refused_with_a_message() {
+        let mut f = Form::new(&crate::console::app::default_point(), None);
+        let before = f.freq.clone();
+        assert_eq!(f.key(KeyEvent::from(KeyCode::Char('k'))), FormInput::Stay);
+        assert_eq!(f.freq, before);
+        let e = f.error.clone().unwrap().to_string();
+        assert_eq!(
+            e,
+            "'k' is not taken: the frequency is a number (digits, '.', '-', 'e')"
+        );
+        f.key(KeyEvent::from(KeyCode::Char('7')));
+        assert_eq!(f.error, None, "a digit clears it");
+        for _ in 0..FIELD_LEN {
+            f.key(KeyEvent::from(KeyCode::Char('1')));
+        }
+        assert!(f.error.clone().unwrap().to_string().contains("at most 12"));
+    }
 }

@@ -142,10 +142,16 @@ impl Picker {
 }
 
 /// The two lines of a plant in the picker:
-/// `sim-42  sim realtime  alice@rig-pc pid 4242 since 2026-12-15 14:02 UTC` and
-/// `bearing soft · lease bob@desk pid 77` (or `lease free`).
+/// `sim-42  sim realtime  leased alice@rig-pc pid 4242` and
+/// `since 2026-12-15 14:02 UTC · bearing soft · lease bob@desk pid 77` (or `lease free`).
 pub fn describe(e: &PlantEntry) -> (String, String) {
-    let head = format!("{:<16} {:<4} {:<9}", e.name, e.kind.to_string(), e.pace.to_string());
+    let head = format!(
+        "{:<16} {:<4} {:<9} {:<6}",
+        e.name,
+        e.kind.to_string(),
+        e.pace.to_string(),
+        if e.controlled { "leased" } else { "free" }
+    );
     match &e.about {
         Some(PlantAbout {
             user,
@@ -160,11 +166,8 @@ pub fn describe(e: &PlantEntry) -> (String, String) {
                 .map_or("lease free".to_string(), |h| format!("lease {h}"));
             let profile = if profile.is_empty() { "—" } else { profile };
             (
-                format!(
-                    "{head} {user}@{host} pid {pid} since {}",
-                    utc(*started_unix_s)
-                ),
-                format!("{profile} · {lease}"),
+                format!("{head} {user}@{host} pid {pid}"),
+                format!("since {} · {profile} · {lease}", utc(*started_unix_s)),
             )
         }
         None => (
@@ -284,15 +287,20 @@ mod tests {
     fn a_plant_is_described_by_who_started_it_and_who_holds_its_lease() {
         let (a, b) = describe(&foreign("rig-b", "alice", true));
         assert!(
-            a.contains("rig-b") && a.contains("alice@rig-pc pid 4242"),
+            a.contains("rig-b") && a.contains("leased alice@rig-pc pid 4242"),
             "{a}"
         );
-        assert!(a.contains("since 2025-12-15 14:02 UTC"), "{a}");
-        assert_eq!(b, "rig alctr-2017, bearing soft · lease bob@desk pid 77");
+        assert_eq!(
+            b,
+            "since 2025-12-15 14:02 UTC · rig alctr-2017, bearing soft · lease bob@desk pid 77"
+        );
         let (_, b) = describe(&foreign("rig-b", "alice", false));
         assert!(b.ends_with("lease free"), "{b}");
         let (a, b) = describe(&entry("old"));
-        assert!(a.contains("pid 1") && b.contains("no about record"), "{a} {b}");
+        assert!(
+            a.contains("pid 1") && b.contains("no about record"),
+            "{a} {b}"
+        );
         assert_eq!(utc(0), "1970-01-01 00:00 UTC");
         assert_eq!(utc(951_782_400 + 3_661), "2000-02-29 01:01 UTC");
     }
@@ -312,7 +320,10 @@ mod tests {
             Overlay::Confirm(Pending::Switch("rig-b".into()))
         );
         let w = app.switch_warning.clone().unwrap();
-        assert!(w.contains("started by another user: alice@rig-pc (pid 4242)"), "{w}");
+        assert!(
+            w.contains("started by another user: alice@rig-pc (pid 4242)"),
+            "{w}"
+        );
         assert!(w.contains("lease is held by bob@desk pid 77"), "{w}");
         let mut p = Picker::new();
         p.listed(Ok(vec![foreign("mine", "carol", false)]), None);

@@ -149,13 +149,23 @@ pub fn view(f: &mut Frame, app: &App, t: &Theme) {
         return;
     }
     let big = area.height >= 32;
-    let top_h = if big { 12 } else { 8 };
-    let mid_h = if big { 10 } else { 7 };
-    let status_text = status_lines(app, area.width, t);
-    let [header, point, status, top, mid, events, footer] = area.layout(&Layout::vertical([
-        Constraint::Length(1),
+    let mut top_h: u16 = if big { 12 } else { 8 };
+    let mut mid_h: u16 = if big { 10 } else { 7 };
+    let mut status_text = status_lines(app, area.width, t);
+    // A long status takes its rows from the panels (down to 4 rows each), never from itself;
+    // the events keep 3 rows (one message).
+    let fixed = 1 + 1 + 1 + 3;
+    let mut over = (fixed + status_text.len() as u16 + top_h + mid_h).saturating_sub(area.height);
+    for h in [&mut top_h, &mut mid_h] {
+        let take = over.min(h.saturating_sub(4));
+        *h -= take;
+        over -= take;
+    }
+    status_text.truncate(status_text.len().saturating_sub(over as usize).max(1));
+    let [header, status, point, top, mid, events, footer] = area.layout(&Layout::vertical([
         Constraint::Length(1),
         Constraint::Length(status_text.len() as u16),
+        Constraint::Length(1),
         Constraint::Length(top_h),
         Constraint::Length(mid_h),
         Constraint::Min(3),
@@ -414,7 +424,14 @@ fn coils_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
     let mut lines = Vec::new();
     let title;
     if let (Some(b), Some(info)) = (&app.last, &app.info) {
-        title = format!("coils A ≤{:.1}", info.limits.coil_current_a);
+        title = fit(
+            area.width,
+            readings_stale(app),
+            &[
+                format!("coils A ≤{:.1}", info.limits.coil_current_a),
+                "coils A".into(),
+            ],
+        );
         lines.push(Line::styled("    top    bottom", t.dim));
         for p in 0..4 {
             let mut spans = vec![Span::raw(format!("{} ", (b'A' + p as u8) as char))];
@@ -519,7 +536,11 @@ fn force_panel(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
             "test point {:.0} rad/s {:.0} N",
             p.freq_rad_s, p.excitation_n
         )));
-        lines.push(Line::raw(format!("|x| {} m/s²", fmt(v.residual_m_s2, 4))));
+        lines.push(Line::raw(if v.residual_m_s2.is_finite() {
+            format!("|x| {:.3e} m/s²", v.residual_m_s2)
+        } else {
+            "|x| — m/s²".into()
+        }));
         lines.push(Line::styled("force: from the adapt stage", t.dim));
     } else if let Some(v) = &app.engine.force {
         lines.push(Line::from(vec![
@@ -820,9 +841,7 @@ fn confirm(f: &mut Frame, area: Rect, app: &App, p: &Pending, t: &Theme) {
         Pending::Switch(name) => {
             format!("Switch to '{name}'? The current plant is all-stopped first.")
         }
-        Pending::Quit => {
-            "A run was going on: it is all-stopped. Quit the console?".to_string()
-        }
+        Pending::Quit => "A run was going on: it is all-stopped. Quit the console?".to_string(),
         Pending::TakeLease => format!(
             "Take the lease of '{}' over? Only the lease of a console that is gone can be taken: \
              a live console's (even a silent one's) is refused. The plant's watchdog has ramped \
@@ -940,7 +959,10 @@ fn form(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
     lines.push(Line::styled(form::HINT, t.dim));
     let r = popup(f, area, w, lines.len() as u16 + 2);
     // Not wrapped nor trimmed: the unfocused rows keep their indent.
-    f.render_widget(Paragraph::new(lines).block(panel("test point", false, t)), r);
+    f.render_widget(
+        Paragraph::new(lines).block(panel("test point", false, t)),
+        r,
+    );
 }
 
 /// ```text
@@ -978,10 +1000,10 @@ fn picker(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
                     ),
                     style,
                 ));
-                lines.push(Line::styled(
-                    format!("      {detail}{}", if cur { " (this)" } else { "" }),
-                    t.dim,
-                ));
+                let detail = format!("{detail}{}", if cur { " (this)" } else { "" });
+                for part in wrap(&detail, area.width.saturating_sub(8) as usize) {
+                    lines.push(Line::styled(format!("      {part}"), t.dim));
+                }
             }
         }
     }
@@ -1128,7 +1150,7 @@ mod tests {
         let text = term.backend().to_string();
         for title in [
             "stale · gaps mm",
-            "stale · coils A ≤8.0",
+            "stale · coils A─",
             "stale · accel m/s²",
             "stale · force · last stage",
             "stale · |x| m/s² adapt 1 3.1e-3",
@@ -1229,5 +1251,101 @@ mod tests {
         term.draw(|f| view(f, &app, &Theme::color())).unwrap();
         insta::assert_snapshot!("too_small_60x20", term.backend());
         let _ = info();
+    }
+
+    /// Every rendered title leaves a border cell before its panel's corner: none is cut.
+    fn assert_no_cut_title(text: &str, what: &str) {
+        for line in text.lines() {
+            let chars: Vec<char> = line.chars().collect();
+            for (x, c) in chars.iter().enumerate() {
+                if *c == '┐' && x > 0 {
+                    assert_eq!(chars[x - 1], '─', "a title is cut ({what}):\n{text}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn no_title_is_cut_at_80x24_or_120x40_in_any_stage_stale_or_not() {
+        for (name, stage) in stages() {
+            for lost in [false, true] {
+                let mut app = staged(stage);
+                if lost {
+                    update(&mut app, Msg::PlantLost("no block for 200 ms".into()));
+                }
+                for (w, h) in [(80, 24), (120, 40)] {
+                    let text = render(&app, w, h, &Theme::mono()).backend().to_string();
+                    assert_no_cut_title(&text, &format!("{name} {w}x{h} lost {lost}"));
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn before_the_adapt_stage_no_force_is_claimed_and_no_inf() {
+        let mut app = staged(Stage::Identify { step: 1, of: 2 });
+        if let Some(f) = app.engine.force.as_mut() {
+            f.identified_n = 0.0;
+            f.error = Some((-100.0, 180.0));
+            f.residual_fraction = f64::INFINITY;
+        }
+        let text = render(&app, 80, 24, &Theme::mono()).backend().to_string();
+        for bad in ["0.00 N", "-100.000 %", "inf %", "+180.00°"] {
+            assert!(!text.contains(bad), "'{bad}' in:\n{text}");
+        }
+        assert!(text.contains("force: from the adapt stage"), "{text}");
+        let mut app = staged(Stage::Report);
+        if let Some(f) = app.engine.force.as_mut() {
+            f.residual_fraction = f64::INFINITY;
+        }
+        let text = render(&app, 80, 24, &Theme::mono()).backend().to_string();
+        assert!(
+            text.contains("identified") && !text.contains("inf %"),
+            "{text}"
+        );
+    }
+
+    #[test]
+    fn wrapping_keeps_every_word_and_cuts_only_words_longer_than_a_line() {
+        let text = "a refusal: frequency '5000 rad/s' is outside the allowed range";
+        let lines = wrap(text, 20);
+        assert!(lines.iter().all(|l| l.chars().count() <= 20), "{lines:?}");
+        assert_eq!(lines.join(" "), text);
+        assert_eq!(wrap("abcdefghij", 4), vec!["abcd", "efgh", "ij"]);
+        assert_eq!(wrap("", 4), vec![""]);
+        let lines = wrap_widths("one two three four", 3, 9);
+        assert_eq!(lines, vec!["one", "two three", "four"]);
+    }
+
+    #[test]
+    fn a_long_warning_is_in_full_in_the_status_lines_and_the_log() {
+        let mut app = staged(Stage::Idle);
+        let reason = format!(
+            "excite: REFUSED: {}",
+            "the allowed range is 10 to 3000 rad/s; ".repeat(8)
+        );
+        app.log(Level::Warn, reason.clone());
+        let text = render(&app, 80, 24, &Theme::mono()).backend().to_string();
+        let words: String = text
+            .lines()
+            .map(|l| l.trim_matches('"').replace(['│'], " "))
+            .collect::<Vec<_>>()
+            .join(" ")
+            .split_whitespace()
+            .collect::<Vec<_>>()
+            .join(" ");
+        assert!(words.contains(reason.trim()), "{text}");
+        assert!(!text.contains("…"), "{text}");
+    }
+
+    #[test]
+    fn the_form_keeps_its_indent_and_its_hint_under_a_long_error() {
+        let mut app = staged(Stage::Idle);
+        update(&mut app, key_msg('t'));
+        update(&mut app, key_msg('k'));
+        let text = render(&app, 80, 24, &Theme::mono()).backend().to_string();
+        assert!(text.contains("│  force N"), "{text}");
+        assert!(text.contains("'k' is not taken"), "{text}");
+        assert!(text.contains(form::HINT), "{text}");
     }
 }

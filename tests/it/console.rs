@@ -15,9 +15,9 @@ use std::time::{Duration, Instant};
 
 use portable_pty::{CommandBuilder, MasterPty, PtySize, native_pty_system};
 
-const WAIT: Duration = Duration::from_secs(40);
+pub(super) const WAIT: Duration = Duration::from_secs(40);
 
-fn alc_sim() -> PathBuf {
+pub(super) fn alc_sim() -> PathBuf {
     let p = PathBuf::from(env!("CARGO_BIN_EXE_alc")).with_file_name("alc-sim");
     assert!(
         p.exists(),
@@ -27,14 +27,14 @@ fn alc_sim() -> PathBuf {
     p
 }
 
-fn tmp(name: &str) -> PathBuf {
+pub(super) fn tmp(name: &str) -> PathBuf {
     let p = std::env::temp_dir().join(format!("alc-console-{}-{name}", std::process::id()));
     let _ = std::fs::remove_file(&p);
     p
 }
 
 /// A console in a pseudo-terminal.
-struct Tui {
+pub(super) struct Tui {
     parser: Arc<Mutex<vt100::Parser>>,
     writer: Option<Box<dyn Write + Send>>,
     master: Option<Box<dyn MasterPty + Send>>,
@@ -44,14 +44,23 @@ struct Tui {
 }
 
 impl Tui {
-    fn start(sim: &str, log: &PathBuf) -> Tui {
+    pub(super) fn start(sim: &str, log: &PathBuf) -> Tui {
         Tui::spawn(Some(sim), log)
     }
 
     /// `sim`: the name of the console's own simulated rig (`ALC_CONSOLE_SPAWN_SIM`); `None`:
     /// the console as an operator starts it, with no plant named.
     fn spawn(sim: Option<&str>, log: &PathBuf) -> Tui {
-        let (rows, cols) = (30, 100);
+        Tui::spawn_with(sim, log, &[], (30, 100))
+    }
+
+    /// [`Tui::spawn`] with more arguments of `alc console` and a terminal of `(rows, cols)`.
+    pub(super) fn spawn_with(
+        sim: Option<&str>,
+        log: &PathBuf,
+        args: &[&str],
+        (rows, cols): (u16, u16),
+    ) -> Tui {
         let pair = native_pty_system()
             .openpty(PtySize {
                 rows,
@@ -67,6 +76,9 @@ impl Tui {
             std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("console-recordings");
         cmd.arg("--record-dir");
         cmd.arg(recordings.as_os_str());
+        for a in args {
+            cmd.arg(a);
+        }
         cmd.env("TERM", "xterm-256color");
         match sim {
             Some(sim) => cmd.env("ALC_CONSOLE_SPAWN_SIM", sim),
@@ -107,15 +119,15 @@ impl Tui {
         }
     }
 
-    fn screen(&self) -> String {
+    pub(super) fn screen(&self) -> String {
         self.parser.lock().unwrap().screen().contents()
     }
 
-    fn wait_for(&self, what: &str) -> String {
+    pub(super) fn wait_for(&self, what: &str) -> String {
         self.wait_until(what, |s| s.contains(what))
     }
 
-    fn wait_until(&self, what: &str, pred: impl Fn(&str) -> bool) -> String {
+    pub(super) fn wait_until(&self, what: &str, pred: impl Fn(&str) -> bool) -> String {
         let deadline = Instant::now() + WAIT;
         loop {
             let s = self.screen();
@@ -129,19 +141,22 @@ impl Tui {
         }
     }
 
-    fn press(&mut self, keys: &str) {
+    pub(super) fn press(&mut self, keys: &str) {
         let w = self.writer.as_mut().unwrap();
         w.write_all(keys.as_bytes()).unwrap();
         w.flush().unwrap();
         thread::sleep(Duration::from_millis(60));
     }
 
-    fn pid(&self) -> u32 {
+    pub(super) fn pid(&self) -> u32 {
         self.child.process_id().unwrap()
     }
 
     /// Waits for the console to end; its exit status and how long it took.
-    fn wait_exit(&mut self, limit: Duration) -> Option<(portable_pty::ExitStatus, Duration)> {
+    pub(super) fn wait_exit(
+        &mut self,
+        limit: Duration,
+    ) -> Option<(portable_pty::ExitStatus, Duration)> {
         let t0 = Instant::now();
         while t0.elapsed() < limit {
             if let Ok(Some(st)) = self.child.try_wait() {
@@ -173,10 +188,10 @@ impl Drop for Tui {
 }
 
 /// A plant the test starts itself.
-struct Sim(Child);
+pub(super) struct Sim(pub(super) Child);
 
 impl Sim {
-    fn start(name: &str) -> Sim {
+    pub(super) fn start(name: &str) -> Sim {
         Sim(Command::new(alc_sim())
             .args([
                 "--name",
@@ -204,7 +219,7 @@ impl Drop for Sim {
     }
 }
 
-fn signal(pid: u32, sig: &str) {
+pub(super) fn signal(pid: u32, sig: &str) {
     let st = Command::new("kill")
         .args([sig, &pid.to_string()])
         .status()

@@ -8,6 +8,7 @@ mod campaign;
 mod cli;
 mod common;
 mod console;
+mod console_trust;
 mod engine;
 mod ipc;
 mod readme;

@@ -49,8 +49,8 @@ mod wire;
 
 pub use client::{ClientConfig, ClientStats, IpcPlant, LEASE_TAKEN, OBSERVE_ONLY};
 pub use discovery::{
-    LeaseHolder, PlantAbout, PlantEntry, console_node_name, lease_holder, list_plants, plant_about, this_host,
-    this_user,
+    LeaseHolder, PlantAbout, PlantEntry, console_node_name, lease_holder, list_plants, plant_about,
+    this_host, this_user,
 };
 pub use server::{PaceStats, ServeConfig, Server, serve};
 
