@@ -612,8 +612,14 @@ fn plant_thread(
                                 plant = Some(Link::open(p, record_dir.as_ref(), &mut |m| {
                                     push(&tx, &mut outbox, m)
                                 }));
-                                let about = alc_plant::ipc::plant_about(&name).ok().flatten();
-                                push(&tx, &mut outbox, Msg::About(about));
+                                // Off this thread: the blocks must not wait for it.
+                                let about_tx = tx.clone();
+                                let about_of = name.clone();
+                                thread::spawn(move || {
+                                    let about =
+                                        alc_plant::ipc::plant_about(&about_of).ok().flatten();
+                                    let _ = about_tx.try_send(Msg::About(about));
+                                });
                                 break;
                             }
                             Err(e) if Instant::now() >= deadline => {

@@ -38,6 +38,15 @@ fn listed(name: &str) -> alc_plant::ipc::PlantEntry {
     }
 }
 
+/// Waits until the header line holds every one of `words`.
+fn header(tui: &Tui, words: &[&str]) {
+    tui.wait_until(&format!("a header with {words:?}"), |s| {
+        s.lines()
+            .next()
+            .is_some_and(|l| words.iter().all(|w| l.contains(w)))
+    });
+}
+
 fn quit(tui: &mut Tui) {
     tui.press("q");
     let (st, _) = tui
@@ -107,11 +116,7 @@ fn observe_mode_refuses_a_command() {
     listed(&name);
     let log = tmp("observe.log");
     let mut tui = Tui::spawn_with(None, &log, &["--plant", &name, "--observe"], (30, 100));
-    tui.wait_until("the plant, observed", |s| {
-        s.lines()
-            .next()
-            .is_some_and(|l| l.contains(&name) && l.contains("● LIVE") && l.contains("OBSERVE"))
-    });
+    header(&tui, &[&name, "● LIVE", "OBSERVE"]);
     tui.press("l");
     tui.wait_for("levitate: observe mode (--observe)");
     tui.press("x");
@@ -150,11 +155,7 @@ fn the_picker_names_a_foreign_plants_owner_and_lease_holder_and_the_take_over_wa
     let s = tui.wait_for("Switch to");
     assert!(words(&s).contains("its lease is held by"), "{s}");
     tui.press("y");
-    tui.wait_until("the foreign plant, observed", |s| {
-        s.lines()
-            .next()
-            .is_some_and(|l| l.contains(&name) && l.contains("● LIVE") && l.contains("observer"))
-    });
+    header(&tui, &[&name, "● LIVE", "observer"]);
     tui.press("T");
     tui.wait_for("Take the lease");
     tui.press("y");
@@ -169,9 +170,7 @@ fn the_picker_names_a_foreign_plants_owner_and_lease_holder_and_the_take_over_wa
     tui.wait_for("Take the lease");
     tui.press("y");
     tui.wait_for("lease taken over");
-    tui.wait_until("the lease", |s| {
-        s.lines().next().is_some_and(|l| l.contains("LEASE"))
-    });
+    header(&tui, &["LEASE"]);
     quit(&mut tui);
 }
 
@@ -191,9 +190,7 @@ fn a_stall_of_the_same_plant_is_not_called_a_reconnection() {
     signal(pid, "-CONT");
     let s = tui.wait_for("answers again");
     assert!(!s.contains("reconnected"), "{s}");
-    tui.wait_until("live again", |s| {
-        s.lines().next().is_some_and(|l| l.contains("● LIVE"))
-    });
+    header(&tui, &["● LIVE"]);
     thread::sleep(Duration::from_millis(500));
     let s = tui.screen();
     assert!(!s.contains("reconnected") && !s.contains("stale"), "{s}");

@@ -378,6 +378,9 @@ fn entry(node: &Node<ipc::Service>, names: &Names, pid: u32) -> Option<PlantEntr
         .request_response::<WireCommand, WireAck>()
         .open()
         .ok()?;
+    // Subscribed before the plant is woken, so that its about record arrives while its
+    // description is waited for.
+    let about = about_subscriber(node, &names.plant);
     // Wake the plant: it hands its description to new subscribers on its next pass.
     if let Ok(events) = node.service_builder(&names.command).event().open()
         && let Ok(notifier) = events.notifier_builder().create()
@@ -395,7 +398,7 @@ fn entry(node: &Node<ipc::Service>, names: &Names, pid: u32) -> Option<PlantEntr
         std::thread::sleep(Duration::from_millis(1));
     };
     let info = wire.decode().ok()?;
-    let about = read_about(node, &names.plant);
+    let about = about.and_then(|s| receive_about(&s, Instant::now() + ABOUT_WAIT));
     Some(PlantEntry {
         name: names.plant.clone(),
         kind: info.info.kind,
@@ -429,19 +432,37 @@ fn discovery_node() -> Result<Node<ipc::Service>, IpcError> {
         .map_err(iox("create the discovery node"))
 }
 
+/// How long a listing waits for an about record once the description came (the plant hands
+/// it to new subscribers every 20 ms).
+const ABOUT_WAIT: Duration = Duration::from_millis(40);
+
 /// Reads a plant's about record; `None` when it publishes none (or it is malformed).
 fn read_about(node: &Node<ipc::Service>, plant: &str) -> Option<PlantAbout> {
+    receive_about(&about_subscriber(node, plant)?, Instant::now() + INFO_WAIT)
+}
+
+/// A subscriber of a plant's about record; `None` when it publishes none.
+fn about_subscriber(
+    node: &Node<ipc::Service>,
+    plant: &str,
+) -> Option<iceoryx2::port::subscriber::Subscriber<ipc::Service, WireAbout, ()>> {
     let service = node
         .service_builder(&about_service(plant).ok()?)
         .publish_subscribe::<WireAbout>()
         .open()
         .ok()?;
-    let subscriber = service
+    service
         .subscriber_builder()
         .history_request(1)
         .create()
-        .ok()?;
-    let deadline = Instant::now() + INFO_WAIT;
+        .ok()
+}
+
+/// The about record `subscriber` receives by `deadline`.
+fn receive_about(
+    subscriber: &iceoryx2::port::subscriber::Subscriber<ipc::Service, WireAbout, ()>,
+    deadline: Instant,
+) -> Option<PlantAbout> {
     loop {
         if let Ok(Some(sample)) = subscriber.receive() {
             return sample.payload().decode().ok();
