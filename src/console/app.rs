@@ -26,6 +26,8 @@ use alc_engine::sequence::{AbortCause, Action, Mode, Stage, TestPoint};
 pub const TRACE_LEN: usize = 2048;
 /// Entries kept in the event log.
 pub const LOG_LEN: usize = 200;
+/// Entries one PgUp/PgDn scrolls the event log by.
+pub const LOG_PAGE: usize = 3;
 /// Silence after which the console itself calls a connected plant lost, in milliseconds (the
 /// transport says so after 200 ms; this catches a plant thread that is stuck).
 pub const STALL_MS: u64 = 600;
@@ -84,6 +86,10 @@ pub enum Msg {
         files: Vec<std::path::PathBuf>,
         error: Option<String>,
     },
+    /// Blocks the plant sent that this console did not get (the transport's count).
+    Missed(u64),
+    /// Who runs the connected plant, as it publishes it (`None`: it does not say).
+    About(Option<alc_plant::ipc::PlantAbout>),
 }
 
 /// What `update` asks the shell to do.
@@ -110,6 +116,8 @@ pub enum Effect {
     Quit,
     /// Write the session's report into this directory (answered by [`Msg::Exported`]).
     Export(std::path::PathBuf),
+    /// Take the control lease of the connected plant over (its holder must be gone).
+    TakeLease,
 }
 
 /// The connection to the plant.
@@ -127,6 +135,10 @@ pub enum Conn {
 pub enum Pending {
     Start,
     Switch(String),
+    /// Quit during a run (the run was all-stopped when `q` was pressed).
+    Quit,
+    /// Take the lease over.
+    TakeLease,
 }
 
 /// The overlay on top of the panels, if any.
@@ -177,8 +189,12 @@ pub struct LogEntry {
 /// Why an operator command is refused; logged as `<what>: <why>`, nothing is sent.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum Refusal {
-    #[error("this console only observes (another one holds the lease)")]
+    #[error(
+        "this console only observes (another one holds the lease; T takes it over from a console that is gone)"
+    )]
     Observing,
+    #[error("observe mode (--observe): this console never commands the plant")]
+    ObserveMode,
     #[error("the plant is lost")]
     PlantLost,
     #[error("still connecting")]
@@ -243,6 +259,21 @@ pub struct App {
     pub log: VecDeque<LogEntry>,
     /// Every run of the session, across plant switches (the shell names the session).
     pub results: History,
+    /// Observe mode (`--observe`): connected without the lease, every command key refused.
+    pub observe: bool,
+    /// The operator's user name (the shell sets it): a plant another user started is named
+    /// so before a switch to it.
+    pub user: String,
+    /// What the confirm of a plant switch warns of (another user's plant, a held lease).
+    pub switch_warning: Option<String>,
+    /// How many entries of the event log are scrolled past (0: the newest is at the bottom).
+    pub log_scroll: usize,
+    /// Blocks the plant sent that this console missed, since the connection.
+    pub missed: u64,
+    /// Who runs the connected plant and what it serves.
+    pub about: Option<alc_plant::ipc::PlantAbout>,
+    /// Plant sample at which the engine's current stage began (as far as the console saw).
+    pub stage_since: Option<u64>,
 }
 
 impl Default for App {
@@ -283,12 +314,22 @@ impl App {
             overlay: Overlay::None,
             log: VecDeque::new(),
             results: History::default(),
+            observe: false,
+            user: String::new(),
+            switch_warning: None,
+            log_scroll: 0,
+            missed: 0,
+            about: None,
+            stage_since: None,
         }
     }
 
     pub fn log(&mut self, level: Level, text: impl Into<String>) {
         if self.log.len() == LOG_LEN {
             self.log.pop_front();
+        } else if self.log_scroll > 0 {
+            // Scrolled back, the view stays on the entries it shows.
+            self.log_scroll += 1;
         }
         self.log.push_back(LogEntry {
             at_ms: self.now_ms,
@@ -318,6 +359,9 @@ impl App {
 
     /// Whether commands can be sent now; otherwise why not.
     fn can_command(&self) -> Result<(), Refusal> {
+        if self.observe {
+            return Err(Refusal::ObserveMode);
+        }
         match &self.conn {
             Conn::Live if self.lease => Ok(()),
             Conn::Live => Err(Refusal::Observing),
@@ -418,6 +462,8 @@ pub fn update(app: &mut App, msg: Msg) -> Vec<Effect> {
             );
             app.plant_name = Some(info.name.clone());
             app.info = Some(info);
+            app.about = None;
+            app.missed = 0;
             app.lease = lease;
             app.sim_bearing = sim_bearing;
             app.conn = Conn::Live;
@@ -443,6 +489,7 @@ pub fn update(app: &mut App, msg: Msg) -> Vec<Effect> {
         Msg::Engine(view) => {
             let view = *view;
             if view.stage != app.engine.stage {
+                app.stage_since = app.last.as_ref().map(|b| b.first_sample);
                 app.log(Level::Ok, format!("stage {}", view.stage.label()));
                 if view.stage == Stage::Report
                     && let Some(f) = &view.force
@@ -535,6 +582,14 @@ pub fn update(app: &mut App, msg: Msg) -> Vec<Effect> {
         }
         Msg::RunEnded(row) => run_ended(app, *row),
         Msg::Exported { dir, files, error } => exported(app, dir, files, error),
+        Msg::Missed(n) => {
+            app.missed = n;
+            vec![]
+        }
+        Msg::About(about) => {
+            app.about = about;
+            vec![]
+        }
     }
 }
 
@@ -562,6 +617,14 @@ fn link_events(app: &mut App, flags: StatusFlags) {
 fn block(app: &mut App, s: BlockSummary) -> Vec<Effect> {
     if app.conn != Conn::Live && matches!(app.conn, Conn::Lost(_)) {
         app.log(Level::Ok, "plant is back: blocks arrive again");
+        // The panels are live again; a run that ended stays ended (its result says so).
+        if app
+            .stale
+            .as_deref()
+            .is_some_and(|s| s.starts_with("plant lost"))
+        {
+            app.stale = None;
+        }
     }
     app.conn = Conn::Live;
     app.last_block_ms = s.arrived_ms.max(app.now_ms);
@@ -675,12 +738,25 @@ fn command(app: &mut App, cmd: Command) -> Vec<Effect> {
             if matches!(app.overlay, Overlay::Confirm(_)) {
                 app.overlay = Overlay::None;
             }
+            if app.observe {
+                // An observer never commands, not even the all-stop: on a real rig the
+                // commanding console, or the rig's own emergency stop, stops it.
+                app.log(
+                    Level::Abort,
+                    "ALL-STOP not sent: this console only observes (--observe); stop the rig \
+                     from its commanding console or with its emergency stop",
+                );
+                return vec![];
+            }
             app.all_stop("operator")
         }
         Command::Quit => {
-            app.log(Level::Ok, "quit");
-            app.quit = true;
-            vec![Effect::AllStop("quit"), Effect::Quit]
+            if app.engine.running() {
+                // Stopped at once, as any quit; leaving is asked.
+                app.overlay = Overlay::Confirm(Pending::Quit);
+                return app.all_stop("quit asked during a run");
+            }
+            quit(app)
         }
         Command::Help => {
             app.overlay = match app.overlay {
@@ -712,6 +788,9 @@ fn command(app: &mut App, cmd: Command) -> Vec<Effect> {
             }
         }
         Command::TestPoint => {
+            if app.observe {
+                return app.refuse("test point", Refusal::ObserveMode);
+            }
             if app.engine.running() {
                 return app.refuse("test point", Refusal::PointBetweenRuns);
             }
@@ -736,6 +815,9 @@ fn command(app: &mut App, cmd: Command) -> Vec<Effect> {
             vec![Effect::Engine(Action::Next)]
         }
         Command::ToggleMode => {
+            if app.observe {
+                return app.refuse("mode", Refusal::ObserveMode);
+            }
             app.mode = match app.mode {
                 Mode::Manual => Mode::Auto,
                 Mode::Auto => Mode::Manual,
@@ -781,13 +863,56 @@ fn command(app: &mut App, cmd: Command) -> Vec<Effect> {
             app.overlay = Overlay::Export(ExportPrompt::new(&app.results.default_export_dir));
             vec![]
         }
+        Command::LogOlder => {
+            app.log_scroll = (app.log_scroll + LOG_PAGE).min(app.log.len().saturating_sub(1));
+            vec![]
+        }
+        Command::LogNewer => {
+            app.log_scroll = app.log_scroll.saturating_sub(LOG_PAGE);
+            vec![]
+        }
+        Command::TakeLease => take_lease(app),
+    }
+}
+
+/// Leaves: all-stop, then quit.
+fn quit(app: &mut App) -> Vec<Effect> {
+    app.log(Level::Ok, "quit");
+    app.quit = true;
+    vec![Effect::AllStop("quit"), Effect::Quit]
+}
+
+/// `T`: asks to take the lease over, when this console could command but another holds it.
+fn take_lease(app: &mut App) -> Vec<Effect> {
+    if app.observe {
+        return app.refuse("take-over", Refusal::ObserveMode);
+    }
+    match &app.conn {
+        Conn::Live if app.lease => {
+            app.log(Level::Ok, "take-over: this console holds the lease already");
+            vec![]
+        }
+        Conn::Live => {
+            app.overlay = Overlay::Confirm(Pending::TakeLease);
+            vec![]
+        }
+        Conn::Lost(_) => app.refuse("take-over", Refusal::PlantLost),
+        Conn::Connecting(_) => app.refuse("take-over", Refusal::Connecting),
+        Conn::None => app.refuse("take-over", Refusal::NoPlant),
     }
 }
 
 /// The confirm dialog: `y` carries out the pending action, any other key cancels it.
 fn confirm_key(app: &mut App, p: Pending, k: KeyEvent) -> Vec<Effect> {
     if k.code != CONFIRM_KEY {
-        app.log(Level::Ok, "cancelled");
+        app.log(
+            Level::Ok,
+            if p == Pending::Quit {
+                "quit cancelled: the run stays all-stopped"
+            } else {
+                "cancelled"
+            },
+        );
         return vec![];
     }
     match p {
@@ -814,6 +939,11 @@ fn confirm_key(app: &mut App, p: Pending, k: KeyEvent) -> Vec<Effect> {
             app.plant_name = Some(name.clone());
             app.last = None;
             vec![Effect::AllStop("plant switch"), Effect::Connect(name)]
+        }
+        Pending::Quit => quit(app),
+        Pending::TakeLease => {
+            app.log(Level::Warn, "taking the lease over");
+            vec![Effect::TakeLease]
         }
     }
 }
@@ -872,6 +1002,7 @@ fn picker_key(app: &mut App, mut p: Picker, k: KeyEvent) -> Vec<Effect> {
                 app.log(Level::Ok, format!("already on '{name}'"));
                 return vec![];
             }
+            app.switch_warning = p.warning(&name, &app.user);
             app.overlay = Overlay::Confirm(Pending::Switch(name));
             return vec![];
         }
@@ -1273,6 +1404,88 @@ mod tests {
         let mut app = live();
         assert!(update(&mut app, Msg::PlantLost(why)).is_empty());
         assert_eq!(app.engine.stage, Stage::Idle);
+    }
+
+    #[test]
+    fn observe_mode_refuses_every_command_key_and_sends_no_all_stop() {
+        let mut app = live();
+        app.observe = true;
+        for (k, what) in [
+            ('l', "levitate"),
+            ('s', "start"),
+            ('t', "test point"),
+            ('m', "mode"),
+            ('n', "next"),
+            ('i', "re-identify"),
+            ('T', "take-over"),
+        ] {
+            assert!(update(&mut app, key_msg(k)).is_empty(), "{k}");
+            assert_eq!(app.overlay, Overlay::None, "{k}");
+            let last = &app.log.back().unwrap().text;
+            assert_eq!(last, &format!("{what}: {}", Refusal::ObserveMode), "{k}");
+        }
+        assert!(update(&mut app, key_msg('x')).is_empty());
+        assert!(app.log.back().unwrap().text.contains("ALL-STOP not sent"));
+    }
+
+    #[test]
+    fn quit_during_a_run_all_stops_and_asks() {
+        let mut app = live();
+        running(&mut app, Stage::Adapt { iteration: 1 }, false);
+        assert_eq!(
+            update(&mut app, key_msg('q')),
+            vec![Effect::AllStop("quit asked during a run")]
+        );
+        assert_eq!(app.overlay, Overlay::Confirm(Pending::Quit));
+        assert!(!app.quit);
+        assert!(update(&mut app, key_msg('n')).is_empty());
+        assert!(!app.quit);
+        assert!(app.log.back().unwrap().text.contains("quit cancelled"));
+        update(&mut app, key_msg('q'));
+        assert_eq!(
+            update(&mut app, key_msg('y')),
+            vec![Effect::AllStop("quit"), Effect::Quit]
+        );
+        assert!(app.quit);
+    }
+
+    #[test]
+    fn the_lease_take_over_asks_and_only_without_the_lease() {
+        let mut app = live();
+        assert!(update(&mut app, key_msg('T')).is_empty());
+        assert_eq!(app.overlay, Overlay::None, "the lease is held already");
+        let mut s = summary(31, true);
+        s.lease = false;
+        update(&mut app, Msg::Block(Box::new(s)));
+        update(&mut app, key_msg('T'));
+        assert_eq!(app.overlay, Overlay::Confirm(Pending::TakeLease));
+        assert_eq!(update(&mut app, key_msg('y')), vec![Effect::TakeLease]);
+        update(&mut app, Msg::PlantLost("gone".into()));
+        update(&mut app, key_msg('T'));
+        assert_eq!(app.overlay, Overlay::None);
+        assert!(app.log.back().unwrap().text.contains("the plant is lost"));
+    }
+
+    #[test]
+    fn the_event_log_scrolls_and_stays_on_what_it_shows() {
+        let mut app = live();
+        for i in 0..10 {
+            app.log(Level::Ok, format!("entry {i}"));
+        }
+        let up = Msg::Key(KeyEvent::from(KeyCode::PageUp));
+        let down = Msg::Key(KeyEvent::from(KeyCode::PageDown));
+        update(&mut app, up.clone());
+        assert_eq!(app.log_scroll, LOG_PAGE);
+        app.log(Level::Ok, "newer");
+        assert_eq!(app.log_scroll, LOG_PAGE + 1, "anchored on the same entries");
+        for _ in 0..100 {
+            update(&mut app, up.clone());
+        }
+        assert_eq!(app.log_scroll, app.log.len() - 1);
+        for _ in 0..100 {
+            update(&mut app, down.clone());
+        }
+        assert_eq!(app.log_scroll, 0);
     }
 
     #[test]

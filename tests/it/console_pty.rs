@@ -49,14 +49,20 @@ impl Tui {
     /// the console as an operator starts it, with no plant named.
     pub fn spawn(sim: Option<&str>, log: &PathBuf) -> Tui {
         // The console records by default; keep its recordings out of the home folder.
-        let recordings = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("console-recordings");
-        Tui::spawn_with(sim, log, (30, 100), &recordings)
+        Tui::spawn_with(sim, log, &[], (30, 100))
     }
 
-    /// As [`Tui::spawn`] on a terminal of `(rows, cols)`, recording under `recordings`.
-    pub fn spawn_with(
+    /// As [`Tui::spawn`] with more arguments of `alc console` and a terminal of `(rows, cols)`.
+    pub fn spawn_with(sim: Option<&str>, log: &PathBuf, args: &[&str], size: (u16, u16)) -> Tui {
+        let recordings = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join("console-recordings");
+        Tui::spawn_in(sim, log, args, size, &recordings)
+    }
+
+    /// As [`Tui::spawn_with`], recording under `recordings`.
+    pub fn spawn_in(
         sim: Option<&str>,
         log: &PathBuf,
+        args: &[&str],
         (rows, cols): (u16, u16),
         recordings: &std::path::Path,
     ) -> Tui {
@@ -74,6 +80,9 @@ impl Tui {
         cmd.arg("console");
         cmd.arg("--record-dir");
         cmd.arg(recordings.as_os_str());
+        for a in args {
+            cmd.arg(a);
+        }
         cmd.env("TERM", "xterm-256color");
         match sim {
             Some(sim) => cmd.env("ALC_CONSOLE_SPAWN_SIM", sim),

@@ -79,7 +79,7 @@ fn an_80x24_session_reports_keeps_history_across_a_switch_and_saves_every_result
     let rec = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("console-results-{pid}"));
     let _ = std::fs::remove_dir_all(&rec);
     let log = tmp("results.log");
-    let mut tui = Tui::spawn_with(Some(&a), &log, (24, 80), &rec);
+    let mut tui = Tui::spawn_in(Some(&a), &log, &[], (24, 80), &rec);
     tui.wait_until("the console's own rig live", |s| {
         s.lines()
             .next()

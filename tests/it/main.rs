@@ -10,6 +10,7 @@ mod common;
 mod console;
 mod console_pty;
 mod console_results;
+mod console_trust;
 mod engine;
 mod ipc;
 mod readme;
