@@ -455,6 +455,12 @@ impl Sequence {
         })
     }
 
+    /// Whole windows measured in the current stage so far (the stage fails after
+    /// [`SettleConfig::max_windows`] of them without settling).
+    pub fn windows_in_stage(&self) -> u32 {
+        self.windows_in_stage
+    }
+
     pub fn stage(&self) -> Stage {
         self.stage
     }

@@ -87,7 +87,10 @@ pub enum Msg {
         error: Option<String>,
     },
     /// Blocks the plant sent that this console did not get (the transport's count).
-    Missed(u64),
+    Missed {
+        missed: u64,
+        plant_late: u64,
+    },
     /// Who runs the connected plant, as it publishes it (`None`: it does not say).
     About(Option<alc_plant::ipc::PlantAbout>),
 }
@@ -270,6 +273,8 @@ pub struct App {
     pub log_scroll: usize,
     /// Blocks the plant sent that this console missed, since the connection.
     pub missed: u64,
+    /// Blocks the plant published late since it started (its own count, from its blocks).
+    pub plant_late: u64,
     /// Who runs the connected plant and what it serves.
     pub about: Option<alc_plant::ipc::PlantAbout>,
     /// Plant sample at which the engine's current stage began (as far as the console saw).
@@ -319,6 +324,7 @@ impl App {
             switch_warning: None,
             log_scroll: 0,
             missed: 0,
+            plant_late: 0,
             about: None,
             stage_since: None,
         }
@@ -464,6 +470,7 @@ pub fn update(app: &mut App, msg: Msg) -> Vec<Effect> {
             app.info = Some(info);
             app.about = None;
             app.missed = 0;
+            app.plant_late = 0;
             app.lease = lease;
             app.sim_bearing = sim_bearing;
             app.conn = Conn::Live;
@@ -582,8 +589,9 @@ pub fn update(app: &mut App, msg: Msg) -> Vec<Effect> {
         }
         Msg::RunEnded(row) => run_ended(app, *row),
         Msg::Exported { dir, files, error } => exported(app, dir, files, error),
-        Msg::Missed(n) => {
-            app.missed = n;
+        Msg::Missed { missed, plant_late } => {
+            app.missed = missed;
+            app.plant_late = plant_late;
             vec![]
         }
         Msg::About(about) => {

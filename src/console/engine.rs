@@ -443,6 +443,7 @@ impl EngineCore {
             influence: seq.controller().influence().map(influence_view),
             force,
             result,
+            windows: (seq.windows_in_stage(), seq.config().settle.max_windows),
         }
     }
 

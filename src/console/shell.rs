@@ -557,7 +557,7 @@ fn plant_thread(
     // The plant process connected to: a reconnection to the same one (after a stall) is no
     // new plant, and claims nothing.
     let mut instance: Option<u64> = None;
-    let mut last_missed = 0u64;
+    let mut last_counters = (0u64, 0u64);
     let mut lost_reported = false;
     let safe_stop =
         |plant: &mut Option<Link>, core: &mut Option<EngineCore>, out: &mut Vec<Msg>, why: &str| {
@@ -704,13 +704,14 @@ fn plant_thread(
                         out.push(Msg::Log(format!("warning: {w}; the console goes on")));
                     }
                     let lease = p.ipc().holds_lease();
-                    let missed = p.ipc().stats().blocks_missed;
-                    if missed < last_missed {
-                        last_missed = 0; // a new connection counts from 0
-                    }
-                    if missed != last_missed {
-                        last_missed = missed;
-                        out.push(Msg::Missed(missed));
+                    let stats = p.ipc().stats();
+                    let counters = (stats.blocks_missed, stats.plant_late_blocks);
+                    if counters != last_counters {
+                        last_counters = counters;
+                        out.push(Msg::Missed {
+                            missed: counters.0,
+                            plant_late: counters.1,
+                        });
                     }
                     let arrived = t0.elapsed().as_millis() as u64;
                     let mut s = c.block(p.dyn_plant(), &block, arrived, lease, &mut out);

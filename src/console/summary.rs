@@ -88,6 +88,8 @@ pub struct EngineView {
     pub force: Option<ForceView>,
     /// Result class and reason once the run has finished.
     pub result: Option<(String, Option<String>)>,
+    /// Whole windows measured in the current stage, and the most it may take to settle.
+    pub windows: (u32, u32),
 }
 
 impl EngineView {
@@ -102,6 +104,7 @@ impl EngineView {
             influence: None,
             force: None,
             result: None,
+            windows: (0, 0),
         }
     }
 

@@ -263,10 +263,12 @@ fn header_line(f: &mut Frame, area: Rect, app: &App, t: &Theme) {
 }
 
 /// ```text
-///  soft bearing │ 650 rad/s 103.4 Hz 350 N static 175 N │ missed 0 dropped 0
+///  soft bearing │ 650 rad/s 103.4 Hz 350 N static 175 N │ miss 0 late 0 drop 0
 /// ```
-/// The second header line: what the rig serves, the test point (rad/s and Hz), and the
-/// blocks this console missed (the transport's count) and summaries it dropped (a busy screen).
+/// The second header line: what the rig serves, the test point (rad/s and Hz), the blocks
+/// this console missed (`miss`, the transport's count), the blocks the plant published late
+/// (`late`, the plant's own count since it started) and the summaries this console dropped
+/// (`drop`, a busy screen).
 fn header_point(app: &App) -> String {
     let profile = match (app.sim_bearing, &app.about) {
         (Some(b), _) => format!("{} bearing", b.name()),
@@ -275,12 +277,13 @@ fn header_point(app: &App) -> String {
     };
     let p = &app.point;
     format!(
-        " {profile} │ {:.0} rad/s {:.1} Hz {:.0} N static {:.0} N │ missed {} dropped {}",
+        " {profile} │ {:.0} rad/s {:.1} Hz {:.0} N static {:.0} N │ miss {} late {} drop {}",
         p.freq_rad_s,
         p.freq_rad_s / std::f64::consts::TAU,
         p.excitation_n,
         p.static_n,
         app.missed,
+        app.plant_late,
         app.dropped
     )
 }
@@ -343,7 +346,11 @@ fn status_lines(app: &App, width: u16, t: &Theme) -> Vec<Line<'static>> {
         t.title,
     )];
     if let (true, Some(n0), Some(b)) = (app.engine.running(), app.stage_since, &app.last) {
-        // Plant time in the stage.
+        // The window being measured (of at most so many) and the plant time in the stage.
+        let (done, max) = app.engine.windows;
+        if max > 0 {
+            spans.push(Span::raw(format!(" window {}/{max}", done + 1)));
+        }
         spans.push(Span::raw(format!(
             " +{:.1} s",
             b.first_sample.saturating_sub(n0) as f64 / b.sample_rate_hz
@@ -1306,6 +1313,25 @@ mod tests {
             text.contains("identified") && !text.contains("inf %"),
             "{text}"
         );
+    }
+
+    #[test]
+    fn the_header_shows_the_stage_window_and_the_plants_late_blocks() {
+        let mut app = staged(Stage::Identify { step: 1, of: 2 });
+        let mut v = app.engine.clone();
+        v.windows = (3, 200);
+        update(&mut app, Msg::Engine(Box::new(v)));
+        update(
+            &mut app,
+            Msg::Missed {
+                missed: 2,
+                plant_late: 7,
+            },
+        );
+        let text = render(&app, 80, 24, &Theme::mono()).backend().to_string();
+        for want in ["window 4/200", "+", "miss 2 late 7 drop 0", "rad/s", "Hz"] {
+            assert!(text.contains(want), "'{want}' missing in:\n{text}");
+        }
     }
 
     #[test]

@@ -244,10 +244,14 @@ pub fn number_after(screen: &str, label: &str) -> f64 {
 /// Picks `name` in the plant picker and confirms the switch.
 pub fn switch_to(tui: &mut Tui, name: &str) {
     tui.press("p");
-    let s = tui.wait_for(name);
+    // The name is on the screen before the listing (in the event log): wait for its row.
+    let is_row = |l: &str| l.contains(name) && (l.contains("free") || l.contains("leased"));
+    let s = tui.wait_until(&format!("a picker row for {name}"), |s| {
+        s.lines().any(is_row)
+    });
     let row = s
         .lines()
-        .find(|l| l.contains(name) && (l.contains("free") || l.contains("leased")))
+        .find(|l| is_row(l))
         .unwrap_or_else(|| panic!("no picker row for {name}:\n{s}"));
     let toks: Vec<&str> = row.split_whitespace().collect();
     let i = toks.iter().position(|t| *t == name).unwrap();

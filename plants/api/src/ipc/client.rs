@@ -95,6 +95,9 @@ pub struct ClientStats {
     pub blocks_refused: u64,
     /// Lease renewals sent.
     pub heartbeats: u64,
+    /// Blocks the plant published late (more than one block period behind its pace) since it
+    /// started, as its last block said; the plant's count, not this client's.
+    pub plant_late_blocks: u64,
     /// Publish-to-receive latency of the last block, in seconds (by the wall clocks of both
     /// processes, which are the same clock on one machine).
     pub last_latency_s: f64,
@@ -689,6 +692,7 @@ impl Connection {
             drop(sample);
             self.last_alive = Instant::now();
             self.step_token = None;
+            stats.plant_late_blocks = u64::from(header.late_blocks);
             stats.last_latency_s = unix_ns().saturating_sub(header.sent_unix_ns) as f64 * 1e-9;
             let checked = if header.protocol_version != PROTOCOL_VERSION {
                 Err(PlantError::ProtocolMismatch {

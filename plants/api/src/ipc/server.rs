@@ -507,7 +507,7 @@ impl<P: Plant> Server<P> {
             .map_err(iox("loan a telemetry sample"))?;
         *sample.user_header_mut() = TelemetryHeader {
             protocol_version: PROTOCOL_VERSION,
-            reserved: 0,
+            late_blocks: u32::try_from(self.stats.late_blocks).unwrap_or(u32::MAX),
             step_token,
             sent_unix_ns: unix_ns(),
         };

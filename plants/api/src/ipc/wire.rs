@@ -199,7 +199,9 @@ pub(super) mod event {
 pub(super) struct TelemetryHeader {
     /// [`PROTOCOL_VERSION`] of the plant.
     pub protocol_version: u32,
-    pub reserved: u32,
+    /// Blocks the plant published more than one block period late since it started
+    /// (`PaceStats::late_blocks`, held at `u32::MAX` beyond it; 0 for an unpaced plant).
+    pub late_blocks: u32,
     /// Lockstep: the token of the step request this block answers (0 otherwise).
     pub step_token: u64,
     /// When the plant sent the block, in nanoseconds since the Unix epoch.
