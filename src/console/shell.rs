@@ -95,6 +95,20 @@ enum PlantCmd {
 /// The simulations the console started, by plant name.
 type Sims = Arc<Mutex<HashMap<String, (Child, Bearing)>>>;
 
+/// The bearing each connected plant publishes in its about record (by plant name), for the
+/// runs on a plant this console did not start.
+type Published = Arc<Mutex<HashMap<String, String>>>;
+
+/// The bearing in a plant's published profile: the word after "bearing " (as `alc-sim`
+/// publishes "rig R, bearing B"), else the whole profile; `None` when it is empty.
+fn published_bearing(profile: &str) -> Option<String> {
+    match profile.split_once("bearing ") {
+        Some((_, rest)) => rest.split([',', ' ']).next().map(str::to_string),
+        None => Some(profile.trim().to_string()),
+    }
+    .filter(|b| !b.is_empty())
+}
+
 /// Set once a signal, a panic or the loop asks to leave; the plant thread all-stops on it.
 static SHUTDOWN: AtomicBool = AtomicBool::new(false);
 static SHUTDOWN_WHY: OnceLock<&'static str> = OnceLock::new();
@@ -558,6 +572,7 @@ fn plant_thread(
     // new plant, and claims nothing.
     let mut instance: Option<u64> = None;
     let mut last_counters = (0u64, 0u64);
+    let published: Published = Arc::new(Mutex::new(HashMap::new()));
     let mut lost_reported = false;
     let safe_stop =
         |plant: &mut Option<Link>, core: &mut Option<EngineCore>, out: &mut Vec<Msg>, why: &str| {
@@ -622,7 +637,7 @@ fn plant_thread(
                         plant.as_mut(),
                         core.as_mut(),
                         &mut saver,
-                        &sims,
+                        (&sims, &published),
                         &mut outbox,
                     );
                     // The old plant was all-stopped by the effect before this one; dropping
@@ -672,9 +687,15 @@ fn plant_thread(
                                 // Off this thread: the blocks must not wait for it.
                                 let about_tx = tx.clone();
                                 let about_of = name.clone();
+                                let published = Arc::clone(&published);
                                 thread::spawn(move || {
                                     let about =
                                         alc_plant::ipc::plant_about(&about_of).ok().flatten();
+                                    let bearing =
+                                        about.as_ref().and_then(|a| published_bearing(&a.profile));
+                                    if let (Some(b), Ok(mut p)) = (bearing, published.lock()) {
+                                        p.insert(about_of, b);
+                                    }
                                     let _ = about_tx.try_send(Msg::About(about));
                                 });
                                 break;
@@ -745,7 +766,13 @@ fn plant_thread(
                         // nothing more of it is sent. A fresh engine.
                         let cause = AbortCause::Plant(format!("it restarted: {why}"));
                         let _ = c.abort(p.dyn_plant(), cause, &mut out);
-                        save_runs(Some(&mut *p), Some(&mut *c), &mut saver, &sims, &mut outbox);
+                        save_runs(
+                            Some(&mut *p),
+                            Some(&mut *c),
+                            &mut saver,
+                            (&sims, &published),
+                            &mut outbox,
+                        );
                         if let Ok(fresh) = EngineCore::new(p.ipc().describe(), point, mode) {
                             *c = fresh;
                         }
@@ -770,7 +797,7 @@ fn plant_thread(
             plant.as_mut(),
             core.as_mut(),
             &mut saver,
-            &sims,
+            (&sims, &published),
             &mut outbox,
         );
         flush(&tx, &mut outbox);
@@ -781,7 +808,7 @@ fn plant_thread(
         plant.as_mut(),
         core.as_mut(),
         &mut saver,
-        &sims,
+        (&sims, &published),
         &mut outbox,
     );
     flush(&tx, &mut outbox);
@@ -798,7 +825,7 @@ fn save_runs(
     link: Option<&mut Link>,
     core: Option<&mut EngineCore>,
     saver: &mut RunSaver,
-    sims: &Sims,
+    (sims, published): (&Sims, &Published),
     outbox: &mut VecDeque<Msg>,
 ) {
     let Some(core) = core else { return };
@@ -811,7 +838,13 @@ fn save_runs(
     let bearing = sims
         .lock()
         .ok()
-        .and_then(|s| s.get(&info.name).map(|(_, b)| b.name().to_string()));
+        .and_then(|s| s.get(&info.name).map(|(_, b)| b.name().to_string()))
+        .or_else(|| {
+            published
+                .lock()
+                .ok()
+                .and_then(|p| p.get(&info.name).cloned())
+        });
     for run in runs {
         let mut record = run.record;
         if let Some(b) = &bearing {
@@ -974,6 +1007,19 @@ fn flush(tx: &SyncSender<Msg>, outbox: &mut VecDeque<Msg>) {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_bearing_of_a_published_profile() {
+        assert_eq!(
+            published_bearing("rig alctr-2017, bearing soft").as_deref(),
+            Some("soft")
+        );
+        assert_eq!(
+            published_bearing("controller 10.0.0.2:5005").as_deref(),
+            Some("controller 10.0.0.2:5005")
+        );
+        assert_eq!(published_bearing("  "), None);
+    }
 
     /// The outer message names what failed and its source says why, once: `{:#}` (as `main`
     /// prints it) and the event log's chain read the same.

@@ -147,8 +147,9 @@ fn an_80x24_session_reports_keeps_history_across_a_switch_and_saves_every_result
             .is_some_and(|l| l.contains(plant) && l.contains("650") && l.contains("350"))
     };
     assert!(row("1", "e2e-ra-") && row("2", "e2e-rb-"), "{history}");
+    // The second plant was not started by this console: its bearing is the one it publishes.
     assert!(
-        history.contains(" soft ") && history.contains("unknown"),
+        history.contains(" soft ") && !history.contains("unknown"),
         "{history}"
     );
 
@@ -235,7 +236,7 @@ fn an_80x24_session_reports_keeps_history_across_a_switch_and_saves_every_result
         results.push(result);
     }
     assert_eq!(results[0]["bearing"], "soft");
-    assert_eq!(results[1]["bearing"], "unknown");
+    assert_eq!(results[1]["bearing"], "soft", "as the plant publishes it");
 
     // The session's results.csv, row by row against the run records.
     let session = csv_rows(&rec.join("results.csv"));
