@@ -183,23 +183,10 @@ pub fn describe(e: &PlantEntry) -> (String, String) {
 /// Seconds since the Unix epoch as `YYYY-MM-DD HH:MM UTC` (the civil calendar, proleptic
 /// Gregorian).
 pub fn utc(unix_s: u64) -> String {
-    let days = (unix_s / 86_400) as i64;
-    let secs = unix_s % 86_400;
-    // Days to civil date (H. Hinnant's algorithm).
-    let z = days + 719_468;
-    let era = z.div_euclid(146_097);
-    let doe = z.rem_euclid(146_097);
-    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
-    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
-    let mp = (5 * doy + 2) / 153;
-    let d = doy - (153 * mp + 2) / 5 + 1;
-    let m = if mp < 10 { mp + 3 } else { mp - 9 };
-    let y = yoe + era * 400 + i64::from(m <= 2);
-    format!(
-        "{y:04}-{m:02}-{d:02} {:02}:{:02} UTC",
-        secs / 3600,
-        (secs % 3600) / 60
-    )
+    // `2026-12-15 15:04:05` without its seconds.
+    let mut t = super::results::utc(unix_s as f64);
+    t.truncate(16);
+    format!("{t} UTC")
 }
 
 impl Default for Picker {
