@@ -1,7 +1,7 @@
 //! The console an operator trusts with a rig (issue 13): observe mode, who runs and commands a
 //! plant, messages in full, `q` during a run, the lease take-over, no claim of a reconnection
-//! after a stall, panel titles that fit. The real `alc console` in a pseudo-terminal, with the
-//! helpers of `console.rs`.
+//! after a stall (and a new recording folder when the plant really restarted), panel titles
+//! that fit. The real `alc console` in a pseudo-terminal, with the helpers of `console_pty.rs`.
 
 use std::thread;
 use std::time::{Duration, Instant};
@@ -221,4 +221,52 @@ fn no_panel_title_is_cut_at_80x24_or_120x40() {
         }
         quit(&mut tui);
     }
+}
+
+/// A plant killed and started again under its name is a new instance: the console says it
+/// reconnected (the identification is stale) and records the new instance in a new folder.
+#[test]
+fn a_restarted_plant_is_a_reconnection_and_gets_a_new_recording_folder() {
+    let name = format!("e2e-tr-{}", std::process::id());
+    let mut first = Sim::start(&name);
+    let old_pid = listed(&name).pid;
+    let rec = std::env::temp_dir().join(format!("alc-console-reconnect-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&rec);
+    let folders = || {
+        std::fs::read_dir(&rec).map_or(0, |d| {
+            d.filter_map(Result::ok)
+                .filter(|e| e.file_name().to_string_lossy().contains(&name))
+                .count()
+        })
+    };
+    let log = tmp("reconnect.log");
+    let mut tui = Tui::spawn_in(None, &log, &["--plant", &name], (30, 100), &rec);
+    header(&tui, &["● LIVE"]);
+    tui.wait_for("recording into");
+    assert_eq!(folders(), 1);
+    first.0.kill().unwrap();
+    first.0.wait().unwrap();
+    tui.wait_for("plant lost");
+    let _second = Sim::start(&name);
+    let deadline = Instant::now() + WAIT;
+    while listed(&name).pid == old_pid {
+        assert!(
+            Instant::now() < deadline,
+            "the second instance did not start"
+        );
+        thread::sleep(Duration::from_millis(50));
+    }
+    let s = tui.wait_for("plant reconnected");
+    assert!(!s.contains("answers again"), "{s}");
+    let deadline = Instant::now() + WAIT;
+    while folders() < 2 {
+        assert!(
+            Instant::now() < deadline,
+            "no new recording folder:\n{}",
+            tui.screen()
+        );
+        thread::sleep(Duration::from_millis(50));
+    }
+    quit(&mut tui);
+    let _ = std::fs::remove_dir_all(&rec);
 }
