@@ -129,13 +129,7 @@ fn compensation_gives_the_target_within_one_percent_by_independent_resimulation(
 
 /// A fresh, empty scratch directory under the target folder.
 fn scratch(name: &str) -> PathBuf {
-    let base = std::env::var_os("CARGO_TARGET_TMPDIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(std::env::temp_dir);
-    let d = base.join(format!("alc-campaign-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    super::common::scratch(&format!("alc-campaign-{name}"))
 }
 
 /// A small campaign (2 bearings × {compensated, 350 N} × {120, 205} rad/s × 5 runs = 40 runs)

@@ -38,15 +38,9 @@ fn assert_code(o: &Output, code: i32, what: &str) {
     );
 }
 
-/// A fresh scratch directory for one test.
+/// A fresh scratch directory for one test, under the target folder.
 fn scratch(name: &str) -> PathBuf {
-    let base = std::env::var_os("CARGO_TARGET_TMPDIR")
-        .map(PathBuf::from)
-        .unwrap_or_else(std::env::temp_dir);
-    let d = base.join(format!("alc-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    super::common::scratch(&format!("alc-cli-{name}"))
 }
 
 /// Starts `alc ARGS` with its stdout a pipe whose reader has gone, and waits for it.

@@ -127,3 +127,13 @@ pub fn same_identification(name: &str, rel_tol: f64) -> (serde_json::Value, serd
     }
     (r, l)
 }
+
+/// A fresh, empty scratch directory `<tag>-<pid>` under the target folder's tmp
+/// (`CARGO_TARGET_TMPDIR` is set when the tests are compiled, not when they run).
+pub fn scratch(tag: &str) -> PathBuf {
+    let d =
+        PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("{tag}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("scratch dir");
+    d
+}
