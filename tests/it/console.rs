@@ -69,11 +69,7 @@ fn console_runs_a_manual_identification_switches_plants_and_quits() {
     );
     switch_to(&mut tui, &b);
     switch_to(&mut tui, &a);
-    tui.press("q");
-    let (st, _) = tui
-        .wait_exit(Duration::from_secs(10))
-        .expect("the console did not quit");
-    assert!(st.success(), "exit status {st:?}");
+    tui.quit();
     thread::sleep(Duration::from_millis(100));
     let p = tui.parser.lock().unwrap();
     assert!(
@@ -141,11 +137,7 @@ fn a_stalled_plant_shows_plant_lost_while_keys_still_work() {
     tui.press("\x1b");
     tui.wait_until("help closed", |s| !s.contains("close this help"));
     signal(sim_pid, "-CONT");
-    tui.press("q");
-    let (st, _) = tui
-        .wait_exit(Duration::from_secs(10))
-        .expect("the console did not quit");
-    assert!(st.success(), "{st:?}");
+    tui.quit();
 }
 
 #[test]
@@ -190,11 +182,7 @@ fn a_console_on_a_replay_shows_the_recording_and_its_commands_are_refused() {
     // Any command is refused with the replay's reason.
     tui.press("l");
     tui.wait_for("cannot be commanded");
-    tui.press("q");
-    let (st, _) = tui
-        .wait_exit(Duration::from_secs(10))
-        .expect("the console did not quit");
-    assert!(st.success(), "{st:?}");
+    tui.quit();
 }
 
 /// Issue 12 in the console: a start on a landed plant (`s`, `y`, no `l`; the footer says
@@ -228,11 +216,7 @@ fn a_killed_plant_ends_the_console_run_and_marks_the_panels_stale() {
     tui.press("n");
     let s = tui.wait_for("next: the plant is lost");
     assert!(stage(&s).contains("ABORTED"), "{s}");
-    tui.press("q");
-    let (st, _) = tui
-        .wait_exit(Duration::from_secs(10))
-        .expect("the console did not quit");
-    assert!(st.success(), "{st:?}");
+    tui.quit();
 }
 
 /// Started with no `--plant` beside another operator's plant, the console starts and uses its
@@ -264,11 +248,7 @@ fn a_console_beside_a_foreign_plant_uses_its_own_rig() {
     let plants = alc_plant::ipc::list_plants().unwrap_or_default();
     let f = plants.iter().find(|e| e.name == foreign).unwrap();
     assert!(!f.controlled, "the console took the foreign plant's lease");
-    tui.press("q");
-    let (st, _) = tui
-        .wait_exit(Duration::from_secs(10))
-        .expect("the console did not quit");
-    assert!(st.success(), "{st:?}");
+    tui.quit();
     // It quit without touching the foreign plant, which still runs, free.
     let plants = alc_plant::ipc::list_plants().unwrap_or_default();
     let f = plants.iter().find(|e| e.name == foreign).unwrap();

@@ -123,6 +123,15 @@ impl Tui {
         }
     }
 
+    /// Presses `q` and waits for a successful exit (no run going on: nothing to confirm).
+    pub fn quit(&mut self) {
+        self.press("q");
+        let (st, _) = self
+            .wait_exit(Duration::from_secs(10))
+            .expect("the console did not quit");
+        assert!(st.success(), "exit status {st:?}");
+    }
+
     pub fn screen(&self) -> String {
         self.parser.lock().unwrap().screen().contents()
     }

@@ -171,11 +171,7 @@ fn an_80x24_session_reports_keeps_history_across_a_switch_and_saves_every_result
     tui.press(&format!("{}\r", out.display()));
     tui.wait_for("report written into");
 
-    tui.press("q");
-    let (st, _) = tui
-        .wait_exit(Duration::from_secs(10))
-        .expect("the console did not quit");
-    assert!(st.success(), "exit status {st:?}");
+    tui.quit();
 
     // Each connection's recording: closed, with its run's result and stages.
     let recordings: Vec<PathBuf> = std::fs::read_dir(&rec)

@@ -47,14 +47,6 @@ fn header(tui: &Tui, words: &[&str]) {
     });
 }
 
-fn quit(tui: &mut Tui) {
-    tui.press("q");
-    let (st, _) = tui
-        .wait_exit(Duration::from_secs(10))
-        .expect("the console did not quit");
-    assert!(st.success(), "{st:?}");
-}
-
 /// A reason of more than 300 characters (the transport refuses a plant name of 260 bytes)
 /// reads in full at 80×24: the status line goes on below its first line.
 #[test]
@@ -69,7 +61,7 @@ fn a_300_character_refusal_reason_is_shown_in_full() {
     assert!(reason.len() > 300, "{}", reason.len());
     let s = tui.wait_for("longer than 64 bytes");
     assert!(words(&s).contains(&reason), "not in full:\n{s}");
-    quit(&mut tui);
+    tui.quit();
 }
 
 /// `q` during a run all-stops at once and asks; any other key stays (the run stays stopped),
@@ -104,7 +96,7 @@ fn q_during_a_run_all_stops_and_asks_to_confirm() {
     tui.wait_until("the run stopped", |s| {
         s.lines().nth(1).unwrap_or_default().contains("ABORTED")
     });
-    quit(&mut tui);
+    tui.quit();
 }
 
 /// `--observe` connects without the lease; a command key and the all-stop are refused with a
@@ -122,7 +114,7 @@ fn observe_mode_refuses_a_command() {
     tui.press("x");
     tui.wait_for("ALL-STOP not sent");
     assert!(!listed(&name).controlled, "the observer took the lease");
-    quit(&mut tui);
+    tui.quit();
     assert!(!listed(&name).controlled);
 }
 
@@ -171,7 +163,7 @@ fn the_picker_names_a_foreign_plants_owner_and_lease_holder_and_the_take_over_wa
     tui.press("y");
     tui.wait_for("lease taken over");
     header(&tui, &["LEASE"]);
-    quit(&mut tui);
+    tui.quit();
 }
 
 /// A plant stopped (SIGSTOP) and continued is the same process instance: the console says it
@@ -194,7 +186,7 @@ fn a_stall_of_the_same_plant_is_not_called_a_reconnection() {
     thread::sleep(Duration::from_millis(500));
     let s = tui.screen();
     assert!(!s.contains("reconnected") && !s.contains("stale"), "{s}");
-    quit(&mut tui);
+    tui.quit();
 }
 
 /// No panel title runs into its corner at 80×24 and 120×40, on the live screen of a
@@ -219,7 +211,7 @@ fn no_panel_title_is_cut_at_80x24_or_120x40() {
                 }
             }
         }
-        quit(&mut tui);
+        tui.quit();
     }
 }
 
@@ -267,6 +259,6 @@ fn a_restarted_plant_is_a_reconnection_and_gets_a_new_recording_folder() {
         );
         thread::sleep(Duration::from_millis(50));
     }
-    quit(&mut tui);
+    tui.quit();
     let _ = std::fs::remove_dir_all(&rec);
 }
