@@ -181,7 +181,8 @@ pub struct SampleBlock {
     pub shaker_force_n: [[f64; BLOCK_LEN]; SHAKER_CHANNELS],
     /// Truth: the z force the bearing exerts on the housing, in newtons, +z up.
     pub truth_bearing_force_n: [f64; BLOCK_LEN],
-    /// Truth: the z acceleration of the housing's centre of gravity, in m/s².
+    /// Truth: the z acceleration of the housing's centre of gravity, in m/s² (the simulated rig
+    /// passes it through its accelerometers' anti-alias filter, as an ideal accelerometer reads).
     pub truth_housing_accel_m_s2: [f64; BLOCK_LEN],
 }
 

@@ -446,7 +446,35 @@ struct RawTouchdown {
 #[serde(deny_unknown_fields)]
 struct RawSensors {
     accel_range_m_s2: f64,
+    accel_filter: Option<String>,
 }
+
+/// The accelerometers' anti-alias filter: how the acquisition turns the continuous acceleration
+/// of the sensor's point into the reading at a sample instant (key `sensors.accel_filter`; the
+/// responses, in closed form and at the thesis frequencies, are on `AccelFilter::response` in
+/// `sensors`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum AccelFilter {
+    /// `"sinc1"`: an integrating converter, the mean acceleration over the last sample period,
+    /// `(v(t_k) − v(t_{k−1}))/T` (the default).
+    Sinc1,
+    /// `"sinc2"`: two integrating stages, the triangular-weighted mean acceleration over the last
+    /// two sample periods, `(z(t_k) − 2 z(t_{k−1}) + z(t_{k−2}))/T²`.
+    Sinc2,
+}
+
+impl AccelFilter {
+    /// The profile spelling.
+    pub fn name(self) -> &'static str {
+        match self {
+            AccelFilter::Sinc1 => "sinc1",
+            AccelFilter::Sinc2 => "sinc2",
+        }
+    }
+}
+
+/// The filter used when a rig profile leaves out `sensors.accel_filter`.
+pub const DEFAULT_ACCEL_FILTER: AccelFilter = AccelFilter::Sinc1;
 
 /// How deep the notch at the test frequency is.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -540,6 +568,8 @@ pub struct RigConfig {
     pub touchdown: TouchdownConfig,
     /// Accelerometer range (readings are clipped and flagged beyond it), in m/s².
     pub accel_range_m_s2: f64,
+    /// The accelerometers' anti-alias filter (also the truth channel's).
+    pub accel_filter: AccelFilter,
 }
 
 /// The magnet pairs and their amplifiers.
@@ -979,6 +1009,18 @@ impl RigConfig {
                         "m/s²",
                     )
                 })?,
+            accel_filter: match raw.sensors.accel_filter.as_deref() {
+                None => DEFAULT_ACCEL_FILTER,
+                Some("sinc1") => AccelFilter::Sinc1,
+                Some("sinc2") => AccelFilter::Sinc2,
+                Some(other) => {
+                    return Err(ProfileError::invalid(
+                        path,
+                        "sensors.accel_filter",
+                        format!("'{other}' is neither \"sinc1\" nor \"sinc2\""),
+                    ));
+                }
+            },
         })
     }
 

@@ -20,9 +20,9 @@ use rand_distr::{Distribution, StandardNormal};
 
 use crate::control::{Amplifier, Notch, PairControllers, Pid};
 use crate::magnet::{ForceTable, MagnetCircuit};
-use crate::model::{BlockStepper, INPUTS, Input, Mechanics, STATES, Stepper, z_row};
+use crate::model::{BlockStepper, INPUTS, Mechanics, STATES, Stepper, z_row};
 use crate::profile::{BearingConfig, ErrorModel, ProfileError, RigConfig};
-use crate::sensors::{accelerometer_row, gap_sensor, point_row};
+use crate::sensors::{Acquisition, accelerometer_row, gap_sensor, point_row, read_row};
 use crate::stability::{self, NotchChoice};
 
 /// Why a rig cannot be built or a setting cannot be used.
@@ -89,9 +89,6 @@ pub struct RigModel {
     pub bias_bottom_a: f64,
     /// Unit twist vector of the gap readings (see `control`).
     pub twist: [f64; 4],
-    /// Rows of `A` and of `B` (sin columns zeroed) giving the housing's 6 accelerations.
-    housing_accel_rows: [[f64; STATES]; 6],
-    housing_accel_inputs: [[f64; INPUTS]; 6],
     /// The bearing's z force on the housing, over the state.
     bearing_row: [f64; STATES],
     notch_cache: Mutex<HashMap<u64, NotchChoice>>,
@@ -215,17 +212,6 @@ impl RigModel {
         } else {
             (0.0, 0.0)
         };
-        let housing_accel_rows = std::array::from_fn(|j| std::array::from_fn(|i| a[(18 + j, i)]));
-        let mut housing_accel_inputs = [[0.0; INPUTS]; 6];
-        for (j, row) in housing_accel_inputs.iter_mut().enumerate() {
-            for (k, v) in row.iter_mut().enumerate() {
-                // The sin columns carry the same direction as the cos columns; the force value
-                // at a sample goes through the cos column alone.
-                let sin_col =
-                    k == Input::ExcitationSin as usize || k == Input::CancellationSin as usize;
-                *v = if sin_col { 0.0 } else { b[(18 + j, k)] };
-            }
-        }
         let bf = mech.bearing_force_row();
         let bearing_row = std::array::from_fn(|i| bf[i]);
         let twist = twist_vector(&rig.gap_sensors_m);
@@ -240,8 +226,6 @@ impl RigModel {
             bias_top_a,
             bias_bottom_a,
             twist,
-            housing_accel_rows,
-            housing_accel_inputs,
             bearing_row,
             notch_cache: Mutex::new(HashMap::new()),
         })
@@ -368,12 +352,13 @@ struct Derived {
     /// by side (they vectorize; one dot product per sensor did not).
     gap_cols: [[f64; 4]; 6],
     gap_consts: [f64; 4],
+    /// The accelerometers' rows (tilt, cross-talk, gain) on the housing's filtered acceleration
+    /// 6-vector (see [`Acquisition`]).
     accel_rows: Vec<[f64; 6]>,
     /// Accelerometer 0's delay, in samples.
     accel_delay: f64,
     rel_rows: [([f64; 6], [f64; 6]); 2],
-    /// Output rows in the stepper's own state order, with their input coefficients: the
-    /// accelerometers' ideal readings, then the housing CG's z acceleration, then the bearing
+    /// Output rows in the stepper's own state order, with their input coefficients: the bearing
     /// force.
     out_rows: Vec<OutRow>,
 }
@@ -483,6 +468,9 @@ pub struct SimRig<S: Stepper = BlockStepper> {
     levitating: bool,
     gap_ref: Ramp,
     last_command_id: u64,
+    /// The accelerometers' anti-alias filter, shared by every accelerometer and the truth
+    /// channel: it filters the housing's 6-vector, which each row then reads.
+    acquisition: Acquisition,
     delay: Box<[f64; DELAY_LEN]>,
 }
 
@@ -526,6 +514,7 @@ impl<S: Stepper> SimRig<S> {
             levitating: false,
             gap_ref: Ramp::default(),
             last_command_id: 0,
+            acquisition: Acquisition::new(model.rig.accel_filter, dt),
             delay: Box::new([0.0; DELAY_LEN]),
             model,
         };
@@ -607,8 +596,7 @@ impl<S: Stepper> SimRig<S> {
                 point_row(rig.rel_disp_probes_m[j], z),
             )
         });
-        // Combine each reading's row over the housing's accelerations into one row over the
-        // state, permuted into the stepper's order.
+        // The bearing force's row over the state, permuted into the stepper's order.
         let permute = |phys: &[f64; STATES]| -> [f64; STATES] {
             let mut out = [0.0; STATES];
             for (i, v) in phys.iter().enumerate() {
@@ -616,22 +604,7 @@ impl<S: Stepper> SimRig<S> {
             }
             out
         };
-        let combine = |row: &[f64; 6]| -> OutRow {
-            let mut xr = [0.0; STATES];
-            let mut ur = [0.0; INPUTS];
-            for (j, c) in row.iter().enumerate() {
-                for (x, a) in xr.iter_mut().zip(&model.housing_accel_rows[j]) {
-                    *x += c * a;
-                }
-                for (u, b) in ur.iter_mut().zip(&model.housing_accel_inputs[j]) {
-                    *u += c * b;
-                }
-            }
-            OutRow::new(&permute(&xr), &ur)
-        };
-        let mut out_rows: Vec<OutRow> = accel_rows.iter().map(combine).collect();
-        out_rows.push(combine(&[0.0, 0.0, 1.0, 0.0, 0.0, 0.0]));
-        out_rows.push(OutRow::new(&permute(&model.bearing_row), &[0.0; INPUTS]));
+        let out_rows = vec![OutRow::new(&permute(&model.bearing_row), &[0.0; INPUTS])];
         Derived {
             act_rows,
             bar_rows,
@@ -676,6 +649,9 @@ impl<S: Stepper> SimRig<S> {
         };
         let (x, integrals, errors) = crate::equilibrium::solve(self, preload)?;
         self.stepper.set_state(&x);
+        // At rest at the equilibrium: the filter starts from it.
+        let hv = std::array::from_fn(|i| self.stepper.get(18 + i));
+        self.acquisition.reset(&self.housing_q(), &hv);
         self.ctrl = self.model.controllers(self.freq_rad_s, self.notch.depth);
         self.ctrl.set_rejection(self.notch.rejection);
         if self.levitating {
@@ -934,6 +910,13 @@ impl<S: Stepper> SimRig<S> {
     }
 
     /// Computes one block of samples.
+    ///
+    /// Sample `k` reads the state at its instant `t_k`, before the step that starts there. Each
+    /// accelerometer reads the housing's continuous acceleration at its point along its axis
+    /// through the profile's anti-alias filter (`sensors.accel_filter`, see
+    /// [`crate::sensors::Acquisition`]), then its phase-lag delay, noise and range. The truth
+    /// channel `truth_housing_accel_m_s2` is the housing CG's z acceleration through the same
+    /// filter, with no error, delay, noise or range: what an ideal accelerometer at the CG reads.
     pub fn run_block(&mut self, out: &mut SampleBlock) {
         let m = Arc::clone(&self.model);
         let rig = &m.rig;
@@ -1015,14 +998,14 @@ impl<S: Stepper> SimRig<S> {
                 can_gain * can_now,
                 can_gain * (cb * c - ca * s),
             ];
-            // Readings that depend on this sample's accelerations: one row each.
-            let x = self.stepper.raw();
-            let rows = &self.derived.out_rows;
-            let out_at = |r: &OutRow| r.at(x, &u);
-            let truth_accel = out_at(&rows[n_acc]);
-            let truth_force = out_at(&rows[n_acc + 1]);
-            for (a, row) in rows.iter().take(n_acc).enumerate() {
-                let mut reading = out_at(row);
+            let truth_force = self.derived.out_rows[0].at(self.stepper.raw(), &u);
+            // The accelerometers: the housing's continuous acceleration through the anti-alias
+            // filter, exact from the displacement and velocity at this sample instant, then
+            // each one's row; the truth channel is the CG's z through the same filter.
+            let acc6 = self.acquisition.step(&hq, &hv);
+            let truth_accel = acc6[2];
+            for (a, row) in self.derived.accel_rows.iter().enumerate() {
+                let mut reading = read_row(row, &acc6);
                 if a == 0 {
                     self.delay[(k as usize) % DELAY_LEN] = reading;
                     reading = self.delayed(k);

@@ -8,8 +8,10 @@ use alc_plant::ErrorValues;
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
+use nalgebra::Complex;
+
 use crate::model::q_matrix;
-use crate::profile::{ErrorModel, Range};
+use crate::profile::{AccelFilter, ErrorModel, Range};
 
 fn draw(rng: &mut ChaCha8Rng, r: Range) -> f64 {
     if r.high > r.low {
@@ -94,7 +96,9 @@ pub fn gap_sensor(r: [f64; 3], nominal_gap_m: f64, e: &ErrorValues, i: usize) ->
 }
 
 /// The accelerometer's row on the housing's acceleration 6-vector: tilt, cross-talk and gain.
-/// Its phase lag, noise and range are applied over time by the rig.
+/// The row is linear, so it acts on the velocity and displacement 6-vectors alike, which is how
+/// [`Acquisition`] uses it. Its anti-alias filter, phase lag, noise and range are applied over
+/// time by the rig.
 pub fn accelerometer_row(r: [f64; 3], e: &ErrorValues) -> [f64; 6] {
     let n = tilted_axis(e.accel_tilt_alpha_rad, e.accel_tilt_beta_rad);
     let g = 1.0 + e.accel_gain;
@@ -106,9 +110,210 @@ pub fn accelerometer_row(r: [f64; 3], e: &ErrorValues) -> [f64; 6] {
     point_row(r, axis)
 }
 
+impl AccelFilter {
+    /// The filter's response `H(ω)`: the reading's phasor over the phasor of the continuous
+    /// acceleration it filters, for sample period `dt_s` (T). With `x = ωT`:
+    ///
+    /// - `sinc1`, the mean over the last period: `H₁ = (1 − e^{−jx})/(jx) = e^{−jx/2}·sin(x/2)/(x/2)`,
+    ///   a delay of half a sample and a gain just under 1 (its first null at the sample rate);
+    /// - `sinc2`, the triangular mean over the last two periods: `H₂ = H₁²`, a delay of one
+    ///   sample (its first null at the sample rate, a double zero).
+    ///
+    /// At 10 kHz (T = 100 µs) and the thesis frequencies:
+    ///
+    /// | ω (rad/s) | sinc1 gain | sinc1 phase (°) | sinc2 gain | sinc2 phase (°) |
+    /// |---|---|---|---|---|
+    /// | 120 | 0.999994 | −0.344 | 0.999988 | −0.688 |
+    /// | 205 | 0.999982 | −0.587 | 0.999965 | −1.175 |
+    /// | 300 | 0.999963 | −0.859 | 0.999925 | −1.719 |
+    /// | 440 | 0.999919 | −1.261 | 0.999839 | −2.521 |
+    /// | 650 | 0.999824 | −1.862 | 0.999648 | −3.724 |
+    /// | 1280 | 0.999317 | −3.667 | 0.998635 | −7.334 |
+    /// | 1800 | 0.998651 | −5.157 | 0.997303 | −10.313 |
+    /// | 2340 | 0.997720 | −6.704 | 0.995445 | −13.407 |
+    /// | 2750 | 0.996852 | −7.878 | 0.993714 | −15.756 |
+    pub fn response(self, freq_rad_s: f64, dt_s: f64) -> Complex<f64> {
+        let x = freq_rad_s * dt_s;
+        let h1 = if x == 0.0 {
+            Complex::new(1.0, 0.0)
+        } else {
+            Complex::from_polar((0.5 * x).sin() / (0.5 * x), -0.5 * x)
+        };
+        match self {
+            AccelFilter::Sinc1 => h1,
+            AccelFilter::Sinc2 => h1 * h1,
+        }
+    }
+}
+
+/// The accelerometers' acquisition (DESIGN §3 "Sensors"; key `sensors.accel_filter`): a real
+/// accelerometer senses the continuous acceleration of its point along its axis, and its
+/// converter filters that before the sample is taken. Here the filter is an integrating
+/// converter of order one or two, which the exactly discretized linear part gives exactly and
+/// cheaply: the mean acceleration over the last period is the change of velocity over it,
+/// `(v(t_k) − v(t_{k−1}))/T`, and the triangular mean over the last two periods is the second
+/// difference of displacement, `(z(t_k) − 2 z(t_{k−1}) + z(t_{k−2}))/T²`. Both are exact
+/// however the forces vary within a step (the magnets' force is held over each step, so the
+/// housing's acceleration jumps at every sample instant and has no one value there), and both
+/// are linear, so each accelerometer's row (tilt, cross-talk, gain) acts on the filtered
+/// 6-vector. [`AccelFilter::response`] gives `H(ω)` in closed form.
+///
+/// The state is the housing's source 6-vector (velocity for `sinc1`, displacement for `sinc2`)
+/// at the last sample and its last first difference; the step costs a dozen flops.
+#[derive(Debug, Clone, Copy)]
+pub struct Acquisition {
+    /// Whether the source is the velocity (`sinc1`) or the displacement (`sinc2`).
+    on_velocity: bool,
+    /// 1/T (`sinc1`) or 1/T² (`sinc2`).
+    scale: f64,
+    /// The source at the last sample.
+    last: [f64; 6],
+    /// The source's last first difference (`sinc2` only).
+    last_diff: [f64; 6],
+}
+
+impl Acquisition {
+    /// A filter for sample period `dt_s`, at rest.
+    pub fn new(filter: AccelFilter, dt_s: f64) -> Self {
+        let (on_velocity, scale) = match filter {
+            AccelFilter::Sinc1 => (true, 1.0 / dt_s),
+            AccelFilter::Sinc2 => (false, 1.0 / (dt_s * dt_s)),
+        };
+        Acquisition {
+            on_velocity,
+            scale,
+            last: [0.0; 6],
+            last_diff: [0.0; 6],
+        }
+    }
+
+    /// Restarts at rest at displacement `q` and velocity `v` (a body at rest: `v` is zero).
+    pub fn reset(&mut self, q: &[f64; 6], v: &[f64; 6]) {
+        self.last = if self.on_velocity { *v } else { *q };
+        self.last_diff = [0.0; 6];
+    }
+
+    /// The filtered acceleration 6-vector at this sample instant, from the exact displacement
+    /// `q` and velocity `v` at it; call once per sample.
+    #[inline]
+    pub fn step(&mut self, q: &[f64; 6], v: &[f64; 6]) -> [f64; 6] {
+        let src = if self.on_velocity { v } else { q };
+        let diff: [f64; 6] = std::array::from_fn(|j| src[j] - self.last[j]);
+        let out = if self.on_velocity {
+            diff.map(|d| d * self.scale)
+        } else {
+            std::array::from_fn(|j| (diff[j] - self.last_diff[j]) * self.scale)
+        };
+        self.last = *src;
+        self.last_diff = diff;
+        out
+    }
+}
+
+/// `row · a`: a sensor's row on a body's 6-vector.
+#[inline(always)]
+pub fn read_row(row: &[f64; 6], a: &[f64; 6]) -> f64 {
+    row.iter().zip(a).map(|(r, x)| r * x).sum()
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    const DT_S: f64 = 1e-4;
+
+    /// Feeds the filter the exact samples of a housing moving as `q(t) = Re(Q e^{jωt})` along
+    /// z (and as `0.3 Q` in α), and compares every reading after the first two with
+    /// `Re(H(ω)·(−ω²)·Q e^{jωt_k})`.
+    fn worst_sinusoid_error(filter: AccelFilter, w: f64) -> f64 {
+        let q0 = Complex::new(3e-6, -1e-6);
+        let motion = |t: f64, deriv: u32| -> [f64; 6] {
+            let p = q0 * Complex::new(0.0, w).powu(deriv) * Complex::from_polar(1.0, w * t);
+            [0.0, 0.0, p.re, 0.3 * p.re, 0.0, 0.0]
+        };
+        let mut acq = Acquisition::new(filter, DT_S);
+        acq.reset(&motion(-2.0 * DT_S, 0), &motion(-2.0 * DT_S, 1));
+        let h = filter.response(w, DT_S);
+        let scale = w * w * q0.norm();
+        let mut worst: f64 = 0.0;
+        for k in -1..2000 {
+            let t = k as f64 * DT_S;
+            let a = acq.step(&motion(t, 0), &motion(t, 1));
+            if k < 1 {
+                continue;
+            }
+            let expect = (h * (-w * w) * q0 * Complex::from_polar(1.0, w * t)).re;
+            worst = worst.max((a[2] - expect).abs() / scale);
+            worst = worst.max((a[3] - 0.3 * expect).abs() / scale);
+        }
+        worst
+    }
+
+    #[test]
+    fn a_sinusoidal_motion_reads_h_times_its_acceleration() {
+        for filter in [AccelFilter::Sinc1, AccelFilter::Sinc2] {
+            for w in [120.0, 650.0, 2750.0, 10_000.0] {
+                let e = worst_sinusoid_error(filter, w);
+                // The second difference of displacement cancels 1 − (ωT)² of its terms.
+                let tol = match filter {
+                    AccelFilter::Sinc1 => 1e-12,
+                    AccelFilter::Sinc2 => 1e-9,
+                };
+                assert!(e < tol, "{filter:?} at {w} rad/s: worst error {e:e}");
+            }
+            // Without the filter's delay and gain the reading is off by |1 − H|.
+            let w = 2750.0;
+            let h = filter.response(w, DT_S);
+            assert!((Complex::new(1.0, 0.0) - h).norm() > 0.1);
+        }
+    }
+
+    #[test]
+    fn the_response_is_a_half_sample_delay_times_a_sinc() {
+        let w = 2750.0;
+        let h1 = AccelFilter::Sinc1.response(w, DT_S);
+        let h2 = AccelFilter::Sinc2.response(w, DT_S);
+        // The table in the doc comment.
+        assert!((h1.norm() - 0.996852).abs() < 5e-7, "{}", h1.norm());
+        assert!((h1.arg().to_degrees() + 7.878).abs() < 5e-4);
+        assert!((h2.norm() - 0.993714).abs() < 5e-7);
+        assert!((h2.arg().to_degrees() + 15.756).abs() < 5e-4);
+        assert_eq!(
+            AccelFilter::Sinc1.response(0.0, DT_S),
+            Complex::new(1.0, 0.0)
+        );
+        // The first null sits at the sample rate.
+        let fs = std::f64::consts::TAU / DT_S;
+        assert!(AccelFilter::Sinc1.response(fs, DT_S).norm() < 1e-15);
+    }
+
+    #[test]
+    fn a_constant_acceleration_reads_exactly_and_rest_reads_zero() {
+        let a0 = 2.5;
+        for filter in [AccelFilter::Sinc1, AccelFilter::Sinc2] {
+            let mut acq = Acquisition::new(filter, DT_S);
+            let at = |t: f64| ([0.0, 0.0, 1e-5 + 0.5 * a0 * t * t, 0.0, 0.0, 0.0], a0 * t);
+            let (q, _) = at(0.0);
+            acq.reset(&q, &[0.0; 6]);
+            // At rest before t = 0, then the constant acceleration.
+            assert_eq!(acq.step(&q, &[0.0; 6]), [0.0; 6]);
+            for k in 1..200 {
+                let (q, v) = at(k as f64 * DT_S);
+                let r = acq.step(&q, &[0.0, 0.0, v, 0.0, 0.0, 0.0]);
+                // The triangular mean over [t_k − 2T, t_k] covers the rest before 0 at k = 1.
+                let expect = if filter == AccelFilter::Sinc2 && k == 1 {
+                    0.5 * a0
+                } else {
+                    a0
+                };
+                assert!(
+                    (r[2] - expect).abs() < 1e-6 * a0,
+                    "{filter:?} k {k}: {}",
+                    r[2]
+                );
+            }
+        }
+    }
 
     #[test]
     fn an_untilted_axis_is_z_and_a_tilt_about_x_reads_minus_y() {

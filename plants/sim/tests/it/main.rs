@@ -2,6 +2,7 @@
 
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
+mod accelerometer;
 mod common;
 mod numerics;
 mod physics;

@@ -153,6 +153,9 @@ fn frequency_response_matches_an_independent_complex_solve() {
             ]
         });
         let (fb0, acc0, rel0) = complex_solve(&rig, b.stiffness_n_m, b.damping_n_s_m, w, exc, can);
+        // The accelerometer reads its point's acceleration through the anti-alias filter
+        // (`sensors.accel_filter`, checked against its definition in tests/it/accelerometer.rs).
+        let acc0 = acc0 * model.rig.accel_filter.response(w, model.rig.dt_s());
         for (name, sim, exact) in [
             ("bearing force", fb, fb0),
             ("housing accel", acc, acc0),
