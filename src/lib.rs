@@ -4,6 +4,7 @@
 //! adapts it until the housing no longer moves at the test frequency (thesis §4.5, DESIGN §5).
 //! Everything it knows of a rig comes through the `alc_plant::Plant` trait and the profiles.
 
+pub mod budget;
 pub mod campaign;
 pub mod compensate;
 pub mod console;

@@ -14,6 +14,7 @@ use clap::{Parser, Subcommand};
 
 use cli::Exit;
 use cli::bench::BenchArgs;
+use cli::budget::BudgetArgs;
 use cli::campaign::CampaignArgs;
 use cli::check::CheckArgs;
 use cli::compensate::CompensateArgs;
@@ -62,6 +63,8 @@ enum Cmd {
     Bench(BenchArgs),
     /// Run a Monte Carlo campaign (or merge shards with `campaign merge`).
     Campaign(CampaignArgs),
+    /// Each error source of a budget alone over N seeds: its contribution to the force, k and c errors.
+    Budget(BudgetArgs),
     /// Write a campaign's tables and figures.
     Report {
         dir: PathBuf,
@@ -128,6 +131,7 @@ fn dispatch_other(cmd: Cmd) -> Result<()> {
         Cmd::Plants => cli::plants::plants(),
         Cmd::Bench(a) => cli::bench::bench(a),
         Cmd::Campaign(a) => cli::campaign::campaign(a),
+        Cmd::Budget(a) => cli::budget::budget(a),
         Cmd::Report {
             dir,
             thesis_procedure,

@@ -42,7 +42,7 @@ pub struct CampaignArgs {
 }
 
 /// The worker threads asked for, bounded to 1..=4 × the available cores.
-fn threads(asked: Option<usize>) -> Result<Option<usize>> {
+pub(super) fn threads(asked: Option<usize>) -> Result<Option<usize>> {
     let cores = std::thread::available_parallelism().map_or(1, |n| n.get());
     match asked {
         Some(n) if !(1..=4 * cores).contains(&n) => {

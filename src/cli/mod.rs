@@ -31,6 +31,7 @@ macro_rules! bad_input {
 }
 
 pub mod bench;
+pub mod budget;
 pub mod campaign;
 pub mod check;
 pub mod compensate;

@@ -4,6 +4,7 @@
 
 mod architecture;
 mod bridge;
+mod budget;
 mod campaign;
 mod cli;
 mod common;

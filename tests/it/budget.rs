@@ -1,0 +1,293 @@
+//! `alc budget`: a tiny budget end to end, a source with a predictable effect, and refused
+//! profiles (issue 16 item 2).
+
+use std::path::{Path, PathBuf};
+
+use crate::common::{alc, profiles, scratch};
+
+/// A budget of `sources` (TOML `[[source]]` tables) on the soft bearing at 205 and 650 rad/s,
+/// two seeds per cell, written into `dir`.
+fn tiny(dir: &Path, sources: &str) -> PathBuf {
+    let p = profiles();
+    let text = format!(
+        r#"name = "tiny"
+seed = 5
+rig = "{rig}"
+errors = "{ideal}"
+runs_per_cell = 2
+static_n = 175.0
+excitation_phase_deg = 0.0
+freqs_rad_s = [205.0, 650.0]
+
+[[bearings]]
+name = "soft"
+profile = "{soft}"
+
+[loads]
+compensated = false
+fixed_amplitudes_n = [350.0]
+{sources}"#,
+        rig = p.join("rig/alctr-2017.toml").display(),
+        ideal = p.join("budgets/ideal-errors.toml").display(),
+        soft = p.join("bearings/soft.toml").display(),
+    );
+    let path = dir.join("tiny.toml");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+const TWO_SOURCES: &str = r#"
+[[source]]
+name = "shaker-plus"
+reference = "a deterministic +1 % shaker force gain"
+[source.errors.shaker]
+force_gain = [1.01, 1.01]
+
+[[source]]
+name = "accel-gain"
+reference = "thesis Table 2"
+[source.errors.accelerometer]
+gain = [0.95, 1.05]
+"#;
+
+fn stdout(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stdout).into_owned()
+}
+
+fn stderr(out: &std::process::Output) -> String {
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+/// The budget.csv rows as column name → value maps.
+fn rows(dir: &Path) -> Vec<std::collections::HashMap<String, String>> {
+    let mut r = csv::Reader::from_path(dir.join("budget.csv")).unwrap();
+    let h: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    r.records()
+        .map(|rec| {
+            let rec = rec.unwrap();
+            h.iter()
+                .cloned()
+                .zip(rec.iter().map(String::from))
+                .collect()
+        })
+        .collect()
+}
+
+fn num(row: &std::collections::HashMap<String, String>, col: &str) -> f64 {
+    row[col]
+        .parse()
+        .unwrap_or_else(|_| panic!("{col} '{}'", row[col]))
+}
+
+#[test]
+fn a_tiny_budget_writes_its_files_and_a_force_gain_gives_its_predicted_bias() {
+    let dir = scratch("budget-tiny");
+    let profile = tiny(&dir, TWO_SOURCES);
+    let out_dir = dir.join("out");
+    let out = alc(&[
+        "budget",
+        profile.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--threads",
+        "2",
+    ]);
+    assert!(out.status.success(), "{}{}", stdout(&out), stderr(&out));
+    // none, 2 sources, all; 1 bearing, 1 load, 2 frequencies, 2 seeds.
+    assert!(
+        stdout(&out).contains("budget 'tiny': 16 runs"),
+        "{}",
+        stdout(&out)
+    );
+    assert!(out_dir.join("budget.toml").is_file());
+    for f in ["budget.csv", "budget.md", "budget.svg"] {
+        assert!(out_dir.join(f).is_file(), "{f}");
+        assert!(stdout(&out).contains(f), "{}", stdout(&out));
+    }
+    for s in ["none", "shaker-plus", "accel-gain", "all"] {
+        let runs = std::fs::read_to_string(out_dir.join(format!("runs/{s}.csv"))).unwrap();
+        assert_eq!(runs.lines().count(), 1 + 4, "{s}");
+    }
+    let rows = rows(&out_dir);
+    let names: Vec<(&str, &str)> = rows
+        .iter()
+        .map(|r| (r["source"].as_str(), r["freq_rad_s"].as_str()))
+        .collect();
+    let mut want = Vec::new();
+    for s in ["none", "shaker-plus", "accel-gain", "all"] {
+        for f in ["205.0", "650.0"] {
+            want.push((s, f));
+        }
+    }
+    assert_eq!(names, want);
+    for r in &rows {
+        assert_eq!((num(r, "runs"), num(r, "failed")), (2.0, 0.0), "{r:?}");
+        let bias = num(r, "amplitude_pct_bias");
+        match r["source"].as_str() {
+            // The ideal rig: the identification's own floor.
+            "none" => {
+                for q in ["amplitude_pct", "stiffness_pct", "damping_pct"] {
+                    let m = num(r, &format!("{q}_p95_abs"));
+                    assert!(m < 0.01, "{q} {m} {r:?}");
+                }
+                assert!(num(r, "phase_deg_p95_abs") < 0.01, "{r:?}");
+            }
+            // The shaker applies 1.01 x the force it reports: 1/1.01 - 1 = -0.990 %.
+            "shaker-plus" => {
+                assert!(
+                    (bias - (1.0 / 1.01 - 1.0) * 100.0).abs() < 0.01,
+                    "{bias} {r:?}"
+                );
+                assert!(
+                    (num(r, "amplitude_pct_median_abs") + bias).abs() < 0.01,
+                    "{r:?}"
+                );
+            }
+            _ => {}
+        }
+    }
+    let md = std::fs::read_to_string(out_dir.join("budget.md")).unwrap();
+    assert!(md.contains("### bearing soft, load 350"), "{md}");
+    assert!(md.contains("| shaker-plus | 650 | 2 | 0 |"), "{md}");
+    let svg = std::fs::read_to_string(out_dir.join("budget.svg")).unwrap();
+    assert!(
+        svg.starts_with("<svg") || svg.starts_with("<?xml"),
+        "{svg:.80}"
+    );
+    assert!(svg.contains("shaker-plus"));
+    // The same budget runs again in place; another one is refused there.
+    let again = alc(&[
+        "budget",
+        profile.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--sources",
+        "none",
+        "--freqs",
+        "650",
+        "--seeds",
+        "1",
+    ]);
+    assert!(again.status.success(), "{}", stderr(&again));
+    assert!(stdout(&again).contains("1 runs"), "{}", stdout(&again));
+    let other = tiny(&dir, "");
+    std::fs::write(
+        &other,
+        std::fs::read_to_string(&other).unwrap() + "\n# changed\n",
+    )
+    .unwrap();
+    let refused = alc(&[
+        "budget",
+        other.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+    ]);
+    assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
+    assert!(
+        stderr(&refused).contains("another budget"),
+        "{}",
+        stderr(&refused)
+    );
+}
+
+#[test]
+fn bad_budgets_and_bad_flags_exit_2_naming_the_file_the_source_and_the_key() {
+    let dir = scratch("budget-bad");
+    let cases = [
+        (
+            "[[source]]\nname = \"typo\"\nreference = \"r\"\n\
+             [source.errors.accelerometer]\ngian = [1.0, 1.0]\n",
+            &["source 'typo'", "[source.errors]", "gian"][..],
+        ),
+        (
+            "[[source]]\nname = \"typed\"\nreference = \"r\"\n\
+             [source.errors.accelerometer]\ngain = \"high\"\n",
+            &["source 'typed'", "[source.errors]", "gain", "invalid type"][..],
+        ),
+        (
+            "[[source]]\nname = \"rigged\"\nreference = \"r\"\n\
+             [source.rig.magnets]\namplifier_bandwith_rad_s = 1.0\n",
+            &[
+                "source 'rigged'",
+                "[source.rig]",
+                "amplifier_bandwith_rad_s",
+            ][..],
+        ),
+        (
+            "[[source]]\nname = \"range\"\nreference = \"r\"\n\
+             [source.errors.accelerometer]\nphase_lag_deg = [0.0, 95.0]\n",
+            &["source 'range'", "accelerometer.phase_lag_deg", "[0, 90)"][..],
+        ),
+        (
+            "[[source]]\nname = \"none\"\nreference = \"r\"\n",
+            &["source[0].name", "'none'"][..],
+        ),
+        (
+            "[[source]]\nname = \"x\"\nrefrence = \"r\"\n",
+            &["source[0]", "refrence"][..],
+        ),
+    ];
+    for (i, (sources, wants)) in cases.iter().enumerate() {
+        let case = dir.join(format!("case{i}"));
+        std::fs::create_dir_all(&case).unwrap();
+        let profile = tiny(&case, sources);
+        let out = alc(&[
+            "budget",
+            profile.to_str().unwrap(),
+            "--out",
+            case.join("out").to_str().unwrap(),
+        ]);
+        let err = stderr(&out);
+        assert_eq!(out.status.code(), Some(2), "case {i}: {err}");
+        assert!(err.contains("tiny.toml"), "case {i}: {err}");
+        for w in *wants {
+            assert!(err.contains(w), "case {i}: '{w}' in {err}");
+        }
+        assert!(!case.join("out").exists(), "case {i}: nothing written");
+    }
+    let profile = tiny(&dir, TWO_SOURCES);
+    for (flag, value, want) in [
+        ("--seeds", "0", "--seeds '0'"),
+        ("--threads", "0", "--threads '0'"),
+        ("--freqs", "-5", "--freqs '-5'"),
+        ("--sources", "nope", "no source 'nope'"),
+    ] {
+        let arg = format!("{flag}={value}");
+        let out = alc(&[
+            "budget",
+            profile.to_str().unwrap(),
+            "--out",
+            dir.join("flags").to_str().unwrap(),
+            &arg,
+        ]);
+        assert_eq!(out.status.code(), Some(2), "{flag}: {}", stderr(&out));
+        assert!(stderr(&out).contains(want), "{flag}: {}", stderr(&out));
+    }
+}
+
+#[test]
+fn the_shipped_budget_profile_is_valid_with_none_first_and_all_last() {
+    let p = profiles().join("budgets/real-rig.toml");
+    let b = alc::budget::BudgetProfile::load(&p).unwrap();
+    let names: Vec<&str> = b.sources.iter().map(|s| s.name.as_str()).collect();
+    assert_eq!(names.first(), Some(&"none"));
+    assert_eq!(names.last(), Some(&"all"));
+    assert_eq!(b.campaign.freqs_rad_s.len(), 9);
+    // The amplifier is a rig overlay: only its row and `all` have the halved bandwidth.
+    let bw = |n: &str| {
+        b.sources
+            .iter()
+            .find(|s| s.name == n)
+            .unwrap()
+            .rig
+            .magnets
+            .amplifier_bandwidth_rad_s
+    };
+    assert_eq!(bw("amplifier-bandwidth"), 6283.0);
+    assert_eq!(bw("all"), 6283.0);
+    assert_eq!(bw("none"), bw("gap-gain"));
+    let all = &b.sources.last().unwrap().errors;
+    assert_eq!(all.accel_noise_rms_m_s2, 0.005);
+    assert_eq!(all.shaker_force_gain.high, 1.01);
+    assert_eq!(b.sources[0].errors.accel_noise_rms_m_s2, 0.0);
+}
