@@ -26,7 +26,7 @@ use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
 
-use alc_engine::record::{ResultClass, RunSpec};
+use alc_engine::record::ResultClass;
 use alc_engine::run::TestPlan;
 use alc_sim::RigModel;
 use alc_sim::profile::BearingConfig;
@@ -34,8 +34,8 @@ use rayon::prelude::*;
 
 pub use profile::{ALL, BudgetError, BudgetProfile, BudgetSource, NONE};
 
-use crate::campaign::{Load, RunRow, error_chain, header, plan, run_seed};
-use crate::compensate::{CompensateOptions, CompensationTable, compensate};
+use crate::campaign::{Load, RunRow, error_chain, header, plan, run_seed, run_spec};
+use crate::compensate::CompensationTable;
 use crate::plot::{Axis, Figure, Grid, Series};
 use crate::table::{Cell, Column, Section, Table};
 
@@ -169,45 +169,22 @@ fn claim_dir(dir: &Path, profile: &BudgetProfile) -> Result<(), BudgetError> {
 }
 
 /// The compensation table of a bearing, made on the nominal rig with ideal sensors (the load is
-/// the same for every source, so that a row differs by its source alone), or loaded from `DIR`
-/// when it covers every frequency.
+/// the same for every source, so that a row differs by its source alone), as a campaign makes
+/// it: loaded from `DIR` when it covers every frequency, else computed and saved there.
 fn compensation(
     dir: &Path,
-    bearing: &str,
+    entry: &crate::campaign::BearingEntry,
     model: &Arc<RigModel>,
     profile: &crate::campaign::CampaignProfile,
 ) -> Result<Option<CompensationTable>, BudgetError> {
-    let Some(c) = profile.compensation else {
-        return Ok(None);
-    };
-    if !profile.loads.contains(&Load::Compensated) {
-        return Ok(None);
-    }
-    let wrap = |source| BudgetError::Compensation {
-        bearing: bearing.to_string(),
-        source,
-    };
-    let path = crate::campaign::compensation_path(dir, bearing);
-    if path.exists() {
-        let table = CompensationTable::load(&path).map_err(wrap)?;
-        if profile
-            .freqs_rad_s
-            .iter()
-            .all(|f| table.excitation_at(*f).is_some())
-        {
-            return Ok(Some(table));
+    match profile.compensation {
+        Some(c) if profile.loads.contains(&Load::Compensated) => {
+            crate::campaign::compensation_table(dir, entry, model, profile, &c)
+                .map(Some)
+                .map_err(|e| BudgetError::Compensation(Box::new(e)))
         }
+        _ => Ok(None),
     }
-    let opts = CompensateOptions {
-        target_m: c.target_m,
-        tolerance_frac: c.tolerance_frac,
-        static_n: profile.static_n,
-        probe_n: c.probe_n,
-        ..CompensateOptions::default()
-    };
-    let table = compensate(model, &profile.freqs_rad_s, &opts).map_err(wrap)?;
-    table.save(&path).map_err(wrap)?;
-    Ok(Some(table))
 }
 
 /// One run's outcome: its row, or why it could not be carried out.
@@ -290,14 +267,8 @@ pub fn run_budget(
         }
         models.push(row);
     }
-    let mut builder = rayon::ThreadPoolBuilder::new();
-    if let Some(n) = opts.threads {
-        builder = builder.num_threads(n);
-    }
-    let pool = builder.build().map_err(|source| BudgetError::Threads {
-        threads: opts.threads.unwrap_or(0),
-        source,
-    })?;
+    let pool = crate::campaign::worker_pool(opts.threads)
+        .map_err(|e| BudgetError::Threads(Box::new(e)))?;
     let runs = plan(&campaign);
     let outcomes: Vec<Vec<Outcome>> = pool.install(|| -> Result<_, BudgetError> {
         // The compensated load, made on the ideal rig of each bearing.
@@ -313,7 +284,7 @@ pub fn run_budget(
                 bearing: entry.name.clone(),
                 source,
             })?;
-            tables.push(compensation(dir, &entry.name, &Arc::new(base), &campaign)?);
+            tables.push(compensation(dir, entry, &Arc::new(base), &campaign)?);
         }
         let jobs: Vec<(usize, &crate::campaign::PlannedRun)> = (0..sources.len())
             .flat_map(|s| runs.iter().map(move |r| (s, r)))
@@ -322,29 +293,15 @@ pub fn run_budget(
             .par_iter()
             .map(|(s, p)| {
                 let model = &models[*s][p.bearing];
-                let excitation_n = match p.load {
-                    Load::Fixed { amplitude_n } => amplitude_n,
-                    Load::Compensated => tables[p.bearing]
-                        .as_ref()
-                        .and_then(|t| t.excitation_at(p.key.freq_rad_s))
-                        .unwrap_or(f64::NAN),
-                };
+                let spec = run_spec(&campaign, p, &tables, true);
                 let seed = run_seed(campaign.seed, &p.key);
-                let spec = RunSpec {
-                    bearing: p.key.bearing.clone(),
-                    freq_rad_s: p.key.freq_rad_s,
-                    excitation_n,
-                    excitation_phase_deg: campaign.excitation_phase_deg,
-                    static_n: campaign.static_n,
-                    error_seed: Some(seed),
-                };
                 let record = crate::in_process::run_identification(model, &spec, &plan_of_rig)
                     .map_err(|e| format!("{}/{}: {}", sources[*s].name, p.key, error_chain(&e)))?;
                 Ok(RunRow::from_record(
                     p.key.clone(),
                     seed,
                     sources[*s].errors.sample(seed),
-                    excitation_n,
+                    spec.excitation_n,
                     campaign.excitation_phase_deg,
                     campaign.static_n,
                     &record,

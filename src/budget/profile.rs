@@ -81,12 +81,9 @@ pub enum BudgetError {
         #[source]
         source: alc_sim::SimError,
     },
-    #[error("bearing '{bearing}': cannot make the compensation table")]
-    Compensation {
-        bearing: String,
-        #[source]
-        source: crate::compensate::CompensateError,
-    },
+    /// The compensated load's table, made as a campaign makes it.
+    #[error("the budget's compensated load")]
+    Compensation(#[source] Box<CampaignError>),
     #[error("{}: cannot write the CSV", path.display())]
     Csv {
         path: PathBuf,
@@ -95,23 +92,20 @@ pub enum BudgetError {
     },
     #[error("{}: {reason}", path.display())]
     Mismatch { path: PathBuf, reason: String },
-    #[error("cannot start '{threads}' worker threads")]
-    Threads {
-        threads: usize,
-        #[source]
-        source: rayon::ThreadPoolBuildError,
-    },
+    #[error("the budget's workers")]
+    Threads(#[source] Box<CampaignError>),
 }
 
 impl BudgetError {
     /// Whether the user can fix it in the profile or the command line (exit code 2).
     pub fn is_bad_input(&self) -> bool {
         match self {
-            BudgetError::Campaign(c) => matches!(
+            BudgetError::Campaign(c) | BudgetError::Compensation(c) => matches!(
                 **c,
                 CampaignError::Parse { .. }
                     | CampaignError::Profile { .. }
                     | CampaignError::Procedure { .. }
+                    | CampaignError::Mismatch { .. }
             ),
             BudgetError::Io { .. }
             | BudgetError::Parse { .. }

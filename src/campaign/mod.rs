@@ -620,14 +620,7 @@ where
             std::fs::create_dir_all(&p).map_err(io_err(&p))?;
         }
     }
-    let mut builder = rayon::ThreadPoolBuilder::new();
-    if let Some(n) = opts.threads {
-        builder = builder.num_threads(n);
-    }
-    let pool = builder.build().map_err(|source| CampaignError::Threads {
-        threads: opts.threads.unwrap_or(0),
-        source,
-    })?;
+    let pool = worker_pool(opts.threads)?;
     let file = OpenOptions::new()
         .append(true)
         .open(&runs_path)
@@ -680,13 +673,8 @@ where
                 return;
             }
             let model = &models[p.bearing];
-            let excitation_n = match p.load {
-                Load::Fixed { amplitude_n } => amplitude_n,
-                Load::Compensated => tables[p.bearing]
-                    .as_ref()
-                    .and_then(|t| t.excitation_at(p.key.freq_rad_s))
-                    .unwrap_or(f64::NAN),
-            };
+            let spec = run_spec(profile, p, &tables, model.errors.is_some());
+            let excitation_n = spec.excitation_n;
             let seed = run_seed(profile.seed, &p.key);
             let errors = model
                 .errors
@@ -695,14 +683,7 @@ where
             let record_series = opts.record_series.iter().any(|k| k.same(&p.key));
             let request = RunRequest {
                 key: p.key.clone(),
-                spec: RunSpec {
-                    bearing: p.key.bearing.clone(),
-                    freq_rad_s: p.key.freq_rad_s,
-                    excitation_n,
-                    excitation_phase_deg: profile.excitation_phase_deg,
-                    static_n: profile.static_n,
-                    error_seed: model.errors.as_ref().map(|_| seed),
-                },
+                spec,
                 errors,
                 model: Arc::clone(model),
                 record_series,
@@ -799,6 +780,44 @@ where
     })
 }
 
+/// What a planned run is run with: its excitation (a fixed amplitude, or the compensated load
+/// from its bearing's table in `tables`, NaN without one), the profile's phase and preload, and,
+/// when the rig has an error model (`with_errors`), its [`run_seed`] as the error seed.
+pub fn run_spec(
+    profile: &CampaignProfile,
+    p: &PlannedRun,
+    tables: &[Option<CompensationTable>],
+    with_errors: bool,
+) -> RunSpec {
+    let excitation_n = match p.load {
+        Load::Fixed { amplitude_n } => amplitude_n,
+        Load::Compensated => tables[p.bearing]
+            .as_ref()
+            .and_then(|t| t.excitation_at(p.key.freq_rad_s))
+            .unwrap_or(f64::NAN),
+    };
+    RunSpec {
+        bearing: p.key.bearing.clone(),
+        freq_rad_s: p.key.freq_rad_s,
+        excitation_n,
+        excitation_phase_deg: profile.excitation_phase_deg,
+        static_n: profile.static_n,
+        error_seed: with_errors.then(|| run_seed(profile.seed, &p.key)),
+    }
+}
+
+/// The pool of a campaign's workers: `threads`, or rayon's default (one per core).
+pub fn worker_pool(threads: Option<usize>) -> Result<rayon::ThreadPool, CampaignError> {
+    let mut builder = rayon::ThreadPoolBuilder::new();
+    if let Some(n) = threads {
+        builder = builder.num_threads(n);
+    }
+    builder.build().map_err(|source| CampaignError::Threads {
+        threads: threads.unwrap_or(0),
+        source,
+    })
+}
+
 /// The file name of a bearing's compensation table in a campaign directory.
 pub fn compensation_path(dir: &Path, bearing: &str) -> PathBuf {
     dir.join(format!("compensation-{bearing}.csv"))
@@ -891,7 +910,7 @@ fn refuse_foreign_files(dir: &Path) -> Result<(), CampaignError> {
 
 /// Loads `DIR/compensation-<bearing>.csv` if it covers every frequency, else computes and
 /// saves it.
-fn compensation_table(
+pub fn compensation_table(
     dir: &Path,
     entry: &BearingEntry,
     model: &Arc<RigModel>,

@@ -50,6 +50,18 @@ reference = "thesis Table 2"
 gain = [0.95, 1.05]
 "#;
 
+/// `alc budget PROFILE --out OUT` with `extra` flags.
+fn budget(profile: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
+    let mut args = vec![
+        "budget",
+        profile.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    alc(&args)
+}
+
 fn stdout(out: &std::process::Output) -> String {
     String::from_utf8_lossy(&out.stdout).into_owned()
 }
@@ -84,14 +96,7 @@ fn a_tiny_budget_writes_its_files_and_a_force_gain_gives_its_predicted_bias() {
     let dir = scratch("budget-tiny");
     let profile = tiny(&dir, TWO_SOURCES);
     let out_dir = dir.join("out");
-    let out = alc(&[
-        "budget",
-        profile.to_str().unwrap(),
-        "--out",
-        out_dir.to_str().unwrap(),
-        "--threads",
-        "2",
-    ]);
+    let out = budget(&profile, &out_dir, &["--threads", "2"]);
     assert!(out.status.success(), "{}{}", stdout(&out), stderr(&out));
     // none, 2 sources, all; 1 bearing, 1 load, 2 frequencies, 2 seeds.
     assert!(
@@ -156,18 +161,11 @@ fn a_tiny_budget_writes_its_files_and_a_force_gain_gives_its_predicted_bias() {
     );
     assert!(svg.contains("shaker-plus"));
     // The same budget runs again in place; another one is refused there.
-    let again = alc(&[
-        "budget",
-        profile.to_str().unwrap(),
-        "--out",
-        out_dir.to_str().unwrap(),
-        "--sources",
-        "none",
-        "--freqs",
-        "650",
-        "--seeds",
-        "1",
-    ]);
+    let again = budget(
+        &profile,
+        &out_dir,
+        &["--sources", "none", "--freqs", "650", "--seeds", "1"],
+    );
     assert!(again.status.success(), "{}", stderr(&again));
     assert!(stdout(&again).contains("1 runs"), "{}", stdout(&again));
     let other = tiny(&dir, "");
@@ -176,12 +174,7 @@ fn a_tiny_budget_writes_its_files_and_a_force_gain_gives_its_predicted_bias() {
         std::fs::read_to_string(&other).unwrap() + "\n# changed\n",
     )
     .unwrap();
-    let refused = alc(&[
-        "budget",
-        other.to_str().unwrap(),
-        "--out",
-        out_dir.to_str().unwrap(),
-    ]);
+    let refused = budget(&other, &out_dir, &[]);
     assert_eq!(refused.status.code(), Some(2), "{}", stderr(&refused));
     assert!(
         stderr(&refused).contains("another budget"),
@@ -231,12 +224,7 @@ fn bad_budgets_and_bad_flags_exit_2_naming_the_file_the_source_and_the_key() {
         let case = dir.join(format!("case{i}"));
         std::fs::create_dir_all(&case).unwrap();
         let profile = tiny(&case, sources);
-        let out = alc(&[
-            "budget",
-            profile.to_str().unwrap(),
-            "--out",
-            case.join("out").to_str().unwrap(),
-        ]);
+        let out = budget(&profile, &case.join("out"), &[]);
         let err = stderr(&out);
         assert_eq!(out.status.code(), Some(2), "case {i}: {err}");
         assert!(err.contains("tiny.toml"), "case {i}: {err}");
@@ -253,13 +241,7 @@ fn bad_budgets_and_bad_flags_exit_2_naming_the_file_the_source_and_the_key() {
         ("--sources", "nope", "no source 'nope'"),
     ] {
         let arg = format!("{flag}={value}");
-        let out = alc(&[
-            "budget",
-            profile.to_str().unwrap(),
-            "--out",
-            dir.join("flags").to_str().unwrap(),
-            &arg,
-        ]);
+        let out = budget(&profile, &dir.join("flags"), &[&arg]);
         assert_eq!(out.status.code(), Some(2), "{flag}: {}", stderr(&out));
         assert!(stderr(&out).contains(want), "{flag}: {}", stderr(&out));
     }
@@ -290,4 +272,68 @@ fn the_shipped_budget_profile_is_valid_with_none_first_and_all_last() {
     assert_eq!(all.accel_noise_rms_m_s2, 0.005);
     assert_eq!(all.shaker_force_gain.high, 1.01);
     assert_eq!(b.sources[0].errors.accel_noise_rms_m_s2, 0.0);
+}
+
+#[test]
+fn a_compensated_load_runs_at_the_table_made_once_per_bearing_on_the_ideal_rig() {
+    let dir = scratch("budget-compensated");
+    let sources = format!(
+        "[compensation]\ntarget_m = 5.0e-6\ntolerance_pct = 1.0\nprobe_n = 100.0\n{TWO_SOURCES}"
+    );
+    let profile = tiny(&dir, &sources);
+    let text = std::fs::read_to_string(&profile)
+        .unwrap()
+        .replace("compensated = false", "compensated = true");
+    std::fs::write(&profile, text).unwrap();
+    let out_dir = dir.join("out");
+    let out = budget(
+        &profile,
+        &out_dir,
+        &[
+            "--seeds",
+            "1",
+            "--freqs",
+            "650",
+            "--sources",
+            "none,shaker-plus",
+        ],
+    );
+    assert!(out.status.success(), "{}", stderr(&out));
+    let table = std::fs::read_to_string(out_dir.join("compensation-soft.csv")).unwrap();
+    assert!(
+        table.lines().nth(1).unwrap().starts_with("650.0,"),
+        "{table}"
+    );
+    let rows = rows(&out_dir);
+    let loads: Vec<(&str, &str)> = rows
+        .iter()
+        .map(|r| (r["source"].as_str(), r["load"].as_str()))
+        .collect();
+    assert_eq!(
+        loads,
+        [
+            ("none", "compensated"),
+            ("shaker-plus", "compensated"),
+            ("none", "350"),
+            ("shaker-plus", "350")
+        ]
+    );
+    // Both rows of the compensated load ran at the same excitation, the table's.
+    let excitation = |s: &str| {
+        let runs = std::fs::read_to_string(out_dir.join(format!("runs/{s}.csv"))).unwrap();
+        runs.lines()
+            .nth(1)
+            .unwrap()
+            .split(',')
+            .nth(5)
+            .unwrap()
+            .to_string()
+    };
+    assert_eq!(excitation("none"), excitation("shaker-plus"));
+    let shaker = &rows[1];
+    assert_eq!(num(shaker, "failed"), 0.0, "{shaker:?}");
+    assert!(
+        (num(shaker, "amplitude_pct_bias") + 0.990).abs() < 0.01,
+        "{shaker:?}"
+    );
 }
