@@ -152,6 +152,14 @@ const COMMANDS: &[Entry] = &[
             "tests/slurm/run.sh submits the quick campaign with it on a one-node cluster",
         ),
     },
+    Entry {
+        readme: "alc budget real-rig --out budget/",
+        subs: &[(
+            "budget/",
+            "budget/ --seeds 1 --freqs 650 --sources none,shaker-force-gain",
+        )],
+        how: How::Run(&[0]),
+    },
 ];
 
 fn readme() -> String {
@@ -328,7 +336,13 @@ fn every_readme_command_runs_as_written() {
         }
     }
     // What the commands wrote is there.
-    for f in ["sim", "camp/runs.csv", "q/runs.csv", "comp.csv"] {
+    for f in [
+        "sim",
+        "camp/runs.csv",
+        "q/runs.csv",
+        "comp.csv",
+        "budget/budget.md",
+    ] {
         assert!(
             dir.join(f).exists(),
             "'{f}' missing after the README's commands"
