@@ -160,6 +160,14 @@ fn a_tiny_budget_writes_its_files_and_a_force_gain_gives_its_predicted_bias() {
         "{svg:.80}"
     );
     assert!(svg.contains("shaker-plus"));
+    // One thread gives the same table, byte for byte (seeds from coordinates, not threads).
+    let one = dir.join("one");
+    let single = budget(&profile, &one, &["--threads", "1"]);
+    assert!(single.status.success(), "{}", stderr(&single));
+    assert_eq!(
+        std::fs::read(one.join("budget.csv")).unwrap(),
+        std::fs::read(out_dir.join("budget.csv")).unwrap()
+    );
     // The same budget runs again in place; another one is refused there.
     let again = budget(
         &profile,
