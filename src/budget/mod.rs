@@ -6,7 +6,9 @@
 //! load, frequency, seed) on a fresh in-process rig ([`crate::in_process`]), in parallel on a
 //! bounded pool. The run's seed is the campaign's [`run_seed`] of the budget seed and the run's
 //! coordinates without the source, so every source sees the same seeds (common random numbers)
-//! and nothing depends on the thread count or order. A run is scored as a campaign row
+//! and nothing depends on the thread count or order. Every row runs the same test plan: a stop
+//! figure the procedure takes from the error profile (the thesis's accelerometer noise floor) is
+//! the `all` row's, the whole rig's, so that rows differ by their source, not by their stop rule. A run is scored as a campaign row
 //! ([`RunRow::from_record`]): the force error against the rig's true force, and the stiffness and
 //! damping the engine identified against the bearing's; the report's rule counts a run with a
 //! failure result (or one that could not run) as failed, outside the statistics but in the
@@ -317,7 +319,12 @@ pub fn run_budget(
         Ok(by_source)
     })?;
     let mut files = Vec::new();
+    // This budget's directory (claimed above): the runs of an earlier invocation, perhaps of
+    // other rows, go, so that `runs/` holds what `budget.csv` was made of.
     let runs_dir = dir.join("runs");
+    if runs_dir.exists() {
+        std::fs::remove_dir_all(&runs_dir).map_err(io_err(&runs_dir))?;
+    }
     std::fs::create_dir_all(&runs_dir).map_err(io_err(&runs_dir))?;
     let mut rows = Vec::new();
     let mut errors = Vec::new();

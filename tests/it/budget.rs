@@ -176,6 +176,15 @@ fn a_tiny_budget_writes_its_files_and_a_force_gain_gives_its_predicted_bias() {
     );
     assert!(again.status.success(), "{}", stderr(&again));
     assert!(stdout(&again).contains("1 runs"), "{}", stdout(&again));
+    let left: Vec<String> = std::fs::read_dir(out_dir.join("runs"))
+        .unwrap()
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
+    assert_eq!(
+        left,
+        ["none.csv"],
+        "runs/ holds what budget.csv was made of"
+    );
     let other = tiny(&dir, "");
     std::fs::write(
         &other,
