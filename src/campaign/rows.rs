@@ -198,6 +198,22 @@ pub fn header_fields() -> Vec<String> {
         "shaker_force_gain_err_excitation_frac",
         "shaker_force_gain_err_cancellation_frac",
         "noise_seed",
+    ] {
+        h.push(s.into());
+    }
+    // The sources added in issue 16, after Table 2's (`ErrorValues` declaration order).
+    for s in [
+        "load_cell_gain_err_excitation_frac",
+        "load_cell_gain_err_cancellation_frac",
+        "load_cell_phase_lag_excitation_deg",
+        "load_cell_phase_lag_cancellation_deg",
+        "amplifier_bandwidth_err_frac",
+    ] {
+        h.push(s.into());
+    }
+    h.extend(PAIRS.iter().map(|p| format!("actuator_offset_z_{p}_m")));
+    h.push("gap_tilt_geometric".into());
+    for s in [
         "attempts",
         "iterations",
         "result",
@@ -352,6 +368,16 @@ impl RunRow {
             c.push(f(x));
         }
         c.push(e.noise_seed.to_string());
+        for x in e
+            .load_cell_gain
+            .iter()
+            .chain(&e.load_cell_phase_lag_deg)
+            .chain(&[e.amplifier_bandwidth_error])
+            .chain(&e.actuator_offset_z_m)
+            .chain(&[e.gap_tilt_geometric])
+        {
+            c.push(f(*x));
+        }
         c.push(self.attempts.to_string());
         c.push(self.iterations.to_string());
         c.push(self.result.as_str().to_string());
@@ -495,6 +521,18 @@ impl RunRow {
             *x = float(next())?;
         }
         e.noise_seed = int(next())?;
+        for x in e
+            .load_cell_gain
+            .iter_mut()
+            .chain(&mut e.load_cell_phase_lag_deg)
+        {
+            *x = float(next())?;
+        }
+        e.amplifier_bandwidth_error = float(next())?;
+        for x in e.actuator_offset_z_m.iter_mut() {
+            *x = float(next())?;
+        }
+        e.gap_tilt_geometric = float(next())?;
         let attempts = small(next())?;
         let iterations = small(next())?;
         let result = match next() {

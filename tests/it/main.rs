@@ -12,6 +12,7 @@ mod console_pty;
 mod console_results;
 mod console_trust;
 mod engine;
+mod error_sources;
 mod ipc;
 mod readme;
 mod recording;

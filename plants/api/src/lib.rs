@@ -36,8 +36,9 @@ pub use phase::{PhaseClock, angle_rad};
 pub const BLOCK_LEN: usize = 100;
 /// Version of the block, command and plant-description layout; a peer with another version is
 /// refused. Version 2: the plant's limits carry its frequency and static preload ranges and its
-/// design preload.
-pub const PROTOCOL_VERSION: u32 = 2;
+/// design preload. Version 3: the error values carry the load cells, the amplifier bandwidth
+/// error, the actuators' z offsets and the gap-sensor tilt model.
+pub const PROTOCOL_VERSION: u32 = 3;
 /// Accelerometer channels in a block (unused ones are NaN).
 pub const MAX_ACCELEROMETERS: usize = 4;
 /// Gap sensor channels (pairs A–D).
@@ -265,9 +266,25 @@ pub struct ErrorValues {
     pub rel_disp_gain: [f64; 2],
     /// Relative displacement sensor noise, RMS, in metres.
     pub rel_disp_noise_rms_m: f64,
-    /// Shaker force-constant error (the applied force over the reported force, minus one):
-    /// excitation, cancellation.
+    /// Shaker force-constant error (the applied force over the commanded force, minus one):
+    /// excitation, cancellation. The force channels report the applied force, through the
+    /// load cells below.
     pub shaker_force_gain: [f64; 2],
+    /// Load-cell gain error on the reported shaker forces (the reported over the applied force,
+    /// minus one): excitation, cancellation.
+    pub load_cell_gain: [f64; 2],
+    /// Load-cell phase lag of the reported shaker forces behind the applied ones at the test
+    /// frequency, in degrees (negative: a lead): excitation, cancellation.
+    pub load_cell_phase_lag_deg: [f64; 2],
+    /// Relative error of the magnet amplifiers' first-order bandwidth (the actual over the
+    /// rig profile's `magnets.amplifier_bandwidth_rad_s`, minus one), common to the four pairs.
+    pub amplifier_bandwidth_error: f64,
+    /// Actuator pole-face offset in z, in metres, per pair: both pole faces of the pair sit
+    /// this much higher than nominal relative to the gap sensors.
+    pub actuator_offset_z_m: [f64; 4],
+    /// Gap-sensor tilt model: 0 = tilt as a gain (`gap / cos tilt`), 1 = geometric (the
+    /// tilted axis meets the housing's flange plane, which rotates with the housing).
+    pub gap_tilt_geometric: f64,
     /// Seed of the noise generators.
     pub noise_seed: u64,
 }

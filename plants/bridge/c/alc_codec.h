@@ -27,7 +27,7 @@
 #define ALC_MAX_NAME_LEN 64
 #define ALC_REASON_LEN 160
 #define ALC_MAX_FAULT_TEXT_LEN 255
-#define ALC_ERROR_VALUE_FLOATS 37
+#define ALC_ERROR_VALUE_FLOATS 47
 #define ALC_FLAG_RETRANSMIT 1u
 
 /* Message types (header byte 6). */

@@ -139,6 +139,9 @@ impl Frame {
 }
 
 /// The payload of a frame, by message type.
+// A command carries the error values (47 floats); a message is decoded once and consumed at
+// once, so boxing it would only allocate.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Message {
     Hello(Hello),
@@ -634,6 +637,14 @@ fn encode_kind(k: &CommandKind, w: &mut Writer<'_>) {
         for x in v.shaker_force_gain {
             w.f64(x);
         }
+        for x in v.load_cell_gain.iter().chain(&v.load_cell_phase_lag_deg) {
+            w.f64(*x);
+        }
+        w.f64(v.amplifier_bandwidth_error);
+        for x in v.actuator_offset_z_m {
+            w.f64(x);
+        }
+        w.f64(v.gap_tilt_geometric);
         w.u64(v.noise_seed);
     }
 }
@@ -825,6 +836,18 @@ fn decode_kind(r: &mut Reader<'_>) -> Result<CommandKind, FrameError> {
         for x in &mut v.shaker_force_gain {
             *x = r.f64()?;
         }
+        for x in v
+            .load_cell_gain
+            .iter_mut()
+            .chain(&mut v.load_cell_phase_lag_deg)
+        {
+            *x = r.f64()?;
+        }
+        v.amplifier_bandwidth_error = r.f64()?;
+        for x in &mut v.actuator_offset_z_m {
+            *x = r.f64()?;
+        }
+        v.gap_tilt_geometric = r.f64()?;
         v.noise_seed = r.u64()?;
     }
     Ok(CommandKind::from_params(code, &p))

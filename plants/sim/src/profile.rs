@@ -78,6 +78,12 @@ fn exact<'de, D: Deserializer<'de>, const N: usize>(d: D) -> Result<[f64; N], D:
     Exact::<f64, N>::deserialize(d).map(|e| e.0)
 }
 
+fn exact_opt<'de, D: Deserializer<'de>, const N: usize>(
+    d: D,
+) -> Result<Option<[f64; N]>, D::Error> {
+    Option::<Exact<f64, N>>::deserialize(d).map(|o| o.map(|e| e.0))
+}
+
 fn exact2<'de, D: Deserializer<'de>, const M: usize, const N: usize>(
     d: D,
 ) -> Result<[[f64; M]; N], D::Error> {
@@ -1112,6 +1118,10 @@ struct RawErrors {
     accelerometer: RawAccelErrors,
     rel_disp: RawRelDispErrors,
     shaker: RawShakerErrors,
+    #[serde(default)]
+    load_cell: Option<RawLoadCellErrors>,
+    #[serde(default)]
+    amplifier: Option<RawAmplifierErrors>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -1124,6 +1134,8 @@ struct RawGapErrors {
     #[serde(deserialize_with = "exact")]
     tilt_deg: [f64; 2],
     noise_rms_m: f64,
+    #[serde(default)]
+    tilt_model: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -1131,6 +1143,24 @@ struct RawGapErrors {
 struct RawActuatorErrors {
     #[serde(deserialize_with = "exact")]
     offset_m: [f64; 2],
+    #[serde(default, deserialize_with = "exact_opt")]
+    offset_z_m: Option<[f64; 2]>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawLoadCellErrors {
+    #[serde(default, deserialize_with = "exact_opt")]
+    gain: Option<[f64; 2]>,
+    #[serde(default, deserialize_with = "exact_opt")]
+    phase_lag_deg: Option<[f64; 2]>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawAmplifierErrors {
+    #[serde(deserialize_with = "exact")]
+    bandwidth: [f64; 2],
 }
 
 #[derive(Debug, Deserialize)]
@@ -1162,8 +1192,23 @@ struct RawShakerErrors {
     force_gain: [f64; 2],
 }
 
-/// The ranges each error source is drawn from, uniformly (thesis Table 2). Gains are factors
-/// (1 = ideal); the realization stores them as deviations.
+/// How a gap sensor's tilt acts on its reading (`gap_sensor.tilt_model`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum GapTiltModel {
+    /// The flange's normal gap read along the tilted axis, `gap / cos(tilt)`: a gain error
+    /// (thesis Table 2 as this project first read it; the default).
+    #[default]
+    Gain,
+    /// The tilted axis meets the housing's flange plane, which rotates with the housing: the
+    /// reading is the distance along the axis to that plane, so housing rotations α, β couple
+    /// in beside the gain (`sensors::gap_sensor`).
+    Geometric,
+}
+
+/// The ranges each error source is drawn from, uniformly (thesis Table 2, and the sources this
+/// project adds: load cells, amplifier bandwidth, actuator z offsets, the geometric tilt).
+/// Gains are factors (1 = ideal); the realization stores them as deviations. Every added
+/// source is optional in the profile and ideal when absent.
 #[derive(Debug, Clone, PartialEq)]
 pub struct ErrorModel {
     pub name: String,
@@ -1180,6 +1225,16 @@ pub struct ErrorModel {
     pub rel_disp_gain: Range,
     pub rel_disp_noise_rms_m: f64,
     pub shaker_force_gain: Range,
+    /// `gap_sensor.tilt_model`.
+    pub gap_tilt_model: GapTiltModel,
+    /// `actuator.offset_z_m`: each pair's pole faces above nominal, in metres.
+    pub actuator_offset_z_m: Range,
+    /// `load_cell.gain`: reported over applied shaker force, per shaker.
+    pub load_cell_gain: Range,
+    /// `load_cell.phase_lag_deg`: the reported force's lag at the test frequency, per shaker.
+    pub load_cell_phase_lag_deg: Range,
+    /// `amplifier.bandwidth`: the amplifiers' bandwidth over the rig profile's, common to all.
+    pub amplifier_bandwidth: Range,
 }
 
 impl ErrorModel {
@@ -1219,6 +1274,49 @@ impl ErrorModel {
                 "a phase lag must be in [0, 90) degrees",
             ));
         }
+        let ideal = |v: f64| Range { low: v, high: v };
+        let gap_tilt_model = match raw.gap_sensor.tilt_model.as_deref() {
+            None | Some("gain") => GapTiltModel::Gain,
+            Some("geometric") => GapTiltModel::Geometric,
+            Some(other) => {
+                return Err(ProfileError::invalid(
+                    path,
+                    "gap_sensor.tilt_model",
+                    format!("'{other}' is not a tilt model (gain or geometric)"),
+                ));
+            }
+        };
+        let actuator_offset_z_m = match raw.actuator.offset_z_m {
+            Some(v) => c.range("actuator.offset_z_m", v)?,
+            None => ideal(0.0),
+        };
+        let (load_cell_gain, load_cell_phase_lag_deg) = match &raw.load_cell {
+            Some(l) => (
+                match l.gain {
+                    Some(v) => gain("load_cell.gain", v)?,
+                    None => ideal(1.0),
+                },
+                match l.phase_lag_deg {
+                    Some(v) => {
+                        let r = c.range("load_cell.phase_lag_deg", v)?;
+                        if r.low <= -90.0 || r.high >= 90.0 {
+                            return Err(ProfileError::invalid(
+                                path,
+                                "load_cell.phase_lag_deg",
+                                "a load cell's phase lag must be in (-90, 90) degrees",
+                            ));
+                        }
+                        r
+                    }
+                    None => ideal(0.0),
+                },
+            ),
+            None => (ideal(1.0), ideal(0.0)),
+        };
+        let amplifier_bandwidth = match &raw.amplifier {
+            Some(a) => gain("amplifier.bandwidth", a.bandwidth)?,
+            None => ideal(1.0),
+        };
         Ok(ErrorModel {
             name: raw.name,
             gap_gain: gain("gap_sensor.gain", raw.gap_sensor.gain)?,
@@ -1239,6 +1337,11 @@ impl ErrorModel {
             rel_disp_noise_rms_m: c
                 .non_negative("rel_disp.noise_rms_m", raw.rel_disp.noise_rms_m)?,
             shaker_force_gain: gain("shaker.force_gain", raw.shaker.force_gain)?,
+            gap_tilt_model,
+            actuator_offset_z_m,
+            load_cell_gain,
+            load_cell_phase_lag_deg,
+            amplifier_bandwidth,
         })
     }
 }

@@ -263,8 +263,21 @@ impl RigModel {
         Ok(choice)
     }
 
-    /// A fresh set of pair controllers with a notch of `depth` at `freq_rad_s`.
+    /// A fresh set of pair controllers with a notch of `depth` at `freq_rad_s`, with the rig
+    /// profile's amplifiers (the design the stability pre-flight checks).
     pub fn controllers(&self, freq_rad_s: f64, depth: f64) -> PairControllers {
+        self.controllers_with(freq_rad_s, depth, &ErrorValues::default())
+    }
+
+    /// [`Self::controllers`] of the realization `e`: the amplifiers' first-order bandwidth is
+    /// `magnets.amplifier_bandwidth_rad_s · (1 + e.amplifier_bandwidth_error)`, common to the
+    /// four pairs (see `ErrorModel::amplifier_bandwidth`).
+    pub fn controllers_with(
+        &self,
+        freq_rad_s: f64,
+        depth: f64,
+        e: &ErrorValues,
+    ) -> PairControllers {
         let c = &self.rig.control;
         let m = &self.rig.magnets;
         let dt = self.rig.dt_s();
@@ -276,7 +289,8 @@ impl RigModel {
             dt,
         );
         let notch = Notch::new(freq_rad_s, c.notch_width, depth, dt);
-        let amp = Amplifier::new(m.amplifier_bandwidth_rad_s, m.amplifier_slew_a_s, dt);
+        let bandwidth_rad_s = m.amplifier_bandwidth_rad_s * (1.0 + e.amplifier_bandwidth_error);
+        let amp = Amplifier::new(bandwidth_rad_s, m.amplifier_slew_a_s, dt);
         PairControllers {
             pid: [pid.clone(), pid.clone(), pid.clone(), pid],
             notch: [notch.clone(), notch.clone(), notch.clone(), notch],
@@ -363,6 +377,11 @@ struct Derived {
     act_rows: [[f64; 6]; 4],
     /// z rows of the nominal actuator corners, where the touchdown bars are.
     bar_rows: [[f64; 6]; 4],
+    /// Each pair's pole faces above nominal, in metres (`ErrorValues::actuator_offset_z_m`):
+    /// the top air gap is `g0 + δ − z`, the bottom one `g0 − δ + z`.
+    act_z_offset_m: [f64; 4],
+    /// The load cells of the shaker force channels (excitation, cancellation).
+    load_cells: [LoadCell; 2],
     /// The gap sensors' rows over the housing's displacement, by column: `gap_cols[j][i]` is
     /// sensor `i`'s coefficient of displacement `j`, so that the four readings are summed side
     /// by side (they vectorize; one dot product per sensor did not).
@@ -376,6 +395,45 @@ struct Derived {
     /// accelerometers' ideal readings, then the housing CG's z acceleration, then the bearing
     /// force.
     out_rows: Vec<OutRow>,
+}
+
+/// A load cell between a shaker and the body it drives: it reports `gain` times the applied
+/// force, its dynamic part lagging by `φ` at the test frequency. The lag is exact for the
+/// quadrature amplitudes `A cos ωt + B sin ωt` of a settled shaker (`A cos(ωt − φ) + B sin(ωt −
+/// φ)`); during a 20 ms ramp it applies to the instantaneous amplitudes. The static preload is
+/// reported times the gain (a strain-gauge cell reads it).
+#[derive(Debug, Clone, Copy)]
+struct LoadCell {
+    /// The reported over the commanded force: `(1 + load-cell gain)(1 + shaker force gain)`.
+    gain: f64,
+    cos_lag: f64,
+    sin_lag: f64,
+    /// Whether there is a lag at all (none keeps the ideal channel's bits).
+    lags: bool,
+}
+
+impl LoadCell {
+    fn new(e: &ErrorValues, shaker: usize) -> Self {
+        let lag = e.load_cell_phase_lag_deg[shaker].to_radians();
+        LoadCell {
+            gain: (1.0 + e.load_cell_gain[shaker]) * (1.0 + e.shaker_force_gain[shaker]),
+            cos_lag: lag.cos(),
+            sin_lag: lag.sin(),
+            lags: lag != 0.0,
+        }
+    }
+
+    /// The reading of a commanded force `fixed + a cos θ + b sin θ` (`now` is the commanded
+    /// dynamic part, `c`, `s` are `cos θ`, `sin θ`).
+    #[inline(always)]
+    fn reading(&self, fixed: f64, now: f64, a: f64, b: f64, c: f64, s: f64) -> f64 {
+        let dynamic = if self.lags {
+            (a * self.cos_lag - b * self.sin_lag) * c + (a * self.sin_lag + b * self.cos_lag) * s
+        } else {
+            now
+        };
+        self.gain * (fixed + dynamic)
+    }
 }
 
 /// One output of the linear part, `c · x + d · u`, with `c` over the stepper's own state order.
@@ -582,6 +640,7 @@ impl<S: Stepper> SimRig<S> {
             ])
         });
         let bar_rows = std::array::from_fn(|i| z_row(rig.actuators_m[i]));
+        let load_cells = [LoadCell::new(e, 0), LoadCell::new(e, 1)];
         let accel_rows: Vec<[f64; 6]> = rig
             .accelerometers_m
             .iter()
@@ -635,6 +694,8 @@ impl<S: Stepper> SimRig<S> {
         Derived {
             act_rows,
             bar_rows,
+            act_z_offset_m: e.actuator_offset_z_m,
+            load_cells,
             gap_cols: std::array::from_fn(|j| std::array::from_fn(|i| gap_rows[i][j])),
             gap_consts,
             accel_rows,
@@ -676,7 +737,9 @@ impl<S: Stepper> SimRig<S> {
         };
         let (x, integrals, errors) = crate::equilibrium::solve(self, preload)?;
         self.stepper.set_state(&x);
-        self.ctrl = self.model.controllers(self.freq_rad_s, self.notch.depth);
+        self.ctrl = self
+            .model
+            .controllers_with(self.freq_rad_s, self.notch.depth, &self.errors);
         self.ctrl.set_rejection(self.notch.rejection);
         if self.levitating {
             self.ctrl.set_steady(errors, integrals);
@@ -720,7 +783,7 @@ impl<S: Stepper> SimRig<S> {
             return (f, cur, sat, clamped);
         }
         for i in 0..4 {
-            let z = z_of(&self.derived.act_rows[i], hq);
+            let z = z_of(&self.derived.act_rows[i], hq) - self.derived.act_z_offset_m[i];
             let top_cmd = m.bias_top_a + ic[i];
             let bot_cmd = m.bias_bottom_a - ic[i];
             let top = top_cmd.clamp(0.0, imax);
@@ -1055,8 +1118,11 @@ impl<S: Stepper> SimRig<S> {
                 }
                 out.rel_disp_m[j][n] = rel;
             }
-            out.shaker_force_n[alc_plant::EXCITATION][n] = est + exc_now;
-            out.shaker_force_n[alc_plant::CANCELLATION][n] = can_now;
+            let [exc_cell, can_cell] = &self.derived.load_cells;
+            out.shaker_force_n[alc_plant::EXCITATION][n] =
+                exc_cell.reading(est, exc_now, ea, eb, c, s);
+            out.shaker_force_n[alc_plant::CANCELLATION][n] =
+                can_cell.reading(0.0, can_now, ca, cb, c, s);
             out.truth_bearing_force_n[n] = truth_force;
             out.truth_housing_accel_m_s2[n] = truth_accel;
             self.stepper.step(&u);

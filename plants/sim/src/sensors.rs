@@ -9,7 +9,12 @@ use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
 use crate::model::q_matrix;
-use crate::profile::{ErrorModel, Range};
+use crate::profile::{ErrorModel, GapTiltModel, Range};
+
+/// The ChaCha stream of the sources added after thesis Table 2 (load cells, amplifier
+/// bandwidth, actuator z offsets). Stream 0 draws Table 2's sources in their fixed order, so a
+/// seed gives every earlier profile the same realization as before those sources existed.
+pub const ADDED_SOURCES_STREAM: u64 = 1;
 
 fn draw(rng: &mut ChaCha8Rng, r: Range) -> f64 {
     if r.high > r.low {
@@ -21,7 +26,9 @@ fn draw(rng: &mut ChaCha8Rng, r: Range) -> f64 {
 
 impl ErrorModel {
     /// Draws one realization. The draw order is fixed, so a seed gives the same values in every
-    /// version that keeps this order.
+    /// version that keeps this order. Table 2's sources and the noise seed come from stream 0
+    /// of the seed's generator, the added sources from [`ADDED_SOURCES_STREAM`]: adding them
+    /// moved no earlier draw.
     pub fn sample(&self, seed: u64) -> ErrorValues {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let mut e = ErrorValues::default();
@@ -52,6 +59,20 @@ impl ErrorModel {
             e.shaker_force_gain[i] = draw(&mut rng, self.shaker_force_gain) - 1.0;
         }
         e.noise_seed = rng.random();
+        let mut added = ChaCha8Rng::seed_from_u64(seed);
+        added.set_stream(ADDED_SOURCES_STREAM);
+        for i in 0..2 {
+            e.load_cell_gain[i] = draw(&mut added, self.load_cell_gain) - 1.0;
+            e.load_cell_phase_lag_deg[i] = draw(&mut added, self.load_cell_phase_lag_deg);
+        }
+        e.amplifier_bandwidth_error = draw(&mut added, self.amplifier_bandwidth) - 1.0;
+        for i in 0..4 {
+            e.actuator_offset_z_m[i] = draw(&mut added, self.actuator_offset_z_m);
+        }
+        e.gap_tilt_geometric = match self.gap_tilt_model {
+            GapTiltModel::Gain => 0.0,
+            GapTiltModel::Geometric => 1.0,
+        };
         e
     }
 }
@@ -77,18 +98,38 @@ pub fn point_row(r: [f64; 3], axis: [f64; 3]) -> [f64; 6] {
     row
 }
 
-/// A gap sensor of pair `i`. It faces the flat underside of the housing's flange, so it reads
-/// the normal gap at its spot along its own axis: `reading = (1 + gain)(g0 + z)/cos(tilt) +
-/// offset`, with `z` the flange's z motion at the sensor and `cos(tilt) = cos α cos β`. Sliding
-/// the flange in its own plane does not change the gap, so a tilt is a small gain error and lets
-/// no lateral motion in (a point-target model would wrongly couple the lateral modes into the
-/// levitation). Returns the row acting on the housing's 6-vector and the constant.
+/// A gap sensor of pair `i`. It sits on the frame, `g0` below the flat underside of the
+/// housing's flange at the flange point `r`, and reads along its own axis `n` (tilted by
+/// `α_s`, `β_s`, [`tilted_axis`]). Two models (`ErrorValues::gap_tilt_geometric`):
+///
+/// - gain (0, Table 2 as first read): the normal gap at `r` along the tilted axis,
+///   `reading = (1 + gain)(g0 + z)/n_z + offset`, with `z` the flange's z motion at `r`.
+///   Sliding the flange in its own plane does not change the gap, so a tilt is a small gain
+///   error and lets no lateral motion in (a point-target model would wrongly couple the
+///   lateral modes into the levitation).
+/// - geometric (1): the distance along the axis from the probe `P = r − g0 ẑ` to the flange
+///   plane, which moves and rotates with the housing: with the plane's normal `m = R ẑ` and its
+///   point `R r + t`, `s = m·(R r + t − P) / (m·n)`. Linearized about the nominal pose (the rig's
+///   readings are linear in the housing's displacement; the dropped terms are of second order in
+///   the housing's rotation, under 1e-11 m for µrad rotations), `∂s/∂z = 1/n_z`, `∂s/∂α =
+///   r_y/n_z + g0 n_y/n_z²`, `∂s/∂β = −r_x/n_z − g0 n_x/n_z²`, and no x, y or γ term: the tilt
+///   moves the spot where the axis meets the flange by `g0 tan(tilt)` (26 µm at 3°), which
+///   changes the lever arm of the housing's rotations. The gain model is this without the
+///   `g0 n/n_z²` terms.
+///
+/// Returns the row acting on the housing's 6-vector and the constant.
 pub fn gap_sensor(r: [f64; 3], nominal_gap_m: f64, e: &ErrorValues, i: usize) -> ([f64; 6], f64) {
     let axis = tilted_axis(e.gap_tilt_alpha_rad[i], e.gap_tilt_beta_rad[i]);
-    let g = (1.0 + e.gap_gain[i]) / axis[2];
+    let gain = 1.0 + e.gap_gain[i];
+    let g = gain / axis[2];
     let mut row = point_row(r, [0.0, 0.0, 1.0]);
     for v in &mut row {
         *v *= g;
+    }
+    if e.gap_tilt_geometric != 0.0 {
+        let lever = gain * nominal_gap_m / (axis[2] * axis[2]);
+        row[3] += lever * axis[1];
+        row[4] -= lever * axis[0];
     }
     (row, g * nominal_gap_m + e.gap_offset_m[i])
 }

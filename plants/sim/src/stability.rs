@@ -153,7 +153,7 @@ pub fn closed_loop_poles_with(
     depth: f64,
     errors: &alc_plant::ErrorValues,
 ) -> Result<Vec<Pole>, SimError> {
-    let proto = model.controllers(freq_rad_s, depth);
+    let proto = model.controllers_with(freq_rad_s, depth, errors);
     closed_loop(model, freq_rad_s, depth, &proto, errors)?.poles(model, freq_rad_s, depth)
 }
 

@@ -118,6 +118,11 @@ fn only_numbers(block: &SampleBlock, errors: &ErrorValues, limits: &PlantLimits)
         rel_disp_gain,
         rel_disp_noise_rms_m,
         shaker_force_gain,
+        load_cell_gain,
+        load_cell_phase_lag_deg,
+        amplifier_bandwidth_error,
+        actuator_offset_z_m,
+        gap_tilt_geometric,
         noise_seed,
     } = errors;
     for x in [
@@ -146,6 +151,11 @@ fn only_numbers(block: &SampleBlock, errors: &ErrorValues, limits: &PlantLimits)
     }
     number(rel_disp_gain);
     number(shaker_force_gain);
+    number(load_cell_gain);
+    number(load_cell_phase_lag_deg);
+    number(amplifier_bandwidth_error);
+    number(actuator_offset_z_m);
+    number(gap_tilt_geometric);
     number(noise_seed);
 
     let PlantLimits {

@@ -17,6 +17,10 @@ pub fn samples() -> Vec<Frame> {
     values.gap_gain = [0.1, -0.2, 0.3, -0.4];
     values.shaker_force_gain = [0.02, -0.03];
     values.actuator_offset_y_m = [1e-3, 2e-3, 3e-3, 4e-3];
+    values.load_cell_phase_lag_deg = [0.5, -0.25];
+    values.amplifier_bandwidth_error = -0.1;
+    values.actuator_offset_z_m = [-4e-5, 3e-5, -2e-5, 1e-5];
+    values.gap_tilt_geometric = 1.0;
     let kinds = [
         CommandKind::Levitate { on: true },
         CommandKind::Levitate { on: false },

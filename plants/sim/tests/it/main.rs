@@ -3,6 +3,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 mod common;
+mod error_sources;
 mod numerics;
 mod physics;
 mod rig;

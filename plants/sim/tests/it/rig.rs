@@ -235,11 +235,19 @@ fn each_open_loop_sensor_error_changes_only_its_reading() {
             },
             vec!["rel0", "rel1"],
         ),
-        // The shaker reports what it was told; the force it applies differs.
+        // The shaker applies another force than it was told, and its load cell reports the
+        // force applied (issue 16: a load cell between each shaker and its body).
         (
             "shaker force gain",
             |e| e.shaker_force_gain[0] = 0.01,
-            vec!["accel0", "rel0", "rel1", "truth_accel", "truth_force"],
+            vec![
+                "accel0",
+                "rel0",
+                "rel1",
+                "shaker0",
+                "truth_accel",
+                "truth_force",
+            ],
         ),
     ];
     for (name, set, expect) in cases {
