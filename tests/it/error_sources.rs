@@ -114,3 +114,46 @@ fn a_load_cell_gain_and_phase_move_the_identified_force_k_and_c_as_predicted() {
     assert!((g.stiffness_n_m - kc.re).abs() < 1e-5 * kc.re.abs());
     assert!((g.damping_n_s_m - kc.im / w).abs() < 1e-4 * (kc.im / w).abs().max(1.0));
 }
+
+#[test]
+fn gap_sensor_noise_moves_the_identified_force_more_the_larger_it_is() {
+    // Gap-sensor noise alone: the levitation loop turns it into coil current, and part of it
+    // becomes magnet force at the test frequency, which the identification cannot tell from
+    // the bearing's (presumably through the magnets' nonlinearity: force ∝ i², and the bottom
+    // coils' 0 A floor at 350 N; not traced further). Measured at 650 rad/s, 350 N, three noise seeds: at the documented
+    // 1.8e-8 m the force errors are −0.021, −0.019, −0.017 % (the ideal rig: 2e-8 %); with
+    // the same sequences 4x larger, +0.470, +0.473, +0.506 %. So the noise mostly biases the
+    // result, growing much faster than the noise (not a zero-mean spread), and the spread over
+    // the seeds grows too.
+    let w = 650.0;
+    let errors = |sigma: f64| -> Vec<f64> {
+        [3u64, 4, 5]
+            .iter()
+            .map(|&seed| {
+                let r = identify(
+                    ErrorValues {
+                        gap_noise_rms_m: sigma,
+                        noise_seed: seed,
+                        ..ErrorValues::default()
+                    },
+                    w,
+                );
+                r.error.unwrap().amplitude_pct
+            })
+            .collect()
+    };
+    let stats = |e: &[f64]| {
+        let n = e.len() as f64;
+        let mean = e.iter().sum::<f64>() / n;
+        let sd = (e.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (n - 1.0)).sqrt();
+        (mean, sd)
+    };
+    let (e1, e4) = (errors(1.8e-8), errors(7.2e-8));
+    let ((m1, s1), (m4, s4)) = (stats(&e1), stats(&e4));
+    println!("gap noise 1.8e-8 m: force errors {e1:?} %, mean {m1:.3e} %, sd {s1:.3e} %");
+    println!("gap noise 7.2e-8 m: force errors {e4:?} %, mean {m4:.3e} %, sd {s4:.3e} %");
+    // The ideal rig's floor is below 1e-6 %.
+    assert!(m1.abs() > 1e-3, "the noise moved nothing: {m1:e} %");
+    assert!(m4.abs() > 4.0 * m1.abs(), "{m1:e} {m4:e}");
+    assert!(s1 > 0.0 && s4 > 2.0 * s1, "{s1:e} {s4:e}");
+}
