@@ -38,10 +38,10 @@ fixed_amplitudes_n = [350.0]
 
 const TWO_SOURCES: &str = r#"
 [[source]]
-name = "shaker-plus"
-reference = "a deterministic +1 % shaker force gain"
-[source.errors.shaker]
-force_gain = [1.01, 1.01]
+name = "load-cell-plus"
+reference = "a deterministic +1 % load-cell gain"
+[source.errors.load_cell]
+gain = [1.01, 1.01]
 
 [[source]]
 name = "accel-gain"
@@ -92,7 +92,7 @@ fn num(row: &std::collections::HashMap<String, String>, col: &str) -> f64 {
 }
 
 #[test]
-fn a_tiny_budget_writes_its_files_and_a_force_gain_gives_its_predicted_bias() {
+fn a_tiny_budget_writes_its_files_and_a_load_cell_gain_gives_its_predicted_bias() {
     let dir = scratch("budget-tiny");
     let profile = tiny(&dir, TWO_SOURCES);
     let out_dir = dir.join("out");
@@ -109,7 +109,7 @@ fn a_tiny_budget_writes_its_files_and_a_force_gain_gives_its_predicted_bias() {
         assert!(out_dir.join(f).is_file(), "{f}");
         assert!(stdout(&out).contains(f), "{}", stdout(&out));
     }
-    for s in ["none", "shaker-plus", "accel-gain", "all"] {
+    for s in ["none", "load-cell-plus", "accel-gain", "all"] {
         let runs = std::fs::read_to_string(out_dir.join(format!("runs/{s}.csv"))).unwrap();
         assert_eq!(runs.lines().count(), 1 + 4, "{s}");
     }
@@ -119,7 +119,7 @@ fn a_tiny_budget_writes_its_files_and_a_force_gain_gives_its_predicted_bias() {
         .map(|r| (r["source"].as_str(), r["freq_rad_s"].as_str()))
         .collect();
     let mut want = Vec::new();
-    for s in ["none", "shaker-plus", "accel-gain", "all"] {
+    for s in ["none", "load-cell-plus", "accel-gain", "all"] {
         for f in ["205.0", "650.0"] {
             want.push((s, f));
         }
@@ -137,10 +137,10 @@ fn a_tiny_budget_writes_its_files_and_a_force_gain_gives_its_predicted_bias() {
                 }
                 assert!(num(r, "phase_deg_p95_abs") < 0.01, "{r:?}");
             }
-            // The shaker applies 1.01 x the force it reports: 1/1.01 - 1 = -0.990 %.
-            "shaker-plus" => {
+            // The load cells report 1.01 x the applied force: +1.000 %.
+            "load-cell-plus" => {
                 assert!(
-                    (bias - (1.0 / 1.01 - 1.0) * 100.0).abs() < 0.01,
+                    (bias - 1.0).abs() < 0.01,
                     "{bias} {r:?}"
                 );
                 assert!(
@@ -153,13 +153,13 @@ fn a_tiny_budget_writes_its_files_and_a_force_gain_gives_its_predicted_bias() {
     }
     let md = std::fs::read_to_string(out_dir.join("budget.md")).unwrap();
     assert!(md.contains("### bearing soft, load 350"), "{md}");
-    assert!(md.contains("| shaker-plus | 650 | 2 | 0 |"), "{md}");
+    assert!(md.contains("| load-cell-plus | 650 | 2 | 0 |"), "{md}");
     let svg = std::fs::read_to_string(out_dir.join("budget.svg")).unwrap();
     assert!(
         svg.starts_with("<svg") || svg.starts_with("<?xml"),
         "{svg:.80}"
     );
-    assert!(svg.contains("shaker-plus"));
+    assert!(svg.contains("load-cell-plus"));
     // One thread gives the same table, byte for byte (seeds from coordinates, not threads).
     let one = dir.join("one");
     let single = budget(&profile, &one, &["--threads", "1"]);
@@ -272,22 +272,15 @@ fn the_shipped_budget_profile_is_valid_with_none_first_and_all_last() {
     assert_eq!(names.first(), Some(&"none"));
     assert_eq!(names.last(), Some(&"all"));
     assert_eq!(b.campaign.freqs_rad_s.len(), 9);
-    // The amplifier is a rig overlay: only its row and `all` have the halved bandwidth.
-    let bw = |n: &str| {
-        b.sources
-            .iter()
-            .find(|s| s.name == n)
-            .unwrap()
-            .rig
-            .magnets
-            .amplifier_bandwidth_rad_s
-    };
-    assert_eq!(bw("amplifier-bandwidth"), 6283.0);
-    assert_eq!(bw("all"), 6283.0);
-    assert_eq!(bw("none"), bw("gap-gain"));
+    // The anti-alias variant is a rig overlay kept out of `all`: only its own row has it.
+    let filter = |n: &str| b.sources.iter().find(|s| s.name == n).unwrap().rig.accel_filter;
+    assert_eq!(filter("accel-filter-sinc2"), alc_sim::profile::AccelFilter::Sinc2);
+    assert_eq!(filter("all"), alc_sim::profile::AccelFilter::Sinc1);
+    assert_eq!(filter("none"), alc_sim::profile::AccelFilter::Sinc1);
     let all = &b.sources.last().unwrap().errors;
     assert_eq!(all.accel_noise_rms_m_s2, 0.005);
     assert_eq!(all.shaker_force_gain.high, 1.01);
+    assert_eq!(all.load_cell_gain.high, 1.01);
     assert_eq!(b.sources[0].errors.accel_noise_rms_m_s2, 0.0);
 }
 
@@ -312,7 +305,7 @@ fn a_compensated_load_runs_at_the_table_made_once_per_bearing_on_the_ideal_rig()
             "--freqs",
             "650",
             "--sources",
-            "none,shaker-plus",
+            "none,load-cell-plus",
         ],
     );
     assert!(out.status.success(), "{}", stderr(&out));
@@ -330,9 +323,9 @@ fn a_compensated_load_runs_at_the_table_made_once_per_bearing_on_the_ideal_rig()
         loads,
         [
             ("none", "compensated"),
-            ("shaker-plus", "compensated"),
+            ("load-cell-plus", "compensated"),
             ("none", "350"),
-            ("shaker-plus", "350")
+            ("load-cell-plus", "350")
         ]
     );
     // Both rows of the compensated load ran at the same excitation, the table's.
@@ -346,7 +339,7 @@ fn a_compensated_load_runs_at_the_table_made_once_per_bearing_on_the_ideal_rig()
             .unwrap()
             .to_string()
     };
-    assert_eq!(excitation("none"), excitation("shaker-plus"));
+    assert_eq!(excitation("none"), excitation("load-cell-plus"));
     let shaker = &rows[1];
     assert_eq!(num(shaker, "failed"), 0.0, "{shaker:?}");
     assert!(

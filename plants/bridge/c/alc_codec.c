@@ -379,7 +379,8 @@ int alc_decode(const uint8_t *bytes, size_t n, const uint8_t key[16], alc_frame 
     r.pos = 4;
     r.bad = 0;
     f->version = (uint16_t)get_uint(&r, 2);
-    if (f->version < ALC_WIRE_VERSION)
+    /* Before version 3 a frame had no counter and MAC: its length fields mean something else. */
+    if (f->version < ALC_FIRST_AUTHENTICATED_VERSION)
         return ALC_E_UNSUPPORTED_VERSION;
     f->type = (uint8_t)get_uint(&r, 1);
     f->flags = (uint8_t)get_uint(&r, 1);

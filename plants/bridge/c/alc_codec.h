@@ -15,7 +15,10 @@
 #include <stdint.h>
 #include <string.h>
 
-#define ALC_WIRE_VERSION 3
+/* Version 4: SET_ERRORS carries 47 floats (issue 16's error sources). */
+#define ALC_WIRE_VERSION 4
+/* The first version with the replay counter and MAC trailer. */
+#define ALC_FIRST_AUTHENTICATED_VERSION 3
 #define ALC_HEADER_LEN 24
 #define ALC_AUTH_LEN 16
 #define ALC_CRC_LEN 4
@@ -27,7 +30,7 @@
 #define ALC_MAX_NAME_LEN 64
 #define ALC_REASON_LEN 160
 #define ALC_MAX_FAULT_TEXT_LEN 255
-#define ALC_ERROR_VALUE_FLOATS 37
+#define ALC_ERROR_VALUE_FLOATS 47
 #define ALC_FLAG_RETRANSMIT 1u
 
 /* Message types (header byte 6). */

@@ -27,13 +27,18 @@ use crate::siphash::{Key, siphash24};
 
 /// The first four bytes of every frame.
 pub const MAGIC: [u8; 4] = *b"ALCB";
-/// The protocol version this codec writes. Version 3: every frame carries a replay counter and a
-/// SipHash-2-4 MAC before its CRC (version 2 appended the rig's ranges to HELLO_ACK).
-pub const WIRE_VERSION: u16 = 3;
-/// The oldest protocol version this codec reads (a version-2 frame has another trailer).
-pub const MIN_WIRE_VERSION: u16 = 3;
+/// The protocol version this codec writes. Version 4: SET_ERRORS carries the error sources added
+/// in issue 16 (load cells, amplifier bandwidth, actuator z offsets), 47 floats instead of 37.
+/// Version 3 put a replay counter and a SipHash-2-4 MAC before every frame's CRC; version 2
+/// appended the rig's ranges to HELLO_ACK.
+pub const WIRE_VERSION: u16 = 4;
+/// The oldest protocol version this codec reads (a version-3 SET_ERRORS has another length).
+pub const MIN_WIRE_VERSION: u16 = 4;
 /// The newest protocol version this codec reads.
-pub const MAX_WIRE_VERSION: u16 = 3;
+pub const MAX_WIRE_VERSION: u16 = 4;
+/// The first version whose frames carry the counter and MAC trailer: an older frame's length
+/// fields mean something else, so it is refused before they are read.
+const FIRST_AUTHENTICATED_VERSION: u16 = 3;
 /// Length of the frame header, in bytes.
 pub const HEADER_LEN: usize = 24;
 /// Length of the replay counter and the MAC that follow the payload, in bytes.
@@ -139,6 +144,9 @@ impl Frame {
 }
 
 /// The payload of a frame, by message type.
+// A command carries the error values (47 floats); a message is decoded once and consumed at
+// once, so boxing it would only allocate.
+#[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]
 pub enum Message {
     Hello(Hello),
@@ -411,7 +419,7 @@ pub fn decode_keyed(bytes: &[u8], key: &Key) -> Result<Frame, FrameError> {
     }
     let version = header.u16()?;
     // Before version 3 a frame had no counter and MAC: its length fields mean something else.
-    if version < MIN_WIRE_VERSION {
+    if version < FIRST_AUTHENTICATED_VERSION {
         return Err(FrameError::UnsupportedVersion { version });
     }
     let type_code = header.u8()?;
@@ -634,6 +642,14 @@ fn encode_kind(k: &CommandKind, w: &mut Writer<'_>) {
         for x in v.shaker_force_gain {
             w.f64(x);
         }
+        for x in v.load_cell_gain.iter().chain(&v.load_cell_phase_lag_deg) {
+            w.f64(*x);
+        }
+        w.f64(v.amplifier_bandwidth_error);
+        for x in v.actuator_offset_z_m {
+            w.f64(x);
+        }
+        w.f64(v.gap_tilt_geometric);
         w.u64(v.noise_seed);
     }
 }
@@ -825,6 +841,18 @@ fn decode_kind(r: &mut Reader<'_>) -> Result<CommandKind, FrameError> {
         for x in &mut v.shaker_force_gain {
             *x = r.f64()?;
         }
+        for x in v
+            .load_cell_gain
+            .iter_mut()
+            .chain(&mut v.load_cell_phase_lag_deg)
+        {
+            *x = r.f64()?;
+        }
+        v.amplifier_bandwidth_error = r.f64()?;
+        for x in &mut v.actuator_offset_z_m {
+            *x = r.f64()?;
+        }
+        v.gap_tilt_geometric = r.f64()?;
         v.noise_seed = r.u64()?;
     }
     Ok(CommandKind::from_params(code, &p))

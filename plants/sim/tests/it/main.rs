@@ -4,6 +4,7 @@
 
 mod accelerometer;
 mod common;
+mod error_sources;
 mod numerics;
 mod physics;
 mod rig;
