@@ -479,9 +479,10 @@ impl Rejection {
     }
 }
 
-/// The rejection used when a rig profile leaves out `control.rejection`. The golden campaign and
-/// every pinned result use today's controller; switching the default is this one line.
-pub const DEFAULT_REJECTION: Rejection = Rejection::Notch;
+/// The rejection used when a rig profile leaves out `control.rejection`: the force-free loop, so
+/// that the magnets exert no force at the test frequency as the thesis requires (§4.4.3, issue
+/// 16 item 5); `"notch"` keeps the controller of issues 1–15 selectable.
+pub const DEFAULT_REJECTION: Rejection = Rejection::ForceFree;
 
 /// Depths tried by [`NotchDepth::Auto`], deepest last. 1 means no notch.
 pub const NOTCH_LADDER: [f64; 9] = [1.0, 0.7, 0.5, 0.3, 0.2, 0.1, 0.05, 0.02, 0.01];

@@ -382,12 +382,12 @@ mod tests {
     }
 
     #[test]
-    fn the_rejection_key_is_validated_and_defaults_to_the_notch() {
+    fn the_rejection_key_is_validated_and_defaults_to_force_free() {
         let dir = profiles_dir();
         let text = std::fs::read_to_string(dir.join("rig/alctr-2017.toml")).unwrap();
         let rig = RigConfig::load(&dir.join("rig/alctr-2017.toml")).unwrap();
         assert_eq!(rig.control.rejection, crate::profile::DEFAULT_REJECTION);
-        assert_eq!(rig.control.rejection, Rejection::Notch);
+        assert_eq!(rig.control.rejection, Rejection::ForceFree);
         let path = std::env::temp_dir().join(format!("alc-rejection-{}.toml", std::process::id()));
         for (value, ok) in [
             ("\"force-free\"", true),
@@ -581,5 +581,23 @@ mod tests {
             -slope, c.near_decay_1_s
         );
         assert!((-slope / c.near_decay_1_s - 1.0).abs() < 0.1);
+    }
+
+    /// Below the force-free loop's reach (about 80 rad/s, under the PID's integral corner) the
+    /// force-free variant falls back to the notch (`stability::choose_notch`) instead of
+    /// refusing a frequency the plant declares in its range; from 120 rad/s up it is the
+    /// force-free loop.
+    #[test]
+    fn below_its_reach_the_force_free_variant_falls_back_to_the_notch() {
+        let m = model("soft", Rejection::ForceFree);
+        for w in [10.0, 30.0, 50.0] {
+            assert!(choose_force_free(&m, w).is_err(), "{w}");
+            let c = m.notch_for(w).unwrap();
+            assert!(
+                c.rejection.is_none() && c.slowest_decay_1_s >= 0.5,
+                "{w}: {c:?}"
+            );
+        }
+        assert!(m.notch_for(120.0).unwrap().rejection.is_some());
     }
 }

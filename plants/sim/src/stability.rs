@@ -436,10 +436,21 @@ pub(crate) fn summarize(poles: &[Pole], freq_rad_s: f64, depth: f64) -> NotchCho
 
 /// The levitation's rejection of `freq_rad_s` (see [`RigModel::notch_for`]): the notch, or the
 /// force-free rejection, as `control.rejection` says.
+///
+/// Below about 80 rad/s (the PID's integral corner `ki/kp` is 91 rad/s) no force-free design of
+/// the ladder is stable: the loop's response from added current to magnet force is small there,
+/// so the gain that inverts it is large and destabilizes the derivative's high-frequency poles
+/// (at 10 rad/s the best design has a pole growing at 6590 1/s near 12 400 rad/s). Rather than
+/// refuse a frequency the plant declares in its range, the force-free variant falls back there
+/// to the notch of eq. 4.19 with the notch's own margins (no force-free rate or phase in
+/// `alc check --json`); all thesis frequencies, 120–2750 rad/s, get the force-free loop.
 pub fn choose_notch(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoice, SimError> {
     match model.rig.control.rejection {
         Rejection::Notch => choose_notch_depth(model, freq_rad_s),
-        Rejection::ForceFree => crate::rejection::choose_force_free(model, freq_rad_s),
+        Rejection::ForceFree => match crate::rejection::choose_force_free(model, freq_rad_s) {
+            Err(SimError::Unstable(_)) => choose_notch_depth(model, freq_rad_s),
+            other => other,
+        },
     }
 }
 

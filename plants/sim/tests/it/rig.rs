@@ -4,7 +4,7 @@ use std::path::PathBuf;
 use std::sync::Arc;
 
 use alc_plant::{CommandKind, ErrorValues, SampleBlock, StatusFlags};
-use alc_sim::profile::RigConfig;
+use alc_sim::profile::{Rejection, RigConfig};
 use alc_sim::{RigModel, SimRig, Start};
 
 use crate::common::*;
@@ -533,7 +533,16 @@ fn saturation_and_slew_limiting_are_flagged_apart() {
         }
         (sat, slew, floor, peak)
     };
-    let mut r = rig("soft");
+    // The notch variant: its PID pushes back on the housing at ω, so 350 N swings a coil to its
+    // 0 A floor. The force-free rejection (the default) leaves the housing free at ω and its
+    // currents at ω only cancel the bias flux's negative stiffness, far from either limit.
+    let notch_rig = |rc: RigConfig| {
+        let mut rc = rc;
+        rc.control.rejection = Rejection::Notch;
+        let m = Arc::new(RigModel::new(rc, bearing("soft"), Some(error_model())).unwrap());
+        SimRig::new(m, "t", Start::Levitating).unwrap()
+    };
+    let mut r = notch_rig(rig_config());
     let imax = r.model().rig.magnets.current_limit_a;
     excite(&mut r, 350.0);
     run(&mut r, 0.5);
@@ -542,7 +551,7 @@ fn saturation_and_slew_limiting_are_flagged_apart() {
     assert!(peak < 0.8 * imax, "peak {peak} A");
     assert_eq!((sat, slew), (0, 0));
     // 900 N drives the coils to their 8 A limit: saturated.
-    let mut r = rig("soft");
+    let mut r = notch_rig(rig_config());
     excite(&mut r, 900.0);
     run(&mut r, 0.5);
     let (sat_900, slew_900, _, peak) = watch(&mut r);
@@ -552,8 +561,7 @@ fn saturation_and_slew_limiting_are_flagged_apart() {
     // An amplifier with a slow slew rate (500 A/s) is slew-limited.
     let mut rc = rig_config();
     rc.magnets.amplifier_slew_a_s = 500.0;
-    let m = Arc::new(RigModel::new(rc, bearing("soft"), Some(error_model())).unwrap());
-    let mut r: SimRig = SimRig::new(m, "t", Start::Levitating).unwrap();
+    let mut r = notch_rig(rc);
     excite(&mut r, 350.0);
     run(&mut r, 0.5);
     let (_, slew, _, _) = watch(&mut r);
