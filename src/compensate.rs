@@ -12,8 +12,27 @@
 //! The rig is linear at these amplitudes, so the first guess `A1 = target / |X(A0)| · A0` from a
 //! probe at `A0` is usually already within the tolerance; a bisection in log amplitude between a
 //! bracket refines it otherwise. The amplitude never exceeds the shaker rating less the static
-//! preload; a frequency whose target cannot be reached within it is reported with
-//! `reached = false` at the largest allowed amplitude.
+//! preload, nor the amplitude at which the housing's uncontrolled motion at ω (the largest of
+//! the four gap sensors' phasors, linear in the amplitude, from the probe) would reach
+//! [`CompensateOptions::housing_travel_frac`] of its travel to the touchdown bars; a frequency
+//! whose target cannot be reached within both is reported with `reached = false` at the largest
+//! allowed amplitude.
+//!
+//! Nor does it exceed the amplitude whose cancellation the shaker could not supply: with the
+//! housing held still (the identification's goal) and no magnet force at ω, the cancellation
+//! shaker carries the bearing's whole force, `|k + jωc| / |k + k_r − m_r ω² + jω(c + c_r)|`
+//! times the excitation (the bearing's z stiffness and damping, the rotor's mass and z rail;
+//! [`cancellation_per_excitation`]), 4.4 at 1280 rad/s for the soft bearing. The excitation
+//! stops where that force reaches [`CompensateOptions::cancellation_frac`] of the shaker's
+//! rating; without the cap the campaign's compensated stiff cells at 1280–2340 rad/s asked
+//! 1340–1770 N of a 1110 N shaker on their first step and failed every run.
+//!
+//! The travel cap is what a rig operator would do: with the force-free rejection the magnets do
+//! not hold the housing at ω, so at low ω the rotor and housing move nearly as one free body
+//! (43 kg: 350 N at 120 rad/s moves them 0.56 mm against 0.35 mm of travel) and the relative
+//! displacement is small; driving it to the target would put the housing on its bars in the
+//! uncontrolled stage. Half the travel leaves room for the identification's test forces and the
+//! sensors' errors.
 //!
 //! The table is saved as CSV with the header `freq_rad_s,excitation_n,rel_disp_m` (floats in
 //! round-trip precision, the CSV policy of [`crate::table`], rows by serde) and loaded back by
@@ -133,12 +152,20 @@ pub struct CompensateOptions {
     pub probe_n: f64,
     /// Most measurements per frequency after the probe.
     pub max_iterations: usize,
+    /// The largest share of the housing's travel to the touchdown bars (the nominal gap less
+    /// the bars' clearance) that its uncontrolled motion at ω may take (see the module
+    /// documentation); in (0, 1].
+    pub housing_travel_frac: f64,
+    /// The largest share of the shaker's rating that the cancellation of the excitation may
+    /// need (see the module documentation); in (0, 1].
+    pub cancellation_frac: f64,
     /// When a measurement counts as settled.
     pub settle: SettleOptions,
 }
 
 impl Default for CompensateOptions {
-    /// 5e-6 m within 1 %, 175 N static, a 100 N probe, at most 30 refinements.
+    /// 5e-6 m within 1 %, 175 N static, a 100 N probe, at most 30 refinements, half the
+    /// housing's travel, a cancellation within 80 % of the shaker's rating.
     fn default() -> Self {
         Self {
             target_m: 5e-6,
@@ -146,6 +173,8 @@ impl Default for CompensateOptions {
             static_n: 175.0,
             probe_n: 100.0,
             max_iterations: 30,
+            housing_travel_frac: 0.5,
+            cancellation_frac: 0.8,
             settle: SettleOptions::default(),
         }
     }
@@ -295,6 +324,9 @@ pub struct RelDispMeasurement {
     pub amplitude_m: f64,
     /// Its phase of `cos ωt`, in degrees.
     pub phase_deg: f64,
+    /// The housing's motion at ω: the largest amplitude of the four gap sensors' readings, in
+    /// metres.
+    pub housing_m: f64,
     /// Simulated time until the measurement was settled, in seconds.
     pub simulated_s: f64,
 }
@@ -353,7 +385,8 @@ pub fn measure_rel_disp(
     let rate = model.rig.sample_rate_hz;
     let measure = |source| CompensateError::Measure { freq_rad_s, source };
     let window = settle.window.length(freq_rad_s, rate).map_err(measure)?;
-    let mut bank = SyncBank::try_new(freq_rad_s, rate, 1).map_err(measure)?;
+    // Channel 0 the mean relative displacement, 1–4 the gap sensors.
+    let mut bank = SyncBank::try_new(freq_rad_s, rate, 5).map_err(measure)?;
     let max_samples = (settle.max_settle_s * rate).ceil() as u64;
     let mut block = SampleBlock::empty();
     let mut previous: Option<alc_engine::measure::Phasor> = None;
@@ -367,17 +400,24 @@ pub fn measure_rel_disp(
         let first = block.header.first_sample;
         for i in 0..alc_plant::BLOCK_LEN {
             let mean = 0.5 * (block.rel_disp_m[0][i] + block.rel_disp_m[1][i]);
-            bank.feed_sample(first + i as u64, &[mean])
+            let g = |k: usize| block.gap_m[k][i];
+            bank.feed_sample(first + i as u64, &[mean, g(0), g(1), g(2), g(3)])
                 .map_err(measure)?;
             if bank.samples() == window.samples {
-                let x = bank.fit(0).map_err(measure)?.phasor;
+                let fits = bank.fit_all().map_err(measure)?;
                 bank.reset();
+                let x = fits[0].phasor;
                 if let Some(p) = previous
                     && (x - p).norm() <= settle.agree_rel * x.norm()
                 {
+                    let housing_m = fits[1..]
+                        .iter()
+                        .map(|f| f.phasor.norm())
+                        .fold(0.0, f64::max);
                     return Ok(RelDispMeasurement {
                         amplitude_m: x.norm(),
                         phase_deg: x.arg().to_degrees(),
+                        housing_m,
                         simulated_s: (first + i as u64 + 1) as f64 / rate,
                     });
                 }
@@ -391,6 +431,34 @@ pub fn measure_rel_disp(
             });
         }
     }
+}
+
+/// The housing's travel to the touchdown bars, the nominal gap less the bars' clearance, in
+/// metres (infinite without bars).
+pub fn housing_travel_m(model: &RigModel) -> f64 {
+    let t = &model.rig.touchdown;
+    if t.enabled {
+        model.rig.magnets.nominal_gap_m - t.clearance_m
+    } else {
+        f64::INFINITY
+    }
+}
+
+/// The cancellation force per newton of excitation at `freq_rad_s` with the housing held still
+/// and no magnet force at ω: the bearing's z force on the housing, `|k + jωc| / |k + k_r − m_r
+/// ω² + jω(c + c_r)|`, from the bearing's z stiffness and damping and the rotor's mass and z
+/// rail (the planning figure an operator has from the bearing's nominal coefficients).
+pub fn cancellation_per_excitation(model: &RigModel, freq_rad_s: f64) -> f64 {
+    let w = freq_rad_s;
+    let (k, c) = (
+        model.bearing.stiffness_n_m[2][2],
+        model.bearing.damping_n_s_m[2][2],
+    );
+    let r = &model.rig.rotor;
+    let bearing = k.hypot(w * c);
+    let rotor =
+        (k + r.support_stiffness[2] - r.mass_kg * w * w).hypot(w * (c + r.support_damping[2]));
+    bearing / rotor
 }
 
 /// Finds the compensated excitation at one frequency.
@@ -407,18 +475,34 @@ pub fn compensate_one(
             reason: "leaves no dynamic force within the shaker rating",
         });
     }
+    // The cancellation the shaker can supply.
+    let limit = limit.min(
+        opts.cancellation_frac * model.rig.shaker_force_limit_n
+            / cancellation_per_excitation(model, freq_rad_s),
+    );
     let target = opts.target_m;
-    let measure = |a: f64| -> Result<f64, CompensateError> {
-        Ok(measure_rel_disp(model, freq_rad_s, a, opts.static_n, &opts.settle)?.amplitude_m)
-    };
+    let measure_full = |a: f64| measure_rel_disp(model, freq_rad_s, a, opts.static_n, &opts.settle);
+    let measure = |a: f64| -> Result<f64, CompensateError> { Ok(measure_full(a)?.amplitude_m) };
     let within = |x: f64| ((x - target) / target).abs() <= opts.tolerance_frac;
     let point = |a: f64, x: f64| CompensationPoint {
         freq_rad_s,
         excitation_n: a,
         rel_disp_m: x,
     };
-    let a0 = opts.probe_n.min(limit);
-    let x0 = measure(a0)?;
+    let a_probe = opts.probe_n.min(limit);
+    let probe = measure_full(a_probe)?;
+    // The housing's motion is linear in the amplitude: the travel cap from the probe.
+    let travel_m = housing_travel_m(model);
+    let limit = if probe.housing_m > 0.0 {
+        limit.min(opts.housing_travel_frac * travel_m / probe.housing_m * a_probe)
+    } else {
+        limit
+    };
+    let (a0, x0) = if a_probe > limit {
+        (limit, measure(limit)?)
+    } else {
+        (a_probe, probe.amplitude_m)
+    };
     if within(x0) {
         return Ok(point(a0, x0));
     }
@@ -487,12 +571,22 @@ pub fn compensate(
             opts.probe_n,
             opts.probe_n.is_finite() && opts.probe_n > 0.0,
         ),
+        (
+            "housing_travel_frac",
+            opts.housing_travel_frac,
+            opts.housing_travel_frac > 0.0 && opts.housing_travel_frac <= 1.0,
+        ),
+        (
+            "cancellation_frac",
+            opts.cancellation_frac,
+            opts.cancellation_frac > 0.0 && opts.cancellation_frac <= 1.0,
+        ),
     ] {
         if !ok {
             return Err(CompensateError::Option {
                 key,
                 value,
-                reason: "is out of range (target and probe positive, tolerance in (0, 0.5))",
+                reason: "is out of range (target and probe positive, tolerance in (0, 0.5), shares in (0, 1])",
             });
         }
     }
@@ -506,6 +600,62 @@ pub fn compensate(
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn model(bearing: &str) -> Arc<RigModel> {
+        let dir = alc_sim::profile::profiles_dir();
+        let rig = alc_sim::profile::RigConfig::load(&dir.join("rig/alctr-2017.toml")).unwrap();
+        let b =
+            alc_sim::profile::BearingConfig::load(&dir.join(format!("bearings/{bearing}.toml")))
+                .unwrap();
+        Arc::new(RigModel::new(rig, b, None).unwrap())
+    }
+
+    /// With the force-free rejection the magnets leave the housing free at ω: at 120 rad/s the
+    /// rotor and housing move nearly as one free 43 kg body, 5 µm of relative displacement is out
+    /// of reach before the housing meets its bars, and the excitation stops where the housing's
+    /// motion takes half its travel (by the free-body estimate a / ((m_r + m_h) ω²) within 5 %);
+    /// at 650 rad/s the target is reached well inside the travel.
+    #[test]
+    fn the_housing_travel_caps_the_excitation_where_the_target_would_touch_down() {
+        let m = model("soft");
+        let opts = CompensateOptions::default();
+        let travel = housing_travel_m(&m);
+        assert!((travel - 3.5e-4).abs() < 1e-9, "{travel}");
+        let w = 120.0;
+        let p = compensate_one(&m, w, &opts).unwrap();
+        assert!(!p.reached(opts.target_m, opts.tolerance_frac), "{p:?}");
+        let x = measure_rel_disp(&m, w, p.excitation_n, opts.static_n, &opts.settle).unwrap();
+        assert!((x.housing_m / (0.5 * travel) - 1.0).abs() < 0.01, "{x:?}");
+        let mass = m.rig.rotor.mass_kg + m.rig.housing.mass_kg;
+        let free = p.excitation_n / (mass * w * w);
+        assert!(
+            (x.housing_m / free - 1.0).abs() < 0.05,
+            "{x:?} against {free}"
+        );
+        let p = compensate_one(&m, 650.0, &opts).unwrap();
+        assert!(p.reached(opts.target_m, opts.tolerance_frac), "{p:?}");
+        let x = measure_rel_disp(&m, 650.0, p.excitation_n, opts.static_n, &opts.settle).unwrap();
+        assert!(x.housing_m < 0.5 * travel, "{x:?}");
+    }
+
+    /// The cancellation per newton of excitation agrees with what the campaign's runs asked of
+    /// the shaker (soft, 350 N at 1280 rad/s: 1537.3 N on the first step), and the stiff
+    /// bearing's 5 µm at 1280 rad/s, whose cancellation would exceed the shaker, is capped at 80 %
+    /// of its 1110 N.
+    #[test]
+    fn the_excitation_stops_where_its_cancellation_would_exceed_the_shaker() {
+        let ratio = cancellation_per_excitation(&model("soft"), 1280.0);
+        assert!((ratio * 350.0 / 1537.3 - 1.0).abs() < 0.01, "{ratio}");
+        let m = model("stiff");
+        let opts = CompensateOptions::default();
+        let ratio = cancellation_per_excitation(&m, 1280.0);
+        let p = compensate_one(&m, 1280.0, &opts).unwrap();
+        assert!(!p.reached(opts.target_m, opts.tolerance_frac), "{p:?}");
+        assert!(
+            (p.excitation_n * ratio / (0.8 * 1110.0) - 1.0).abs() < 1e-9,
+            "{p:?}"
+        );
+    }
 
     #[test]
     fn table_round_trips_through_csv_bit_for_bit() {

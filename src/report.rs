@@ -8,6 +8,10 @@
 //!   attempt (`run1`), at the second (`run2`) or aborted, and the result classes strong, weak and
 //!   failure, in percent. A run counts as aborted when its reason says "failure to identify" or
 //!   it stopped before identifying (0 attempts); otherwise by its attempts (1, or 2 and more).
+//! - `compensation`: per cell, our excitation beside the thesis's (Tables 6 and 8; the
+//!   compensated load's is the force-frequency table of §4.6.1) with the ratio, the median
+//!   cancelled (true) force, the median relative displacement at convergence and the failure
+//!   share beside the thesis's.
 //! - `errors`: the 95 % confidence interval of the median (lower, median, upper; order
 //!   statistics, [`crate::stats`]) of the absolute amplitude error in percent and the absolute
 //!   phase error in degrees, over the strong and weak runs of each cell.
@@ -443,19 +447,31 @@ fn bearing_loads<'c>(cells: &'c Cells<'_>) -> Vec<(&'c str, &'c str)> {
     v
 }
 
+/// The key columns of a cell table: bearing and load (CSV only), frequency, and the count.
+fn key_columns(count: &str) -> Vec<Column> {
+    vec![
+        Column::csv_only("bearing"),
+        Column::csv_only("load"),
+        Column::new("freq_rad_s", "freq (rad/s)"),
+        Column::new(count, count),
+    ]
+}
+
+/// The key cells of a cell table's row (see [`key_columns`]).
+fn key_cells(bearing: &str, load: &str, freq_rad_s: f64, count: usize) -> Vec<Cell> {
+    vec![
+        Cell::Text(bearing.into()),
+        Cell::Text(load.into()),
+        Cell::Key(freq_rad_s),
+        Cell::Count(count),
+    ]
+}
+
 /// Table `convergence` (Tables 6 and 8, Appendix B).
 fn convergence_table(cells: &Cells<'_>, refs: &References) -> Table {
     let mut t = Table::new(
         "Convergence (Tables 6 and 8, Appendix B)",
-        columns(
-            vec![
-                Column::csv_only("bearing"),
-                Column::csv_only("load"),
-                Column::new("freq_rad_s", "freq (rad/s)"),
-                Column::new("runs", "runs"),
-            ],
-            &CONVERGENCE_COLUMNS,
-        ),
+        columns(key_columns("runs"), &CONVERGENCE_COLUMNS),
     );
     let names = csv_names(&CONVERGENCE_COLUMNS);
     for (b, l) in bearing_loads(cells) {
@@ -476,13 +492,70 @@ fn convergence_table(cells: &Cells<'_>, refs: &References) -> Table {
                 c.weak,
                 c.failure,
             ];
-            let mut row = vec![
-                Cell::Text(b.into()),
-                Cell::Text(l.into()),
-                Cell::Key(f),
-                Cell::Count(c.runs),
-            ];
+            let mut row = key_cells(b, l, f, c.runs);
             row.extend(versus(&ours, &theirs));
+            section.rows.push(row);
+        }
+        t.sections.push(section);
+    }
+    t
+}
+
+/// Table `compensation` (issue 16 item 5): per bearing and frequency of the compensated load,
+/// our compensated excitation beside the thesis's (Tables 6 and 8) with the ratio, and for
+/// every cell (all loads) the median relative displacement amplitude at convergence, i.e. at the
+/// final cancellation (`rel_disp_amplitude_m`, the displacement the coefficients divide by; the
+/// compensation sets the *uncontrolled* one to its target, 5 µm in the thesis campaign), the
+/// median true force the shaker cancels (both over the strong and weak runs; "–" where all
+/// failed) and the failure share.
+fn compensation_table(cells: &Cells<'_>, refs: &References) -> Table {
+    let mut t = Table::new(
+        "Compensated forces (Tables 6 and 8) and relative displacement at convergence",
+        key_columns("runs")
+            .into_iter()
+            .chain([
+                Column::versus("excitation_n", "exc. force (N)"),
+                Column::new("excitation_ratio", "ours ÷ thesis"),
+                Column::new("force_n", "cancelled force (N)"),
+                Column::new("rel_disp_converged_um", "rel. disp. at convergence (µm)"),
+                Column::versus("failure_pct", "failure (%)"),
+            ])
+            .collect(),
+    );
+    for (b, l) in bearing_loads(cells) {
+        let mut section = Section {
+            heading: Some(format!("Bearing {b}, load {l}")),
+            rows: Vec::new(),
+        };
+        for (f, v) in cells.of(b, l) {
+            let c = convergence(v);
+            let fs = format!("{f}");
+            let theirs = refs
+                .convergence
+                .lookup_all(&cell_keys(b, l, &fs), &["excitation_n", "failure_pct"]);
+            let ratio = theirs[0]
+                .as_deref()
+                .and_then(|t| t.parse::<f64>().ok())
+                .map_or(f64::NAN, |t| c.excitation_n / t);
+            // Over the runs that converged: a failure's last measurement is not at convergence.
+            let done: Vec<&&RunRow> = v.iter().filter(|r| counted(r)).collect();
+            let rel: Vec<f64> = done.iter().map(|r| r.rel_disp_amplitude_m).collect();
+            let force: Vec<f64> = done
+                .iter()
+                .map(|r| r.true_amplitude_n.unwrap_or(r.identified_amplitude_n))
+                .collect();
+            let mut row = key_cells(b, l, f, c.runs);
+            row.push(Cell::Versus {
+                ours: c.excitation_n,
+                thesis: theirs[0].clone(),
+            });
+            row.push(Cell::Value(ratio));
+            row.push(Cell::Value(median(&force)));
+            row.push(Cell::Value(median(&rel) * 1e6));
+            row.push(Cell::Versus {
+                ours: c.failure,
+                thesis: theirs[1].clone(),
+            });
             section.rows.push(row);
         }
         t.sections.push(section);
@@ -1021,21 +1094,20 @@ fn cell_coverage(v: &[&RunRow]) -> (usize, [f64; 4], [f64; 4]) {
 fn uncertainty_table(cells: &Cells<'_>) -> Table {
     let mut t = Table::new(
         "Coverage of the 95 % intervals (issue 12): runs whose true value lies inside, in percent",
-        vec![
-            Column::csv_only("bearing"),
-            Column::csv_only("load"),
-            Column::new("freq_rad_s", "freq (rad/s)"),
-            Column::new("n", "n"),
-            Column::new("amplitude_coverage_pct", "amplitude (%)"),
-            Column::new("phase_coverage_pct", "phase (%)"),
-            Column::new("stiffness_coverage_pct", "k (%)"),
-            Column::new("damping_coverage_pct", "c (%)"),
-            Column::new("median_u95_amplitude_pct", "± amplitude (%)"),
-            Column::new("median_u95_phase_deg", "± phase (°)"),
-            Column::new("median_u95_stiffness_pct", "± k (%)"),
-            Column::new("median_u95_damping_pct", "± c (%)"),
-            Column::new("note", "note"),
-        ],
+        key_columns("n")
+            .into_iter()
+            .chain([
+                Column::new("amplitude_coverage_pct", "amplitude (%)"),
+                Column::new("phase_coverage_pct", "phase (%)"),
+                Column::new("stiffness_coverage_pct", "k (%)"),
+                Column::new("damping_coverage_pct", "c (%)"),
+                Column::new("median_u95_amplitude_pct", "± amplitude (%)"),
+                Column::new("median_u95_phase_deg", "± phase (°)"),
+                Column::new("median_u95_stiffness_pct", "± k (%)"),
+                Column::new("median_u95_damping_pct", "± c (%)"),
+                Column::new("note", "note"),
+            ])
+            .collect(),
     );
     let names = ["amplitude", "phase", "k", "c"];
     for (b, l) in bearing_loads(cells) {
@@ -1055,12 +1127,7 @@ fn uncertainty_table(cells: &Cells<'_>) -> Table {
                 } else {
                     format!("below 90 %: {}", low.join(", "))
                 };
-                let mut row = vec![
-                    Cell::Text(b.into()),
-                    Cell::Text(l.into()),
-                    Cell::Key(f),
-                    Cell::Count(n),
-                ];
+                let mut row = key_cells(b, l, f, n);
                 row.extend(coverage.iter().chain(&widths).map(|x| Cell::Value(*x)));
                 row.push(Cell::Text(note));
                 row
@@ -1188,6 +1255,7 @@ pub fn report(dir: &Path, opts: &ReportOptions) -> Result<Vec<PathBuf>, ReportEr
     let mut sections = Vec::new();
 
     sections.push(out.table("convergence", &convergence_table(&cells, &refs))?);
+    sections.push(out.table("compensation", &compensation_table(&cells, &refs))?);
 
     let errors = cell_errors(&cells, &refs, conf);
     for (b, l, list) in &errors {

@@ -438,6 +438,8 @@ fn report_writes_every_table_and_figure_with_the_thesis_values_beside_ours() {
         "overall.md",
         "coefficients.csv",
         "coefficients.md",
+        "compensation.csv",
+        "compensation.md",
         "uncertainty.csv",
         "uncertainty.md",
         "errors-soft-compensated.svg",
@@ -475,6 +477,12 @@ fn report_writes_every_table_and_figure_with_the_thesis_values_beside_ours() {
             .any(|l| l.starts_with("soft,compensated,120.0,6,68.6,")),
         "{conv_csv}"
     );
+    // Our compensated forces beside Tables 6 and 8 with the ratio, and the relative displacement
+    // at convergence (the fake runs' 5 µm).
+    let comp = read("compensation.md");
+    assert!(comp.contains("| 68.600 / 68.6 | 1.000 |"), "{comp}");
+    assert!(comp.contains("| 213.000 / 213 | 1.000 |"), "{comp}");
+    assert!(comp.contains("| 5.000 |"), "{comp}");
     assert!(read("errors.md").contains("/ 1.63 |"));
     assert!(read("errors.csv").contains(",1.6,1.63,1.66,0.444,0.461,0.495"));
     let overall = read("overall.md");
