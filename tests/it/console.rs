@@ -38,15 +38,18 @@ fn console_runs_a_manual_identification_switches_plants_and_quits() {
     // Manual mode: every stage waits for `n`.
     let deadline = Instant::now() + Duration::from_secs(180);
     let mut steps = 0;
+    let mut report_closed = false;
     let screen = loop {
         let s = tui.screen();
-        // The report screen opens at the end of the run (console_results checks it); Esc
-        // shows the panels again.
+        // The report screen opens at the end of the run (console_results checks it), once the
+        // shell has saved the run, which may be after the panels show the report stage; Esc
+        // shows the panels again. The picker key below must not land on the report screen.
         if s.contains("report · run ") {
             tui.press("\x1b");
+            report_closed = true;
             continue;
         }
-        if s.contains("REPORT") && s.contains("force · report") {
+        if report_closed && s.contains("REPORT") && s.contains("force · report") {
             break s;
         }
         assert!(!s.contains("ABORTED"), "the run aborted:\n{s}");

@@ -36,6 +36,12 @@ fn ideal_identification_is_exact_at_every_thesis_point() {
             m.rig.rotor.mass_kg,
         );
         let limit = m.rig.shaker_force_limit_n;
+        // With the force-free rejection (the default) the magnets leave the housing free at ω:
+        // in the uncontrolled stage rotor and housing move as one free body, F / ((m_r + m_h)
+        // ω²), and beyond the housing's travel to the bars (nominal gap less the bars'
+        // clearance) the run ends in a touchdown (350 N at 120 rad/s: 0.56 mm against 0.35 mm).
+        let mass = m.rig.rotor.mass_kg + m.rig.housing.mass_kg;
+        let travel = m.rig.magnets.nominal_gap_m - m.rig.touchdown.clearance_m;
         for w in THESIS_FREQS {
             for amp in [50.0, 350.0] {
                 let r = run_identification(&m, &spec(bearing, w, amp, None), &TestPlan::default())
@@ -46,6 +52,12 @@ fn ideal_identification_is_exact_at_every_thesis_point() {
                     assert_eq!(r.result, ResultClass::Failure, "{case}");
                     let reason = r.reason.clone().unwrap_or_default();
                     assert!(reason.contains("shaker limit"), "{case}: {reason}");
+                    continue;
+                }
+                if amp / (mass * w * w) > travel {
+                    assert_eq!(r.result, ResultClass::Failure, "{case}");
+                    let reason = r.reason.clone().unwrap_or_default();
+                    assert!(reason.contains("touched down"), "{case}: {reason}");
                     continue;
                 }
                 assert_eq!(r.result, ResultClass::Strong, "{case}: {:?}", r.reason);
@@ -123,7 +135,19 @@ fn table2_errors_keep_the_median_error_within_the_thesis_target() {
         "median |amplitude error| {amp:.4} %, |phase error| {ph:.4} deg, {} of 20 not failed",
         ok.len()
     );
-    assert_eq!(ok.len(), 20, "{} failures", 20 - ok.len());
+    // With the force-free rejection (the default) some realizations' gap-sensor offsets (Table
+    // 2: ±0.1 mm) move the housing far enough off the nominal gaps for the loop to go unstable
+    // and touch down (3.6 % of the thesis campaign's soft/350/650 runs; README, "The campaign
+    // with the force-free rejection"): one of these 20. Every other run identifies.
+    let failed: Vec<&RunRecord> = runs
+        .iter()
+        .filter(|r| r.result == ResultClass::Failure)
+        .collect();
+    assert!(failed.len() <= 1, "{} failures", failed.len());
+    for r in failed {
+        let reason = r.reason.clone().unwrap_or_default();
+        assert!(reason.contains("touched down"), "{reason}");
+    }
     assert!(amp < 1.0 && ph < 1.0, "medians {amp} % {ph} deg");
 }
 
