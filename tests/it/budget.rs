@@ -139,12 +139,9 @@ fn a_tiny_budget_writes_its_files_and_a_load_cell_gain_gives_its_predicted_bias(
             }
             // The load cells report 1.01 x the applied force: +1.000 %.
             "load-cell-plus" => {
+                assert!((bias - 1.0).abs() < 0.01, "{bias} {r:?}");
                 assert!(
-                    (bias - 1.0).abs() < 0.01,
-                    "{bias} {r:?}"
-                );
-                assert!(
-                    (num(r, "amplitude_pct_median_abs") + bias).abs() < 0.01,
+                    (num(r, "amplitude_pct_median_abs") - bias).abs() < 0.01,
                     "{r:?}"
                 );
             }
@@ -273,8 +270,18 @@ fn the_shipped_budget_profile_is_valid_with_none_first_and_all_last() {
     assert_eq!(names.last(), Some(&"all"));
     assert_eq!(b.campaign.freqs_rad_s.len(), 9);
     // The anti-alias variant is a rig overlay kept out of `all`: only its own row has it.
-    let filter = |n: &str| b.sources.iter().find(|s| s.name == n).unwrap().rig.accel_filter;
-    assert_eq!(filter("accel-filter-sinc2"), alc_sim::profile::AccelFilter::Sinc2);
+    let filter = |n: &str| {
+        b.sources
+            .iter()
+            .find(|s| s.name == n)
+            .unwrap()
+            .rig
+            .accel_filter
+    };
+    assert_eq!(
+        filter("accel-filter-sinc2"),
+        alc_sim::profile::AccelFilter::Sinc2
+    );
     assert_eq!(filter("all"), alc_sim::profile::AccelFilter::Sinc1);
     assert_eq!(filter("none"), alc_sim::profile::AccelFilter::Sinc1);
     let all = &b.sources.last().unwrap().errors;
@@ -340,10 +347,10 @@ fn a_compensated_load_runs_at_the_table_made_once_per_bearing_on_the_ideal_rig()
             .to_string()
     };
     assert_eq!(excitation("none"), excitation("load-cell-plus"));
-    let shaker = &rows[1];
-    assert_eq!(num(shaker, "failed"), 0.0, "{shaker:?}");
+    let load_cell = &rows[1];
+    assert_eq!(num(load_cell, "failed"), 0.0, "{load_cell:?}");
     assert!(
-        (num(shaker, "amplitude_pct_bias") + 0.990).abs() < 0.01,
-        "{shaker:?}"
+        (num(load_cell, "amplitude_pct_bias") - 1.0).abs() < 0.01,
+        "{load_cell:?}"
     );
 }

@@ -21,6 +21,24 @@ pub fn model(bearing: &str, errors: bool) -> Arc<RigModel> {
     .expect("model")
 }
 
+/// The rig model with the rejection structure named, whatever the profile's default.
+pub fn model_with(
+    bearing: &str,
+    errors: bool,
+    rejection: alc_sim::profile::Rejection,
+) -> Arc<RigModel> {
+    let p = profiles();
+    let mut rig = alc_sim::profile::RigConfig::load(&p.join("rig/alctr-2017.toml")).expect("rig");
+    rig.control.rejection = rejection;
+    let bearing =
+        alc_sim::profile::BearingConfig::load(&p.join(format!("bearings/{bearing}.toml")))
+            .expect("bearing");
+    let e = errors.then(|| {
+        alc_sim::profile::ErrorModel::load(&p.join("errors/thesis-table2.toml")).expect("errors")
+    });
+    Arc::new(RigModel::new(rig, bearing, e).expect("model"))
+}
+
 /// The nine test frequencies of thesis Table 5, in rad/s.
 pub const THESIS_FREQS: [f64; 9] = [
     120.0, 205.0, 300.0, 440.0, 650.0, 1280.0, 1800.0, 2340.0, 2750.0,

@@ -28,24 +28,42 @@ fn held_gain(k: f64, c: f64, m: f64, w: f64) -> Complex<f64> {
 
 #[test]
 fn ideal_identification_is_exact_at_every_thesis_point() {
-    for bearing in ["soft", "stiff"] {
-        let m = model(bearing, false);
+    use alc_sim::profile::Rejection;
+    for (bearing, rejection) in [
+        ("soft", Rejection::Notch),
+        ("stiff", Rejection::Notch),
+        ("soft", Rejection::ForceFree),
+        ("stiff", Rejection::ForceFree),
+    ] {
+        let m = model_with(bearing, false, rejection);
         let (k, c, mr) = (
             m.bearing.kzz_n_m(),
             m.bearing.czz_n_s_m(),
             m.rig.rotor.mass_kg,
         );
         let limit = m.rig.shaker_force_limit_n;
+        // With the force-free rejection the magnets leave the housing free at ω:
+        // in the uncontrolled stage rotor and housing move as one free body, F / ((m_r + m_h)
+        // ω²), and beyond the housing's travel to the bars (nominal gap less the bars'
+        // clearance) the run ends in a touchdown (350 N at 120 rad/s: 0.56 mm against 0.35 mm).
+        let mass = m.rig.rotor.mass_kg + m.rig.housing.mass_kg;
+        let travel = m.rig.magnets.nominal_gap_m - m.rig.touchdown.clearance_m;
         for w in THESIS_FREQS {
             for amp in [50.0, 350.0] {
                 let r = run_identification(&m, &spec(bearing, w, amp, None), &TestPlan::default())
                     .unwrap();
                 let closed = -amp * held_gain(k, c, mr, w);
-                let case = format!("{bearing} {w} rad/s {amp} N");
+                let case = format!("{bearing} {} {w} rad/s {amp} N", rejection.name());
                 if closed.norm() > limit {
                     assert_eq!(r.result, ResultClass::Failure, "{case}");
                     let reason = r.reason.clone().unwrap_or_default();
                     assert!(reason.contains("shaker limit"), "{case}: {reason}");
+                    continue;
+                }
+                if rejection == Rejection::ForceFree && amp / (mass * w * w) > travel {
+                    assert_eq!(r.result, ResultClass::Failure, "{case}");
+                    let reason = r.reason.clone().unwrap_or_default();
+                    assert!(reason.contains("touched down"), "{case}: {reason}");
                     continue;
                 }
                 assert_eq!(r.result, ResultClass::Strong, "{case}: {:?}", r.reason);

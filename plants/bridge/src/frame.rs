@@ -1127,7 +1127,7 @@ mod tests {
     #[test]
     fn header_fields_sit_at_their_documented_offsets() {
         let frame = Frame {
-            version: 3,
+            version: WIRE_VERSION,
             flags: FLAG_RETRANSMIT,
             session_id: 0x0102_0304_0506_0708,
             seq: 0x0A0B_0C0D,
@@ -1137,7 +1137,7 @@ mod tests {
         let key = Key(*b"0123456789abcdef");
         let b = encode_keyed(&frame, &key);
         assert_eq!(&b[0..4], b"ALCB");
-        assert_eq!(b[4..6], [3, 0]);
+        assert_eq!(b[4..6], [4, 0]);
         assert_eq!(b[6], 8);
         assert_eq!(b[7], 1);
         assert_eq!(b[8..16], [8, 7, 6, 5, 4, 3, 2, 1]);
@@ -1176,12 +1176,12 @@ mod tests {
             0,
             1,
             Message::Hello(Hello {
-                min_version: 3,
-                max_version: 4,
+                min_version: 4,
+                max_version: 5,
                 bridge_nonce: 7,
             }),
         );
-        frame.version = 4;
+        frame.version = 5;
         assert_eq!(decode(&encode(&frame)), Ok(frame.clone()));
         frame.message = Message::Heartbeat(Heartbeat {
             uptime_ms: 1,
@@ -1189,7 +1189,7 @@ mod tests {
         });
         assert_eq!(
             decode(&encode(&frame)),
-            Err(FrameError::UnsupportedVersion { version: 4 })
+            Err(FrameError::UnsupportedVersion { version: 5 })
         );
     }
 }

@@ -513,8 +513,14 @@ impl Rejection {
     }
 }
 
-/// The rejection used when a rig profile leaves out `control.rejection`. The golden campaign and
-/// every pinned result use today's controller; switching the default is this one line.
+/// The rejection used when a rig profile leaves out `control.rejection`: still the notch. The
+/// force-free loop makes the magnets exert no force at the test frequency, as the thesis requires
+/// (§4.4.3), on the nominal rig; but it is designed on the magnets' linearization at the nominal
+/// gaps, and Table 2's ±0.1 mm gap-sensor offsets move the housing far enough off them that
+/// 21–73 % of the thesis campaign's runs at 120–300 rad/s went unstable and touched down (2,709
+/// failures of 13,500; with the notch and the same compensation caps, 945; README, "The campaign
+/// with the force-free rejection"). It becomes the default only once its design is robust to
+/// the operating point.
 pub const DEFAULT_REJECTION: Rejection = Rejection::Notch;
 
 /// Depths tried by [`NotchDepth::Auto`], deepest last. 1 means no notch.
