@@ -48,7 +48,7 @@ struct RejectionFigures {
 fn shipped_profiles() -> Result<Vec<PathBuf>> {
     let dir = alc_sim::profile::profiles_dir();
     let mut out = Vec::new();
-    for kind in ["rig", "bearings", "errors", "campaigns"] {
+    for kind in ["rig", "bearings", "errors", "campaigns", "budgets"] {
         let d = dir.join(kind);
         let mut files: Vec<PathBuf> = std::fs::read_dir(&d)
             .with_context(|| format!("cannot list '{}'", d.display()))?
@@ -61,21 +61,27 @@ fn shipped_profiles() -> Result<Vec<PathBuf>> {
     Ok(out)
 }
 
-/// What kind of profile a file is, by its folder or, failing that, by trying each parser.
+/// What kind of profile a file is, by its folder or, failing that, by its contents. The
+/// `budgets` folder holds budget profiles and their ideal base error profile.
 fn kind_of(path: &Path) -> &'static str {
     let parent = path
         .parent()
         .and_then(|p| p.file_name())
         .and_then(|n| n.to_str())
         .unwrap_or("");
+    let text = || std::fs::read_to_string(path).unwrap_or_default();
     match parent {
         "rig" => "rig",
         "bearings" => "bearing",
         "errors" => "errors",
         "campaigns" => "campaign",
+        "budgets" if text().contains("[[source]]") => "budget",
+        "budgets" => "errors",
         _ => {
-            let text = std::fs::read_to_string(path).unwrap_or_default();
-            if text.contains("[magnets]") {
+            let text = text();
+            if text.contains("[[source]]") {
+                "budget"
+            } else if text.contains("[magnets]") {
                 "rig"
             } else if text.contains("stiffness_n_m") {
                 "bearing"
@@ -178,6 +184,7 @@ fn check_one(
                 outln!("{}: error model '{}' ok", p.display(), e.name);
             }
         }
+        "budget" => check_budget(p, quiet)?,
         _ => check_campaign(p, quiet)?,
     }
     Ok(())
@@ -190,6 +197,68 @@ fn check_one(
 /// The first problem found is the error, naming the file or the value.
 fn check_campaign(p: &Path, quiet: bool) -> Result<()> {
     let c = alc::campaign::CampaignProfile::load(p)?;
+    check_campaign_parts(&c)?;
+    if quiet {
+        return Ok(());
+    }
+    outln!(
+        "{}: campaign '{}': {} runs; rig, {} bearings{}, {} frequencies and {} loads ok",
+        p.display(),
+        c.name,
+        alc::campaign::plan(&c).len(),
+        c.bearings.len(),
+        if c.errors.is_some() {
+            ", error model"
+        } else {
+            ""
+        },
+        c.freqs_rad_s.len(),
+        c.loads.len()
+    );
+    Ok(())
+}
+
+/// Checks a budget profile: its campaign part as a campaign is checked (with the ideal base as
+/// its error model), every source's overlays (they parse and validate on load, naming the
+/// source), and, for a source that changes the rig, the pre-flight of that rig with each
+/// bearing and the source's errors at each frequency.
+fn check_budget(p: &Path, quiet: bool) -> Result<()> {
+    let b = alc::budget::BudgetProfile::load(p)?;
+    let c = &b.campaign;
+    check_campaign_parts(c)?;
+    let base_rig = RigConfig::load(&c.rig)?;
+    for s in b.sources.iter().filter(|s| s.rig != base_rig) {
+        for bearing in &c.bearings {
+            let at = |w: f64| {
+                format!(
+                    "budget '{}': source '{}', bearing '{}' at {w} rad/s",
+                    c.name, s.name, bearing.name
+                )
+            };
+            let bc = BearingConfig::load(&bearing.profile)?;
+            let m = alc_sim::RigModel::new(s.rig.clone(), bc, Some(s.errors.clone()))
+                .with_context(|| at(0.0))?;
+            for &w in &c.freqs_rad_s {
+                m.notch_for(w).with_context(|| at(w))?;
+            }
+        }
+    }
+    if !quiet {
+        outln!(
+            "{}: budget '{}': {} rows, {} bearings, {} frequencies, {} seeds per cell ok",
+            p.display(),
+            c.name,
+            b.sources.len(),
+            c.bearings.len(),
+            c.freqs_rad_s.len(),
+            c.runs_per_cell
+        );
+    }
+    Ok(())
+}
+
+/// The checks of a campaign profile's parts, shared by campaign and budget profiles.
+fn check_campaign_parts(c: &alc::campaign::CampaignProfile) -> Result<()> {
     let file = |what: &str, f: &Path| format!("campaign '{}': {what} '{}'", c.name, f.display());
     RigConfig::load(&c.rig).with_context(|| file("rig", &c.rig))?;
     if let Some(e) = &c.errors {
@@ -218,23 +287,6 @@ fn check_campaign(p: &Path, quiet: bool) -> Result<()> {
             }
         }
     }
-    if quiet {
-        return Ok(());
-    }
-    outln!(
-        "{}: campaign '{}': {} runs; rig, {} bearings{}, {} frequencies and {} loads ok",
-        p.display(),
-        c.name,
-        alc::campaign::plan(&c).len(),
-        c.bearings.len(),
-        if c.errors.is_some() {
-            ", error model"
-        } else {
-            ""
-        },
-        c.freqs_rad_s.len(),
-        c.loads.len()
-    );
     Ok(())
 }
 

@@ -354,3 +354,36 @@ fn a_compensated_load_runs_at_the_table_made_once_per_bearing_on_the_ideal_rig()
         "{load_cell:?}"
     );
 }
+
+/// `alc check` checks a budget profile and what it refers to: a source whose rig overlay fixes
+/// a notch too deep for the loop is refused with exit 2, naming the budget, the source, the
+/// bearing and the frequency; the shipped budget passes.
+#[test]
+fn alc_check_refuses_a_budget_whose_source_rig_fails_the_preflight() {
+    let dir = scratch("budget-check");
+    let good = tiny(&dir, TWO_SOURCES);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_alc"))
+        .args(["check", good.to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", stderr(&out));
+    assert!(
+        stdout(&out).contains("budget 'tiny': 4 rows"),
+        "{}",
+        stdout(&out)
+    );
+    let sources = format!(
+        "{TWO_SOURCES}\n[[source]]\nname = \"deep-notch\"\nreference = \"a notch the loop cannot take\"\nin_all = false\n[source.rig.control]\nnotch_depth = 0.01\nrejection = \"notch\"\n"
+    );
+    let bad = tiny(&dir, &sources);
+    let out = std::process::Command::new(env!("CARGO_BIN_EXE_alc"))
+        .args(["check", bad.to_str().unwrap()])
+        .output()
+        .unwrap();
+    let err = stderr(&out);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("budget 'tiny': source 'deep-notch', bearing 'soft' at"),
+        "{err}"
+    );
+}

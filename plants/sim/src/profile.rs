@@ -518,9 +518,10 @@ impl Rejection {
 /// (§4.4.3), on the nominal rig; but it is designed on the magnets' linearization at the nominal
 /// gaps, and Table 2's ±0.1 mm gap-sensor offsets move the housing far enough off them that
 /// 21–73 % of the thesis campaign's runs at 120–300 rad/s went unstable and touched down (2,709
-/// failures of 13,500; with the notch and the same compensation caps, 945; README, "The campaign
-/// with the force-free rejection"). It becomes the default only once its design is robust to
-/// the operating point.
+/// failures of 13,500, measured before the accelerometer filter and the load cells were merged;
+/// the notch with the same two compensation caps, on the merged tree: 945; README, "The
+/// campaign with the force-free rejection"). It becomes the default only once its design is
+/// robust to the operating point.
 pub const DEFAULT_REJECTION: Rejection = Rejection::Notch;
 
 /// Depths tried by [`NotchDepth::Auto`], deepest last. 1 means no notch.
