@@ -377,9 +377,9 @@ struct Derived {
     /// Accelerometer 0's delay, in samples.
     accel_delay: f64,
     rel_rows: [([f64; 6], [f64; 6]); 2],
-    /// Output rows in the stepper's own state order, with their input coefficients: the bearing
-    /// force.
-    out_rows: Vec<OutRow>,
+    /// The bearing's z force on the housing (the truth channel), over the stepper's own state
+    /// order.
+    bearing_out: OutRow,
 }
 
 /// A load cell between a shaker and the body it drives: it reports `gain` times the applied
@@ -423,8 +423,8 @@ impl LoadCell {
 
 /// One output of the linear part, `c · x + d · u`, with `c` over the stepper's own state order.
 ///
-/// The zeros are dropped where most of the row is zero: the housing CG's z acceleration and the
-/// bearing's z force reach only the 4 states of the z block, and the dense 24-term product cost
+/// The zeros are dropped where most of the row is zero: the bearing's z force reaches only the
+/// 4 states of the z block, and the dense 24-term product cost
 /// about 80 instructions a row, 8 % of a step (issue 17). The input coefficients are sparse too.
 /// Dropping a zero term changes no sum; the sparse sum runs in index order, the dense one as
 /// [`dot_state`] does.
@@ -663,7 +663,7 @@ impl<S: Stepper> SimRig<S> {
             }
             out
         };
-        let out_rows = vec![OutRow::new(&permute(&model.bearing_row), &[0.0; INPUTS])];
+        let bearing_out = OutRow::new(&permute(&model.bearing_row), &[0.0; INPUTS]);
         Derived {
             act_rows,
             bar_rows,
@@ -674,7 +674,7 @@ impl<S: Stepper> SimRig<S> {
             accel_rows,
             accel_delay,
             rel_rows,
-            out_rows,
+            bearing_out,
         }
     }
 
@@ -1061,7 +1061,7 @@ impl<S: Stepper> SimRig<S> {
                 can_gain * can_now,
                 can_gain * (cb * c - ca * s),
             ];
-            let truth_force = self.derived.out_rows[0].at(self.stepper.raw(), &u);
+            let truth_force = self.derived.bearing_out.at(self.stepper.raw(), &u);
             // The accelerometers: the housing's continuous acceleration through the anti-alias
             // filter, exact from the displacement and velocity at this sample instant, then
             // each one's row; the truth channel is the CG's z through the same filter.
