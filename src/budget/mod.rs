@@ -34,6 +34,7 @@ use alc_sim::RigModel;
 use alc_sim::profile::BearingConfig;
 use rayon::prelude::*;
 
+use profile::io_err;
 pub use profile::{ALL, BudgetError, BudgetProfile, BudgetSource, NONE};
 
 use crate::campaign::{Load, RunRow, error_chain, header, plan, run_seed, run_spec};
@@ -128,46 +129,15 @@ pub struct BudgetSummary {
     pub wall_s: f64,
 }
 
-fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> BudgetError + '_ {
-    move |source| BudgetError::Io {
-        path: path.to_path_buf(),
-        source,
-    }
-}
-
 /// The file that holds the profile's text in a budget directory.
 pub const PROFILE_FILE: &str = "budget.toml";
 
-/// Creates `dir`, or accepts it when it is empty or holds this budget (the same `budget.toml`).
+/// Creates `dir`, or accepts it when it is empty or holds this budget (the same `budget.toml`),
+/// by the campaign's one `--out` policy.
 fn claim_dir(dir: &Path, profile: &BudgetProfile) -> Result<(), BudgetError> {
-    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    let stored = dir.join(PROFILE_FILE);
-    if stored.exists() {
-        let text = std::fs::read_to_string(&stored).map_err(io_err(&stored))?;
-        if text != profile.campaign.text {
-            return Err(BudgetError::Mismatch {
-                path: stored,
-                reason: format!(
-                    "this directory holds another budget than '{}'; use a new --out directory",
-                    profile.campaign.source.display()
-                ),
-            });
-        }
-        return Ok(());
-    }
-    let mut entries = std::fs::read_dir(dir).map_err(io_err(dir))?;
-    if let Some(e) = entries.next() {
-        let e = e.map_err(io_err(dir))?;
-        return Err(BudgetError::Mismatch {
-            path: dir.to_path_buf(),
-            reason: format!(
-                "the directory is not empty ('{}') and holds no {PROFILE_FILE}; \
-                 use a new or empty --out directory",
-                e.file_name().to_string_lossy()
-            ),
-        });
-    }
-    std::fs::write(&stored, &profile.campaign.text).map_err(io_err(&stored))
+    let c = &profile.campaign;
+    crate::campaign::claim_out_dir(dir, PROFILE_FILE, &c.text, &c.source, "budget", |_| false)
+        .map_err(|e| BudgetError::OutDir(Box::new(e)))
 }
 
 /// The compensation table of a bearing, made on the nominal rig with ideal sensors (the load is

@@ -94,6 +94,9 @@ pub enum BudgetError {
     Mismatch { path: PathBuf, reason: String },
     #[error("the budget's workers")]
     Threads(#[source] Box<CampaignError>),
+    /// The `--out` directory (the campaign's policy names the directory and the reason).
+    #[error("the --out directory")]
+    OutDir(#[source] Box<CampaignError>),
 }
 
 impl BudgetError {
@@ -112,7 +115,8 @@ impl BudgetError {
             | BudgetError::Profile { .. }
             | BudgetError::Overlay { .. }
             | BudgetError::Rig { .. }
-            | BudgetError::Mismatch { .. } => true,
+            | BudgetError::Mismatch { .. }
+            | BudgetError::OutDir(_) => true,
             _ => false,
         }
     }
@@ -164,7 +168,7 @@ fn invalid(path: &Path, key: &str, reason: impl Into<String>) -> BudgetError {
     }
 }
 
-fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> BudgetError + '_ {
+pub(super) fn io_err(path: &Path) -> impl FnOnce(std::io::Error) -> BudgetError + '_ {
     move |source| BudgetError::Io {
         path: path.to_path_buf(),
         source,

@@ -534,24 +534,15 @@ where
 {
     let t0 = Instant::now();
     let dir = &opts.out_dir;
-    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
-    // The same campaign, or none yet.
-    let stored = dir.join("campaign.toml");
-    if stored.exists() {
-        let text = std::fs::read_to_string(&stored).map_err(io_err(&stored))?;
-        if text != profile.text {
-            return Err(CampaignError::Mismatch {
-                path: stored,
-                reason: format!(
-                    "this directory holds another campaign than '{}'; use a new --out directory",
-                    profile.source.display()
-                ),
-            });
-        }
-    } else {
-        refuse_foreign_files(dir)?;
-        std::fs::write(&stored, &profile.text).map_err(io_err(&stored))?;
-    }
+    // The same campaign, or none yet; a campaign may be given its compensation tables ahead.
+    claim_out_dir(
+        dir,
+        "campaign.toml",
+        &profile.text,
+        &profile.source,
+        "campaign",
+        |name| name.starts_with("compensation-") && name.ends_with(".csv"),
+    )?;
     if let Some(shard) = opts.shard {
         mark_shard(dir, shard)?;
     }
@@ -885,27 +876,49 @@ fn missing_shards(dirs: &[PathBuf], missing: &[usize], total: usize) -> Option<S
     Some(format!("{noun} {}", parts.join(", ")))
 }
 
-/// Refuses a directory that holds anything but compensation tables (`compensation-*.csv`,
-/// which a campaign may be given ahead of its runs): without a `campaign.toml` it is not a
-/// campaign, and a campaign must not write its files among someone else's.
-fn refuse_foreign_files(dir: &Path) -> Result<(), CampaignError> {
-    let entries = std::fs::read_dir(dir).map_err(io_err(dir))?;
-    for e in entries {
+/// Makes `dir` the `--out` directory of the profile whose text is `text` (loaded from
+/// `source`), kept there as `stored`: creates it, or accepts it when its `stored` holds that
+/// same text (a rerun or resume), or when it is empty but for files that `allowed` accepts, and
+/// then writes `stored`. A directory of another profile, or with any other file, is refused: a
+/// campaign or budget (`what`) must not write its files among someone else's.
+pub fn claim_out_dir(
+    dir: &Path,
+    stored: &str,
+    text: &str,
+    source: &Path,
+    what: &str,
+    allowed: impl Fn(&str) -> bool,
+) -> Result<(), CampaignError> {
+    std::fs::create_dir_all(dir).map_err(io_err(dir))?;
+    let stored_path = dir.join(stored);
+    if stored_path.exists() {
+        let held = std::fs::read_to_string(&stored_path).map_err(io_err(&stored_path))?;
+        if held != text {
+            return Err(CampaignError::Mismatch {
+                path: stored_path,
+                reason: format!(
+                    "this directory holds another {what} than '{}'; use a new --out directory",
+                    source.display()
+                ),
+            });
+        }
+        return Ok(());
+    }
+    for e in std::fs::read_dir(dir).map_err(io_err(dir))? {
         let e = e.map_err(io_err(dir))?;
         let name = e.file_name();
         let name = name.to_string_lossy();
-        let table = name.starts_with("compensation-") && name.ends_with(".csv");
-        if !table {
+        if !allowed(&name) {
             return Err(CampaignError::Mismatch {
                 path: dir.to_path_buf(),
                 reason: format!(
-                    "the directory is not empty ('{name}') and holds no campaign.toml; \
+                    "the directory is not empty ('{name}') and holds no {stored}; \
                      use a new or empty --out directory"
                 ),
             });
         }
     }
-    Ok(())
+    std::fs::write(&stored_path, text).map_err(io_err(&stored_path))
 }
 
 /// Loads `DIR/compensation-<bearing>.csv` if it covers every frequency, else computes and
