@@ -94,6 +94,37 @@ fn ideal_identification_is_exact_at_every_thesis_point() {
     }
 }
 
+/// Issue 16 item 4, the drill: with the force-free rejection as the pre-flight designs it (at the
+/// nominal gaps), these Table 2 realizations of soft 120 rad/s at the campaign's compensated
+/// 65 N touched down as the lift-off allowance ended (8 of a 20-run cell): their gap sensors'
+/// offsets hold the housing where the estimate's slopes are off and the magnets still push at ω
+/// (`alc-sim`'s `operating_point` test). Carried to each rig's operating point, the rejection
+/// lets every one of them identify the force.
+#[test]
+fn the_force_free_rejection_at_the_operating_point_survives_the_gap_sensor_offsets() {
+    let m = model_with("soft", true, alc_sim::profile::Rejection::ForceFree);
+    for seed in [
+        12168924200245452059,
+        9942226163649733865,
+        7041130507902998152,
+        9318474812563112018,
+        3266580116629547266,
+        18080557457579919409,
+        17118254382725447009,
+        13904373693097819182,
+    ] {
+        let r = run_identification(
+            &m,
+            &spec("soft", 120.0, 64.9991548955805, Some(seed)),
+            &TestPlan::default(),
+        )
+        .unwrap();
+        assert_eq!(r.result, ResultClass::Strong, "seed {seed}: {:?}", r.reason);
+        let e = r.error.unwrap();
+        assert!(e.amplitude_pct.abs() < 0.1, "seed {seed}: {e:?}");
+    }
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();

@@ -515,13 +515,13 @@ impl Rejection {
 
 /// The rejection used when a rig profile leaves out `control.rejection`: still the notch. The
 /// force-free loop makes the magnets exert no force at the test frequency, as the thesis requires
-/// (§4.4.3), on the nominal rig; but it is designed on the magnets' linearization at the nominal
-/// gaps, and Table 2's ±0.1 mm gap-sensor offsets move the housing far enough off them that
-/// 21–73 % of the thesis campaign's runs at 120–300 rad/s went unstable and touched down (2,709
-/// failures of 13,500, measured before the accelerometer filter and the load cells were merged;
-/// the notch with the same two compensation caps, on the merged tree: 945; README, "The
-/// campaign with the force-free rejection"). It becomes the default only once its design is
-/// robust to the operating point.
+/// (§4.4.3), and carried to each rig's operating point it survives Table 2's gap-sensor offsets;
+/// but with the housing free at ω the thesis campaign fails 1,712 of its 13,500 runs against the
+/// notch's 751 (the 350 N cells at 120 and 205 rad/s reach the bars; soft 440 rad/s, where the
+/// loop's pole beside ω decays at 2.3 1/s, fails a fifth of its identifications), and 64 of them
+/// in compensated cells against none (README, "The campaign with the force-free rejection").
+/// Since the cancellation holds the housing still at convergence, the magnets' force at ω is
+/// zero there with either.
 pub const DEFAULT_REJECTION: Rejection = Rejection::Notch;
 
 /// Depths tried by [`NotchDepth::Auto`], deepest last. 1 means no notch.

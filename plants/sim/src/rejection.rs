@@ -37,15 +37,21 @@
 //! (the soft bearing at 205–440 rad/s, where the housing's own mode near ω decays at 3.5 1/s);
 //! where none is stable, the profile is refused naming `control.rejection`.
 //!
-//! The estimate uses the force table's slopes at the nominal gap and bias, exactly the
-//! linearization of the stability analysis; in the nonlinear rig the residual at ω is below
-//! 0.001 N/µm (tests below).
+//! The pre-flight designs at the nominal gaps and bias currents, the linearization of the
+//! stability analysis; on the nominal rig the residual at ω is below 0.001 N/µm (tests below).
+//! A rig whose gap sensors read off (Table 2's ±0.1 mm) is held elsewhere, where the slopes
+//! differ by tens of percent: there the nominal estimate leaves the magnets pushing 0.16–0.65
+//! N/µm at ω, enough to double the housing's motion at 120 rad/s. So the rig carries the design
+//! to its operating point when it installs it ([`at_operating_point`]: the estimate at each
+//! pair's static gaps and currents, the gain inverted again against the loop's response there,
+//! the rate and phase kept); the `operating_point` tests of the crate check it there.
 
+use alc_plant::ErrorValues;
 use nalgebra::{Complex, DMatrix};
 
 use crate::control::rigid_basis;
 use crate::rig::{RigModel, SimError};
-use crate::stability::{self, NotchChoice};
+use crate::stability::{self, NotchChoice, OperatingPoint};
 
 /// Number of states of [`ForceFree`]: a complex phasor per rigid channel, then the last force
 /// estimate and the DC blocker's output per channel.
@@ -97,15 +103,21 @@ pub struct ForceFreeDesign {
     basis: [[f64; 3]; 4],
     /// Actuator z from the four sensor z readings, for rigid-body motion.
     z_map: [[f64; 4]; 4],
-    /// Current gain of a pair, in N/A.
-    k_i_n_a: f64,
-    /// Negative stiffness of a pair, in N/m.
-    k_z_n_m: f64,
+    /// Current gain of each pair, in N/A, at the operating point the estimate is linearized at.
+    k_i_n_a: [f64; 4],
+    /// Negative stiffness of each pair, in N/m, at that point.
+    k_z_n_m: [f64; 4],
 }
 
 impl ForceFreeDesign {
-    /// The open structure at `freq_rad_s`: the estimate and the rotation, no gain.
+    /// The open structure at `freq_rad_s`: the estimate (linearized at the nominal gaps and bias
+    /// currents) and the rotation, no gain.
     pub fn open(model: &RigModel, freq_rad_s: f64) -> Self {
+        Self::open_at(model, freq_rad_s, &OperatingPoint::nominal(model))
+    }
+
+    /// [`Self::open`] with the estimate linearized at the operating point `op`.
+    pub fn open_at(model: &RigModel, freq_rad_s: f64, op: &OperatingPoint) -> Self {
         let b = rigid_basis(model.twist);
         let pattern = |p: &[f64; 3]| [1.0, p[1], -p[0]];
         let s = DMatrix::from_fn(4, 3, |i, j| pattern(&model.rig.gap_sensors_m[i])[j]);
@@ -117,7 +129,6 @@ impl ForceFreeDesign {
             .try_inverse()
             .map(|inv| &a * inv * s.transpose())
             .unwrap_or_else(|| DMatrix::identity(4, 4));
-        let (k_i_n_a, k_z_n_m) = stability::pair_linearization(model);
         ForceFreeDesign {
             freq_rad_s,
             rate_1_s: 0.0,
@@ -127,8 +138,8 @@ impl ForceFreeDesign {
             gain: [[Complex::new(0.0, 0.0); 3]; 3],
             basis: std::array::from_fn(|i| std::array::from_fn(|c| b[(i, c)])),
             z_map: std::array::from_fn(|i| std::array::from_fn(|j| fit[(i, j)])),
-            k_i_n_a,
-            k_z_n_m,
+            k_i_n_a: op.k_i_n_a,
+            k_z_n_m: op.k_z_n_m,
         }
     }
 
@@ -160,10 +171,16 @@ impl ForceFreeDesign {
     #[inline]
     fn channel_forces(&self, error_m: &[f64; 4], current_a: &[f64; 4]) -> [f64; 3] {
         let mut out = [0.0; 3];
-        for ((map, basis), current) in self.z_map.iter().zip(&self.basis).zip(current_a) {
+        for (p, ((map, basis), current)) in self
+            .z_map
+            .iter()
+            .zip(&self.basis)
+            .zip(current_a)
+            .enumerate()
+        {
             // The sensor reads g0 + z, the error is the reference minus the reading.
             let z_m: f64 = -map.iter().zip(error_m).map(|(a, e)| a * e).sum::<f64>();
-            let f = self.k_i_n_a * current + self.k_z_n_m * z_m;
+            let f = self.k_i_n_a[p] * current + self.k_z_n_m[p] * z_m;
             for (o, b) in out.iter_mut().zip(basis) {
                 *o += b * f;
             }
@@ -249,16 +266,18 @@ impl ForceFree {
 }
 
 /// The loop's response at ω from the rejection's added channel currents to its estimated
-/// channel forces (3 × 3), with the PID loop closed and the rejection open; read off the
-/// closed loop of the open structure.
+/// channel forces (3 × 3), with the PID loop closed and the rejection open, on the rig with
+/// `errors` held at `op`; read off the closed loop of the open structure.
 pub fn loop_response(
     model: &RigModel,
     open: &ForceFreeDesign,
+    errors: &ErrorValues,
+    op: &OperatingPoint,
 ) -> Result<Option<DMatrix<Complex<f64>>>, SimError> {
     let w = open.freq_rad_s;
-    let mut proto = model.controllers(w, 1.0);
+    let mut proto = model.controllers_with(w, 1.0, errors);
     proto.set_rejection(Some(*open));
-    let cl = stability::closed_loop(model, w, 1.0, &proto, &alc_plant::ErrorValues::default())?;
+    let cl = stability::closed_loop(model, w, 1.0, &proto, errors, op)?;
     let n = cl.m.nrows();
     // The rejection's states are the last ones of the closed loop.
     let r0 = n - REJECTION_STATES;
@@ -286,12 +305,18 @@ fn score(c: &NotchChoice, margin_1_s: f64) -> (bool, f64) {
     )
 }
 
-/// The closed loop's slowest poles with the rejection `design` (ideal sensors).
-pub fn evaluate(model: &RigModel, design: &ForceFreeDesign) -> Result<NotchChoice, SimError> {
+/// The closed loop's slowest poles with the rejection `design`, on the rig with `errors` held
+/// at `op`.
+pub fn evaluate(
+    model: &RigModel,
+    design: &ForceFreeDesign,
+    errors: &ErrorValues,
+    op: &OperatingPoint,
+) -> Result<NotchChoice, SimError> {
     let w = design.freq_rad_s;
-    let mut proto = model.controllers(w, 1.0);
+    let mut proto = model.controllers_with(w, 1.0, errors);
     proto.set_rejection(Some(*design));
-    let cl = stability::closed_loop(model, w, 1.0, &proto, &alc_plant::ErrorValues::default())?;
+    let cl = stability::closed_loop(model, w, 1.0, &proto, errors, op)?;
     let mut c = stability::summarize(&cl.poles(model, w, 1.0)?, w, 1.0);
     c.rejection = Some(*design);
     Ok(c)
@@ -319,7 +344,9 @@ pub fn choose_force_free(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoic
             model.rig.source.display()
         ))
     };
-    let t = loop_response(model, &open)?
+    let ideal = ErrorValues::default();
+    let nominal = OperatingPoint::nominal(model);
+    let t = loop_response(model, &open, &ideal, &nominal)?
         .ok_or_else(|| unstable("the loop's response at the test frequency is singular".into()))?;
     let mut best: Option<NotchChoice> = None;
     for rate in RATE_LADDER_1_S {
@@ -332,7 +359,7 @@ pub fn choose_force_free(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoic
                         .into(),
                 )
             })?;
-            let c = evaluate(model, &d)?;
+            let c = evaluate(model, &d, &ideal, &nominal)?;
             if c.slowest_decay_1_s >= margin && c.near_decay_1_s >= near_margin {
                 return Ok(c);
             }
@@ -361,6 +388,21 @@ pub fn choose_force_free(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoic
         })
         .unwrap_or_default(),
     ))
+}
+
+/// The design `d`, chosen by the pre-flight at the nominal point, carried to a rig with
+/// `errors` that holds its housing at the operating point `op`: the force estimate linearized
+/// at `op`, and the gain inverted again against the loop's response there, with the same rate
+/// and phase. `None` if that response is singular.
+pub fn at_operating_point(
+    model: &RigModel,
+    d: &ForceFreeDesign,
+    errors: &ErrorValues,
+    op: &OperatingPoint,
+) -> Result<Option<ForceFreeDesign>, SimError> {
+    let open = ForceFreeDesign::open_at(model, d.freq_rad_s, op);
+    Ok(loop_response(model, &open, errors, op)?
+        .and_then(|t| open.with_gain(&t, d.rate_1_s, d.phase_deg, model.rig.dt_s())))
 }
 
 #[cfg(test)]

@@ -23,7 +23,7 @@ use crate::magnet::{ForceTable, MagnetCircuit};
 use crate::model::{BlockStepper, INPUTS, Mechanics, STATES, Stepper, z_row};
 use crate::profile::{BearingConfig, ErrorModel, ProfileError, RigConfig};
 use crate::sensors::{Acquisition, accelerometer_row, gap_sensor, point_row, read_row};
-use crate::stability::{self, NotchChoice};
+use crate::stability::{self, NotchChoice, OperatingPoint};
 
 /// Why a rig cannot be built or a setting cannot be used.
 #[derive(Debug, thiserror::Error)]
@@ -716,10 +716,41 @@ impl<S: Stepper> SimRig<S> {
         self.ctrl = self
             .model
             .controllers_with(self.freq_rad_s, self.notch.depth, &self.errors);
-        self.ctrl.set_rejection(self.notch.rejection);
         if self.levitating {
             self.ctrl.set_steady(errors, integrals);
         }
+        self.install_rejection()
+    }
+
+    /// The magnets' operating point now: each pair's actuator z above its nominal gaps and its
+    /// coils' currents (the biases plus the amplifier's present output, as the coils see them).
+    pub fn operating_point(&self) -> OperatingPoint {
+        let m = &self.model;
+        let hq = self.housing_q();
+        let imax = m.rig.magnets.current_limit_a;
+        let z_m = std::array::from_fn(|i| {
+            z_of(&self.derived.act_rows[i], &hq) - self.derived.act_z_offset_m[i]
+        });
+        let ic: [f64; 4] = std::array::from_fn(|i| self.ctrl.amp[i].output_a);
+        let top_a = ic.map(|c| (m.bias_top_a + c).clamp(0.0, imax));
+        let bottom_a = ic.map(|c| (m.bias_bottom_a - c).clamp(0.0, imax));
+        OperatingPoint::at(m, &z_m, &top_a, &bottom_a)
+    }
+
+    /// Installs the pre-flight's rejection for the present frequency. A force-free design is
+    /// carried to the rig's operating point while it levitates (`rejection::at_operating_point`):
+    /// the pre-flight linearizes at the nominal gaps, and a rig whose gap sensors read off is
+    /// held elsewhere.
+    fn install_rejection(&mut self) -> Result<(), SimError> {
+        let design = match self.notch.rejection {
+            Some(d) if self.levitating => {
+                let op = self.operating_point();
+                crate::rejection::at_operating_point(&self.model, &d, &self.errors, &op)?
+                    .or(Some(d))
+            }
+            other => other,
+        };
+        self.ctrl.set_rejection(design);
         Ok(())
     }
 
@@ -864,8 +895,8 @@ impl<S: Stepper> SimRig<S> {
             *n = Notch::new(freq_rad_s, c.notch_width, notch.depth, dt);
             n.set_steady(amp.output_a);
         }
-        self.ctrl.set_rejection(notch.rejection);
         self.derived = Self::derive(&self.model, &self.errors, freq_rad_s, &self.stepper);
+        self.install_rejection()?;
         self.settings.freq_rad_s = freq_rad_s;
         Ok(())
     }

@@ -154,17 +154,59 @@ pub fn closed_loop_poles_with(
     errors: &alc_plant::ErrorValues,
 ) -> Result<Vec<Pole>, SimError> {
     let proto = model.controllers_with(freq_rad_s, depth, errors);
-    closed_loop(model, freq_rad_s, depth, &proto, errors)?.poles(model, freq_rad_s, depth)
+    let op = OperatingPoint::nominal(model);
+    closed_loop(model, freq_rad_s, depth, &proto, errors, &op)?.poles(model, freq_rad_s, depth)
 }
 
 /// The linearized magnets of one pair at the nominal gap and bias currents: the current gain
 /// `k_i` (N/A: top current up, bottom current down) and the negative stiffness `k_z` (N/m: z up
 /// closes the top gap and opens the bottom one).
 pub fn pair_linearization(model: &RigModel) -> (f64, f64) {
+    pair_slopes(model, 0.0, model.bias_top_a, model.bias_bottom_a)
+}
+
+/// `(k_i, k_z)` of one pair whose actuator sits `z_m` above its nominal gaps (top gap
+/// `g0 − z`, bottom `g0 + z`) with coil currents `top_a` and `bottom_a`.
+fn pair_slopes(model: &RigModel, z_m: f64, top_a: f64, bottom_a: f64) -> (f64, f64) {
     let g0 = model.rig.magnets.nominal_gap_m;
-    let (dfg_t, dfi_t) = model.table.slopes(g0, model.bias_top_a);
-    let (dfg_b, dfi_b) = model.table.slopes(g0, model.bias_bottom_a);
+    let (dfg_t, dfi_t) = model.table.slopes(g0 - z_m, top_a);
+    let (dfg_b, dfi_b) = model.table.slopes(g0 + z_m, bottom_a);
     (dfi_t + dfi_b, -dfg_t - dfg_b)
+}
+
+/// The magnets linearized at an operating point: per pair, the current gain `k_i` (N/A) and
+/// the negative stiffness `k_z` (N/m) of [`pair_linearization`]. The nominal point is the
+/// nominal gaps at the bias currents; a rig whose gap sensors read off (Table 2's offsets of
+/// ±0.1 mm on a 0.5 mm gap) is held elsewhere, with other static currents, and its slopes
+/// differ by tens of percent.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OperatingPoint {
+    /// Current gain of each pair, in N/A.
+    pub k_i_n_a: [f64; 4],
+    /// Negative stiffness of each pair, in N/m.
+    pub k_z_n_m: [f64; 4],
+}
+
+impl OperatingPoint {
+    /// The nominal gaps at the bias currents.
+    pub fn nominal(model: &RigModel) -> Self {
+        let (k_i, k_z) = pair_linearization(model);
+        OperatingPoint {
+            k_i_n_a: [k_i; 4],
+            k_z_n_m: [k_z; 4],
+        }
+    }
+
+    /// Each pair's actuator `z_m[p]` above its nominal gaps, with coil currents `top_a[p]` and
+    /// `bottom_a[p]`.
+    pub fn at(model: &RigModel, z_m: &[f64; 4], top_a: &[f64; 4], bottom_a: &[f64; 4]) -> Self {
+        let s: [(f64, f64); 4] =
+            std::array::from_fn(|p| pair_slopes(model, z_m[p], top_a[p], bottom_a[p]));
+        OperatingPoint {
+            k_i_n_a: s.map(|(k_i, _)| k_i),
+            k_z_n_m: s.map(|(_, k_z)| k_z),
+        }
+    }
 }
 
 /// The linearized discrete closed loop: `[x; ξ]_{k+1} = M [x; ξ]_k` with `x` the mechanics'
@@ -197,6 +239,7 @@ pub fn closed_loop(
     depth: f64,
     proto: &PairControllers,
     errors: &alc_plant::ErrorValues,
+    op: &OperatingPoint,
 ) -> Result<ClosedLoop, SimError> {
     let rig = &model.rig;
     let dt = rig.dt_s();
@@ -243,9 +286,10 @@ pub fn closed_loop(
     }
     let (phi, gam) = discretize(&model.a, &model.b, 0.0, dt);
     let n = phi.nrows();
-    // Magnet linearization per pair at the nominal gap and bias currents.
+    // Magnet linearization per pair at the operating point.
     let g0 = rig.magnets.nominal_gap_m;
-    let (k_i, k_z) = pair_linearization(model);
+    let k_i = DMatrix::from_diagonal(&nalgebra::DVector::from_row_slice(&op.k_i_n_a));
+    let k_z = DMatrix::from_diagonal(&nalgebra::DVector::from_row_slice(&op.k_z_n_m));
     // Rows over the state: actuator z (4) and gap readings (4).
     let mut c_act = DMatrix::zeros(4, n);
     let mut c_gap = DMatrix::zeros(4, n);
@@ -330,25 +374,27 @@ pub fn closed_loop(
     let bc = t.transpose() * &bc;
     let cc = &cc * &t;
     let nc = nr;
-    // e = −C_gap x; i = C_c ξ + D_c e; f = k_i i + k_z C_act x; x' = Φ x + P f.
+    // e = −C_gap x; i = C_c ξ + D_c e; f = K_i i + K_z C_act x; x' = Φ x + P f.
     let c_e = -&c_gap;
-    let top_left = &phi + &p * (&c_act * k_z + (&dc * &c_e) * k_i);
-    let top_right = &p * &cc * k_i;
+    let force_x = &k_z * &c_act + &k_i * (&dc * &c_e);
+    let force_xi = &k_i * &cc;
+    let top_left = &phi + &p * &force_x;
+    let top_right = &p * &force_xi;
     let bottom_left = &bc * &c_e;
     let mut m = DMatrix::zeros(n + nc, n + nc);
     m.view_mut((0, 0), (n, n)).copy_from(&top_left);
     m.view_mut((0, n), (n, nc)).copy_from(&top_right);
     m.view_mut((n, 0), (nc, n)).copy_from(&bottom_left);
     m.view_mut((n, n), (nc, nc)).copy_from(&ac);
-    // f = k_z C_act x + k_i (D_c e + C_c ξ), summed over the pairs.
+    // f = K_z C_act x + K_i (D_c e + C_c ξ), summed over the pairs.
     let ones = DMatrix::from_element(1, 4, 1.0);
     let mut force_row = DMatrix::zeros(1, n + nc);
     force_row
         .view_mut((0, 0), (1, n))
-        .copy_from(&(&ones * (&c_act * k_z + (&dc * &c_e) * k_i)));
+        .copy_from(&(&ones * &force_x));
     force_row
         .view_mut((0, n), (1, nc))
-        .copy_from(&(&ones * &cc * k_i));
+        .copy_from(&(&ones * &force_xi));
     let mut shaker_col = DMatrix::zeros(n + nc, 1);
     shaker_col
         .view_mut((0, 0), (n, 1))
@@ -462,15 +508,27 @@ pub fn magnet_force_n_per_um(
     freq_rad_s: f64,
     choice: &NotchChoice,
 ) -> Result<f64, SimError> {
-    let mut proto = model.controllers(freq_rad_s, choice.depth);
-    proto.set_rejection(choice.rejection);
-    let cl = closed_loop(
+    magnet_force_n_per_um_with(
         model,
         freq_rad_s,
-        choice.depth,
-        &proto,
+        choice,
         &alc_plant::ErrorValues::default(),
-    )?;
+        &OperatingPoint::nominal(model),
+    )
+}
+
+/// [`magnet_force_n_per_um`] on the rig with `errors` held at `op`, with the notch depth and
+/// the rejection of `choice`.
+pub fn magnet_force_n_per_um_with(
+    model: &RigModel,
+    freq_rad_s: f64,
+    choice: &NotchChoice,
+    errors: &alc_plant::ErrorValues,
+    op: &OperatingPoint,
+) -> Result<f64, SimError> {
+    let mut proto = model.controllers_with(freq_rad_s, choice.depth, errors);
+    proto.set_rejection(choice.rejection);
+    let cl = closed_loop(model, freq_rad_s, choice.depth, &proto, errors, op)?;
     let f = cl
         .magnet_force_per_z(freq_rad_s, model.rig.dt_s())
         .ok_or_else(|| {

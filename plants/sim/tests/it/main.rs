@@ -6,5 +6,6 @@ mod accelerometer;
 mod common;
 mod error_sources;
 mod numerics;
+mod operating_point;
 mod physics;
 mod rig;
