@@ -174,8 +174,17 @@ fn the_controller_refuses_a_command_outside_the_rigs_limits_before_it_reaches_th
     // Only the command within the limits reached the rig.
     let ids: Vec<u64> = log.lock().unwrap().iter().map(|(c, _)| c.id).collect();
     assert_eq!(ids, [2]);
-    let stats = emulator.stats();
-    assert_eq!((stats.limit_refusals, stats.commands_executed), (1, 1));
+    // The handle's statistics are a copy taken after each pass of the emulator's loop, so they
+    // may lag the acknowledgement by a pass: wait for that pass (bounded), then check.
+    let counts = || {
+        let s = emulator.stats();
+        (s.limit_refusals, s.commands_executed)
+    };
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(5);
+    while counts() != (1, 1) && std::time::Instant::now() < deadline {
+        std::thread::sleep(std::time::Duration::from_millis(5));
+    }
+    assert_eq!(counts(), (1, 1));
 }
 
 #[test]
