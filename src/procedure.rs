@@ -8,7 +8,7 @@
 //! small functions whose messages name the file, the key and the reason; an unknown name lists
 //! the valid ones.
 //!
-//! Two procedures ship:
+//! Three procedures ship:
 //! - `alc` (the default): today's engine exactly, [`Procedure::alc`]: the secant update of T̂, a
 //!   stop at 3 noise floors of the fitted phasor, 7 iterations, 2 attempts, the thesis's classes
 //!   plus the interval bound for strong. Every existing result and the golden campaign are this.
@@ -22,11 +22,18 @@
 //!   below 1 m/s², weak 1–5 m/s², failure above 5 m/s² or diverged), with no interval bound.
 //!   With no error profile (ideal sensors) that noise is 0 and the run stops at rounding level,
 //!   on a stalled step or after 7 iterations.
+//! - `alc-strict`: `alc` with a stricter settle test (section `[settle]`: 1e-6 of the change
+//!   and 1.5 noise floors instead of 1e-4 and 3), for a loop with a slow pole beside ω (the
+//!   force-free rejection at soft 440 rad/s); the profile says what it was measured to do.
+//!
+//! Every profile may set the settle test (`[settle]`, `tolerance` and `noise_factor`, the
+//! engine's `SettleConfig` defaults where left out).
 
 use std::path::{Path, PathBuf};
 
 use alc_engine::adaptive::{InfluenceUpdate, StopRule};
-use alc_engine::run::{ClassRule, Procedure};
+use alc_engine::run::{ClassRule, Procedure, TestPlan};
+use alc_engine::sequence::SettleConfig;
 use alc_sim::profile::{ErrorModel, ProfileError, profiles_dir};
 use serde::Deserialize;
 
@@ -74,6 +81,14 @@ struct RawProcedure {
     max_attempts: u32,
     classes: String,
     stop: RawStop,
+    settle: Option<RawSettle>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSettle {
+    tolerance: Option<f64>,
+    noise_factor: Option<f64>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -104,6 +119,30 @@ pub struct ProcedureProfile {
     pub max_iterations: u32,
     pub max_attempts: u32,
     pub classes: ClassRule,
+    /// The settle test of every stage's windows (section `[settle]`, the engine's defaults
+    /// where left out).
+    pub settle: SettleSpec,
+}
+
+/// When a stage's window counts as settled: it differs from the one before by at most
+/// `tolerance` × the scale of the change plus `noise_factor` noise floors (see
+/// `alc_engine::sequence::SettleConfig`).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SettleSpec {
+    /// Relative to the scale of the change, dimensionless.
+    pub tolerance: f64,
+    /// Noise floors of the windows' difference, dimensionless.
+    pub noise_factor: f64,
+}
+
+impl Default for SettleSpec {
+    fn default() -> Self {
+        let d = SettleConfig::default();
+        SettleSpec {
+            tolerance: d.tolerance,
+            noise_factor: d.noise_factor,
+        }
+    }
 }
 
 /// The names of the procedures under `profiles/procedures/`, sorted.
@@ -277,6 +316,7 @@ impl ProcedureProfile {
             max_iterations: in_range(path, "max_iterations", raw.max_iterations, 100)?,
             max_attempts: in_range(path, "max_attempts", raw.max_attempts, 10)?,
             classes,
+            settle: settle_spec(path, raw.settle)?,
         })
     }
 
@@ -299,6 +339,43 @@ impl ProcedureProfile {
         }
     }
 
+    /// The engine's settle test with this profile's figures.
+    pub fn settle_config(&self) -> SettleConfig {
+        SettleConfig {
+            tolerance: self.settle.tolerance,
+            noise_factor: self.settle.noise_factor,
+            ..SettleConfig::default()
+        }
+    }
+
+    /// The engine's test plan: this procedure (its stop figure from `errors`), its settle test
+    /// and the bound for strong; the engine's defaults otherwise.
+    pub fn test_plan(
+        &self,
+        errors: Option<&ErrorModel>,
+        strong_max_amplitude_pct: f64,
+    ) -> TestPlan {
+        TestPlan {
+            strong_max_amplitude_pct,
+            procedure: self.procedure(errors),
+            settle: self.settle_config(),
+            ..TestPlan::default()
+        }
+    }
+
+    /// As [`test_plan`](Self::test_plan), loading the error profile at `errors` only when the
+    /// stop rule needs its figure.
+    pub fn test_plan_with(
+        &self,
+        errors: Option<&Path>,
+        strong_max_amplitude_pct: f64,
+    ) -> Result<TestPlan, ProcedureError> {
+        Ok(TestPlan {
+            procedure: self.procedure_with(errors)?,
+            ..self.test_plan(None, strong_max_amplitude_pct)
+        })
+    }
+
     /// As [`procedure`](Self::procedure), loading the error profile at `errors` only when the
     /// stop rule needs its figure.
     pub fn procedure_with(&self, errors: Option<&Path>) -> Result<Procedure, ProcedureError> {
@@ -308,6 +385,28 @@ impl ProcedureProfile {
         };
         Ok(self.procedure(model.as_ref()))
     }
+}
+
+/// The `[settle]` section: each figure finite and positive (a zero tolerance with a zero noise
+/// factor could never settle on a noisy rig; the stage would fail after its window cap).
+fn settle_spec(path: &Path, raw: Option<RawSettle>) -> Result<SettleSpec, ProcedureError> {
+    let d = SettleSpec::default();
+    let Some(raw) = raw else {
+        return Ok(d);
+    };
+    let positive = |key: &str, v: Option<f64>, default: f64| match v {
+        None => Ok(default),
+        Some(v) if v.is_finite() && v > 0.0 => Ok(v),
+        Some(v) => Err(invalid(
+            path,
+            key,
+            format!("'{v}' must be a finite positive number"),
+        )),
+    };
+    Ok(SettleSpec {
+        tolerance: positive("settle.tolerance", raw.tolerance, d.tolerance)?,
+        noise_factor: positive("settle.noise_factor", raw.noise_factor, d.noise_factor)?,
+    })
 }
 
 #[cfg(test)]
@@ -321,6 +420,31 @@ mod tests {
         let p = ProcedureProfile::by_name("alc").unwrap();
         assert_eq!(p.procedure(None), Procedure::alc());
         assert_eq!(p.procedure(None), Procedure::default());
+        assert_eq!(p.settle_config(), SettleConfig::default());
+        assert_eq!(p.test_plan(None, 1.0), TestPlan::default());
+    }
+
+    /// `alc-strict` is `alc` with the stricter settle test, and that test reaches the plan.
+    #[test]
+    fn the_strict_profile_differs_from_alc_only_in_its_settle_test() {
+        let alc = ProcedureProfile::by_name("alc").unwrap();
+        let strict = ProcedureProfile::by_name("alc-strict").unwrap();
+        let mut p = strict.procedure(None);
+        p.name = "alc".into();
+        assert_eq!(p, alc.procedure(None));
+        assert_eq!(
+            strict.settle,
+            SettleSpec {
+                tolerance: 1e-6,
+                noise_factor: 1.5
+            }
+        );
+        let plan = strict.test_plan(None, 1.0);
+        assert_eq!(
+            (plan.settle.tolerance, plan.settle.noise_factor),
+            (1e-6, 1.5)
+        );
+        assert_eq!(plan.settle.max_windows, SettleConfig::default().max_windows);
     }
 
     /// The shipped `thesis` profile: fixed T̂, the accelerometer's RMS noise of the error
@@ -411,6 +535,21 @@ rule = "accelerometer_noise_rms"
                 "classes = \"thesis\"\nalpha = 0.5",
                 "unknown field `alpha`",
             ),
+            (
+                "rule = \"accelerometer_noise_rms\"",
+                "rule = \"accelerometer_noise_rms\"\n[settle]\ntolerance = 0.0",
+                "key 'settle.tolerance': '0' must be a finite positive number",
+            ),
+            (
+                "rule = \"accelerometer_noise_rms\"",
+                "rule = \"accelerometer_noise_rms\"\n[settle]\nnoise_factor = nan",
+                "key 'settle.noise_factor': 'NaN' must be a finite positive number",
+            ),
+            (
+                "rule = \"accelerometer_noise_rms\"",
+                "rule = \"accelerometer_noise_rms\"\n[settle]\nwindows = 3",
+                "unknown field `windows`",
+            ),
         ];
         for (from, to, want) in cases {
             let got = refused(from, to);
@@ -424,7 +563,7 @@ rule = "accelerometer_noise_rms"
         let err = ProcedureProfile::by_name("nope").unwrap_err();
         assert_eq!(
             err.to_string(),
-            "unknown procedure 'nope': the valid ones are 'alc', 'thesis'"
+            "unknown procedure 'nope': the valid ones are 'alc', 'alc-strict', 'thesis'"
         );
     }
 
@@ -448,12 +587,18 @@ rule = "accelerometer_noise_rms"
             StopRule::Absolute { accel_m_s2: 0.005 }
         );
         assert_eq!(plan.procedure.influence_update, InfluenceUpdate::Fixed);
+        assert_eq!(plan.settle, SettleConfig::default());
+        let strict = load(&with("alc-strict")).unwrap().test_plan().unwrap();
+        assert_eq!(
+            (strict.settle.tolerance, strict.settle.noise_factor),
+            (1e-6, 1.5)
+        );
         let err = crate::campaign::error_chain(&load(&with("nope")).unwrap_err());
         assert_eq!(
             err,
             format!(
                 "{}: key 'procedure': unknown procedure 'nope': the valid ones are 'alc', \
-                 'thesis'",
+                 'alc-strict', 'thesis'",
                 path.display()
             )
         );

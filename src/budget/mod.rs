@@ -29,7 +29,6 @@ use std::sync::Arc;
 use std::time::Instant;
 
 use alc_engine::record::ResultClass;
-use alc_engine::run::TestPlan;
 use alc_sim::RigModel;
 use alc_sim::profile::BearingConfig;
 use rayon::prelude::*;
@@ -219,13 +218,10 @@ pub fn run_budget(
     // procedure's stop figure (the thesis's accelerometer noise floor) is that of the whole
     // rig, the `all` row, so that rows differ by their source and not by their stop rule.
     let mut models: Vec<Vec<Arc<RigModel>>> = Vec::new();
-    let plan_of_rig = TestPlan {
-        strong_max_amplitude_pct: campaign.strong_max_amplitude_pct,
-        procedure: campaign
-            .procedure
-            .procedure(profile.sources.last().map(|s| &s.errors)),
-        ..TestPlan::default()
-    };
+    let plan_of_rig = campaign.procedure.test_plan(
+        profile.sources.last().map(|s| &s.errors),
+        campaign.strong_max_amplitude_pct,
+    );
     for s in &sources {
         let mut row = Vec::new();
         for (b, entry) in campaign.bearings.iter().enumerate() {

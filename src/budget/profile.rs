@@ -309,12 +309,21 @@ impl BudgetProfile {
                 ));
             }
         };
+        let mut rig = parse_table(&read(&campaign.rig)?, &campaign.rig)?;
+        // The campaign's `rejection` replaces the rig's, under every source's overlay.
+        if let Some(r) = campaign.rejection {
+            let mut set = toml::Table::new();
+            set.insert("rejection".into(), toml::Value::String(r.name().into()));
+            let mut control = toml::Table::new();
+            control.insert("control".into(), toml::Value::Table(set));
+            deep_merge(&mut rig, &control);
+        }
         let bases = Bases {
             path,
             errors_path: &errors_base,
             errors: parse_table(&read(&errors_base)?, &errors_base)?,
             rig_path: &campaign.rig,
-            rig: parse_table(&read(&campaign.rig)?, &campaign.rig)?,
+            rig,
         };
         let mut sources = vec![bases.row(
             "generated",

@@ -549,11 +549,10 @@ where
     // Models: one per bearing, shared by its runs.
     let mut models = Vec::new();
     for b in &profile.bearings {
-        let model = alc_sim::load_model(&profile.rig, &b.profile, profile.errors.as_deref())
-            .map_err(|source| CampaignError::Model {
-                bearing: b.name.clone(),
-                source,
-            })?;
+        let model = profile.model(b).map_err(|source| CampaignError::Model {
+            bearing: b.name.clone(),
+            source,
+        })?;
         models.push(model);
     }
     // What is done already.

@@ -6,7 +6,10 @@
 //! campaign directory stores it as `campaign.toml`, and a resumed or merged campaign compares it.
 
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
 
+use alc_sim::profile::{BearingConfig, ErrorModel, ProfileError, Rejection, RigConfig};
+use alc_sim::{RigModel, SimError};
 use serde::Deserialize;
 
 use super::CampaignError;
@@ -28,6 +31,7 @@ struct RawCampaign {
     compensation: Option<RawCompensation>,
     strong_max_amplitude_pct: Option<f64>,
     procedure: Option<String>,
+    rejection: Option<String>,
 }
 
 #[derive(Debug, Deserialize)]
@@ -125,6 +129,9 @@ pub struct CampaignProfile {
     /// The test procedure (key `procedure`: a name under `profiles/procedures/` or a path
     /// relative to this file; default [`crate::procedure::DEFAULT`], the engine's own).
     pub procedure: ProcedureProfile,
+    /// The levitation's rejection of the test frequency in place of the rig profile's
+    /// `control.rejection` (key `rejection`, "notch" or "force-free"; left out, the rig's).
+    pub rejection: Option<Rejection>,
 }
 
 /// The TOML parser's error, shown on one line (its snippet lines joined by ` | `) so that a
@@ -353,24 +360,42 @@ impl CampaignProfile {
             compensation,
             strong_max_amplitude_pct,
             procedure,
+            rejection: raw
+                .rejection
+                .as_deref()
+                .map(Rejection::from_name)
+                .transpose()
+                .map_err(|reason| invalid(path, "rejection", reason))?,
         })
     }
 
+    /// The rig profile with this campaign's `rejection`, if it sets one.
+    pub fn rig_config(&self) -> Result<RigConfig, ProfileError> {
+        let mut rig = RigConfig::load(&self.rig)?;
+        if let Some(r) = self.rejection {
+            rig.control.rejection = r;
+        }
+        Ok(rig)
+    }
+
+    /// The model of the rig with `bearing` and the campaign's error profile, shared by the
+    /// bearing's runs.
+    pub fn model(&self, bearing: &BearingEntry) -> Result<Arc<RigModel>, SimError> {
+        let rig = self.rig_config()?;
+        let b = BearingConfig::load(&bearing.profile)?;
+        let errors = self.errors.as_deref().map(ErrorModel::load).transpose()?;
+        Ok(Arc::new(RigModel::new(rig, b, errors)?))
+    }
+
     /// The engine's test plan of every run: the procedure, its stop figure from the error
-    /// profile, and the bound for strong.
+    /// profile, its settle test, and the bound for strong.
     pub fn test_plan(&self) -> Result<alc_engine::run::TestPlan, CampaignError> {
-        let procedure = self
-            .procedure
-            .procedure_with(self.errors.as_deref())
+        self.procedure
+            .test_plan_with(self.errors.as_deref(), self.strong_max_amplitude_pct)
             .map_err(|source| CampaignError::Procedure {
                 path: self.source.clone(),
                 source: Box::new(source),
-            })?;
-        Ok(alc_engine::run::TestPlan {
-            strong_max_amplitude_pct: self.strong_max_amplitude_pct,
-            procedure,
-            ..alc_engine::run::TestPlan::default()
-        })
+            })
     }
 
     /// Number of cells (bearing × load × frequency).
@@ -381,5 +406,40 @@ impl CampaignProfile {
     /// Number of runs of the whole campaign.
     pub fn total_runs(&self) -> usize {
         self.cells() * self.runs_per_cell as usize
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    /// The campaign's `rejection` key replaces the rig's: the shipped force-free campaign builds
+    /// force-free models; left out, the rig's notch; a bad name is refused naming the file and
+    /// the key.
+    #[test]
+    fn the_rejection_key_replaces_the_rigs() {
+        let ff_path = alc_sim::profile::resolve("campaigns", "thesis-force-free");
+        let ff = CampaignProfile::load(&ff_path).unwrap();
+        assert_eq!(ff.rejection, Some(Rejection::ForceFree));
+        let m = ff.model(&ff.bearings[0]).unwrap();
+        assert_eq!(m.rig.control.rejection, Rejection::ForceFree);
+        assert!(m.notch_for(650.0).unwrap().rejection.is_some());
+        assert_eq!(ff.test_plan().unwrap().settle.tolerance, 1e-6);
+        let thesis = CampaignProfile::load(&alc_sim::profile::resolve("campaigns", "thesis"));
+        let thesis = thesis.unwrap();
+        assert_eq!(thesis.rejection, None);
+        let m = thesis.model(&thesis.bearings[0]).unwrap();
+        assert_eq!(m.rig.control.rejection, Rejection::Notch);
+        assert!(m.notch_for(650.0).unwrap().rejection.is_none());
+        let text = std::fs::read_to_string(&ff_path).unwrap();
+        let bad = text.replace("rejection = \"force-free\"", "rejection = \"magic\"");
+        let err = CampaignProfile::from_toml_str(&bad, &ff_path).unwrap_err();
+        let msg = crate::campaign::error_chain(&err);
+        let want = format!(
+            "{}: key 'rejection': 'magic' is neither \"notch\" nor \"force-free\"",
+            ff_path.display()
+        );
+        assert!(msg.contains(&want), "{msg}");
     }
 }

@@ -48,7 +48,14 @@ struct RejectionFigures {
 fn shipped_profiles() -> Result<Vec<PathBuf>> {
     let dir = alc_sim::profile::profiles_dir();
     let mut out = Vec::new();
-    for kind in ["rig", "bearings", "errors", "campaigns", "budgets"] {
+    for kind in [
+        "rig",
+        "bearings",
+        "errors",
+        "procedures",
+        "campaigns",
+        "budgets",
+    ] {
         let d = dir.join(kind);
         let mut files: Vec<PathBuf> = std::fs::read_dir(&d)
             .with_context(|| format!("cannot list '{}'", d.display()))?
@@ -75,6 +82,7 @@ fn kind_of(path: &Path) -> &'static str {
         "bearings" => "bearing",
         "errors" => "errors",
         "campaigns" => "campaign",
+        "procedures" => "procedure",
         "budgets" if text().contains("[[source]]") => "budget",
         "budgets" => "errors",
         _ => {
@@ -87,6 +95,8 @@ fn kind_of(path: &Path) -> &'static str {
                 "bearing"
             } else if text.contains("[accelerometer]") {
                 "errors"
+            } else if text.contains("influence_update") {
+                "procedure"
             } else {
                 "campaign"
             }
@@ -184,6 +194,20 @@ fn check_one(
                 outln!("{}: error model '{}' ok", p.display(), e.name);
             }
         }
+        "procedure" => {
+            let pr = alc::procedure::ProcedureProfile::load(p)?;
+            if !quiet {
+                outln!(
+                    "{}: procedure '{}': {} iterations, {} attempts, settle at {:e} of the change and {} noise floors ok",
+                    p.display(),
+                    pr.name,
+                    pr.max_iterations,
+                    pr.max_attempts,
+                    pr.settle.tolerance,
+                    pr.settle.noise_factor
+                );
+            }
+        }
         "budget" => check_budget(p, quiet)?,
         _ => check_campaign(p, quiet)?,
     }
@@ -267,7 +291,8 @@ fn check_campaign_parts(c: &alc::campaign::CampaignProfile) -> Result<()> {
     for b in &c.bearings {
         let what = format!("bearing '{}'", b.name);
         BearingConfig::load(&b.profile).with_context(|| file(&what, &b.profile))?;
-        let m = alc_sim::load_model(&c.rig, &b.profile, c.errors.as_deref())
+        let m = c
+            .model(b)
             .with_context(|| format!("campaign '{}': {what} with its rig", c.name))?;
         let limits = m.limits();
         for &w in &c.freqs_rad_s {

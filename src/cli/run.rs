@@ -40,7 +40,7 @@ pub struct RunArgs {
     /// Error model: none or a profile (a name in profiles/errors or a path).
     #[arg(long, default_value = "none")]
     errors: String,
-    /// Test procedure: a name in profiles/procedures (alc, thesis) or a path. The thesis's stop
+    /// Test procedure: a name in profiles/procedures (alc, alc-strict, thesis) or a path. The thesis's stop
     /// rule takes its figure, the accelerometer's RMS noise, from --errors (0 with none).
     #[arg(long, default_value = alc::procedure::DEFAULT)]
     procedure: String,
@@ -313,13 +313,8 @@ pub fn run(a: RunArgs) -> Result<Exit> {
         "none" => None,
         e => Some(super::profile_path("errors", e)?),
     };
-    let procedure = alc::procedure::ProcedureProfile::by_name(&a.procedure)
-        .and_then(|p| p.procedure_with(errors.as_deref()))?;
-    let plan = TestPlan {
-        strong_max_amplitude_pct: bound,
-        procedure,
-        ..TestPlan::default()
-    };
+    let plan = alc::procedure::ProcedureProfile::by_name(&a.procedure)
+        .and_then(|p| p.test_plan_with(errors.as_deref(), bound))?;
     let record = match &a.plant {
         None => run_in_process(&a, &plan)?,
         // A plant process's state is unknown until its first block: one that has landed is

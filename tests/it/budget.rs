@@ -291,6 +291,38 @@ fn the_shipped_budget_profile_is_valid_with_none_first_and_all_last() {
     assert_eq!(b.sources[0].errors.accel_noise_rms_m_s2, 0.0);
 }
 
+/// A budget's campaign `rejection` reaches every source's rig, under the sources' own rig
+/// overlays.
+#[test]
+fn a_budgets_campaign_rejection_reaches_every_sources_rig() {
+    use alc_sim::profile::Rejection;
+    let dir = scratch("budget-rejection");
+    let sources = format!(
+        "{TWO_SOURCES}\n[[source]]\nname = \"notch-again\"\nreference = \"the rig's own\"\n\
+         [source.rig.control]\nrejection = \"notch\"\n"
+    );
+    let path = tiny(&dir, &sources);
+    let text = std::fs::read_to_string(&path).unwrap();
+    std::fs::write(
+        &path,
+        text.replace("runs_per_cell", "rejection = \"force-free\"\nruns_per_cell"),
+    )
+    .unwrap();
+    let b = alc::budget::BudgetProfile::load(&path).unwrap();
+    let of = |n: &str| {
+        b.sources
+            .iter()
+            .find(|s| s.name == n)
+            .unwrap()
+            .rig
+            .control
+            .rejection
+    };
+    assert_eq!(of("none"), Rejection::ForceFree);
+    assert_eq!(of("load-cell-plus"), Rejection::ForceFree);
+    assert_eq!(of("notch-again"), Rejection::Notch);
+}
+
 #[test]
 fn a_compensated_load_runs_at_the_table_made_once_per_bearing_on_the_ideal_rig() {
     let dir = scratch("budget-compensated");

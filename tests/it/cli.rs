@@ -469,6 +469,35 @@ fn a_run_reports_its_uncertainty_and_the_strong_bound_makes_it_weak() {
 
 /// `alc check` on a campaign checks what it refers to: a missing rig, bearing or error file, and
 /// a test frequency or load outside the plant's limits, are each refused (exit 2) by name.
+/// `alc check` knows procedure profiles, shipped (by their folder) or anywhere (by their
+/// contents), and refuses a bad settle figure naming the file and the key.
+#[test]
+fn check_validates_procedure_profiles() {
+    let strict = profiles().join("procedures/alc-strict.toml");
+    let o = run(&["check", strict.to_str().unwrap()]);
+    assert_code(&o, 0, "alc-strict");
+    assert!(
+        stdout(&o).contains("procedure 'alc-strict': 7 iterations, 2 attempts, settle at 1e-6"),
+        "{}",
+        stdout(&o)
+    );
+    let root = scratch("check-procedure");
+    let bad = root.join("p.toml");
+    let text = std::fs::read_to_string(&strict).unwrap();
+    std::fs::write(
+        &bad,
+        text.replace("noise_factor = 1.5", "noise_factor = -1.0"),
+    )
+    .unwrap();
+    let o = run(&["check", bad.to_str().unwrap()]);
+    assert_code(&o, 2, "a negative noise factor");
+    let want = format!(
+        "{}: key 'settle.noise_factor': '-1' must be a finite positive number",
+        bad.display()
+    );
+    assert!(stderr(&o).contains(&want), "{}", stderr(&o));
+}
+
 #[test]
 fn check_on_a_campaign_checks_every_file_and_value_it_names() {
     let root = scratch("check-campaign");
@@ -589,7 +618,8 @@ fn alc_run_procedure_thesis_stops_at_the_accelerometer_noise() {
     ]);
     assert_code(&o, 2, "an unknown procedure");
     assert!(
-        stderr(&o).contains("unknown procedure 'nope': the valid ones are 'alc', 'thesis'"),
+        stderr(&o)
+            .contains("unknown procedure 'nope': the valid ones are 'alc', 'alc-strict', 'thesis'"),
         "{}",
         stderr(&o)
     );

@@ -511,6 +511,15 @@ impl Rejection {
             Rejection::ForceFree => "force-free",
         }
     }
+
+    /// The variant a profile spells `name`, or the reason it names none.
+    pub fn from_name(name: &str) -> Result<Self, String> {
+        match name {
+            "notch" => Ok(Rejection::Notch),
+            "force-free" => Ok(Rejection::ForceFree),
+            other => Err(format!("'{other}' is neither \"notch\" nor \"force-free\"")),
+        }
+    }
 }
 
 /// The rejection used when a rig profile leaves out `control.rejection`: still the notch. The
@@ -905,15 +914,8 @@ impl RigConfig {
         };
         let rejection = match k.rejection.as_deref() {
             None => DEFAULT_REJECTION,
-            Some("notch") => Rejection::Notch,
-            Some("force-free") => Rejection::ForceFree,
-            Some(other) => {
-                return Err(ProfileError::invalid(
-                    path,
-                    "control.rejection",
-                    format!("'{other}' is neither \"notch\" nor \"force-free\""),
-                ));
-            }
+            Some(name) => Rejection::from_name(name)
+                .map_err(|reason| ProfileError::invalid(path, "control.rejection", reason))?,
         };
         let control = ControlConfig {
             rejection,
