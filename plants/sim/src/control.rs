@@ -244,7 +244,7 @@ pub const CONTROLLER_STATES: usize = BASE_STATES + REJECTION_STATES;
 impl PairControllers {
     /// Control currents for gap errors `error_m`; the second value says whether a slew limit
     /// acted.
-    #[inline]
+    #[inline(always)]
     pub fn step(&mut self, error_m: [f64; 4]) -> ([f64; 4], bool) {
         let e = remove_component(error_m, self.twist);
         let inject = self.rejection_step();

@@ -259,14 +259,19 @@ pub struct ForceTable {
     /// Forces in newtons, row-major with one row per gap.
     force_n: Vec<f64>,
     /// Per cell (row-major, `(n_gap − 1) × (n_current − 1)`), what its bilinear interpolation
-    /// needs in one 32-byte record: `[f00, f01 − f00, f10, f11 − f10]`, where `f00` is the force
-    /// at the cell's low gap and low current, `f01` at low gap and high current, and so on. The
+    /// needs in one 32-byte record: `[f00, f10, f01 − f00, f11 − f10]`, where `f00` is the force
+    /// at the cell's low gap and low current, `f01` at low gap and high current, and so on (the
+    /// two gaps side by side, so that both are interpolated along the current at once). The
     /// differences are the ones the interpolation would take, so a lookup gives the same bits
     /// as from the nodes; it reads one record instead of two rows (issue 17: the lookups took
     /// 20 % of a campaign's CPU time).
     cells: Vec<[f64; 4]>,
     /// The index of the last cell along the gap and along the current axis.
     last_cell: [i32; 2],
+    /// [`Self::last_cell`] as floats, for [`Self::forces_n_in_current_range`].
+    last_cell_f: [f64; 2],
+    /// The number of cells along the current axis (`n_current − 1`), as a float.
+    row_cells_f: f64,
 }
 
 impl ForceTable {
@@ -287,6 +292,8 @@ impl ForceTable {
             inv_current_step_per_a: ((n_current - 1) as f64) / (current_max_a - current_min_a),
             cells: Self::cells(&force_n, n_gap, n_current),
             last_cell: [n_gap - 2, n_current - 2].map(|n| i32::try_from(n).unwrap_or(i32::MAX)),
+            last_cell_f: [n_gap - 2, n_current - 2].map(|n| n as f64),
+            row_cells_f: (n_current - 1) as f64,
             force_n,
         }
     }
@@ -298,7 +305,7 @@ impl ForceTable {
         for k in 0..n_gap - 1 {
             for j in 0..n_current - 1 {
                 let (f00, f01, f10, f11) = (at(k, j), at(k, j + 1), at(k + 1, j), at(k + 1, j + 1));
-                out.push([f00, f01 - f00, f10, f11 - f10]);
+                out.push([f00, f10, f01 - f00, f11 - f10]);
             }
         }
         out
@@ -573,6 +580,73 @@ impl ForceTable {
         (self.interpolate(g, current_a), g != gap_m)
     }
 
+    /// [`Self::force_n_in_current_range`] of `L` points at once, with one flag for all: the same
+    /// bits for each point, and whether any gap was clamped.
+    ///
+    /// This is the rig's hot path (eight lookups a step, issue 17): the per-point work up to the
+    /// cell's record is written lane by lane over arrays so that it compiles to packed
+    /// instructions, and it never converts a float to an integer but once per point. The cell
+    /// indices are found as floats: for `0 ≤ x < 2⁵¹`, `(x + 2⁵²) − 2⁵²` is `x` rounded to the
+    /// nearest integer, one less where that rounded up is `⌊x⌋`; the index is clamped to the
+    /// table as a float (the scalar lookup clamps the integer, the same value since the bounds
+    /// are integers and truncation and floor agree from 0 up), and the record's offset
+    /// `k (n_current − 1) + j`, an integer below 2³², is read off the low bits of `offset + 2⁵²`.
+    /// Each step is exact, so the fractions and the result have the scalar lookup's bits
+    /// (`tests::the_batch_lookup_gives_the_scalar_bits`).
+    #[inline(always)]
+    pub fn forces_n_in_current_range<const L: usize>(
+        &self,
+        gap_m: &[f64; L],
+        current_a: &[f64; L],
+    ) -> ([f64; L], bool) {
+        const TWO_52: f64 = 4_503_599_627_370_496.0;
+        // `⌊x⌋` of `x` clamped to `[0, hi]` (a NaN becomes 0, as the scalar cast makes it).
+        let cell = |x: f64, hi: f64| {
+            let x = if x > 0.0 { x } else { 0.0 };
+            let x = if x < hi { x } else { hi };
+            let r = (x + TWO_52) - TWO_52;
+            if r > x { r - 1.0 } else { r }
+        };
+        let mut clamped = false;
+        let mut u = [0.0; L];
+        let mut v = [0.0; L];
+        for l in 0..L {
+            // `Self::clamp` as selects, which compile to packed blends.
+            let x = gap_m[l];
+            let below = if x < self.gap_max_m {
+                x
+            } else {
+                self.gap_max_m
+            };
+            let g = if x > self.gap_min_m {
+                below
+            } else {
+                self.gap_min_m
+            };
+            clamped |= g != x;
+            u[l] = (g - self.gap_min_m) * self.inv_gap_step_per_m;
+            v[l] = (current_a[l] - self.current_min_a) * self.inv_current_step_per_a;
+        }
+        let mut at = [0.0; L];
+        for l in 0..L {
+            let k = cell(u[l], self.last_cell_f[0]);
+            let j = cell(v[l], self.last_cell_f[1]);
+            u[l] -= k;
+            v[l] -= j;
+            at[l] = (k * self.row_cells_f + j) + TWO_52;
+        }
+        let mut out = [0.0; L];
+        for l in 0..L {
+            // The low 32 bits of the mantissa hold the record's offset.
+            let index = at[l].to_bits() as u32 as usize;
+            let [f00, f10, d0, d1] = self.cells.get(index).copied().unwrap_or([0.0; 4]);
+            let low_gap_n = f00 + d0 * v[l];
+            let high_gap_n = f10 + d1 * v[l];
+            out[l] = low_gap_n + (high_gap_n - low_gap_n) * u[l];
+        }
+        (out, clamped)
+    }
+
     /// Clamps `x` to `[lo, hi]` with plain comparisons (cheaper than `f64::clamp`'s NaN rules);
     /// a NaN fails `>` and lands on the lower edge.
     #[inline(always)]
@@ -601,7 +675,7 @@ impl ForceTable {
         let j = (v as i32).max(0).min(self.last_cell[1]);
         let tu = u - f64::from(k);
         let tv = v - f64::from(j);
-        let [f00, d0, f10, d1] = self.cells[k as usize * (self.n_current - 1) + j as usize];
+        let [f00, f10, d0, d1] = self.cells[k as usize * (self.n_current - 1) + j as usize];
         let low_gap_n = f00 + d0 * tv;
         let high_gap_n = f10 + d1 * tv;
         low_gap_n + (high_gap_n - low_gap_n) * tu
@@ -1301,6 +1375,79 @@ mod tests {
         assert!(!table.force_n(1e-3, 8.0).1);
         assert!(!table.force_n(1e-4, 0.0).1);
         assert!(!table.force_n(7.3e-4, 2.345).1);
+    }
+
+    /// The rig's batch lookup against the scalar one, bit for bit, over a table from 0 A and
+    /// one whose current axis starts above 0 (a CSV table): points inside, on nodes and cell
+    /// edges, on and beyond the table's edges, and NaNs, in every lane of a batch of 8.
+    #[test]
+    fn the_batch_lookup_gives_the_scalar_bits() {
+        use rand::{RngExt, SeedableRng};
+        let mut offset_csv = String::from("gap_m\\current_a,0.25,0.75,1.25,1.75\n");
+        for gap_m in ["0.0001", "0.0003", "0.0005", "0.0007"] {
+            offset_csv.push_str(gap_m);
+            for i in [0.25, 0.75, 1.25, 1.75] {
+                let g: f64 = gap_m.parse().unwrap_or(f64::NAN);
+                offset_csv.push_str(&format!(",{}", 1e-7 * i * i / (g * g)));
+            }
+            offset_csv.push('\n');
+        }
+        let shifted = match parse(&offset_csv) {
+            Ok(t) => t,
+            Err(e) => panic!("{e}"),
+        };
+        assert_eq!(shifted.current_min_a(), 0.25);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(17);
+        for table in [fine_table(), shifted] {
+            let (g0, g1) = (table.gap_min_m(), table.gap_max_m());
+            let (i0, i1) = (table.current_min_a(), table.current_max_a());
+            let (dg, di) = (
+                (g1 - g0) / (table.n_gap() - 1) as f64,
+                (i1 - i0) / (table.n_current() - 1) as f64,
+            );
+            let mut points: Vec<(f64, f64)> = vec![
+                (g0, i0),
+                (g1, i1),
+                (g0 + 3.0 * dg, i0 + 2.0 * di),
+                (g1 - dg, i1 - di),
+                (g0 - 1e-5, i0),
+                (g1 + 1e-5, i1),
+                (0.5 * (g0 + g1), i1 + 0.7),
+                (0.5 * (g0 + g1), i0 - 0.3),
+                (f64::NAN, 0.5 * (i0 + i1)),
+                (0.5 * (g0 + g1), f64::NAN),
+                (f64::INFINITY, i0),
+                (f64::NEG_INFINITY, i1),
+            ];
+            for _ in 0..4000 {
+                let g = g0 + (g1 - g0) * rng.random_range(-0.05..1.05);
+                let i = i0 + (i1 - i0) * rng.random_range(-0.05..1.05);
+                points.push((g, i));
+            }
+            for batch in points.chunks(8) {
+                let mut gaps = [0.5 * (g0 + g1); 8];
+                let mut currents = [i0; 8];
+                for (l, &(g, i)) in batch.iter().enumerate() {
+                    gaps[l] = g;
+                    currents[l] = i;
+                }
+                let (forces, clamped) = table.forces_n_in_current_range(&gaps, &currents);
+                let mut any = false;
+                for l in 0..8 {
+                    let (f, c) = table.force_n_in_current_range(gaps[l], currents[l]);
+                    assert_eq!(
+                        forces[l].to_bits(),
+                        f.to_bits(),
+                        "gap {} current {}: {} against {f}",
+                        gaps[l],
+                        currents[l],
+                        forces[l]
+                    );
+                    any |= c;
+                }
+                assert_eq!(clamped, any);
+            }
+        }
     }
 
     #[test]

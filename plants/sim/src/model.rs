@@ -558,16 +558,28 @@ impl Stepper for BlockStepper {
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn step(&mut self, u: &[f64; INPUTS]) {
         let [a, b] = &mut self.x;
         let (from, to) = if self.cur == 0 { (&*a, b) } else { (&*b, a) };
         let k = &self.blocks;
-        k.k2.iter().for_each(|f| f.step(from, u, to));
-        k.k4.iter().for_each(|f| f.step(from, u, to));
-        k.k6.iter().for_each(|f| f.step(from, u, to));
-        k.k8.iter().for_each(|f| f.step(from, u, to));
-        k.any.iter().for_each(|b| b.step(from, u, to));
+        // Plain loops, not `for_each`: its closure is a function of its own that is not inlined
+        // into the AVX2 copy of the rig's step loop (`SimRig::run_block`).
+        for f in &k.k2 {
+            f.step(from, u, to);
+        }
+        for f in &k.k4 {
+            f.step(from, u, to);
+        }
+        for f in &k.k6 {
+            f.step(from, u, to);
+        }
+        for f in &k.k8 {
+            f.step(from, u, to);
+        }
+        for b in &k.any {
+            b.step(from, u, to);
+        }
         self.cur ^= 1;
     }
 }
@@ -665,6 +677,71 @@ mod tests {
         assert!(moving >= 16, "only {moving} states move");
         assert!(outputs.iter().all(|(_, lo, hi)| hi - lo > 0.0));
         eprintln!("fast vs dense: states {ws:e}, outputs {wo:e} of range");
+    }
+
+    /// `SimRig::run_block` on an AVX2 CPU runs a copy of the step loop compiled for AVX2; it
+    /// must give the baseline copy's bits, sample for sample: over the shakers' ramps and an
+    /// identification's worth of settled blocks, with the Table 2 errors and noise, every
+    /// channel, every flag and every state. (On a CPU without AVX2 both rigs run the baseline
+    /// copy and the test checks nothing new.)
+    #[test]
+    fn the_avx2_step_loop_gives_the_baseline_bits() {
+        use alc_plant::{Command, Plant, SampleBlock};
+
+        use crate::rig::{SimRig, Start};
+
+        let p = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../profiles");
+        let model = crate::load_model(
+            &p.join("rig/alctr-2017.toml"),
+            &p.join("bearings/soft.toml"),
+            Some(&p.join("errors/thesis-table2.toml")),
+        )
+        .unwrap();
+        let mut fast: SimRig<BlockStepper> =
+            SimRig::new(model.clone(), "dispatched", Start::Levitating).unwrap();
+        let mut base: SimRig<BlockStepper> =
+            SimRig::new(model.clone(), "baseline", Start::Levitating).unwrap();
+        for (id, kind) in crate::bench::commands(&model, 5).into_iter().enumerate() {
+            let c = |kind| Command {
+                id: id as u64 + 1,
+                kind,
+            };
+            assert!(fast.command(c(kind)).unwrap().accepted);
+            assert!(base.command(c(kind)).unwrap().accepted);
+        }
+        let bits = |b: &SampleBlock| -> Vec<u64> {
+            let mut v = Vec::new();
+            let mut push =
+                |ch: &[f64; alc_plant::BLOCK_LEN]| v.extend(ch.iter().map(|x| x.to_bits()));
+            b.gap_m.iter().for_each(&mut push);
+            b.coil_current_a.iter().for_each(&mut push);
+            b.accel_m_s2.iter().for_each(&mut push);
+            b.rel_disp_m.iter().for_each(&mut push);
+            b.shaker_force_n.iter().for_each(&mut push);
+            push(&b.truth_bearing_force_n);
+            push(&b.truth_housing_accel_m_s2);
+            v
+        };
+        let (mut bf, mut bb) = (SampleBlock::empty(), SampleBlock::empty());
+        for block in 0..250 {
+            fast.run_block(&mut bf);
+            base.run_block_portable(&mut bb);
+            assert_eq!(bf.header.flags, bb.header.flags, "block {block}");
+            assert!(bits(&bf) == bits(&bb), "block {block}: the samples differ");
+            for i in 0..STATES {
+                assert_eq!(
+                    fast.state(i).to_bits(),
+                    base.state(i).to_bits(),
+                    "state {i}"
+                );
+            }
+        }
+        // The comparison can fail: the rig moves.
+        assert!(
+            bf.coil_current_a[0]
+                .iter()
+                .any(|i| *i != bb.coil_current_a[0][0])
+        );
     }
 
     #[test]

@@ -741,7 +741,7 @@ impl<S: Stepper> SimRig<S> {
 
     /// Net upward force of each pair for housing displacement `hq` and control currents `ic`,
     /// with the clamp flags.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn magnet_forces(
         &self,
         hq: &[f64; 6],
@@ -754,10 +754,13 @@ impl<S: Stepper> SimRig<S> {
         let mut f = [0.0; 4];
         let mut cur = [0.0; 8];
         let mut sat = false;
-        let mut clamped = false;
         if !(on && m.rig.magnets.enabled) {
-            return (f, cur, sat, clamped);
+            return (f, cur, sat, false);
         }
+        // The eight lookups in one batch: the top coils' air gaps and currents in lanes 0 to 3,
+        // the bottom coils' in lanes 4 to 7.
+        let mut gaps = [0.0; 8];
+        let mut coils = [0.0; 8];
         for i in 0..4 {
             let z = z_of(&self.derived.act_rows[i], hq) - self.derived.act_z_offset_m[i];
             let top_cmd = m.bias_top_a + ic[i];
@@ -769,19 +772,23 @@ impl<S: Stepper> SimRig<S> {
             // unipolar amplifier's normal floor, not saturation: with the shipped 1.6 A bottom
             // bias it happens in nearly every block of a 350 N test.
             sat |= top_cmd > imax || bot_cmd > imax;
-            // `top` and `bot` lie in [0, imax], which the table covers (`RigModel::new`).
-            let (ft, ct) = m.table.force_n_in_current_range(g0 - z, top);
-            let (fb, cb) = m.table.force_n_in_current_range(g0 + z, bot);
-            clamped |= ct | cb;
-            f[i] = ft - fb;
+            gaps[i] = g0 - z;
+            gaps[4 + i] = g0 + z;
+            coils[i] = top;
+            coils[4 + i] = bot;
             cur[2 * i] = top;
             cur[2 * i + 1] = bot;
+        }
+        // The currents lie in [0, imax], which the table covers (`RigModel::new`).
+        let (forces, clamped) = m.table.forces_n_in_current_range(&gaps, &coils);
+        for i in 0..4 {
+            f[i] = forces[i] - forces[4 + i];
         }
         (f, cur, sat, clamped)
     }
 
     /// Upward contact force of the bars at each corner, and whether any bar touches.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn contact_forces(&self, hq: &[f64; 6], hv: &[f64; 6]) -> ([f64; 4], bool) {
         let t = &self.model.rig.touchdown;
         let mut f = [0.0; 4];
@@ -819,7 +826,7 @@ impl<S: Stepper> SimRig<S> {
     }
 
     /// Generalized housing inputs (z, α, β) of the magnet and contact forces.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn generalized(&self, fm: &[f64; 4], fc: &[f64; 4]) -> [f64; 3] {
         let mut g = [0.0; 3];
         for i in 0..4 {
@@ -834,7 +841,7 @@ impl<S: Stepper> SimRig<S> {
 
     /// [`Self::generalized`] without contact (every contact force 0, as when no bar touches):
     /// the same sums with their zero terms left out.
-    #[inline]
+    #[inline(always)]
     fn generalized_magnets(&self, fm: &[f64; 4]) -> [f64; 3] {
         let mut g = [0.0; 3];
         for (f, a) in fm.iter().zip(&self.derived.act_rows) {
@@ -980,7 +987,33 @@ impl<S: Stepper> SimRig<S> {
     /// [`crate::sensors::Acquisition`]), then its phase-lag delay, noise and range. The truth
     /// channel `truth_housing_accel_m_s2` is the housing CG's z acceleration through the same
     /// filter, with no error, delay, noise or range: what an ideal accelerometer at the CG reads.
+    ///
+    /// On an x86-64 CPU with AVX2 the block runs in a copy of the step loop compiled for AVX2
+    /// (chosen at run time, so the default build keeps running on any x86-64). It gives the
+    /// same bits as the baseline copy: Rust never fuses a multiply and an add on its own (no
+    /// FMA here) and never reorders a floating-point sum, so AVX2 only packs the same IEEE
+    /// operations into wider registers (`tests::the_avx2_step_loop_gives_the_baseline_bits`).
+    /// It runs about 25 % fewer instructions a step (issue 17; see `bench`).
     pub fn run_block(&mut self, out: &mut SampleBlock) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: `run_block_avx2` needs AVX2, which the CPU has (detected just above).
+            unsafe { self.run_block_avx2(out) };
+            return;
+        }
+        self.run_block_portable(out);
+    }
+
+    /// [`Self::run_block`]'s step loop compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn run_block_avx2(&mut self, out: &mut SampleBlock) {
+        self.run_block_portable(out);
+    }
+
+    /// [`Self::run_block`] in the baseline instruction set (inlined into the AVX2 copy).
+    #[inline(always)]
+    pub(crate) fn run_block_portable(&mut self, out: &mut SampleBlock) {
         let m = Arc::clone(&self.model);
         let rig = &m.rig;
         let mut flags = StatusFlags::default();
