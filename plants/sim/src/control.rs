@@ -177,7 +177,16 @@ impl Amplifier {
     #[inline]
     pub fn step(&mut self, command_a: f64) -> (f64, bool) {
         let delta = self.gain * (command_a - self.output_a);
-        let limited = delta.clamp(-self.max_step_a, self.max_step_a);
+        // `f64::clamp` without its check that the bounds are in order (a branch and a compare
+        // a step; `max_step_a` is a slew rate times a step, not negative): the same values,
+        // NaN included.
+        let limited = if delta < -self.max_step_a {
+            -self.max_step_a
+        } else if delta > self.max_step_a {
+            self.max_step_a
+        } else {
+            delta
+        };
         self.output_a += limited;
         (self.output_a, limited != delta)
     }
@@ -281,7 +290,7 @@ impl PairControllers {
 
     /// The rejection's currents for this sample, from the previous sample's gap errors and
     /// delivered currents (the force the magnets made over the last step).
-    #[inline]
+    #[inline(always)]
     fn rejection_step(&mut self) -> Option<[f64; 4]> {
         let r = self.rejection.as_mut()?;
         let prev_error_m = std::array::from_fn(|i| self.pid[i].prev_error_m);

@@ -607,7 +607,10 @@ impl ForceTable {
             let r = (x + TWO_52) - TWO_52;
             if r > x { r - 1.0 } else { r }
         };
-        let mut clamped = false;
+        // Whether a gap was clamped, as the OR of the bits of `g − x` without their signs: it
+        // is 0 exactly where `g == x` (two different finite floats never subtract to zero, an
+        // infinite or NaN gap gives an infinite or NaN difference), and an integer OR packs.
+        let mut moved = 0u64;
         let mut u = [0.0; L];
         let mut v = [0.0; L];
         for l in 0..L {
@@ -623,7 +626,7 @@ impl ForceTable {
             } else {
                 self.gap_min_m
             };
-            clamped |= g != x;
+            moved |= (g - x).to_bits() & !(1 << 63);
             u[l] = (g - self.gap_min_m) * self.inv_gap_step_per_m;
             v[l] = (current_a[l] - self.current_min_a) * self.inv_current_step_per_a;
         }
@@ -644,7 +647,7 @@ impl ForceTable {
             let high_gap_n = f10 + d1 * v[l];
             out[l] = low_gap_n + (high_gap_n - low_gap_n) * u[l];
         }
-        (out, clamped)
+        (out, moved != 0)
     }
 
     /// Clamps `x` to `[lo, hi]` with plain comparisons (cheaper than `f64::clamp`'s NaN rules);

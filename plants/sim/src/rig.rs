@@ -532,6 +532,19 @@ pub struct SimRig<S: Stepper = BlockStepper> {
     delay: Box<[f64; DELAY_LEN]>,
 }
 
+/// `x.clamp(0.0, hi)` for `hi ≥ 0` (the coils' current limit), without `f64::clamp`'s check of
+/// the bounds' order: the same values, NaN included.
+#[inline(always)]
+fn clamp_to(x: f64, hi: f64) -> f64 {
+    if x < 0.0 {
+        0.0
+    } else if x > hi {
+        hi
+    } else {
+        x
+    }
+}
+
 /// The z motion of a point from its z row `[0, 0, 1, y, −x, 0]` (see `model::z_row`).
 #[inline(always)]
 fn z_of(row: &[f64; 6], u: &[f64; 6]) -> f64 {
@@ -765,8 +778,8 @@ impl<S: Stepper> SimRig<S> {
             let z = z_of(&self.derived.act_rows[i], hq) - self.derived.act_z_offset_m[i];
             let top_cmd = m.bias_top_a + ic[i];
             let bot_cmd = m.bias_bottom_a - ic[i];
-            let top = top_cmd.clamp(0.0, imax);
-            let bot = bot_cmd.clamp(0.0, imax);
+            let top = clamp_to(top_cmd, imax);
+            let bot = clamp_to(bot_cmd, imax);
             // Saturated: a coil asks for more than its amplifier's current limit. A coil held
             // at 0 A (its bias and control current cancel, for part of a cycle) is the
             // unipolar amplifier's normal floor, not saturation: with the shipped 1.6 A bottom
@@ -1033,6 +1046,11 @@ impl<S: Stepper> SimRig<S> {
         // Most blocks have no ramp in progress: then the shakers' amplitudes are their targets
         // (the same values `Ramp::value` gives) for the whole block.
         let settled = self.ramps.iter().all(|r| r.settled(first));
+        let mut lag_weights = LagWeights::default();
+        // The channels of accelerometers the rig does not have.
+        for ch in out.accel_m_s2.iter_mut().skip(n_acc) {
+            *ch = [f64::NAN; BLOCK_LEN];
+        }
         let targets = self.ramps.map(|r| r.to);
         for n in 0..BLOCK_LEN {
             let k = self.k;
@@ -1104,7 +1122,7 @@ impl<S: Stepper> SimRig<S> {
                 let mut reading = read_row(row, &acc6);
                 if a == 0 {
                     self.delay[(k as usize) % DELAY_LEN] = reading;
-                    reading = self.delayed(k);
+                    reading = self.delayed(k, &mut lag_weights);
                 }
                 if self.errors.accel_noise_rms_m_s2 > 0.0 {
                     let z: f64 = StandardNormal.sample(&mut self.rng);
@@ -1115,9 +1133,6 @@ impl<S: Stepper> SimRig<S> {
                     reading = reading.clamp(-range, range);
                 }
                 out.accel_m_s2[a][n] = reading;
-            }
-            for a in n_acc..alc_plant::MAX_ACCELEROMETERS {
-                out.accel_m_s2[a][n] = f64::NAN;
             }
             for (ch, g) in out.gap_m.iter_mut().zip(gaps) {
                 ch[n] = g;
@@ -1158,8 +1173,8 @@ impl<S: Stepper> SimRig<S> {
     }
 
     /// Accelerometer 0's reading delayed by its phase lag (cubic Lagrange interpolation).
-    #[inline]
-    fn delayed(&self, k: u64) -> f64 {
+    #[inline(always)]
+    fn delayed(&self, k: u64, weights: &mut LagWeights) -> f64 {
         let d = self.derived.accel_delay;
         if d <= 0.0 {
             return self.delay[(k as usize) % DELAY_LEN];
@@ -1171,16 +1186,43 @@ impl<S: Stepper> SimRig<S> {
         }
         // `t ≥ 1` here, so truncation is the floor: the same bits as `t.floor()`, without the
         // call into libm that `floor` is on baseline x86-64 (no SSE4.1).
-        let i1 = t as i64 as u64;
-        let f = t - i1 as f64;
+        let floor = t as i64;
+        let f = t - floor as f64;
+        let i1 = floor as u64;
         let at = |j: u64| self.delay[(j as usize) % DELAY_LEN];
         let (p0, p1, p2, p3) = (at(i1 - 1), at(i1), at(i1 + 1), at((i1 + 2).min(k)));
-        // Lagrange through nodes −1, 0, 1, 2 at offset f.
-        let w0 = -f * (f - 1.0) * (f - 2.0) / 6.0;
-        let w1 = (f + 1.0) * (f - 1.0) * (f - 2.0) / 2.0;
-        let w2 = -(f + 1.0) * f * (f - 2.0) / 2.0;
-        let w3 = (f + 1.0) * f * (f - 1.0) / 6.0;
+        let [w0, w1, w2, w3] = weights.at(f);
         w0 * p0 + w1 * p1 + w2 * p2 + w3 * p3
+    }
+}
+
+/// The cubic Lagrange weights of [`SimRig::delayed`] for the last offset they were asked for.
+///
+/// The offset `f` is the fraction of `k − d` for a fixed delay `d`: within a binade of `k − d`
+/// the sample times lie on its float grid, so `f` has the same bits from one sample to the next
+/// and changes only where `k − d` crosses a power of 2. The weights (two divisions and a dozen
+/// other flops) are then computed once per block instead of once per sample, with the same bits.
+#[derive(Debug, Clone, Copy, Default)]
+struct LagWeights {
+    /// The bits of the offset the weights are for; `None` before the first.
+    offset_bits: Option<u64>,
+    weights: [f64; 4],
+}
+
+impl LagWeights {
+    /// The weights at offset `f` (Lagrange through nodes −1, 0, 1, 2).
+    #[inline(always)]
+    fn at(&mut self, f: f64) -> [f64; 4] {
+        if self.offset_bits != Some(f.to_bits()) {
+            self.weights = [
+                -f * (f - 1.0) * (f - 2.0) / 6.0,
+                (f + 1.0) * (f - 1.0) * (f - 2.0) / 2.0,
+                -(f + 1.0) * f * (f - 2.0) / 2.0,
+                (f + 1.0) * f * (f - 1.0) / 6.0,
+            ];
+            self.offset_bits = Some(f.to_bits());
+        }
+        self.weights
     }
 }
 
