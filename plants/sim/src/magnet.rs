@@ -639,13 +639,15 @@ impl ForceTable {
             at[l] = (k * self.row_cells_f + j) + TWO_52;
         }
         let mut out = [0.0; L];
+        let cells = self.cells.as_slice();
         for l in 0..L {
-            // The low 32 bits of the mantissa hold the record's offset.
+            // The low 32 bits of the mantissa hold the record's offset, always inside the table.
             let index = at[l].to_bits() as u32 as usize;
-            let [f00, f10, d0, d1] = self.cells.get(index).copied().unwrap_or([0.0; 4]);
-            let low_gap_n = f00 + d0 * v[l];
-            let high_gap_n = f10 + d1 * v[l];
-            out[l] = low_gap_n + (high_gap_n - low_gap_n) * u[l];
+            if let Some(&[f00, f10, d0, d1]) = cells.get(index) {
+                let low_gap_n = f00 + d0 * v[l];
+                let high_gap_n = f10 + d1 * v[l];
+                out[l] = low_gap_n + (high_gap_n - low_gap_n) * u[l];
+            }
         }
         (out, moved != 0)
     }

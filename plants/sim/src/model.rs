@@ -344,7 +344,7 @@ impl<const N: usize> Fixed<N> {
     }
 
     #[inline(always)]
-    fn step(&self, x: &[f64; STATES], u: &[f64; INPUTS], out: &mut [f64; STATES]) {
+    fn step(&self, x: &Buf, u: &[f64; INPUTS], out: &mut Buf) {
         let (Some(xs), Some(ys)) = (
             x.get(self.offset..self.offset + N),
             out.get_mut(self.offset..self.offset + N),
@@ -402,7 +402,7 @@ impl Block {
         }
     }
 
-    fn step(&self, x: &[f64; STATES], u: &[f64; INPUTS], out: &mut [f64; STATES]) {
+    fn step(&self, x: &Buf, u: &[f64; INPUTS], out: &mut Buf) {
         let xs = &x[self.offset..self.offset + self.size];
         let ni = self.inputs.len();
         for i in 0..self.size {
@@ -440,14 +440,21 @@ struct Kernels {
 #[derive(Debug, Clone)]
 pub struct BlockStepper {
     /// `perm[i]` = position of physical state `i` in the permuted state.
-    perm: [usize; STATES],
+    perm: [u8; STATES],
     blocks: Kernels,
     /// The block sizes in state order.
     sizes: Vec<usize>,
-    /// Two state buffers; `cur` says which holds the state.
-    x: [[f64; STATES]; 2],
+    /// Two state buffers; `cur` says which holds the state (in its first [`STATES`] entries).
+    x: [Buf; 2],
     cur: usize,
 }
+
+/// Entries of a state buffer of the fast stepper: [`STATES`] rounded up to a power of 2, so that
+/// a permuted index masked with `BUF − 1` needs no bounds check (the rig reads 18 states a step).
+const BUF: usize = 32;
+
+/// A state buffer of the fast stepper.
+type Buf = [f64; BUF];
 
 /// Connected components of the coupling graph of `a` (and of the inputs' targets, which do not
 /// couple states). Each component is a sorted list of state indices.
@@ -489,7 +496,7 @@ fn components(a: &DMatrix<f64>) -> Vec<Vec<usize>> {
 impl BlockStepper {
     fn build(a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) -> Self {
         let groups = components(a);
-        let mut perm = [0usize; STATES];
+        let mut perm = [0u8; STATES];
         let mut blocks = Kernels::default();
         let mut sizes = Vec::with_capacity(groups.len());
         let mut offset = 0;
@@ -499,7 +506,8 @@ impl BlockStepper {
             let sub_b = DMatrix::from_fn(size, INPUTS, |i, j| b[(g[i], j)]);
             let (phi, gam) = discretize(&sub_a, &sub_b, freq_rad_s, dt_s);
             for (k, &st) in g.iter().enumerate() {
-                perm[st] = offset + k;
+                // Below `STATES`, so it fits.
+                perm[st] = (offset + k) as u8;
             }
             match size {
                 2 => blocks.k2.push(Fixed::new(offset, &phi, &gam)),
@@ -515,7 +523,7 @@ impl BlockStepper {
             perm,
             blocks,
             sizes,
-            x: [[0.0; STATES]; 2],
+            x: [[0.0; BUF]; 2],
             cur: 0,
         }
     }
@@ -534,27 +542,29 @@ impl Stepper for BlockStepper {
     fn set_frequency(&mut self, a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) {
         let x = *self.raw();
         *self = Self::build(a, b, freq_rad_s, dt_s);
-        self.x[0] = x;
+        self.x[0][..STATES].copy_from_slice(&x);
     }
 
     #[inline]
     fn get(&self, i: usize) -> f64 {
         // `& 1`: the compiler then knows the buffer index is in bounds (`cur` is 0 or 1).
-        self.x[self.cur & 1][self.perm[i]]
+        self.x[self.cur & 1][usize::from(self.perm[i]) & (BUF - 1)]
     }
 
     fn index(&self, i: usize) -> usize {
-        self.perm[i]
+        usize::from(self.perm[i])
     }
 
     #[inline]
     fn raw(&self) -> &[f64; STATES] {
-        &self.x[self.cur & 1]
+        self.x[self.cur & 1]
+            .first_chunk::<STATES>()
+            .unwrap_or(&[0.0; STATES])
     }
 
     fn set_state(&mut self, x: &[f64; STATES]) {
         for (i, v) in x.iter().enumerate() {
-            self.x[self.cur][self.perm[i]] = *v;
+            self.x[self.cur & 1][usize::from(self.perm[i]) & (BUF - 1)] = *v;
         }
     }
 
