@@ -605,7 +605,11 @@ impl ForceTable {
             let x = if x > 0.0 { x } else { 0.0 };
             let x = if x < hi { x } else { hi };
             let r = (x + TWO_52) - TWO_52;
-            if r > x { r - 1.0 } else { r }
+            // One less where `r` rounded up, with bit operations rather than a compare (which
+            // LLVM turns into a branch per lane, mispredicted about every other step): the sign
+            // of `x − r` (never −0: equal values subtract to +0) as ±1, then `(±1 − 1)/2`.
+            let sign = f64::from_bits(((x - r).to_bits() & (1 << 63)) | 1f64.to_bits());
+            r + (sign - 1.0) * 0.5
         };
         // Whether a gap was clamped, as the OR of the bits of `g − x` without their signs: it
         // is 0 exactly where `g == x` (two different finite floats never subtract to zero, an
