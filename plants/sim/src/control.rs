@@ -358,9 +358,144 @@ impl PairControllers {
     }
 }
 
+/// [`PairControllers`] without a rejection, laid out lane by lane (each quantity of the four
+/// pairs side by side) so that a step of all four compiles to packed instructions: the rig's
+/// step loop runs a block of samples on a bank taken from its controllers and puts the state
+/// back at the end of the block (issue 17: the four pairs one after the other took about 180
+/// instructions a step, the bank about a third of that).
+///
+/// [`PairBank::step`] does the arithmetic of [`PairControllers::step`] operation for operation,
+/// so it gives the same bits (`tests::the_bank_steps_as_the_pair_controllers_do`).
+#[derive(Debug, Clone, Copy)]
+pub struct PairBank {
+    twist: [f64; 4],
+    kp_a_m: [f64; 4],
+    ki_dt: [f64; 4],
+    d_pole: [f64; 4],
+    d_gain: [f64; 4],
+    integral_a: [f64; 4],
+    derivative_a: [f64; 4],
+    prev_error_m: [f64; 4],
+    nb: [[f64; 4]; 3],
+    na: [[f64; 4]; 2],
+    ns: [[f64; 4]; 2],
+    gain: [f64; 4],
+    max_step_a: [f64; 4],
+    output_a: [f64; 4],
+}
+
+impl PairBank {
+    /// The bank of `c`, or `None` if `c` has a rejection (its step reads the pairs' state).
+    pub fn take(c: &PairControllers) -> Option<Self> {
+        if c.rejection.is_some() {
+            return None;
+        }
+        let (p, n, a) = (&c.pid, &c.notch, &c.amp);
+        Some(PairBank {
+            twist: c.twist,
+            kp_a_m: std::array::from_fn(|i| p[i].kp_a_m),
+            ki_dt: std::array::from_fn(|i| p[i].ki_dt),
+            d_pole: std::array::from_fn(|i| p[i].d_pole),
+            d_gain: std::array::from_fn(|i| p[i].d_gain),
+            integral_a: std::array::from_fn(|i| p[i].integral_a),
+            derivative_a: std::array::from_fn(|i| p[i].derivative_a),
+            prev_error_m: std::array::from_fn(|i| p[i].prev_error_m),
+            nb: std::array::from_fn(|k| std::array::from_fn(|i| n[i].b[k])),
+            na: std::array::from_fn(|k| std::array::from_fn(|i| n[i].a[k])),
+            ns: std::array::from_fn(|k| std::array::from_fn(|i| n[i].s[k])),
+            gain: std::array::from_fn(|i| a[i].gain),
+            max_step_a: std::array::from_fn(|i| a[i].max_step_a),
+            output_a: std::array::from_fn(|i| a[i].output_a),
+        })
+    }
+
+    /// Puts the bank's state (integrals, derivatives, last errors, notch states, amplifier
+    /// outputs) back into `c`, the controllers it was taken from.
+    pub fn put(&self, c: &mut PairControllers) {
+        for i in 0..4 {
+            c.pid[i].integral_a = self.integral_a[i];
+            c.pid[i].derivative_a = self.derivative_a[i];
+            c.pid[i].prev_error_m = self.prev_error_m[i];
+            c.notch[i].s = [self.ns[0][i], self.ns[1][i]];
+            c.amp[i].output_a = self.output_a[i];
+        }
+    }
+
+    /// [`PairControllers::step`] of the four pairs at once.
+    #[inline(always)]
+    pub fn step(&mut self, error_m: [f64; 4]) -> ([f64; 4], bool) {
+        let e = remove_component(error_m, self.twist);
+        let mut slewed = false;
+        for i in 0..4 {
+            // Pid::step
+            self.derivative_a[i] = self.d_pole[i] * self.derivative_a[i]
+                + self.d_gain[i] * (e[i] - self.prev_error_m[i]);
+            self.prev_error_m[i] = e[i];
+            let u = self.kp_a_m[i] * e[i] + self.integral_a[i] + self.derivative_a[i];
+            self.integral_a[i] += self.ki_dt[i] * e[i];
+            // Notch::step
+            let y = self.nb[0][i] * u + self.ns[0][i];
+            self.ns[0][i] = self.nb[1][i] * u - self.na[0][i] * y + self.ns[1][i];
+            self.ns[1][i] = self.nb[2][i] * u - self.na[1][i] * y;
+            // Amplifier::step
+            let delta = self.gain[i] * (y - self.output_a[i]);
+            let m = self.max_step_a[i];
+            let limited = if delta < -m {
+                -m
+            } else if delta > m {
+                m
+            } else {
+                delta
+            };
+            self.output_a[i] += limited;
+            slewed |= limited != delta;
+        }
+        (self.output_a, slewed)
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The bank against the pair controllers it was taken from, bit for bit, over errors that
+    /// drive the slew limit too, and its state put back equals theirs.
+    #[test]
+    fn the_bank_steps_as_the_pair_controllers_do() {
+        let dt = 1e-4;
+        let pid = Pid::new(2.75e4, 2.5e6, 35.0, 12566.0, dt);
+        let notch = Notch::new(650.0, 0.3, 0.05, dt);
+        let amp = Amplifier::new(12566.0, 2000.0, dt);
+        let mut c = PairControllers {
+            pid: [pid.clone(), pid.clone(), pid.clone(), pid],
+            notch: [notch.clone(), notch.clone(), notch.clone(), notch],
+            amp: [amp.clone(), amp.clone(), amp.clone(), amp],
+            twist: [0.5, -0.5, 0.5, -0.5],
+            rejection: None,
+        };
+        c.set_steady([1e-6, -2e-6, 3e-6, 0.0], [0.1, 0.2, -0.3, 0.4]);
+        let mut bank = match PairBank::take(&c) {
+            Some(b) => b,
+            None => panic!("no rejection, so a bank"),
+        };
+        let mut slews = 0;
+        for k in 0..3000 {
+            let t = k as f64 * dt;
+            let e = std::array::from_fn(|i| {
+                4e-5 * (650.0 * t + i as f64).sin() + if k % 700 < 5 { 2e-4 } else { 0.0 }
+            });
+            let (a, sa) = c.step(e);
+            let (b, sb) = bank.step(e);
+            assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "step {k}");
+            assert_eq!(sa, sb, "step {k}");
+            slews += usize::from(sa);
+        }
+        assert!(slews > 0, "the slew limit never acted");
+        let mut back = c.clone();
+        back.reset();
+        bank.put(&mut back);
+        assert_eq!(back, c);
+    }
 
     #[test]
     fn notch_depth_is_exact_at_its_frequency_and_unity_far_away() {

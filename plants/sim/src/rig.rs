@@ -18,7 +18,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::control::{Amplifier, Notch, PairControllers, Pid};
+use crate::control::{Amplifier, Notch, PairBank, PairControllers, Pid};
 use crate::magnet::{ForceTable, MagnetCircuit};
 use crate::model::{BlockStepper, INPUTS, Mechanics, STATES, Stepper, z_row};
 use crate::profile::{BearingConfig, ErrorModel, ProfileError, RigConfig};
@@ -1047,6 +1047,9 @@ impl<S: Stepper> SimRig<S> {
         // (the same values `Ramp::value` gives) for the whole block.
         let settled = self.ramps.iter().all(|r| r.settled(first));
         let mut lag_weights = LagWeights::default();
+        // The pair controllers lane by lane for the block (without a rejection), put back at
+        // its end; the same bits as stepping them one by one.
+        let mut bank = PairBank::take(&self.ctrl);
         // The channels of accelerometers the rig does not have.
         for ch in out.accel_m_s2.iter_mut().skip(n_acc) {
             *ch = [f64::NAN; BLOCK_LEN];
@@ -1068,7 +1071,10 @@ impl<S: Stepper> SimRig<S> {
             let ic = if self.levitating {
                 let r = self.gap_ref.value(k);
                 let e = std::array::from_fn(|i| r - gaps[i]);
-                let (ic, slewed) = self.ctrl.step(e);
+                let (ic, slewed) = match &mut bank {
+                    Some(b) => b.step(e),
+                    None => self.ctrl.step(e),
+                };
                 if slewed {
                     flags.set(StatusFlags::AMPLIFIER_SLEW_LIMITED);
                 }
@@ -1159,6 +1165,9 @@ impl<S: Stepper> SimRig<S> {
             self.stepper.step(&u);
             self.k += 1;
             (s, c) = (s * step_c + c * step_s, c * step_c - s * step_s);
+        }
+        if let Some(b) = &bank {
+            b.put(&mut self.ctrl);
         }
         out.header = alc_plant::BlockHeader {
             protocol_version: alc_plant::PROTOCOL_VERSION,
