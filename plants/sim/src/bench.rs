@@ -8,32 +8,60 @@
 //!
 //! # Measured cost of a step (issue 17, item 4)
 //!
-//! The fast stepper at this benchmark's test point, default build (baseline x86-64, no
-//! `target-cpu`), on the 2-vCPU KVM guest of the issue (Intel Xeon, Sapphire Rapids). The
-//! machine was shared with five other helpers' builds (load average 10 to 17), so the wall
-//! figures are mostly the other load's; the instruction count (callgrind, `run_block`
-//! inclusive over 20,000 steps; the guest has no hardware counters for `perf stat`) does not
-//! change with load, and the thread's CPU time changes much less than the wall time.
+//! The fast stepper at this benchmark's test point, default build (no `RUSTFLAGS`), on the
+//! 2-vCPU KVM guest of the issue (Intel Xeon, Sapphire Rapids, about 3.5 GHz, AVX2 + FMA +
+//! AVX-512), shared with another helper's builds and tests. Instructions: callgrind,
+//! `SimRig::run_block` inclusive over 10,000 steps (`ALC_BENCH_SECONDS=1 valgrind
+//! --tool=callgrind target/release/deps/plant-* block`; the guest has no hardware counters), which
+//! load does not change. Times: `alc bench`, whose first line is the wall figure; the thread's CPU
+//! time (`/proc/thread-self/schedstat`) advances in scheduler ticks of 4 ms on this guest, so at
+//! the default 10 s a repeat (10 to 15 ms) it is good to a tick only: use `--seconds 60`.
 //!
-//! | | instructions a step | CPU time a step, best (spread over 5 runs) | wall, best |
+//! | | instructions a step | `alc bench`, wall | load average |
 //! |---|---:|---:|---:|
-//! | before (commit 85a71f4) | 2,993 | 159 ns = 628× (159–199 ns) | 192–299 ns (load 1–3), 278 ns (load 10) |
-//! | after | 2,556 | 130 ns = 769× (130–158 ns) | 282 ns (load 10), 402 ns (load 16) |
+//! | before (commit ae0a4f2) | 2,405 | 150–159 ns = 630–680× (the issue's figures); 223 ns (CPU 151 ns) measured here | 2.4 |
+//! | batch table lookup, AVX2 copy of the step loop | 1,747 | | |
+//! | Lagrange weights cached, clamps as selects | 1,692 | | |
+//! | lookup interpolates in place, 32-wide state buffers | 1,558 | 112–143 ns (10 s) | 1.6–4.9 |
+//! | branch-free floor in the lookup | 1,470 | 111–115 ns (60 s) | 1.6 |
+//! | pair controllers lane by lane (`PairBank`) | 1,318 | 95–98 ns = 1,020–1,050× (`cargo bench`); 101–102 ns = 976–994× (`alc bench --seconds 60`) | 1.7–3.7 |
 //!
-//! Where the step went before, by instructions: the 8 force-table lookups ~590 (the
-//! f64 ↔ `usize` conversions alone ~250: baseline x86-64 has no single instruction for them,
-//! hence the `i32` cell indices), the output rows ~330 (dense 24-term dot products of rows
-//! that reach 4 states), the block kernels ~275 (a quarter of it the per-block `match` and
-//! permuted reads), the pair controllers ~210 (PID, notch, amplifier: `control.rs`, not
-//! changed here), the Gaussian noise ~100 (the stream is pinned by the golden campaign), the
-//! rest the sensors, ramps and contact checks. The state update is already block-diagonal in
-//! physical coordinates (z, x–β, y–α, γ: 4 + 8 + 8 + 4 states, ~200 multiply-adds); the modal
-//! form of `guides/performance.md` would halve that but would make every sensor and force
-//! output a row over whole blocks of modal states, which costs more than it saves here; and
-//! computing the next gaps ahead shortens a latency chain this step is not bound by (2,556
-//! instructions in 130 ns is about 20 a nanosecond, several a cycle at any clock of this
-//! machine). So the target of 1000× (100 ns a step) is not met in the default build: at this
-//! rate it needs about 2,000 instructions a step.
+//! What changed, in order of the instructions it saved:
+//! - The step loop runs in a copy compiled for AVX2, chosen at run time
+//!   (`is_x86_feature_detected!`, [`SimRig::run_block`](crate::rig::SimRig::run_block)), with
+//!   the hot callees inlined into it. No FMA: Rust never contracts `a * b + c` on its own and
+//!   never reorders a sum, so the copy gives the baseline copy's bits
+//!   (`model::tests::the_avx2_step_loop_gives_the_baseline_bits`), and a run is the same on
+//!   every x86-64 machine and thread count. (FMA would change the rounding, and the explicit
+//!   `mul_add` it needs is a libm call on a CPU without it.)
+//! - The eight force-table lookups run as one batch
+//!   ([`ForceTable::forces_n_in_current_range`](crate::magnet::ForceTable::forces_n_in_current_range)):
+//!   the cell indices are found with exact float arithmetic instead of saturating `f64 → i32`
+//!   casts, branch-free (a compare became a branch per lane, mispredicted about every other
+//!   step), and each point is interpolated where its 32-byte cell record is loaded. Same bits as
+//!   the scalar lookup (`magnet::tests::the_batch_lookup_gives_the_scalar_bits`).
+//! - The four PID + notch + amplifier loops step lane by lane
+//!   ([`PairBank`](crate::control::PairBank), taken for a block and put back at its end; not
+//!   with a force-free rejection). Same bits (`control::tests::the_bank_steps_as_the_pair_controllers_do`).
+//! - Smaller: the accelerometer delay's Lagrange weights computed once per block (their offset
+//!   changes only where `k − d` crosses a power of 2), `f64::clamp`'s bounds check out of the
+//!   slew limit and the coil clamps, the fast stepper's state reads masked instead of
+//!   bounds-checked (buffers of 32), the NaN channels of missing accelerometers filled once a
+//!   block.
+//!
+//! Where the 1,318 instructions of a step go now (callgrind's attribution of inlined code to
+//! source files, so approximate): the Gaussian noise about 170 (three normals a step: ChaCha's
+//! block refill and the ziggurat; the stream is pinned by the golden campaign), the force-table
+//! batch about 190 plus 40 for its gaps and currents, the block kernels and state reads about
+//! 150, the pair controllers about 60, the accelerometer filter and delay about 70, and the rest
+//! (sensor rows, shaker phase and inputs, contact check, the 20 stores of a sample, loop and
+//! bounds code) about 600. The state update is already block-diagonal in physical coordinates
+//! (z, x–β, y–α, γ: 4 + 8 + 8 + 4 states); the modal form of `guides/performance.md` would make
+//! every sensor and force output a row over whole blocks of modal states, and computing the
+//! next gaps ahead pays only with FMA (guides/performance.md), which this build does not use.
+//! The dense stepper stays the oracle: the fast one follows it to 3.5e-11 of each state's range
+//! and 1.5e-12 of each output's over an identification
+//! (`model::tests::the_fast_stepper_follows_the_dense_oracle_over_an_identification`).
 
 use std::sync::Arc;
 use std::time::{Duration, Instant};

@@ -602,9 +602,10 @@ mod tests {
     /// than one identification's plant time (about 2.3 s at 650 rad/s) with both shakers on and
     /// the Table 2 errors: every state at every block boundary and every output channel at every
     /// sample agrees to 1e-9 of that signal's range over the run.
-    #[test]
-    fn the_fast_stepper_follows_the_dense_oracle_over_an_identification() {
-        use alc_plant::{Command, Plant, SampleBlock};
+    /// Two rigs of the shipped profiles with the Table 2 errors, each sent the benchmark's
+    /// commands with error seed `seed`.
+    fn two_rigs<A: Stepper, B: Stepper>(seed: u64) -> (crate::SimRig<A>, crate::SimRig<B>) {
+        use alc_plant::{Command, Plant};
 
         use crate::rig::{SimRig, Start};
 
@@ -615,18 +616,24 @@ mod tests {
             Some(&p.join("errors/thesis-table2.toml")),
         )
         .unwrap();
-        let mut fast: SimRig<BlockStepper> =
-            SimRig::new(model.clone(), "fast", Start::Levitating).unwrap();
-        let mut dense: SimRig<DenseStepper> =
-            SimRig::new(model.clone(), "dense", Start::Levitating).unwrap();
-        for (id, kind) in crate::bench::commands(&model, 3).into_iter().enumerate() {
+        let mut a: SimRig<A> = SimRig::new(model.clone(), "a", Start::Levitating).unwrap();
+        let mut b: SimRig<B> = SimRig::new(model.clone(), "b", Start::Levitating).unwrap();
+        for (id, kind) in crate::bench::commands(&model, seed).into_iter().enumerate() {
             let c = |kind| Command {
                 id: id as u64 + 1,
                 kind,
             };
-            assert!(fast.command(c(kind)).unwrap().accepted);
-            assert!(dense.command(c(kind)).unwrap().accepted);
+            assert!(a.command(c(kind)).unwrap().accepted);
+            assert!(b.command(c(kind)).unwrap().accepted);
         }
+        (a, b)
+    }
+
+    #[test]
+    fn the_fast_stepper_follows_the_dense_oracle_over_an_identification() {
+        use alc_plant::SampleBlock;
+
+        let (mut fast, mut dense) = two_rigs::<BlockStepper, DenseStepper>(3);
         // Signals: 24 states (block ends), then the output channels (every sample).
         let channels = |b: &SampleBlock| -> Vec<[f64; alc_plant::BLOCK_LEN]> {
             let mut v = b.gap_m.to_vec();
@@ -696,29 +703,9 @@ mod tests {
     /// copy and the test checks nothing new.)
     #[test]
     fn the_avx2_step_loop_gives_the_baseline_bits() {
-        use alc_plant::{Command, Plant, SampleBlock};
+        use alc_plant::SampleBlock;
 
-        use crate::rig::{SimRig, Start};
-
-        let p = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../profiles");
-        let model = crate::load_model(
-            &p.join("rig/alctr-2017.toml"),
-            &p.join("bearings/soft.toml"),
-            Some(&p.join("errors/thesis-table2.toml")),
-        )
-        .unwrap();
-        let mut fast: SimRig<BlockStepper> =
-            SimRig::new(model.clone(), "dispatched", Start::Levitating).unwrap();
-        let mut base: SimRig<BlockStepper> =
-            SimRig::new(model.clone(), "baseline", Start::Levitating).unwrap();
-        for (id, kind) in crate::bench::commands(&model, 5).into_iter().enumerate() {
-            let c = |kind| Command {
-                id: id as u64 + 1,
-                kind,
-            };
-            assert!(fast.command(c(kind)).unwrap().accepted);
-            assert!(base.command(c(kind)).unwrap().accepted);
-        }
+        let (mut fast, mut base) = two_rigs::<BlockStepper, BlockStepper>(5);
         let bits = |b: &SampleBlock| -> Vec<u64> {
             let mut v = Vec::new();
             let mut push =
