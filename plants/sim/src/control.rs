@@ -426,13 +426,13 @@ impl PairBank {
     pub fn step(&mut self, error_m: [f64; 4]) -> ([f64; 4], bool) {
         let e = remove_component(error_m, self.twist);
         let mut slewed = false;
-        for i in 0..4 {
+        for (i, &e) in e.iter().enumerate() {
             // Pid::step
-            self.derivative_a[i] = self.d_pole[i] * self.derivative_a[i]
-                + self.d_gain[i] * (e[i] - self.prev_error_m[i]);
-            self.prev_error_m[i] = e[i];
-            let u = self.kp_a_m[i] * e[i] + self.integral_a[i] + self.derivative_a[i];
-            self.integral_a[i] += self.ki_dt[i] * e[i];
+            self.derivative_a[i] =
+                self.d_pole[i] * self.derivative_a[i] + self.d_gain[i] * (e - self.prev_error_m[i]);
+            self.prev_error_m[i] = e;
+            let u = self.kp_a_m[i] * e + self.integral_a[i] + self.derivative_a[i];
+            self.integral_a[i] += self.ki_dt[i] * e;
             // Notch::step
             let y = self.nb[0][i] * u + self.ns[0][i];
             self.ns[0][i] = self.nb[1][i] * u - self.na[0][i] * y + self.ns[1][i];
