@@ -545,6 +545,30 @@ fn clamp_to(x: f64, hi: f64) -> f64 {
     }
 }
 
+/// The z rows of four points by column, so that their four z motions are computed side by
+/// side: `ZRows::z` gives [`z_of`] of each row, operation for operation.
+#[derive(Debug, Clone, Copy)]
+struct ZRows {
+    /// Each row's coefficient of α (`row[3]`).
+    alpha: [f64; 4],
+    /// Each row's coefficient of β (`row[4]`).
+    beta: [f64; 4],
+}
+
+impl ZRows {
+    fn of(rows: &[[f64; 6]; 4]) -> Self {
+        ZRows {
+            alpha: rows.map(|r| r[3]),
+            beta: rows.map(|r| r[4]),
+        }
+    }
+
+    #[inline(always)]
+    fn z(&self, u: &[f64; 6]) -> [f64; 4] {
+        std::array::from_fn(|i| u[2] + self.alpha[i] * u[3] + self.beta[i] * u[4])
+    }
+}
+
 /// The z motion of a point from its z row `[0, 0, 1, y, −x, 0]` (see `model::z_row`).
 #[inline(always)]
 fn z_of(row: &[f64; 6], u: &[f64; 6]) -> f64 {
@@ -761,6 +785,18 @@ impl<S: Stepper> SimRig<S> {
         ic: &[f64; 4],
         on: bool,
     ) -> ([f64; 4], [f64; 8], bool, bool) {
+        self.magnet_forces_at(&ZRows::of(&self.derived.act_rows).z(hq), ic, on)
+    }
+
+    /// [`Self::magnet_forces`] from the z motions of the actuator points (`ZRows::z` of the
+    /// actuator rows), which the step loop computes side by side.
+    #[inline(always)]
+    fn magnet_forces_at(
+        &self,
+        act_z: &[f64; 4],
+        ic: &[f64; 4],
+        on: bool,
+    ) -> ([f64; 4], [f64; 8], bool, bool) {
         let m = &self.model;
         let g0 = m.rig.magnets.nominal_gap_m;
         let imax = m.rig.magnets.current_limit_a;
@@ -775,7 +811,7 @@ impl<S: Stepper> SimRig<S> {
         let mut gaps = [0.0; 8];
         let mut coils = [0.0; 8];
         for i in 0..4 {
-            let z = z_of(&self.derived.act_rows[i], hq) - self.derived.act_z_offset_m[i];
+            let z = act_z[i] - self.derived.act_z_offset_m[i];
             let top_cmd = m.bias_top_a + ic[i];
             let bot_cmd = m.bias_bottom_a - ic[i];
             let top = clamp_to(top_cmd, imax);
@@ -801,8 +837,16 @@ impl<S: Stepper> SimRig<S> {
     }
 
     /// Upward contact force of the bars at each corner, and whether any bar touches.
+    ///
+    /// `bar_z` holds the z motions of the bar corners (`ZRows::z` of the bar rows), which the
+    /// step loop computes side by side.
     #[inline(always)]
-    pub(crate) fn contact_forces(&self, hq: &[f64; 6], hv: &[f64; 6]) -> ([f64; 4], bool) {
+    fn contact_forces_at(
+        &self,
+        bar_z: &[f64; 4],
+        hq: &[f64; 6],
+        hv: &[f64; 6],
+    ) -> ([f64; 4], bool) {
         let t = &self.model.rig.touchdown;
         let mut f = [0.0; 4];
         let mut touch = false;
@@ -812,17 +856,12 @@ impl<S: Stepper> SimRig<S> {
         let g0 = self.model.rig.magnets.nominal_gap_m;
         // Far from every bar (the usual case while levitating): no contact to compute.
         let reach = g0 - t.clearance_m;
-        let z_max = self
-            .derived
-            .bar_rows
-            .iter()
-            .map(|row| z_of(row, hq).abs())
-            .fold(0.0, f64::max);
+        let z_max = bar_z.iter().map(|z| z.abs()).fold(0.0, f64::max);
         if z_max < reach {
             return (f, touch);
         }
-        for (fi, row) in f.iter_mut().zip(&self.derived.bar_rows) {
-            let z = z_of(row, hq);
+        for ((fi, row), &z) in f.iter_mut().zip(&self.derived.bar_rows).zip(bar_z) {
+            debug_assert_eq!(z.to_bits(), z_of(row, hq).to_bits());
             let zd = z_of(row, hv);
             let bottom_pen = t.clearance_m - (g0 + z);
             if bottom_pen > 0.0 {
@@ -1050,6 +1089,9 @@ impl<S: Stepper> SimRig<S> {
         // The pair controllers lane by lane for the block (without a rejection), put back at
         // its end; the same bits as stepping them one by one.
         let mut bank = PairBank::take(&self.ctrl);
+        // The actuator points' and the bar corners' z rows by column, for the block.
+        let act_z = ZRows::of(&self.derived.act_rows);
+        let bar_z = ZRows::of(&self.derived.bar_rows);
         // The channels of accelerometers the rig does not have.
         for ch in out.accel_m_s2.iter_mut().skip(n_acc) {
             *ch = [f64::NAN; BLOCK_LEN];
@@ -1083,14 +1125,15 @@ impl<S: Stepper> SimRig<S> {
             } else {
                 [0.0; 4]
             };
-            let (fm, cur, sat, clamped) = self.magnet_forces(&hq, &ic, self.levitating);
+            let (fm, cur, sat, clamped) =
+                self.magnet_forces_at(&act_z.z(&hq), &ic, self.levitating);
             if sat {
                 flags.set(StatusFlags::CURRENT_SATURATED);
             }
             if clamped {
                 flags.set(StatusFlags::TABLE_CLAMPED);
             }
-            let (fc, touch) = self.contact_forces(&hq, &hv);
+            let (fc, touch) = self.contact_forces_at(&bar_z.z(&hq), &hq, &hv);
             if touch {
                 flags.set(StatusFlags::TOUCHDOWN);
             }
