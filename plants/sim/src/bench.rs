@@ -25,6 +25,12 @@
 //! | lookup interpolates in place, 32-wide state buffers | 1,558 | 112–143 ns (10 s) | 1.6–4.9 |
 //! | branch-free floor in the lookup | 1,470 | 111–115 ns (60 s) | 1.6 |
 //! | pair controllers lane by lane (`PairBank`) | 1,318 | 95–98 ns = 1,020–1,050× (`cargo bench`); 101–102 ns = 976–994× (`alc bench --seconds 60`) | 1.7–3.7 |
+//! | actuator and bar z motions side by side (`ZRows`) | 1,303 | 104–161 ns (10 s), 105–111 ns (60 s) | 3.2–3.4 |
+//!
+//! The wall figures move with the other load far more than the instruction counts do: when the
+//! other helper's campaign ran on both vCPUs (load 3 to 5) the thread's CPU time rose with the
+//! wall time (from about 80 ns to 106–160 ns a step), as it does when the two vCPUs share a
+//! physical core, so only the figures taken at the lowest load say what a step costs.
 //!
 //! What changed, in order of the instructions it saved:
 //! - The step loop runs in a copy compiled for AVX2, chosen at run time
@@ -49,10 +55,10 @@
 //!   bounds-checked (buffers of 32), the NaN channels of missing accelerometers filled once a
 //!   block.
 //!
-//! Where the 1,318 instructions of a step go now (callgrind's attribution of inlined code to
+//! Where the 1,303 instructions of a step go now (callgrind's attribution of inlined code to
 //! source files, so approximate): the Gaussian noise about 170 (three normals a step: ChaCha's
 //! block refill and the ziggurat; the stream is pinned by the golden campaign), the force-table
-//! batch about 190 plus 40 for its gaps and currents, the block kernels and state reads about
+//! batch about 190 plus 30 for its gaps and currents, the block kernels and state reads about
 //! 150, the pair controllers about 60, the accelerometer filter and delay about 70, and the rest
 //! (sensor rows, shaker phase and inputs, contact check, the 20 stores of a sample, loop and
 //! bounds code) about 600. The state update is already block-diagonal in physical coordinates
