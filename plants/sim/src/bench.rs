@@ -30,7 +30,10 @@
 //! The wall figures move with the other load far more than the instruction counts do: when the
 //! other helper's campaign ran on both vCPUs (load 3 to 5) the thread's CPU time rose with the
 //! wall time (from about 80 ns to 106–160 ns a step), as it does when the two vCPUs share a
-//! physical core, so only the figures taken at the lowest load say what a step costs.
+//! physical core, so only the figures taken at the lowest load say what a step costs. At the
+//! end (load 0.4, nothing else running) `taskset -c 1 alc bench --seconds 60` gave 106–109 ns
+//! (920–940×) and `taskset -c 0` 109–155 ns: the guest's two vCPUs do not run at the same speed
+//! from one minute to the next, and at the best moment (load 1.7) the same code took 95–98 ns.
 //!
 //! What changed, in order of the instructions it saved:
 //! - The step loop runs in a copy compiled for AVX2, chosen at run time
