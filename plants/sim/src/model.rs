@@ -344,7 +344,7 @@ impl<const N: usize> Fixed<N> {
     }
 
     #[inline(always)]
-    fn step(&self, x: &[f64; STATES], u: &[f64; INPUTS], out: &mut [f64; STATES]) {
+    fn step(&self, x: &Buf, u: &[f64; INPUTS], out: &mut Buf) {
         let (Some(xs), Some(ys)) = (
             x.get(self.offset..self.offset + N),
             out.get_mut(self.offset..self.offset + N),
@@ -402,7 +402,7 @@ impl Block {
         }
     }
 
-    fn step(&self, x: &[f64; STATES], u: &[f64; INPUTS], out: &mut [f64; STATES]) {
+    fn step(&self, x: &Buf, u: &[f64; INPUTS], out: &mut Buf) {
         let xs = &x[self.offset..self.offset + self.size];
         let ni = self.inputs.len();
         for i in 0..self.size {
@@ -440,14 +440,21 @@ struct Kernels {
 #[derive(Debug, Clone)]
 pub struct BlockStepper {
     /// `perm[i]` = position of physical state `i` in the permuted state.
-    perm: [usize; STATES],
+    perm: [u8; STATES],
     blocks: Kernels,
     /// The block sizes in state order.
     sizes: Vec<usize>,
-    /// Two state buffers; `cur` says which holds the state.
-    x: [[f64; STATES]; 2],
+    /// Two state buffers; `cur` says which holds the state (in its first [`STATES`] entries).
+    x: [Buf; 2],
     cur: usize,
 }
+
+/// Entries of a state buffer of the fast stepper: [`STATES`] rounded up to a power of 2, so that
+/// a permuted index masked with `BUF − 1` needs no bounds check (the rig reads 18 states a step).
+const BUF: usize = 32;
+
+/// A state buffer of the fast stepper.
+type Buf = [f64; BUF];
 
 /// Connected components of the coupling graph of `a` (and of the inputs' targets, which do not
 /// couple states). Each component is a sorted list of state indices.
@@ -489,7 +496,7 @@ fn components(a: &DMatrix<f64>) -> Vec<Vec<usize>> {
 impl BlockStepper {
     fn build(a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) -> Self {
         let groups = components(a);
-        let mut perm = [0usize; STATES];
+        let mut perm = [0u8; STATES];
         let mut blocks = Kernels::default();
         let mut sizes = Vec::with_capacity(groups.len());
         let mut offset = 0;
@@ -499,7 +506,8 @@ impl BlockStepper {
             let sub_b = DMatrix::from_fn(size, INPUTS, |i, j| b[(g[i], j)]);
             let (phi, gam) = discretize(&sub_a, &sub_b, freq_rad_s, dt_s);
             for (k, &st) in g.iter().enumerate() {
-                perm[st] = offset + k;
+                // Below `STATES`, so it fits.
+                perm[st] = (offset + k) as u8;
             }
             match size {
                 2 => blocks.k2.push(Fixed::new(offset, &phi, &gam)),
@@ -515,7 +523,7 @@ impl BlockStepper {
             perm,
             blocks,
             sizes,
-            x: [[0.0; STATES]; 2],
+            x: [[0.0; BUF]; 2],
             cur: 0,
         }
     }
@@ -534,40 +542,54 @@ impl Stepper for BlockStepper {
     fn set_frequency(&mut self, a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) {
         let x = *self.raw();
         *self = Self::build(a, b, freq_rad_s, dt_s);
-        self.x[0] = x;
+        self.x[0][..STATES].copy_from_slice(&x);
     }
 
     #[inline]
     fn get(&self, i: usize) -> f64 {
         // `& 1`: the compiler then knows the buffer index is in bounds (`cur` is 0 or 1).
-        self.x[self.cur & 1][self.perm[i]]
+        self.x[self.cur & 1][usize::from(self.perm[i]) & (BUF - 1)]
     }
 
     fn index(&self, i: usize) -> usize {
-        self.perm[i]
+        usize::from(self.perm[i])
     }
 
     #[inline]
     fn raw(&self) -> &[f64; STATES] {
-        &self.x[self.cur & 1]
+        self.x[self.cur & 1]
+            .first_chunk::<STATES>()
+            .unwrap_or(&[0.0; STATES])
     }
 
     fn set_state(&mut self, x: &[f64; STATES]) {
         for (i, v) in x.iter().enumerate() {
-            self.x[self.cur][self.perm[i]] = *v;
+            self.x[self.cur & 1][usize::from(self.perm[i]) & (BUF - 1)] = *v;
         }
     }
 
-    #[inline]
+    #[inline(always)]
     fn step(&mut self, u: &[f64; INPUTS]) {
         let [a, b] = &mut self.x;
         let (from, to) = if self.cur == 0 { (&*a, b) } else { (&*b, a) };
         let k = &self.blocks;
-        k.k2.iter().for_each(|f| f.step(from, u, to));
-        k.k4.iter().for_each(|f| f.step(from, u, to));
-        k.k6.iter().for_each(|f| f.step(from, u, to));
-        k.k8.iter().for_each(|f| f.step(from, u, to));
-        k.any.iter().for_each(|b| b.step(from, u, to));
+        // Plain loops, not `for_each`: its closure is a function of its own that is not inlined
+        // into the AVX2 copy of the rig's step loop (`SimRig::run_block`).
+        for f in &k.k2 {
+            f.step(from, u, to);
+        }
+        for f in &k.k4 {
+            f.step(from, u, to);
+        }
+        for f in &k.k6 {
+            f.step(from, u, to);
+        }
+        for f in &k.k8 {
+            f.step(from, u, to);
+        }
+        for b in &k.any {
+            b.step(from, u, to);
+        }
         self.cur ^= 1;
     }
 }
@@ -580,9 +602,10 @@ mod tests {
     /// than one identification's plant time (about 2.3 s at 650 rad/s) with both shakers on and
     /// the Table 2 errors: every state at every block boundary and every output channel at every
     /// sample agrees to 1e-9 of that signal's range over the run.
-    #[test]
-    fn the_fast_stepper_follows_the_dense_oracle_over_an_identification() {
-        use alc_plant::{Command, Plant, SampleBlock};
+    /// Two rigs of the shipped profiles with the Table 2 errors, each sent the benchmark's
+    /// commands with error seed `seed`.
+    fn two_rigs<A: Stepper, B: Stepper>(seed: u64) -> (crate::SimRig<A>, crate::SimRig<B>) {
+        use alc_plant::{Command, Plant};
 
         use crate::rig::{SimRig, Start};
 
@@ -593,18 +616,24 @@ mod tests {
             Some(&p.join("errors/thesis-table2.toml")),
         )
         .unwrap();
-        let mut fast: SimRig<BlockStepper> =
-            SimRig::new(model.clone(), "fast", Start::Levitating).unwrap();
-        let mut dense: SimRig<DenseStepper> =
-            SimRig::new(model.clone(), "dense", Start::Levitating).unwrap();
-        for (id, kind) in crate::bench::commands(&model, 3).into_iter().enumerate() {
+        let mut a: SimRig<A> = SimRig::new(model.clone(), "a", Start::Levitating).unwrap();
+        let mut b: SimRig<B> = SimRig::new(model.clone(), "b", Start::Levitating).unwrap();
+        for (id, kind) in crate::bench::commands(&model, seed).into_iter().enumerate() {
             let c = |kind| Command {
                 id: id as u64 + 1,
                 kind,
             };
-            assert!(fast.command(c(kind)).unwrap().accepted);
-            assert!(dense.command(c(kind)).unwrap().accepted);
+            assert!(a.command(c(kind)).unwrap().accepted);
+            assert!(b.command(c(kind)).unwrap().accepted);
         }
+        (a, b)
+    }
+
+    #[test]
+    fn the_fast_stepper_follows_the_dense_oracle_over_an_identification() {
+        use alc_plant::SampleBlock;
+
+        let (mut fast, mut dense) = two_rigs::<BlockStepper, DenseStepper>(3);
         // Signals: 24 states (block ends), then the output channels (every sample).
         let channels = |b: &SampleBlock| -> Vec<[f64; alc_plant::BLOCK_LEN]> {
             let mut v = b.gap_m.to_vec();
@@ -665,6 +694,51 @@ mod tests {
         assert!(moving >= 16, "only {moving} states move");
         assert!(outputs.iter().all(|(_, lo, hi)| hi - lo > 0.0));
         eprintln!("fast vs dense: states {ws:e}, outputs {wo:e} of range");
+    }
+
+    /// `SimRig::run_block` on an AVX2 CPU runs a copy of the step loop compiled for AVX2; it
+    /// must give the baseline copy's bits, sample for sample: over the shakers' ramps and an
+    /// identification's worth of settled blocks, with the Table 2 errors and noise, every
+    /// channel, every flag and every state. (On a CPU without AVX2 both rigs run the baseline
+    /// copy and the test checks nothing new.)
+    #[test]
+    fn the_avx2_step_loop_gives_the_baseline_bits() {
+        use alc_plant::SampleBlock;
+
+        let (mut fast, mut base) = two_rigs::<BlockStepper, BlockStepper>(5);
+        let bits = |b: &SampleBlock| -> Vec<u64> {
+            let mut v = Vec::new();
+            let mut push =
+                |ch: &[f64; alc_plant::BLOCK_LEN]| v.extend(ch.iter().map(|x| x.to_bits()));
+            b.gap_m.iter().for_each(&mut push);
+            b.coil_current_a.iter().for_each(&mut push);
+            b.accel_m_s2.iter().for_each(&mut push);
+            b.rel_disp_m.iter().for_each(&mut push);
+            b.shaker_force_n.iter().for_each(&mut push);
+            push(&b.truth_bearing_force_n);
+            push(&b.truth_housing_accel_m_s2);
+            v
+        };
+        let (mut bf, mut bb) = (SampleBlock::empty(), SampleBlock::empty());
+        for block in 0..250 {
+            fast.run_block(&mut bf);
+            base.run_block_portable(&mut bb);
+            assert_eq!(bf.header.flags, bb.header.flags, "block {block}");
+            assert!(bits(&bf) == bits(&bb), "block {block}: the samples differ");
+            for i in 0..STATES {
+                assert_eq!(
+                    fast.state(i).to_bits(),
+                    base.state(i).to_bits(),
+                    "state {i}"
+                );
+            }
+        }
+        // The comparison can fail: the rig moves.
+        assert!(
+            bf.coil_current_a[0]
+                .iter()
+                .any(|i| *i != bb.coil_current_a[0][0])
+        );
     }
 
     #[test]

@@ -18,7 +18,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::control::{Amplifier, Notch, PairControllers, Pid};
+use crate::control::{Amplifier, Notch, PairBank, PairControllers, Pid};
 use crate::magnet::{ForceTable, MagnetCircuit};
 use crate::model::{BlockStepper, INPUTS, Mechanics, STATES, Stepper, z_row};
 use crate::profile::{BearingConfig, ErrorModel, ProfileError, RigConfig};
@@ -532,6 +532,43 @@ pub struct SimRig<S: Stepper = BlockStepper> {
     delay: Box<[f64; DELAY_LEN]>,
 }
 
+/// `x.clamp(0.0, hi)` for `hi ≥ 0` (the coils' current limit), without `f64::clamp`'s check of
+/// the bounds' order: the same values, NaN included.
+#[inline(always)]
+fn clamp_to(x: f64, hi: f64) -> f64 {
+    if x < 0.0 {
+        0.0
+    } else if x > hi {
+        hi
+    } else {
+        x
+    }
+}
+
+/// The z rows of four points by column, so that their four z motions are computed side by
+/// side: `ZRows::z` gives [`z_of`] of each row, operation for operation.
+#[derive(Debug, Clone, Copy)]
+struct ZRows {
+    /// Each row's coefficient of α (`row[3]`).
+    alpha: [f64; 4],
+    /// Each row's coefficient of β (`row[4]`).
+    beta: [f64; 4],
+}
+
+impl ZRows {
+    fn of(rows: &[[f64; 6]; 4]) -> Self {
+        ZRows {
+            alpha: rows.map(|r| r[3]),
+            beta: rows.map(|r| r[4]),
+        }
+    }
+
+    #[inline(always)]
+    fn z(&self, u: &[f64; 6]) -> [f64; 4] {
+        std::array::from_fn(|i| u[2] + self.alpha[i] * u[3] + self.beta[i] * u[4])
+    }
+}
+
 /// The z motion of a point from its z row `[0, 0, 1, y, −x, 0]` (see `model::z_row`).
 #[inline(always)]
 fn z_of(row: &[f64; 6], u: &[f64; 6]) -> f64 {
@@ -772,10 +809,22 @@ impl<S: Stepper> SimRig<S> {
 
     /// Net upward force of each pair for housing displacement `hq` and control currents `ic`,
     /// with the clamp flags.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn magnet_forces(
         &self,
         hq: &[f64; 6],
+        ic: &[f64; 4],
+        on: bool,
+    ) -> ([f64; 4], [f64; 8], bool, bool) {
+        self.magnet_forces_at(&ZRows::of(&self.derived.act_rows).z(hq), ic, on)
+    }
+
+    /// [`Self::magnet_forces`] from the z motions of the actuator points (`ZRows::z` of the
+    /// actuator rows), which the step loop computes side by side.
+    #[inline(always)]
+    fn magnet_forces_at(
+        &self,
+        act_z: &[f64; 4],
         ic: &[f64; 4],
         on: bool,
     ) -> ([f64; 4], [f64; 8], bool, bool) {
@@ -785,35 +834,50 @@ impl<S: Stepper> SimRig<S> {
         let mut f = [0.0; 4];
         let mut cur = [0.0; 8];
         let mut sat = false;
-        let mut clamped = false;
         if !(on && m.rig.magnets.enabled) {
-            return (f, cur, sat, clamped);
+            return (f, cur, sat, false);
         }
+        // The eight lookups in one batch: the top coils' air gaps and currents in lanes 0 to 3,
+        // the bottom coils' in lanes 4 to 7.
+        let mut gaps = [0.0; 8];
+        let mut coils = [0.0; 8];
         for i in 0..4 {
-            let z = z_of(&self.derived.act_rows[i], hq) - self.derived.act_z_offset_m[i];
+            let z = act_z[i] - self.derived.act_z_offset_m[i];
             let top_cmd = m.bias_top_a + ic[i];
             let bot_cmd = m.bias_bottom_a - ic[i];
-            let top = top_cmd.clamp(0.0, imax);
-            let bot = bot_cmd.clamp(0.0, imax);
+            let top = clamp_to(top_cmd, imax);
+            let bot = clamp_to(bot_cmd, imax);
             // Saturated: a coil asks for more than its amplifier's current limit. A coil held
             // at 0 A (its bias and control current cancel, for part of a cycle) is the
             // unipolar amplifier's normal floor, not saturation: with the shipped 1.6 A bottom
             // bias it happens in nearly every block of a 350 N test.
             sat |= top_cmd > imax || bot_cmd > imax;
-            // `top` and `bot` lie in [0, imax], which the table covers (`RigModel::new`).
-            let (ft, ct) = m.table.force_n_in_current_range(g0 - z, top);
-            let (fb, cb) = m.table.force_n_in_current_range(g0 + z, bot);
-            clamped |= ct | cb;
-            f[i] = ft - fb;
+            gaps[i] = g0 - z;
+            gaps[4 + i] = g0 + z;
+            coils[i] = top;
+            coils[4 + i] = bot;
             cur[2 * i] = top;
             cur[2 * i + 1] = bot;
+        }
+        // The currents lie in [0, imax], which the table covers (`RigModel::new`).
+        let (forces, clamped) = m.table.forces_n_in_current_range(&gaps, &coils);
+        for i in 0..4 {
+            f[i] = forces[i] - forces[4 + i];
         }
         (f, cur, sat, clamped)
     }
 
     /// Upward contact force of the bars at each corner, and whether any bar touches.
-    #[inline]
-    pub(crate) fn contact_forces(&self, hq: &[f64; 6], hv: &[f64; 6]) -> ([f64; 4], bool) {
+    ///
+    /// `bar_z` holds the z motions of the bar corners (`ZRows::z` of the bar rows), which the
+    /// step loop computes side by side.
+    #[inline(always)]
+    fn contact_forces_at(
+        &self,
+        bar_z: &[f64; 4],
+        hq: &[f64; 6],
+        hv: &[f64; 6],
+    ) -> ([f64; 4], bool) {
         let t = &self.model.rig.touchdown;
         let mut f = [0.0; 4];
         let mut touch = false;
@@ -823,17 +887,12 @@ impl<S: Stepper> SimRig<S> {
         let g0 = self.model.rig.magnets.nominal_gap_m;
         // Far from every bar (the usual case while levitating): no contact to compute.
         let reach = g0 - t.clearance_m;
-        let z_max = self
-            .derived
-            .bar_rows
-            .iter()
-            .map(|row| z_of(row, hq).abs())
-            .fold(0.0, f64::max);
+        let z_max = bar_z.iter().map(|z| z.abs()).fold(0.0, f64::max);
         if z_max < reach {
             return (f, touch);
         }
-        for (fi, row) in f.iter_mut().zip(&self.derived.bar_rows) {
-            let z = z_of(row, hq);
+        for ((fi, row), &z) in f.iter_mut().zip(&self.derived.bar_rows).zip(bar_z) {
+            debug_assert_eq!(z.to_bits(), z_of(row, hq).to_bits());
             let zd = z_of(row, hv);
             let bottom_pen = t.clearance_m - (g0 + z);
             if bottom_pen > 0.0 {
@@ -850,7 +909,7 @@ impl<S: Stepper> SimRig<S> {
     }
 
     /// Generalized housing inputs (z, α, β) of the magnet and contact forces.
-    #[inline]
+    #[inline(always)]
     pub(crate) fn generalized(&self, fm: &[f64; 4], fc: &[f64; 4]) -> [f64; 3] {
         let mut g = [0.0; 3];
         for i in 0..4 {
@@ -865,7 +924,7 @@ impl<S: Stepper> SimRig<S> {
 
     /// [`Self::generalized`] without contact (every contact force 0, as when no bar touches):
     /// the same sums with their zero terms left out.
-    #[inline]
+    #[inline(always)]
     fn generalized_magnets(&self, fm: &[f64; 4]) -> [f64; 3] {
         let mut g = [0.0; 3];
         for (f, a) in fm.iter().zip(&self.derived.act_rows) {
@@ -1011,7 +1070,33 @@ impl<S: Stepper> SimRig<S> {
     /// [`crate::sensors::Acquisition`]), then its phase-lag delay, noise and range. The truth
     /// channel `truth_housing_accel_m_s2` is the housing CG's z acceleration through the same
     /// filter, with no error, delay, noise or range: what an ideal accelerometer at the CG reads.
+    ///
+    /// On an x86-64 CPU with AVX2 the block runs in a copy of the step loop compiled for AVX2
+    /// (chosen at run time, so the default build keeps running on any x86-64). It gives the
+    /// same bits as the baseline copy: Rust never fuses a multiply and an add on its own (no
+    /// FMA here) and never reorders a floating-point sum, so AVX2 only packs the same IEEE
+    /// operations into wider registers (`tests::the_avx2_step_loop_gives_the_baseline_bits`).
+    /// It runs about 25 % fewer instructions a step (issue 17; see `bench`).
     pub fn run_block(&mut self, out: &mut SampleBlock) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: `run_block_avx2` needs AVX2, which the CPU has (detected just above).
+            unsafe { self.run_block_avx2(out) };
+            return;
+        }
+        self.run_block_portable(out);
+    }
+
+    /// [`Self::run_block`]'s step loop compiled for AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn run_block_avx2(&mut self, out: &mut SampleBlock) {
+        self.run_block_portable(out);
+    }
+
+    /// [`Self::run_block`] in the baseline instruction set (inlined into the AVX2 copy).
+    #[inline(always)]
+    pub(crate) fn run_block_portable(&mut self, out: &mut SampleBlock) {
         let m = Arc::clone(&self.model);
         let rig = &m.rig;
         let mut flags = StatusFlags::default();
@@ -1031,6 +1116,17 @@ impl<S: Stepper> SimRig<S> {
         // Most blocks have no ramp in progress: then the shakers' amplitudes are their targets
         // (the same values `Ramp::value` gives) for the whole block.
         let settled = self.ramps.iter().all(|r| r.settled(first));
+        let mut lag_weights = LagWeights::default();
+        // The pair controllers lane by lane for the block (without a rejection), put back at
+        // its end; the same bits as stepping them one by one.
+        let mut bank = PairBank::take(&self.ctrl);
+        // The actuator points' and the bar corners' z rows by column, for the block.
+        let act_z = ZRows::of(&self.derived.act_rows);
+        let bar_z = ZRows::of(&self.derived.bar_rows);
+        // The channels of accelerometers the rig does not have.
+        for ch in out.accel_m_s2.iter_mut().skip(n_acc) {
+            *ch = [f64::NAN; BLOCK_LEN];
+        }
         let targets = self.ramps.map(|r| r.to);
         for n in 0..BLOCK_LEN {
             let k = self.k;
@@ -1048,7 +1144,10 @@ impl<S: Stepper> SimRig<S> {
             let ic = if self.levitating {
                 let r = self.gap_ref.value(k);
                 let e = std::array::from_fn(|i| r - gaps[i]);
-                let (ic, slewed) = self.ctrl.step(e);
+                let (ic, slewed) = match &mut bank {
+                    Some(b) => b.step(e),
+                    None => self.ctrl.step(e),
+                };
                 if slewed {
                     flags.set(StatusFlags::AMPLIFIER_SLEW_LIMITED);
                 }
@@ -1057,14 +1156,15 @@ impl<S: Stepper> SimRig<S> {
             } else {
                 [0.0; 4]
             };
-            let (fm, cur, sat, clamped) = self.magnet_forces(&hq, &ic, self.levitating);
+            let (fm, cur, sat, clamped) =
+                self.magnet_forces_at(&act_z.z(&hq), &ic, self.levitating);
             if sat {
                 flags.set(StatusFlags::CURRENT_SATURATED);
             }
             if clamped {
                 flags.set(StatusFlags::TABLE_CLAMPED);
             }
-            let (fc, touch) = self.contact_forces(&hq, &hv);
+            let (fc, touch) = self.contact_forces_at(&bar_z.z(&hq), &hq, &hv);
             if touch {
                 flags.set(StatusFlags::TOUCHDOWN);
             }
@@ -1102,7 +1202,7 @@ impl<S: Stepper> SimRig<S> {
                 let mut reading = read_row(row, &acc6);
                 if a == 0 {
                     self.delay[(k as usize) % DELAY_LEN] = reading;
-                    reading = self.delayed(k);
+                    reading = self.delayed(k, &mut lag_weights);
                 }
                 if self.errors.accel_noise_rms_m_s2 > 0.0 {
                     let z: f64 = StandardNormal.sample(&mut self.rng);
@@ -1113,9 +1213,6 @@ impl<S: Stepper> SimRig<S> {
                     reading = reading.clamp(-range, range);
                 }
                 out.accel_m_s2[a][n] = reading;
-            }
-            for a in n_acc..alc_plant::MAX_ACCELEROMETERS {
-                out.accel_m_s2[a][n] = f64::NAN;
             }
             for (ch, g) in out.gap_m.iter_mut().zip(gaps) {
                 ch[n] = g;
@@ -1143,6 +1240,9 @@ impl<S: Stepper> SimRig<S> {
             self.k += 1;
             (s, c) = (s * step_c + c * step_s, c * step_c - s * step_s);
         }
+        if let Some(b) = &bank {
+            b.put(&mut self.ctrl);
+        }
         out.header = alc_plant::BlockHeader {
             protocol_version: alc_plant::PROTOCOL_VERSION,
             flags,
@@ -1156,8 +1256,8 @@ impl<S: Stepper> SimRig<S> {
     }
 
     /// Accelerometer 0's reading delayed by its phase lag (cubic Lagrange interpolation).
-    #[inline]
-    fn delayed(&self, k: u64) -> f64 {
+    #[inline(always)]
+    fn delayed(&self, k: u64, weights: &mut LagWeights) -> f64 {
         let d = self.derived.accel_delay;
         if d <= 0.0 {
             return self.delay[(k as usize) % DELAY_LEN];
@@ -1169,16 +1269,43 @@ impl<S: Stepper> SimRig<S> {
         }
         // `t ≥ 1` here, so truncation is the floor: the same bits as `t.floor()`, without the
         // call into libm that `floor` is on baseline x86-64 (no SSE4.1).
-        let i1 = t as i64 as u64;
-        let f = t - i1 as f64;
+        let floor = t as i64;
+        let f = t - floor as f64;
+        let i1 = floor as u64;
         let at = |j: u64| self.delay[(j as usize) % DELAY_LEN];
         let (p0, p1, p2, p3) = (at(i1 - 1), at(i1), at(i1 + 1), at((i1 + 2).min(k)));
-        // Lagrange through nodes −1, 0, 1, 2 at offset f.
-        let w0 = -f * (f - 1.0) * (f - 2.0) / 6.0;
-        let w1 = (f + 1.0) * (f - 1.0) * (f - 2.0) / 2.0;
-        let w2 = -(f + 1.0) * f * (f - 2.0) / 2.0;
-        let w3 = (f + 1.0) * f * (f - 1.0) / 6.0;
+        let [w0, w1, w2, w3] = weights.at(f);
         w0 * p0 + w1 * p1 + w2 * p2 + w3 * p3
+    }
+}
+
+/// The cubic Lagrange weights of [`SimRig::delayed`] for the last offset they were asked for.
+///
+/// The offset `f` is the fraction of `k − d` for a fixed delay `d`: within a binade of `k − d`
+/// the sample times lie on its float grid, so `f` has the same bits from one sample to the next
+/// and changes only where `k − d` crosses a power of 2. The weights (two divisions and a dozen
+/// other flops) are then computed once per block instead of once per sample, with the same bits.
+#[derive(Debug, Clone, Copy, Default)]
+struct LagWeights {
+    /// The bits of the offset the weights are for; `None` before the first.
+    offset_bits: Option<u64>,
+    weights: [f64; 4],
+}
+
+impl LagWeights {
+    /// The weights at offset `f` (Lagrange through nodes −1, 0, 1, 2).
+    #[inline(always)]
+    fn at(&mut self, f: f64) -> [f64; 4] {
+        if self.offset_bits != Some(f.to_bits()) {
+            self.weights = [
+                -f * (f - 1.0) * (f - 2.0) / 6.0,
+                (f + 1.0) * (f - 1.0) * (f - 2.0) / 2.0,
+                -(f + 1.0) * f * (f - 2.0) / 2.0,
+                (f + 1.0) * f * (f - 1.0) / 6.0,
+            ];
+            self.offset_bits = Some(f.to_bits());
+        }
+        self.weights
     }
 }
 
