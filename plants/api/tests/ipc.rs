@@ -533,6 +533,53 @@ fn lockstep_gives_the_samples_of_the_in_process_plant() {
     assert_eq!(plant.seq, 7, "a block was computed that nobody asked for");
 }
 
+/// The plant writes each block in place, into a shared-memory chunk that earlier blocks used
+/// (the chunks cycle through the telemetry history and the receive buffers): every block a
+/// commander asked for, and every block an observer holds, is still the in-process plant's
+/// block of its `seq`, bit for bit, and a command sent after block `k` applies from block `k + 1`.
+#[test]
+fn lockstep_blocks_written_in_place_are_exactly_the_plants_blocks() {
+    let name = unique("lockstep-in-place");
+    let served = serve_on_thread(&name, ramp(), Pace::Lockstep);
+    let mut commander = connect(&name);
+    let observer_config = ClientConfig {
+        observe_only: true,
+        ..ClientConfig::default()
+    };
+    let mut observer = IpcPlant::connect(&name, observer_config).unwrap();
+    let mut local = ramp();
+    let mut expected = Vec::new();
+    let mut block = SampleBlock::empty();
+    let mut observed = 0;
+    for k in 0..300u64 {
+        if k % 40 == 7 {
+            let command = excitation(1000 + k, k as f64);
+            let ack = commander.command(command).unwrap();
+            assert_eq!(ack, local.command(command).unwrap(), "block {k}");
+        }
+        let mut want = SampleBlock::empty();
+        local.next_block(&mut want, PATIENCE).unwrap();
+        commander.next_block(&mut block, PATIENCE).unwrap();
+        assert_eq!(block, want, "block {k}");
+        if k % 40 == 8 {
+            assert_eq!(block.header.last_command_id, 1000 + k - 1, "block {k}");
+        }
+        expected.push(want);
+        // The observer falls behind (its buffer of 64 overflows) and catches up now and then.
+        if k % 100 == 99 {
+            while let Ok(()) = observer.next_block(&mut block, Duration::from_millis(5)) {
+                let seq = block.header.seq as usize;
+                block.header.flags.0 &= !StatusFlags::GAP_BEFORE;
+                assert_eq!(block, expected[seq], "the observer's block {seq}");
+                observed += 1;
+            }
+        }
+    }
+    assert!(observed >= 64, "the observer saw {observed} blocks");
+    drop((commander, observer));
+    served.stop();
+}
+
 #[test]
 fn an_observer_of_a_lockstep_plant_sees_the_commanded_blocks_and_waits() {
     let name = unique("lockstep-observer");

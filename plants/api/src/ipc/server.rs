@@ -154,7 +154,6 @@ pub struct Server<P: Plant> {
     name: String,
     config: ServeConfig,
     instance: u64,
-    block: Box<SampleBlock>,
     /// First sample of the next block (where a command now takes effect).
     next_sample: u64,
     lease: Lease,
@@ -339,7 +338,6 @@ impl<P: Plant> Server<P> {
             name: name.to_string(),
             config,
             instance,
-            block: Box::new(SampleBlock::empty()),
             next_sample: 0,
             lease: Lease {
                 holder: None,
@@ -485,10 +483,26 @@ impl<P: Plant> Server<P> {
     }
 
     /// Computes and publishes the next block; `false` when the wrapped plant timed out.
+    ///
+    /// The wrapped plant writes the block straight into the loaned shared-memory chunk, which
+    /// then goes out as it is; a block the plant did not finish (a timeout, an error) is never
+    /// sent, its chunk goes back to the pool. Computing into a block of the server's own and
+    /// copying it into the chunk cost 0.3-1.7 µs more per block on the 2-core development
+    /// machine (most when the console's core had read the chunk last: the copy then pulls every
+    /// cache line back), a fifth of the lockstep transport's overhead per block.
     fn publish_block(&mut self, step_token: u64) -> Result<bool, IpcError> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(iox("loan a telemetry sample"))?;
+        // SAFETY: a `SampleBlock` is numbers only (see `wire`): every bit pattern of its size is
+        // a value, and the loaned chunk is shared memory the OS handed out zeroed, written since
+        // by earlier blocks only, so it holds one. The plant fills the whole block (the `Plant`
+        // contract) right here, in place: one copy of the 17.6 kB block less per block.
+        let mut sample = unsafe { sample.assume_init() };
         match self
             .plant
-            .next_block(&mut self.block, self.config.plant_timeout)
+            .next_block(sample.payload_mut(), self.config.plant_timeout)
         {
             Ok(()) => {}
             Err(PlantError::Timeout(_)) => {
@@ -497,24 +511,18 @@ impl<P: Plant> Server<P> {
             }
             Err(e) => return Err(IpcError::Plant(e)),
         }
+        let block = sample.payload_mut();
         if self.lease.tripped {
-            self.block.header.flags.set(StatusFlags::WATCHDOG_TRIPPED);
+            block.header.flags.set(StatusFlags::WATCHDOG_TRIPPED);
         }
-        self.next_sample = self.block.header.first_sample + BLOCK_LEN as u64;
-        let mut sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(iox("loan a telemetry sample"))?;
+        self.next_sample = block.header.first_sample + BLOCK_LEN as u64;
         *sample.user_header_mut() = TelemetryHeader {
             protocol_version: PROTOCOL_VERSION,
             late_blocks: u32::try_from(self.stats.late_blocks).unwrap_or(u32::MAX),
             step_token,
             sent_unix_ns: unix_ns(),
         };
-        sample
-            .write_payload(*self.block)
-            .send()
-            .map_err(iox("send a block"))?;
+        sample.send().map_err(iox("send a block"))?;
         // Fails only when no console listens.
         let _ = self.notifier.notify();
         self.stats.blocks += 1;
