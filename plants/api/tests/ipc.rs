@@ -56,6 +56,9 @@ struct Ramp {
     bad_rate_at: Option<u64>,
     /// While set, the plant produces no block (it times out).
     stalled: Arc<AtomicBool>,
+    /// The plant writes neither the NaN of its missing channels nor the truth housing
+    /// acceleration: it leaves what the block it is given holds there.
+    partial: bool,
 }
 
 fn ramp() -> Ramp {
@@ -89,6 +92,7 @@ fn ramp() -> Ramp {
         bad_version_at: None,
         bad_rate_at: None,
         stalled: Arc::new(AtomicBool::new(false)),
+        partial: false,
     }
 }
 
@@ -141,7 +145,9 @@ impl Plant for Ramp {
         if self.stalled.load(Ordering::Relaxed) {
             return Err(PlantError::Timeout(timeout));
         }
-        *out = SampleBlock::empty();
+        if !self.partial {
+            *out = SampleBlock::empty();
+        }
         let k0 = self.next_sample;
         let mut c = 0;
         let mut fill = |channel: &mut [f64; BLOCK_LEN]| {
@@ -156,7 +162,9 @@ impl Plant for Ramp {
         out.rel_disp_m.iter_mut().for_each(&mut fill);
         out.shaker_force_n.iter_mut().for_each(&mut fill);
         fill(&mut out.truth_bearing_force_n);
-        out.truth_housing_accel_m_s2 = [self.all_stops as f64; BLOCK_LEN];
+        if !self.partial {
+            out.truth_housing_accel_m_s2 = [self.all_stops as f64; BLOCK_LEN];
+        }
         let h = &mut out.header;
         h.seq = self.seq;
         h.first_sample = k0;
@@ -577,6 +585,40 @@ fn lockstep_blocks_written_in_place_are_exactly_the_plants_blocks() {
     }
     assert!(observed >= 64, "the observer saw {observed} blocks");
     drop((commander, observer));
+    served.stop();
+}
+
+/// The block a served plant is given to fill is an empty one (every channel NaN), as an
+/// in-process caller's fresh block is, not the memory of an earlier block: a plant that leaves a
+/// channel untouched sends NaN there, block after block, while the chunks cycle.
+#[test]
+fn a_served_plant_fills_an_empty_block() {
+    let name = unique("lockstep-partial");
+    let served = serve_on_thread(
+        &name,
+        Ramp {
+            partial: true,
+            ..ramp()
+        },
+        Pace::Lockstep,
+    );
+    let mut commander = connect(&name);
+    let mut local = ramp();
+    let mut block = SampleBlock::empty();
+    for k in 0..200 {
+        let mut want = SampleBlock::empty();
+        local.next_block(&mut want, PATIENCE).unwrap();
+        want.truth_housing_accel_m_s2 = [f64::NAN; BLOCK_LEN];
+        commander.next_block(&mut block, PATIENCE).unwrap();
+        assert!(
+            block.truth_housing_accel_m_s2.iter().all(|x| x.is_nan()),
+            "block {k}: {:?}",
+            &block.truth_housing_accel_m_s2[..3]
+        );
+        assert_eq!(block.gap_m, want.gap_m, "block {k}");
+        assert_eq!(block.header, want.header, "block {k}");
+    }
+    drop(commander);
     served.stop();
 }
 

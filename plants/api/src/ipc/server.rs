@@ -18,6 +18,7 @@ use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::server::Server as Responder;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::service::port_factory::request_response::PortFactory as RequestResponse;
 use iceoryx2::waitset::WaitSetRunResult;
 
@@ -141,6 +142,8 @@ pub struct Server<P: Plant> {
     // Ports before their services and the node, so they are dropped first; the notifier first
     // of all, so consoles learn at once that the plant is going.
     notifier: Notifier<ipc::Service>,
+    /// The chunk the next block is written into (see `publish_block`).
+    loaned: Option<Loaned>,
     publisher: Publisher<ipc::Service, SampleBlock, TelemetryHeader>,
     info_publisher: Publisher<ipc::Service, WireInfo, ()>,
     /// Who runs the plant and who holds its lease (see `discovery`).
@@ -166,6 +169,9 @@ pub struct Server<P: Plant> {
     /// Lockstep: poll for the next step request until then (see [`LOCKSTEP_SPIN`]).
     spin_until: Option<Instant>,
 }
+
+/// A loaned telemetry chunk.
+type Loaned = SampleMut<ipc::Service, SampleBlock, TelemetryHeader>;
 
 /// Who commands, and since when it was silent.
 struct Lease {
@@ -326,6 +332,7 @@ impl<P: Plant> Server<P> {
         let schedule = Schedule::new(rate, pace, now);
         Ok(Server {
             notifier,
+            loaned: None,
             publisher,
             info_publisher,
             about,
@@ -484,28 +491,27 @@ impl<P: Plant> Server<P> {
 
     /// Computes and publishes the next block; `false` when the wrapped plant timed out.
     ///
-    /// The wrapped plant writes the block straight into the loaned shared-memory chunk, which
-    /// then goes out as it is; a block the plant did not finish (a timeout, an error) is never
-    /// sent, its chunk goes back to the pool. Computing into a block of the server's own and
-    /// copying it into the chunk cost 0.3-1.7 µs more per block on the 2-core development
-    /// machine (most when the console's core had read the chunk last: the copy then pulls every
-    /// cache line back), a fifth of the lockstep transport's overhead per block.
+    /// The wrapped plant writes the block straight into a shared-memory chunk loaned (and set to
+    /// [`SampleBlock::empty`]) after the previous block went out, while the console read that
+    /// one, and the chunk then goes out as it is; a chunk the plant did not fill (a timeout) is
+    /// kept for the next block. Measured with timestamps at each stage of the lockstep round
+    /// trip on the 2-core development machine: computing into a block of the server's own and
+    /// copying it into a chunk loaned then cost 0.7-2.3 µs more per block (the loan 0.2-0.4 µs,
+    /// the copy 0.3-1.7 µs, most when the console's core had read the chunk last and every
+    /// cache line had to come back), against 4-6 µs for the whole round trip.
     fn publish_block(&mut self, step_token: u64) -> Result<bool, IpcError> {
-        let sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(iox("loan a telemetry sample"))?;
-        // SAFETY: a `SampleBlock` is numbers only (see `wire`): every bit pattern of its size is
-        // a value, and the loaned chunk is shared memory the OS handed out zeroed, written since
-        // by earlier blocks only, so it holds one. The plant fills the whole block (the `Plant`
-        // contract) right here, in place: one copy of the 17.6 kB block less per block.
-        let mut sample = unsafe { sample.assume_init() };
+        let mut sample = match self.loaned.take() {
+            Some(sample) => sample,
+            None => self.loan()?,
+        };
         match self
             .plant
             .next_block(sample.payload_mut(), self.config.plant_timeout)
         {
             Ok(()) => {}
             Err(PlantError::Timeout(_)) => {
+                *sample.payload_mut() = SampleBlock::empty();
+                self.loaned = Some(sample);
                 self.stats.plant_timeouts += 1;
                 return Ok(false);
             }
@@ -525,11 +531,24 @@ impl<P: Plant> Server<P> {
         sample.send().map_err(iox("send a block"))?;
         // Fails only when no console listens.
         let _ = self.notifier.notify();
+        // The next block's chunk, while the console reads this one. A failure is reported when
+        // that block is due (a loan fails only when every chunk is in use).
+        self.loaned = self.loan().ok();
         self.stats.blocks += 1;
         if step_token != 0 {
             self.spin_until = Some(Instant::now() + LOCKSTEP_SPIN);
         }
         Ok(true)
+    }
+
+    /// Loans a chunk for a block, set to [`SampleBlock::empty`]: the plant writes a block it has
+    /// the cache lines of, and what a plant leaves untouched is NaN, as in a block of its own.
+    fn loan(&self) -> Result<Loaned, IpcError> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(iox("loan a telemetry sample"))?;
+        Ok(sample.write_payload(SampleBlock::empty()))
     }
 
     fn publish_paced(&mut self) -> Result<(), IpcError> {
