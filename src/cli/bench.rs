@@ -212,7 +212,11 @@ impl Interleaved {
         (rounds * ROUND_BLOCKS * alc_plant::BLOCK_LEN) as f64 / rate_hz / seconds
     }
 
-    /// The summed figures, and the median of the per-round ratios.
+    /// The summed figures, the median of the per-round ratios, and the transport's share of a
+    /// block: the difference of the summed times per block, what the lockstep round trip across
+    /// processes (step request, publish, receive and the copy out of shared memory) adds to the
+    /// plant's own time. It does not shrink with the plant, so it sets the ratio a faster plant
+    /// gets: with a 10 µs block, 4 µs of transport is 71 %.
     fn line(&self, rate_hz: f64, load: &str) -> String {
         let total = |v: &[f64]| v.iter().sum::<f64>();
         let (local_s, ipc_s) = (total(&self.in_process_s), total(&self.ipc_s));
@@ -227,13 +231,17 @@ impl Interleaved {
             .collect();
         ratios.sort_by(f64::total_cmp);
         let median = ratios.get(ratios.len() / 2).copied().unwrap_or(f64::NAN);
+        let blocks = (rounds * ROUND_BLOCKS) as f64;
         format!(
             "alc-sim --pace max with one subscriber: {:.0} blocks/s = {ipc:.0}x real time; \
              in-process in the same {rounds} alternating rounds {local:.0}x; ratio {:.0} % \
-             (median of the rounds {:.0} %; load average {load})",
-            (rounds * ROUND_BLOCKS) as f64 / ipc_s,
+             (median of the rounds {:.0} %); transport {:.1} us per block beside {:.1} us of \
+             plant (load average {load})",
+            blocks / ipc_s,
             100.0 * ipc / local,
-            100.0 * median
+            100.0 * median,
+            (ipc_s - local_s) / blocks * 1e6,
+            local_s / blocks * 1e6,
         )
     }
 }
