@@ -215,31 +215,34 @@ impl Interleaved {
     /// The summed figures, the median of the per-round ratios, and the transport's share of a
     /// block: the difference of the summed times per block, what the lockstep round trip across
     /// processes (step request, publish, receive and the copy out of shared memory) adds to the
-    /// plant's own time. It does not shrink with the plant, so it sets the ratio a faster plant
-    /// gets: with a 10 µs block, 4 µs of transport is 71 %.
+    /// plant's own time, and the median of the rounds' differences, which a burst of load in a
+    /// few rounds moves less. It does not shrink with the plant, so it sets the ratio a faster
+    /// plant gets: with a 10 µs block, 4 µs of transport is 71 %.
     fn line(&self, rate_hz: f64, load: &str) -> String {
         let total = |v: &[f64]| v.iter().sum::<f64>();
         let (local_s, ipc_s) = (total(&self.in_process_s), total(&self.ipc_s));
         let rounds = self.ipc_s.len();
         let ipc = Self::factor(rounds, ipc_s, rate_hz);
         let local = Self::factor(rounds, local_s, rate_hz);
-        let mut ratios: Vec<f64> = self
-            .in_process_s
-            .iter()
-            .zip(&self.ipc_s)
-            .map(|(l, i)| l / i)
-            .collect();
-        ratios.sort_by(f64::total_cmp);
-        let median = ratios.get(ratios.len() / 2).copied().unwrap_or(f64::NAN);
+        let median = |mut v: Vec<f64>| {
+            v.sort_by(f64::total_cmp);
+            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
+        };
+        let rounds_of = |f: fn(f64, f64) -> f64| {
+            let v = self.in_process_s.iter().zip(&self.ipc_s);
+            median(v.map(|(&l, &i)| f(l, i)).collect())
+        };
+        let ratio = rounds_of(|l, i| l / i);
+        let transport_us = rounds_of(|l, i| (i - l) / ROUND_BLOCKS as f64 * 1e6);
         let blocks = (rounds * ROUND_BLOCKS) as f64;
         format!(
             "alc-sim --pace max with one subscriber: {:.0} blocks/s = {ipc:.0}x real time; \
              in-process in the same {rounds} alternating rounds {local:.0}x; ratio {:.0} % \
-             (median of the rounds {:.0} %); transport {:.1} us per block beside {:.1} us of \
-             plant (load average {load})",
+             (median of the rounds {:.0} %); transport {:.1} us per block (median of the \
+             rounds {transport_us:.1} us) beside {:.1} us of plant (load average {load})",
             blocks / ipc_s,
             100.0 * ipc / local,
-            100.0 * median,
+            100.0 * ratio,
             (ipc_s - local_s) / blocks * 1e6,
             local_s / blocks * 1e6,
         )
