@@ -59,6 +59,15 @@ pub(super) const BUSY_YIELD: Duration = Duration::from_micros(20);
 /// quickly keeps the idle figure (the yields return at once there) and sleeps under load. At
 /// load 19-20 every policy measured 0-2 %: a wake-up then waits for the slices of the ~10
 /// runnable tasks of its core, milliseconds for a block the plant computes in ~25 µs.
+///
+/// Spinning with [`std::hint::spin_loop`] between checks for the first 50 µs of a poll, before
+/// yielding, was measured against this (issue 17, per-stage timestamps of the lockstep round
+/// trip with the ramp plant of the tests, 50,000 blocks a run): on the idle machine a hand-over
+/// took 0.35-0.55 µs from publish to receipt either way, since a yield returns at once there;
+/// with other builds running (load 3-6), in eight alternating pairs of runs, the spinning ones
+/// took 16-44 µs a step and the yielding ones 6-21 µs (equal in one pair, up to 4.7 times
+/// faster in the others), and the spinning side slowed the other's compute up to twofold (the
+/// two vCPUs of this VM do not run independently). So the loop yields.
 pub(super) fn yield_while_idle() -> bool {
     let start = Instant::now();
     std::thread::yield_now();
