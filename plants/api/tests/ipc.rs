@@ -365,6 +365,16 @@ fn connect(name: &str) -> IpcPlant {
     IpcPlant::connect(name, ClientConfig::default()).unwrap()
 }
 
+/// A client that takes the lease of plant `name`, and then one that only observes it.
+fn commander_and_observer(name: &str) -> (IpcPlant, IpcPlant) {
+    let commander = connect(name);
+    let watch_only = ClientConfig {
+        observe_only: true,
+        ..ClientConfig::default()
+    };
+    (commander, IpcPlant::connect(name, watch_only).unwrap())
+}
+
 /// Reads blocks until `until` holds for one, which is returned.
 fn read_until(plant: &mut IpcPlant, mut until: impl FnMut(&SampleBlock) -> bool) -> SampleBlock {
     let deadline = Instant::now() + PATIENCE;
@@ -549,12 +559,7 @@ fn lockstep_gives_the_samples_of_the_in_process_plant() {
 fn lockstep_blocks_written_in_place_are_exactly_the_plants_blocks() {
     let name = unique("lockstep-in-place");
     let served = serve_on_thread(&name, ramp(), Pace::Lockstep);
-    let mut commander = connect(&name);
-    let observer_config = ClientConfig {
-        observe_only: true,
-        ..ClientConfig::default()
-    };
-    let mut observer = IpcPlant::connect(&name, observer_config).unwrap();
+    let (mut commander, mut observer) = commander_and_observer(&name);
     let mut local = ramp();
     let mut expected = Vec::new();
     let mut block = SampleBlock::empty();
@@ -626,12 +631,7 @@ fn a_served_plant_fills_an_empty_block() {
 fn an_observer_of_a_lockstep_plant_sees_the_commanded_blocks_and_waits() {
     let name = unique("lockstep-observer");
     let served = serve_on_thread(&name, ramp(), Pace::Lockstep);
-    let mut commander = connect(&name);
-    let watch_only = ClientConfig {
-        observe_only: true,
-        ..ClientConfig::default()
-    };
-    let mut observer = IpcPlant::connect(&name, watch_only).unwrap();
+    let (mut commander, mut observer) = commander_and_observer(&name);
     let mut block = SampleBlock::empty();
     for seq in 0..3 {
         commander.next_block(&mut block, PATIENCE).unwrap();
