@@ -160,11 +160,18 @@ fn bench_ipc(m: &std::sync::Arc<alc_sim::RigModel>) -> Result<()> {
 const ROUNDS: usize = 30;
 const ROUND_BLOCKS: usize = 100;
 
-/// Wall time of the same number of blocks in-process and across processes, in alternating rounds.
+/// A block across processes this much slower than the median block is a slow one: the hand-off
+/// fell into a sleep and a wake-up, or a process lost its core for a moment.
+const SLOW: Duration = Duration::from_micros(20);
+
+/// Wall time of the same number of blocks in-process and across processes, in alternating rounds,
+/// per round and per block.
 #[derive(Debug, Default)]
 struct Interleaved {
     in_process_s: Vec<f64>,
     ipc_s: Vec<f64>,
+    in_process_block_s: Vec<f64>,
+    ipc_block_s: Vec<f64>,
 }
 
 /// Times [`ROUNDS`] rounds of [`ROUND_BLOCKS`] blocks of the benchmark's test point, alternately
@@ -194,12 +201,16 @@ fn interleaved_rounds(
     for _ in 0..ROUNDS {
         let t0 = Instant::now();
         for _ in 0..ROUND_BLOCKS {
+            let t = Instant::now();
             rig.next_block(b, Duration::from_millis(500))?;
+            out.in_process_block_s.push(t.elapsed().as_secs_f64());
         }
         out.in_process_s.push(t0.elapsed().as_secs_f64());
         let t0 = Instant::now();
         for _ in 0..ROUND_BLOCKS {
+            let t = Instant::now();
             p.next_block(b, Duration::from_millis(500))?;
+            out.ipc_block_s.push(t.elapsed().as_secs_f64());
         }
         out.ipc_s.push(t0.elapsed().as_secs_f64());
     }
@@ -218,16 +229,20 @@ impl Interleaved {
     /// plant's own time, and the median of the rounds' differences, which a burst of load in a
     /// few rounds moves less. It does not shrink with the plant, so it sets the ratio a faster
     /// plant gets: with a 10 µs block, 4 µs of transport is 71 %.
+    ///
+    /// Then what makes up the transport: a typical block's (the difference of the median blocks),
+    /// and what the slow blocks (more than [`SLOW`] over the median) add per block. Measured on
+    /// the 2-core development machine (issue 17), in runs of 12,000 blocks each way: a typical
+    /// block's transport was 3.2-3.9 µs, and the slow blocks (1-16 % of them) added 1-19 µs per
+    /// block, at load averages of 0.5-6 (other sessions built and tested on the same cores).
+    /// Measured before on an idle machine, the sums gave 408x against 634x in-process: 8.7 µs
+    /// of transport beside 15.8 µs of plant, so most of the transport is in the slow blocks.
     fn line(&self, rate_hz: f64, load: &str) -> String {
         let total = |v: &[f64]| v.iter().sum::<f64>();
         let (local_s, ipc_s) = (total(&self.in_process_s), total(&self.ipc_s));
         let rounds = self.ipc_s.len();
         let ipc = Self::factor(rounds, ipc_s, rate_hz);
         let local = Self::factor(rounds, local_s, rate_hz);
-        let median = |mut v: Vec<f64>| {
-            v.sort_by(f64::total_cmp);
-            v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
-        };
         let rounds_of = |f: fn(f64, f64) -> f64| {
             let v = self.in_process_s.iter().zip(&self.ipc_s);
             median(v.map(|(&l, &i)| f(l, i)).collect())
@@ -235,18 +250,37 @@ impl Interleaved {
         let ratio = rounds_of(|l, i| l / i);
         let transport_us = rounds_of(|l, i| (i - l) / ROUND_BLOCKS as f64 * 1e6);
         let blocks = (rounds * ROUND_BLOCKS) as f64;
+        let typical = median(self.ipc_block_s.clone());
+        let typical_us = (typical - median(self.in_process_block_s.clone())) * 1e6;
+        let slow: Vec<f64> = self
+            .ipc_block_s
+            .iter()
+            .map(|b| b - typical)
+            .filter(|&extra| extra > SLOW.as_secs_f64())
+            .collect();
+        let slow_us = slow.iter().sum::<f64>() / blocks * 1e6;
         format!(
             "alc-sim --pace max with one subscriber: {:.0} blocks/s = {ipc:.0}x real time; \
              in-process in the same {rounds} alternating rounds {local:.0}x; ratio {:.0} % \
              (median of the rounds {:.0} %); transport {:.1} us per block (median of the \
-             rounds {transport_us:.1} us) beside {:.1} us of plant (load average {load})",
+             rounds {transport_us:.1} us) beside {:.1} us of plant: {typical_us:.1} us in a \
+             typical block, and {:.1} % of the blocks over {} us slower add {slow_us:.1} us \
+             (load average {load})",
             blocks / ipc_s,
             100.0 * ipc / local,
             100.0 * ratio,
             (ipc_s - local_s) / blocks * 1e6,
             local_s / blocks * 1e6,
+            100.0 * slow.len() as f64 / blocks,
+            SLOW.as_micros(),
         )
     }
+}
+
+/// The median of `v` (NaN when empty).
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v.get(v.len() / 2).copied().unwrap_or(f64::NAN)
 }
 
 /// The 1, 5 and 15 minute load averages, as the OS gives them (`?` where it does not).
