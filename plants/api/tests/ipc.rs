@@ -56,6 +56,9 @@ struct Ramp {
     bad_rate_at: Option<u64>,
     /// While set, the plant produces no block (it times out).
     stalled: Arc<AtomicBool>,
+    /// The plant writes neither the NaN of its missing channels nor the truth housing
+    /// acceleration: it leaves what the block it is given holds there.
+    partial: bool,
 }
 
 fn ramp() -> Ramp {
@@ -89,6 +92,7 @@ fn ramp() -> Ramp {
         bad_version_at: None,
         bad_rate_at: None,
         stalled: Arc::new(AtomicBool::new(false)),
+        partial: false,
     }
 }
 
@@ -141,7 +145,9 @@ impl Plant for Ramp {
         if self.stalled.load(Ordering::Relaxed) {
             return Err(PlantError::Timeout(timeout));
         }
-        *out = SampleBlock::empty();
+        if !self.partial {
+            *out = SampleBlock::empty();
+        }
         let k0 = self.next_sample;
         let mut c = 0;
         let mut fill = |channel: &mut [f64; BLOCK_LEN]| {
@@ -156,7 +162,9 @@ impl Plant for Ramp {
         out.rel_disp_m.iter_mut().for_each(&mut fill);
         out.shaker_force_n.iter_mut().for_each(&mut fill);
         fill(&mut out.truth_bearing_force_n);
-        out.truth_housing_accel_m_s2 = [self.all_stops as f64; BLOCK_LEN];
+        if !self.partial {
+            out.truth_housing_accel_m_s2 = [self.all_stops as f64; BLOCK_LEN];
+        }
         let h = &mut out.header;
         h.seq = self.seq;
         h.first_sample = k0;
@@ -357,6 +365,16 @@ fn connect(name: &str) -> IpcPlant {
     IpcPlant::connect(name, ClientConfig::default()).unwrap()
 }
 
+/// A client that takes the lease of plant `name`, and then one that only observes it.
+fn commander_and_observer(name: &str) -> (IpcPlant, IpcPlant) {
+    let commander = connect(name);
+    let watch_only = ClientConfig {
+        observe_only: true,
+        ..ClientConfig::default()
+    };
+    (commander, IpcPlant::connect(name, watch_only).unwrap())
+}
+
 /// Reads blocks until `until` holds for one, which is returned.
 fn read_until(plant: &mut IpcPlant, mut until: impl FnMut(&SampleBlock) -> bool) -> SampleBlock {
     let deadline = Instant::now() + PATIENCE;
@@ -533,16 +551,87 @@ fn lockstep_gives_the_samples_of_the_in_process_plant() {
     assert_eq!(plant.seq, 7, "a block was computed that nobody asked for");
 }
 
+/// The plant writes each block in place, into a shared-memory chunk that earlier blocks used
+/// (the chunks cycle through the telemetry history and the receive buffers): every block a
+/// commander asked for, and every block an observer holds, is still the in-process plant's
+/// block of its `seq`, bit for bit, and a command sent after block `k` applies from block `k + 1`.
+#[test]
+fn lockstep_blocks_written_in_place_are_exactly_the_plants_blocks() {
+    let name = unique("lockstep-in-place");
+    let served = serve_on_thread(&name, ramp(), Pace::Lockstep);
+    let (mut commander, mut observer) = commander_and_observer(&name);
+    let mut local = ramp();
+    let mut expected = Vec::new();
+    let mut block = SampleBlock::empty();
+    let mut observed = 0;
+    for k in 0..300u64 {
+        if k % 40 == 7 {
+            let command = excitation(1000 + k, k as f64);
+            let ack = commander.command(command).unwrap();
+            assert_eq!(ack, local.command(command).unwrap(), "block {k}");
+        }
+        let mut want = SampleBlock::empty();
+        local.next_block(&mut want, PATIENCE).unwrap();
+        commander.next_block(&mut block, PATIENCE).unwrap();
+        assert_eq!(block, want, "block {k}");
+        if k % 40 == 8 {
+            assert_eq!(block.header.last_command_id, 1000 + k - 1, "block {k}");
+        }
+        expected.push(want);
+        // The observer falls behind (its buffer of 64 overflows) and catches up now and then.
+        if k % 100 == 99 {
+            while let Ok(()) = observer.next_block(&mut block, Duration::from_millis(5)) {
+                let seq = block.header.seq as usize;
+                block.header.flags.0 &= !StatusFlags::GAP_BEFORE;
+                assert_eq!(block, expected[seq], "the observer's block {seq}");
+                observed += 1;
+            }
+        }
+    }
+    assert!(observed >= 64, "the observer saw {observed} blocks");
+    drop((commander, observer));
+    served.stop();
+}
+
+/// The block a served plant is given to fill is an empty one (every channel NaN), as an
+/// in-process caller's fresh block is, not the memory of an earlier block: a plant that leaves a
+/// channel untouched sends NaN there, block after block, while the chunks cycle.
+#[test]
+fn a_served_plant_fills_an_empty_block() {
+    let name = unique("lockstep-partial");
+    let served = serve_on_thread(
+        &name,
+        Ramp {
+            partial: true,
+            ..ramp()
+        },
+        Pace::Lockstep,
+    );
+    let mut commander = connect(&name);
+    let mut local = ramp();
+    let mut block = SampleBlock::empty();
+    for k in 0..200 {
+        let mut want = SampleBlock::empty();
+        local.next_block(&mut want, PATIENCE).unwrap();
+        want.truth_housing_accel_m_s2 = [f64::NAN; BLOCK_LEN];
+        commander.next_block(&mut block, PATIENCE).unwrap();
+        assert!(
+            block.truth_housing_accel_m_s2.iter().all(|x| x.is_nan()),
+            "block {k}: {:?}",
+            &block.truth_housing_accel_m_s2[..3]
+        );
+        assert_eq!(block.gap_m, want.gap_m, "block {k}");
+        assert_eq!(block.header, want.header, "block {k}");
+    }
+    drop(commander);
+    served.stop();
+}
+
 #[test]
 fn an_observer_of_a_lockstep_plant_sees_the_commanded_blocks_and_waits() {
     let name = unique("lockstep-observer");
     let served = serve_on_thread(&name, ramp(), Pace::Lockstep);
-    let mut commander = connect(&name);
-    let watch_only = ClientConfig {
-        observe_only: true,
-        ..ClientConfig::default()
-    };
-    let mut observer = IpcPlant::connect(&name, watch_only).unwrap();
+    let (mut commander, mut observer) = commander_and_observer(&name);
     let mut block = SampleBlock::empty();
     for seq in 0..3 {
         commander.next_block(&mut block, PATIENCE).unwrap();

@@ -18,6 +18,7 @@ use iceoryx2::port::publisher::{Publisher, PublisherCreateError};
 use iceoryx2::port::server::Server as Responder;
 use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
+use iceoryx2::sample_mut::SampleMut;
 use iceoryx2::service::port_factory::request_response::PortFactory as RequestResponse;
 use iceoryx2::waitset::WaitSetRunResult;
 
@@ -58,6 +59,15 @@ pub(super) const BUSY_YIELD: Duration = Duration::from_micros(20);
 /// quickly keeps the idle figure (the yields return at once there) and sleeps under load. At
 /// load 19-20 every policy measured 0-2 %: a wake-up then waits for the slices of the ~10
 /// runnable tasks of its core, milliseconds for a block the plant computes in ~25 µs.
+///
+/// Spinning with [`std::hint::spin_loop`] between checks for the first 50 µs of a poll, before
+/// yielding, was measured against this (issue 17, per-stage timestamps of the lockstep round
+/// trip with the ramp plant of the tests, 50,000 blocks a run): on the idle machine a hand-over
+/// took 0.35-0.55 µs from publish to receipt either way, since a yield returns at once there;
+/// with other builds running (load 3-6), in eight alternating pairs of runs, the spinning ones
+/// took 16-44 µs a step and the yielding ones 6-21 µs (equal in one pair, up to 4.7 times
+/// faster in the others), and the spinning side slowed the other's compute up to twofold (the
+/// two vCPUs of this VM do not run independently). So the loop yields.
 pub(super) fn yield_while_idle() -> bool {
     let start = Instant::now();
     std::thread::yield_now();
@@ -141,6 +151,8 @@ pub struct Server<P: Plant> {
     // Ports before their services and the node, so they are dropped first; the notifier first
     // of all, so consoles learn at once that the plant is going.
     notifier: Notifier<ipc::Service>,
+    /// The chunk the next block is written into (see `publish_block`).
+    loaned: Option<Loaned>,
     publisher: Publisher<ipc::Service, SampleBlock, TelemetryHeader>,
     info_publisher: Publisher<ipc::Service, WireInfo, ()>,
     /// Who runs the plant and who holds its lease (see `discovery`).
@@ -154,7 +166,6 @@ pub struct Server<P: Plant> {
     name: String,
     config: ServeConfig,
     instance: u64,
-    block: Box<SampleBlock>,
     /// First sample of the next block (where a command now takes effect).
     next_sample: u64,
     lease: Lease,
@@ -167,6 +178,9 @@ pub struct Server<P: Plant> {
     /// Lockstep: poll for the next step request until then (see [`LOCKSTEP_SPIN`]).
     spin_until: Option<Instant>,
 }
+
+/// A loaned telemetry chunk.
+type Loaned = SampleMut<ipc::Service, SampleBlock, TelemetryHeader>;
 
 /// Who commands, and since when it was silent.
 struct Lease {
@@ -327,6 +341,7 @@ impl<P: Plant> Server<P> {
         let schedule = Schedule::new(rate, pace, now);
         Ok(Server {
             notifier,
+            loaned: None,
             publisher,
             info_publisher,
             about,
@@ -339,7 +354,6 @@ impl<P: Plant> Server<P> {
             name: name.to_string(),
             config,
             instance,
-            block: Box::new(SampleBlock::empty()),
             next_sample: 0,
             lease: Lease {
                 holder: None,
@@ -485,43 +499,65 @@ impl<P: Plant> Server<P> {
     }
 
     /// Computes and publishes the next block; `false` when the wrapped plant timed out.
+    ///
+    /// The wrapped plant writes the block straight into a shared-memory chunk loaned (and set to
+    /// [`SampleBlock::empty`]) after the previous block went out, while the console read that
+    /// one, and the chunk then goes out as it is; a chunk the plant did not fill (a timeout) is
+    /// kept for the next block. Measured with timestamps at each stage of the lockstep round
+    /// trip on the 2-core development machine: computing into a block of the server's own and
+    /// copying it into a chunk loaned then cost 0.7-2.3 µs more per block (the loan 0.2-0.4 µs,
+    /// the copy 0.3-1.7 µs, most when the console's core had read the chunk last and every
+    /// cache line had to come back), against 4-6 µs for the whole round trip.
     fn publish_block(&mut self, step_token: u64) -> Result<bool, IpcError> {
+        let mut sample = match self.loaned.take() {
+            Some(sample) => sample,
+            None => self.loan()?,
+        };
         match self
             .plant
-            .next_block(&mut self.block, self.config.plant_timeout)
+            .next_block(sample.payload_mut(), self.config.plant_timeout)
         {
             Ok(()) => {}
             Err(PlantError::Timeout(_)) => {
+                *sample.payload_mut() = SampleBlock::empty();
+                self.loaned = Some(sample);
                 self.stats.plant_timeouts += 1;
                 return Ok(false);
             }
             Err(e) => return Err(IpcError::Plant(e)),
         }
+        let block = sample.payload_mut();
         if self.lease.tripped {
-            self.block.header.flags.set(StatusFlags::WATCHDOG_TRIPPED);
+            block.header.flags.set(StatusFlags::WATCHDOG_TRIPPED);
         }
-        self.next_sample = self.block.header.first_sample + BLOCK_LEN as u64;
-        let mut sample = self
-            .publisher
-            .loan_uninit()
-            .map_err(iox("loan a telemetry sample"))?;
+        self.next_sample = block.header.first_sample + BLOCK_LEN as u64;
         *sample.user_header_mut() = TelemetryHeader {
             protocol_version: PROTOCOL_VERSION,
             late_blocks: u32::try_from(self.stats.late_blocks).unwrap_or(u32::MAX),
             step_token,
             sent_unix_ns: unix_ns(),
         };
-        sample
-            .write_payload(*self.block)
-            .send()
-            .map_err(iox("send a block"))?;
+        sample.send().map_err(iox("send a block"))?;
         // Fails only when no console listens.
         let _ = self.notifier.notify();
+        // The next block's chunk, while the console reads this one. A failure is reported when
+        // that block is due (a loan fails only when every chunk is in use).
+        self.loaned = self.loan().ok();
         self.stats.blocks += 1;
         if step_token != 0 {
             self.spin_until = Some(Instant::now() + LOCKSTEP_SPIN);
         }
         Ok(true)
+    }
+
+    /// Loans a chunk for a block, set to [`SampleBlock::empty`]: the plant writes a block it has
+    /// the cache lines of, and what a plant leaves untouched is NaN, as in a block of its own.
+    fn loan(&self) -> Result<Loaned, IpcError> {
+        let sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(iox("loan a telemetry sample"))?;
+        Ok(sample.write_payload(SampleBlock::empty()))
     }
 
     fn publish_paced(&mut self) -> Result<(), IpcError> {
