@@ -161,7 +161,13 @@ fn only_the_console_names_ratatui_or_crossterm() {
 fn the_engine_and_the_physics_read_no_clock() {
     // The driver measures `wall_s` from an `Instant` its caller gives it (engine/src/run.rs),
     // and the plant process binaries and the benchmark pace and time themselves.
-    let clock = ["Instant::now", "SystemTime", "thread::sleep", "UNIX_EPOCH"];
+    let clock = [
+        "Instant::now",
+        "SystemTime",
+        "thread::sleep",
+        "UNIX_EPOCH",
+        "clock_gettime",
+    ];
     for dir in ["engine/src", "plants/sim/src"] {
         for (path, text) in rust_files(Path::new(dir)) {
             if path.contains("/bin/") || path.ends_with("bench.rs") {

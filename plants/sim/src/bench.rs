@@ -3,7 +3,7 @@
 //! two table lookups each, contact, every sensor with the Table 2 errors and noise) on one core.
 //!
 //! It reads the wall clock, which is its whole point; nothing else in this crate does. On Linux
-//! it also reads the thread's own CPU time (`/proc/thread-self/schedstat`), which other load on
+//! it also reads the thread's own CPU time (`CLOCK_THREAD_CPUTIME_ID`), which other load on
 //! a shared machine inflates far less than the wall time.
 //!
 //! # Measured cost of a step (issue 17, item 4)
@@ -93,11 +93,30 @@ pub struct BenchResult {
     pub cpu_ns_per_step: Option<f64>,
 }
 
-/// This thread's CPU time so far, in nanoseconds (Linux: the first field of
-/// `/proc/thread-self/schedstat`); `None` elsewhere.
+/// This thread's CPU time so far, in nanoseconds (`clock_gettime(CLOCK_THREAD_CPUTIME_ID)`,
+/// exact to the nanosecond); `None` where the OS has no such clock. The first field of
+/// `/proc/thread-self/schedstat`, read before, moves only at the scheduler's 4 ms ticks while the
+/// thread runs, so a 10 ms run read 0 to 3 ticks and printed `infx` or a figure off by tens of
+/// percent.
+#[cfg(unix)]
 fn thread_cpu_ns() -> Option<u64> {
-    let text = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
-    text.split_whitespace().next()?.parse().ok()
+    let mut t = libc::timespec {
+        tv_sec: 0,
+        tv_nsec: 0,
+    };
+    // SAFETY: `t` is a valid, writable timespec that outlives the call.
+    let rc = unsafe { libc::clock_gettime(libc::CLOCK_THREAD_CPUTIME_ID, &mut t) };
+    if rc != 0 {
+        return None;
+    }
+    let s = u64::try_from(t.tv_sec).ok()?;
+    let ns = u64::try_from(t.tv_nsec).ok()?;
+    s.checked_mul(1_000_000_000)?.checked_add(ns)
+}
+
+#[cfg(not(unix))]
+fn thread_cpu_ns() -> Option<u64> {
+    None
 }
 
 /// The benchmark's test point, as commands in order: an error realization drawn with `seed` (if
@@ -165,4 +184,36 @@ pub fn plant<S: Stepper>(
         simulated_s: sim_s,
         cpu_ns_per_step: best_cpu_ns.map(|ns| ns as f64 / steps),
     })
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    /// The thread clock moves with this thread's work, to well under a scheduler tick, and
+    /// never faster than the wall clock.
+    #[cfg(unix)]
+    #[test]
+    fn the_thread_cpu_clock_counts_this_threads_work() {
+        let wall0 = Instant::now();
+        let cpu0 = thread_cpu_ns().unwrap();
+        let mut x = 0u64;
+        let mut cpu = cpu0;
+        // Work until the thread has run 2 ms (a tick is 4 ms), for at most 10 s of wall time.
+        while cpu - cpu0 < 2_000_000 && wall0.elapsed() < Duration::from_secs(10) {
+            for i in 0..10_000u64 {
+                x = x.wrapping_mul(6364136223846793005).wrapping_add(i);
+            }
+            std::hint::black_box(x);
+            cpu = thread_cpu_ns().unwrap();
+        }
+        let wall_ns = wall0.elapsed().as_nanos() as u64;
+        assert!(cpu - cpu0 >= 2_000_000, "{} ns", cpu - cpu0);
+        assert!(
+            cpu - cpu0 <= wall_ns + 1_000_000,
+            "{} > {wall_ns}",
+            cpu - cpu0
+        );
+    }
 }
