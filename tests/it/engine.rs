@@ -103,16 +103,16 @@ fn ideal_identification_is_exact_at_every_thesis_point() {
 #[test]
 fn the_force_free_rejection_at_the_operating_point_survives_the_gap_sensor_offsets() {
     let m = model_with("soft", true, alc_sim::profile::Rejection::ForceFree);
-    for seed in [
-        12168924200245452059,
-        9942226163649733865,
-        7041130507902998152,
-        9318474812563112018,
-        3266580116629547266,
-        18080557457579919409,
-        17118254382725447009,
-        13904373693097819182,
-    ] {
+    let list =
+        std::fs::read_to_string(profiles().join("../tests/data/force-free-offset-seeds.txt"))
+            .expect("seed list");
+    let seeds: Vec<u64> = list
+        .lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .map(|l| l.trim().parse().expect("a seed"))
+        .collect();
+    assert_eq!(seeds.len(), 8);
+    for seed in seeds {
         let r = run_identification(
             &m,
             &spec("soft", 120.0, 64.9991548955805, Some(seed)),

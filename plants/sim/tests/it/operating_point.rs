@@ -22,17 +22,15 @@ fn force_free_model(bearing_name: &str) -> Arc<RigModel> {
 }
 
 /// Realizations of the thesis campaign (soft, compensated, 120 rad/s) that touched down with
-/// the rejection designed at the nominal gaps.
-const SEEDS: [u64; 8] = [
-    12168924200245452059,
-    9942226163649733865,
-    7041130507902998152,
-    9318474812563112018,
-    3266580116629547266,
-    18080557457579919409,
-    17118254382725447009,
-    13904373693097819182,
-];
+/// the rejection designed at the nominal gaps (`tests/data/force-free-offset-seeds.txt`).
+fn seeds() -> Vec<u64> {
+    let path = profiles().join("../tests/data/force-free-offset-seeds.txt");
+    let text = std::fs::read_to_string(&path).expect("seed list");
+    text.lines()
+        .filter(|l| !l.starts_with('#') && !l.trim().is_empty())
+        .map(|l| l.trim().parse().expect("a seed"))
+        .collect()
+}
 
 /// One design at a realization's operating point: its slowest pole (1/s) and the magnets' force
 /// at ω per µm of housing motion at ω.
@@ -94,7 +92,7 @@ fn carried_to_the_operating_point_the_force_free_rejection_is_stable_and_force_f
         for w in [120.0, 205.0, 300.0] {
             let mut nominal_ratio: f64 = 0.0;
             let mut carried_um_per_n = Vec::new();
-            for seed in SEEDS {
+            for seed in seeds() {
                 let (nominal, carried) = designs_at(&m, w, seed);
                 eprintln!("{b} {w} seed {seed}: nominal design {nominal:?}, carried {carried:?}");
                 assert!(
@@ -121,7 +119,7 @@ fn carried_to_the_operating_point_the_force_free_rejection_is_stable_and_force_f
             }
         }
     }
-    let (nominal, carried) = designs_at(&force_free_model("stiff"), 120.0, SEEDS[4]);
+    let (nominal, carried) = designs_at(&force_free_model("stiff"), 120.0, seeds()[4]);
     assert!(
         nominal.slowest_decay_1_s < 0.0 && carried.slowest_decay_1_s > 1.0,
         "{nominal:?} {carried:?}"
