@@ -177,16 +177,8 @@ impl Amplifier {
     #[inline]
     pub fn step(&mut self, command_a: f64) -> (f64, bool) {
         let delta = self.gain * (command_a - self.output_a);
-        // `f64::clamp` without its check that the bounds are in order (a branch and a compare
-        // a step; `max_step_a` is a slew rate times a step, not negative): the same values,
-        // NaN included.
-        let limited = if delta < -self.max_step_a {
-            -self.max_step_a
-        } else if delta > self.max_step_a {
-            self.max_step_a
-        } else {
-            delta
-        };
+        // `max_step_a` is a slew rate times a step, not negative.
+        let limited = clamp_ordered(delta, -self.max_step_a, self.max_step_a);
         self.output_a += limited;
         (self.output_a, limited != delta)
     }
@@ -358,6 +350,20 @@ impl PairControllers {
     }
 }
 
+/// `x.clamp(lo, hi)` for bounds already in order (`lo ≤ hi`), without `f64::clamp`'s check of
+/// their order (a branch and a compare a call on the step's path): the same values, NaN
+/// included.
+#[inline(always)]
+pub(crate) fn clamp_ordered(x: f64, lo: f64, hi: f64) -> f64 {
+    if x < lo {
+        lo
+    } else if x > hi {
+        hi
+    } else {
+        x
+    }
+}
+
 /// [`PairControllers`] without a rejection, laid out lane by lane (each quantity of the four
 /// pairs side by side) so that a step of all four compiles to packed instructions: the rig's
 /// step loop runs a block of samples on a bank taken from its controllers and puts the state
@@ -440,13 +446,7 @@ impl PairBank {
             // Amplifier::step
             let delta = self.gain[i] * (y - self.output_a[i]);
             let m = self.max_step_a[i];
-            let limited = if delta < -m {
-                -m
-            } else if delta > m {
-                m
-            } else {
-                delta
-            };
+            let limited = clamp_ordered(delta, -m, m);
             self.output_a[i] += limited;
             slewed |= limited != delta;
         }

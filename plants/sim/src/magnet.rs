@@ -618,18 +618,8 @@ impl ForceTable {
         let mut u = [0.0; L];
         let mut v = [0.0; L];
         for l in 0..L {
-            // `Self::clamp` as selects, which compile to packed blends.
             let x = gap_m[l];
-            let below = if x < self.gap_max_m {
-                x
-            } else {
-                self.gap_max_m
-            };
-            let g = if x > self.gap_min_m {
-                below
-            } else {
-                self.gap_min_m
-            };
+            let g = Self::clamp(x, self.gap_min_m, self.gap_max_m);
             moved |= (g - x).to_bits() & !(1 << 63);
             u[l] = (g - self.gap_min_m) * self.inv_gap_step_per_m;
             v[l] = (current_a[l] - self.current_min_a) * self.inv_current_step_per_a;
@@ -657,14 +647,13 @@ impl ForceTable {
     }
 
     /// Clamps `x` to `[lo, hi]` with plain comparisons (cheaper than `f64::clamp`'s NaN rules);
-    /// a NaN fails `>` and lands on the lower edge.
+    /// a NaN fails `>` and lands on the lower edge. Written as two selects, each computed
+    /// whatever the other gives, so that in the batch lookup it compiles to packed blends (the
+    /// nested form became branches: 23–32 % more instructions a step, callgrind).
     #[inline(always)]
     fn clamp(x: f64, lo: f64, hi: f64) -> f64 {
-        if x > lo {
-            if x < hi { x } else { hi }
-        } else {
-            lo
-        }
+        let below = if x < hi { x } else { hi };
+        if x > lo { below } else { lo }
     }
 
     /// Bilinear interpolation at a point already inside the table.

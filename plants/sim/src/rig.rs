@@ -18,7 +18,7 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::control::{Amplifier, Notch, PairBank, PairControllers, Pid};
+use crate::control::{Amplifier, Notch, PairBank, PairControllers, Pid, clamp_ordered};
 use crate::magnet::{ForceTable, MagnetCircuit};
 use crate::model::{BlockStepper, INPUTS, Mechanics, STATES, Stepper, z_row};
 use crate::profile::{BearingConfig, ErrorModel, ProfileError, RigConfig};
@@ -532,19 +532,6 @@ pub struct SimRig<S: Stepper = BlockStepper> {
     delay: Box<[f64; DELAY_LEN]>,
 }
 
-/// `x.clamp(0.0, hi)` for `hi ≥ 0` (the coils' current limit), without `f64::clamp`'s check of
-/// the bounds' order: the same values, NaN included.
-#[inline(always)]
-fn clamp_to(x: f64, hi: f64) -> f64 {
-    if x < 0.0 {
-        0.0
-    } else if x > hi {
-        hi
-    } else {
-        x
-    }
-}
-
 /// The z rows of four points by column, so that their four z motions are computed side by
 /// side: `ZRows::z` gives [`z_of`] of each row, operation for operation.
 #[derive(Debug, Clone, Copy)]
@@ -762,16 +749,16 @@ impl<S: Stepper> SimRig<S> {
     /// The magnets' operating point now: each pair's actuator z above its nominal gaps and its
     /// coils' currents (the biases plus the amplifier's present output, as the coils see them).
     pub fn operating_point(&self) -> OperatingPoint {
-        let m = &self.model;
         let hq = self.housing_q();
-        let imax = m.rig.magnets.current_limit_a;
         let z_m = std::array::from_fn(|i| {
             z_of(&self.derived.act_rows[i], &hq) - self.derived.act_z_offset_m[i]
         });
         let ic: [f64; 4] = std::array::from_fn(|i| self.ctrl.amp[i].output_a);
-        let top_a = ic.map(|c| (m.bias_top_a + c).clamp(0.0, imax));
-        let bottom_a = ic.map(|c| (m.bias_bottom_a - c).clamp(0.0, imax));
-        OperatingPoint::at(m, &z_m, &top_a, &bottom_a)
+        // The coils' currents as the step clamps them (top, bottom, pair by pair).
+        let (_, coils_a, _, _) = self.magnet_forces(&hq, &ic, true);
+        let top_a = std::array::from_fn(|i| coils_a[2 * i]);
+        let bottom_a = std::array::from_fn(|i| coils_a[2 * i + 1]);
+        OperatingPoint::at(&self.model, &z_m, &top_a, &bottom_a)
     }
 
     /// Installs the pre-flight's rejection for the present frequency. A force-free design is
@@ -845,8 +832,8 @@ impl<S: Stepper> SimRig<S> {
             let z = act_z[i] - self.derived.act_z_offset_m[i];
             let top_cmd = m.bias_top_a + ic[i];
             let bot_cmd = m.bias_bottom_a - ic[i];
-            let top = clamp_to(top_cmd, imax);
-            let bot = clamp_to(bot_cmd, imax);
+            let top = clamp_ordered(top_cmd, 0.0, imax);
+            let bot = clamp_ordered(bot_cmd, 0.0, imax);
             // Saturated: a coil asks for more than its amplifier's current limit. A coil held
             // at 0 A (its bias and control current cancel, for part of a cycle) is the
             // unipolar amplifier's normal floor, not saturation: with the shipped 1.6 A bottom
