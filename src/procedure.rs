@@ -370,20 +370,21 @@ impl ProcedureProfile {
         errors: Option<&Path>,
         strong_max_amplitude_pct: f64,
     ) -> Result<TestPlan, ProcedureError> {
-        Ok(TestPlan {
-            procedure: self.procedure_with(errors)?,
-            ..self.test_plan(None, strong_max_amplitude_pct)
-        })
+        Ok(self.test_plan(self.stop_errors(errors)?.as_ref(), strong_max_amplitude_pct))
     }
 
     /// As [`procedure`](Self::procedure), loading the error profile at `errors` only when the
     /// stop rule needs its figure.
     pub fn procedure_with(&self, errors: Option<&Path>) -> Result<Procedure, ProcedureError> {
-        let model = match (self.stop, errors) {
+        Ok(self.procedure(self.stop_errors(errors)?.as_ref()))
+    }
+
+    /// The error profile at `errors`, loaded only if the stop rule takes its figure from it.
+    fn stop_errors(&self, errors: Option<&Path>) -> Result<Option<ErrorModel>, ProcedureError> {
+        Ok(match (self.stop, errors) {
             (StopSpec::AccelerometerNoiseRms, Some(path)) => Some(ErrorModel::load(path)?),
             _ => None,
-        };
-        Ok(self.procedure(model.as_ref()))
+        })
     }
 }
 

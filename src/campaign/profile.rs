@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-use alc_sim::profile::{BearingConfig, ErrorModel, ProfileError, Rejection, RigConfig};
+use alc_sim::profile::{ProfileError, Rejection, RigConfig};
 use alc_sim::{RigModel, SimError};
 use serde::Deserialize;
 
@@ -381,10 +381,7 @@ impl CampaignProfile {
     /// The model of the rig with `bearing` and the campaign's error profile, shared by the
     /// bearing's runs.
     pub fn model(&self, bearing: &BearingEntry) -> Result<Arc<RigModel>, SimError> {
-        let rig = self.rig_config()?;
-        let b = BearingConfig::load(&bearing.profile)?;
-        let errors = self.errors.as_deref().map(ErrorModel::load).transpose()?;
-        Ok(Arc::new(RigModel::new(rig, b, errors)?))
+        alc_sim::model_of(self.rig_config()?, &bearing.profile, self.errors.as_deref())
     }
 
     /// The engine's test plan of every run: the procedure, its stop figure from the error

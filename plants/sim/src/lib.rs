@@ -24,4 +24,4 @@ pub mod rig;
 pub mod sensors;
 pub mod stability;
 
-pub use rig::{RigModel, SimError, SimRig, Start, load_model};
+pub use rig::{RigModel, SimError, SimRig, Start, load_model, model_of};

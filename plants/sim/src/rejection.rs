@@ -265,6 +265,20 @@ impl ForceFree {
     }
 }
 
+/// The linearized closed loop with the rejection `design` (no notch), on the rig with `errors`
+/// held at `op`.
+fn closed_loop_with(
+    model: &RigModel,
+    design: &ForceFreeDesign,
+    errors: &ErrorValues,
+    op: &OperatingPoint,
+) -> Result<stability::ClosedLoop, SimError> {
+    let w = design.freq_rad_s;
+    let mut proto = model.controllers_with(w, 1.0, errors);
+    proto.set_rejection(Some(*design));
+    stability::closed_loop(model, w, 1.0, &proto, errors, op)
+}
+
 /// The loop's response at ω from the rejection's added channel currents to its estimated
 /// channel forces (3 × 3), with the PID loop closed and the rejection open, on the rig with
 /// `errors` held at `op`; read off the closed loop of the open structure.
@@ -275,9 +289,7 @@ pub fn loop_response(
     op: &OperatingPoint,
 ) -> Result<Option<DMatrix<Complex<f64>>>, SimError> {
     let w = open.freq_rad_s;
-    let mut proto = model.controllers_with(w, 1.0, errors);
-    proto.set_rejection(Some(*open));
-    let cl = stability::closed_loop(model, w, 1.0, &proto, errors, op)?;
+    let cl = closed_loop_with(model, open, errors, op)?;
     let n = cl.m.nrows();
     // The rejection's states are the last ones of the closed loop.
     let r0 = n - REJECTION_STATES;
@@ -314,9 +326,7 @@ pub fn evaluate(
     op: &OperatingPoint,
 ) -> Result<NotchChoice, SimError> {
     let w = design.freq_rad_s;
-    let mut proto = model.controllers_with(w, 1.0, errors);
-    proto.set_rejection(Some(*design));
-    let cl = stability::closed_loop(model, w, 1.0, &proto, errors, op)?;
+    let cl = closed_loop_with(model, design, errors, op)?;
     let mut c = stability::summarize(&cl.poles(model, w, 1.0)?, w, 1.0);
     c.rejection = Some(*design);
     Ok(c)

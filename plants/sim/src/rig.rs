@@ -1325,7 +1325,16 @@ pub fn load_model(
     bearing: &std::path::Path,
     errors: Option<&std::path::Path>,
 ) -> Result<Arc<RigModel>, SimError> {
-    let rig = RigConfig::load(rig)?;
+    model_of(RigConfig::load(rig)?, bearing, errors)
+}
+
+/// [`load_model`] with the rig profile already loaded, and perhaps amended (a campaign's
+/// `rejection` replaces the rig's).
+pub fn model_of(
+    rig: RigConfig,
+    bearing: &std::path::Path,
+    errors: Option<&std::path::Path>,
+) -> Result<Arc<RigModel>, SimError> {
     let bearing = BearingConfig::load(bearing)?;
     let errors = errors.map(ErrorModel::load).transpose()?;
     Ok(Arc::new(RigModel::new(rig, bearing, errors)?))
