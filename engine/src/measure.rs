@@ -269,13 +269,67 @@ impl<const N: usize> CompensatedSums<N> {
     }
 }
 
-/// One compensated sum.
-type CompensatedSum = CompensatedSums<1>;
+/// The samples of one partial sum of [`ChunkedSums`]: a power of two, so that an absolute
+/// index's place in its chunk is a mask.
+const PARTIAL_SAMPLES: u64 = 64;
 
-impl CompensatedSum {
-    fn add_one(&mut self, value: f64) {
-        self.add([value]);
+/// `N` running sums of per-sample terms, in two levels: the terms of the samples of one chunk of
+/// [`PARTIAL_SAMPLES`] consecutive absolute indices are added plainly into `partial`, and each
+/// chunk's partial is added to the compensated `total` when the chunk ends.
+///
+/// Why two levels: a compensated add per term cost about 75 instructions per sample and channel
+/// (the selects of Neumaier's larger-addend-first, on baseline x86-64), a plain add about 15, and
+/// the synchronous sums were a sixth of a campaign's CPU time (issue 17). Precision: a partial of
+/// at most 64 terms is within 64 ε of the sum of their magnitudes (1.4e-14 relative, against
+/// noise floors of 1e-6 and more), and the compensated total keeps the window's thousands of
+/// partials from adding their roundings up.
+///
+/// The chunks are fixed by the absolute sample index, not by how samples arrive, so a block fed
+/// whole and the same samples fed one by one (or in blocks of any length) give the same sums bit
+/// for bit.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct ChunkedSums<const N: usize> {
+    total: CompensatedSums<N>,
+    partial: [f64; N],
+}
+
+impl<const N: usize> Default for ChunkedSums<N> {
+    fn default() -> Self {
+        Self {
+            total: CompensatedSums::default(),
+            partial: [0.0; N],
+        }
     }
+}
+
+impl<const N: usize> ChunkedSums<N> {
+    /// Adds the partial to the total and starts a new one (at the end of a chunk).
+    fn flush(&mut self) {
+        self.total.add(self.partial);
+        self.partial = [0.0; N];
+    }
+
+    fn value(&self, lane: usize) -> f64 {
+        self.total.value(lane) + self.partial[lane]
+    }
+}
+
+/// The lengths of the runs of `len` consecutive samples from absolute index `first_index` that
+/// stay within one chunk of [`PARTIAL_SAMPLES`], each with whether it ends its chunk.
+fn chunk_runs(first_index: u64, len: usize) -> impl Iterator<Item = (usize, usize, bool)> {
+    let mut start = 0;
+    std::iter::from_fn(move || {
+        if start >= len {
+            return None;
+        }
+        let index = first_index.wrapping_add(start as u64);
+        // Below PARTIAL_SAMPLES, so it fits.
+        let to_end = (PARTIAL_SAMPLES - index % PARTIAL_SAMPLES) as usize;
+        let end = len.min(start + to_end);
+        let run = (start, end, end - start == to_end);
+        start = end;
+        Some(run)
+    })
 }
 
 /// The lanes of [`ChannelSums::moments`].
@@ -291,7 +345,7 @@ struct ChannelSums {
     reference: Option<f64>,
     /// The sums of `y cos ωt`, `y sin ωt`, `y` and `y²`, in lanes [`Y_COS`], [`Y_SIN`], [`Y`]
     /// and [`Y_Y`].
-    moments: CompensatedSums<4>,
+    moments: ChunkedSums<4>,
     /// The last two centred values, for the second difference.
     previous: [f64; 2],
     /// Consecutive samples seen in the current run (a gap in the indices restarts it).
@@ -301,7 +355,7 @@ struct ChannelSums {
     /// Second differences summed.
     second_difference_terms: u64,
     /// Sum of squared second differences `(y_k − 2 y_{k−1} + y_{k−2})²` over consecutive samples.
-    second_difference_sq: CompensatedSum,
+    second_difference_sq: ChunkedSums<1>,
 }
 
 /// The running sums of the shared basis `cos ωt`, `sin ωt`, 1.
@@ -309,7 +363,7 @@ struct ChannelSums {
 struct BasisSums {
     count: u64,
     /// The sums of `cos²`, `sin²`, `cos sin`, `cos` and `sin`, in that order.
-    moments: CompensatedSums<5>,
+    moments: ChunkedSums<5>,
 }
 
 /// The spacing of the anchors of [`Basis`], in samples: a power of two, so that an index splits
@@ -473,7 +527,7 @@ impl SyncBank {
             });
         }
         let (cos, sin) = self.basis_values.cos_sin(sample_index);
-        self.add_basis(&[cos], &[sin]);
+        self.add_basis(sample_index, &[cos], &[sin]);
         for (sums, &value) in self.channels.iter_mut().zip(values) {
             add_channel(sums, sample_index, &[value], &[cos], &[sin]);
         }
@@ -518,7 +572,7 @@ impl SyncBank {
             let (cos, sin) = (&mut cos[..end - start], &mut sin[..end - start]);
             let first = first_sample + start as u64;
             self.basis_values.fill(first, cos, sin);
-            self.add_basis(cos, sin);
+            self.add_basis(first, cos, sin);
             for (sums, samples) in self.channels.iter_mut().zip(channels) {
                 add_channel(sums, first, &samples[start..end], cos, sin);
             }
@@ -556,14 +610,25 @@ impl SyncBank {
             .collect())
     }
 
-    /// Adds the basis of consecutive samples to the shared sums.
-    fn add_basis(&mut self, cos: &[f64], sin: &[f64]) {
+    /// Adds the basis of consecutive samples, the first at absolute index `first_index`, to the
+    /// shared sums.
+    fn add_basis(&mut self, first_index: u64, cos: &[f64], sin: &[f64]) {
         let basis = &mut self.basis;
         basis.count += cos.len() as u64;
-        for (&cos, &sin) in cos.iter().zip(sin) {
-            basis
-                .moments
-                .add([cos * cos, sin * sin, cos * sin, cos, sin]);
+        for (start, end, ends_chunk) in chunk_runs(first_index, cos.len()) {
+            let mut p = basis.moments.partial;
+            for (&cos, &sin) in cos[start..end].iter().zip(&sin[start..end]) {
+                for (p, term) in p
+                    .iter_mut()
+                    .zip([cos * cos, sin * sin, cos * sin, cos, sin])
+                {
+                    *p += term;
+                }
+            }
+            basis.moments.partial = p;
+            if ends_chunk {
+                basis.moments.flush();
+            }
         }
     }
 
@@ -613,17 +678,38 @@ fn add_channel(sums: &mut ChannelSums, first_index: u64, values: &[f64], cos: &[
     }
     sums.last_index = Some(first_index + values.len() as u64 - 1);
     let [mut before, mut last] = sums.previous;
-    for ((&value, &cos), &sin) in values.iter().zip(cos).zip(sin) {
-        let centred = value - reference;
-        sums.moments
-            .add([centred * cos, centred * sin, centred, centred * centred]);
-        if sums.seen >= 2 {
-            let d2 = centred - 2.0 * last + before;
-            sums.second_difference_sq.add_one(d2 * d2);
-            sums.second_difference_terms += 1;
+    for (start, end, ends_chunk) in chunk_runs(first_index, values.len()) {
+        // The partials in locals, so that they stay in registers through the run.
+        let mut p = sums.moments.partial;
+        let [mut p_d2] = sums.second_difference_sq.partial;
+        let mut seen = sums.seen;
+        let mut terms = sums.second_difference_terms;
+        let run = values[start..end]
+            .iter()
+            .zip(&cos[start..end])
+            .zip(&sin[start..end]);
+        for ((&value, &cos), &sin) in run {
+            let centred = value - reference;
+            let moments = [centred * cos, centred * sin, centred, centred * centred];
+            for (p, term) in p.iter_mut().zip(moments) {
+                *p += term;
+            }
+            if seen >= 2 {
+                let d2 = centred - 2.0 * last + before;
+                p_d2 += d2 * d2;
+                terms += 1;
+            }
+            (before, last) = (last, centred);
+            seen += 1;
         }
-        (before, last) = (last, centred);
-        sums.seen += 1;
+        sums.moments.partial = p;
+        sums.second_difference_sq.partial = [p_d2];
+        sums.seen = seen;
+        sums.second_difference_terms = terms;
+        if ends_chunk {
+            sums.moments.flush();
+            sums.second_difference_sq.flush();
+        }
     }
     sums.previous = [before, last];
 }
@@ -787,6 +873,40 @@ mod tests {
             );
             assert_eq!(fit.samples, samples);
         }
+    }
+
+    /// The sums add each chunk's partial to a compensated total: over 100 s of samples (15,625
+    /// chunks) the residual of a unit sinusoid with noise of 3e-8 (a residual sum of squares of
+    /// 1e-9 against a sum of squares of 5e5, so one part in 5e14) is still measured to 2 %. A
+    /// plain running sum of the squares drifts by about √N ε of 5e5, some 5e-8, and would not.
+    #[test]
+    fn a_long_window_keeps_full_precision() {
+        let samples = 1_000_000;
+        let (amplitude_v, phase, offset_v, noise_v) = (1.0, 61.0, 0.5, 3e-8);
+        let phase_rad = f64::to_radians(phase);
+        let mut rng = ChaCha8Rng::seed_from_u64(7);
+        let normal = Normal::new(0.0, noise_v).unwrap();
+        let block: Vec<f64> = (START..START + samples)
+            .map(|n| {
+                amplitude_v * (reference_angle_rad(n) + phase_rad).cos()
+                    + offset_v
+                    + rng.sample(normal)
+            })
+            .collect();
+        let mut bank = SyncBank::try_new(OMEGA_RAD_S, FS_HZ, 1).unwrap();
+        for (i, part) in block.chunks(999).enumerate() {
+            bank.feed_block(START + (i * 999) as u64, &[part]).unwrap();
+        }
+        let fit = bank.fit(0).unwrap();
+        let err = (fit.phasor - phasor_from_polar_deg(amplitude_v, phase)).norm() / amplitude_v;
+        // The noise floor of either component is 3e-8 · √(2/N) = 4.2e-11.
+        assert!(err < 4e-10, "relative phasor error {err:e}");
+        let ratio = fit.residual_std / noise_v;
+        assert!(
+            (ratio - 1.0).abs() < 0.02,
+            "residual {:e}",
+            fit.residual_std
+        );
     }
 
     #[test]
