@@ -556,7 +556,7 @@ impl SyncBank {
                     got: samples.len(),
                 });
             }
-            if let Some(i) = samples.iter().position(|value| !value.is_finite()) {
+            if let Some(i) = first_non_finite(samples) {
                 return Err(MeasureError::NonFiniteSample {
                     channel,
                     sample_index: first_sample + i as u64,
@@ -659,6 +659,17 @@ impl SyncBank {
             count: basis.count,
         })
     }
+}
+
+/// The index of the first value of `values` that is not finite. A NaN or an infinity times 0 is
+/// NaN and a finite value times 0 is 0, so the sum of `v · 0` says whether there is one in a loop
+/// without an early exit (which vectorizes); only then is it looked for.
+fn first_non_finite(values: &[f64]) -> Option<usize> {
+    let probe: f64 = values.iter().map(|v| v * 0.0).sum();
+    if probe == 0.0 {
+        return None;
+    }
+    values.iter().position(|value| !value.is_finite())
 }
 
 /// Adds consecutive centred samples, the first at absolute index `first_index`, to a channel's
@@ -1063,6 +1074,17 @@ mod tests {
                 sample_index: 11
             }
         );
+        // An infinity of either sign, or a NaN, anywhere in a long block, among huge finite values.
+        for bad in [f64::INFINITY, f64::NEG_INFINITY, f64::NAN] {
+            let mut long = vec![1e308; 100];
+            long[57] = bad;
+            let err = bank.feed_block(20, &[&[-0.0; 100], &long]).unwrap_err();
+            let want = MeasureError::NonFiniteSample {
+                channel: 1,
+                sample_index: 77,
+            };
+            assert_eq!(err, want, "{bad}");
+        }
         assert_eq!(bank.samples(), 0);
         assert!(matches!(
             bank.feed_sample(0, &[1.0]),
