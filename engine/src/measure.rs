@@ -420,32 +420,59 @@ impl Basis {
         }
     }
 
-    /// Returns `(cos θ(n), sin θ(n))` of absolute sample `n`.
-    fn cos_sin(&mut self, sample_index: u64) -> (f64, f64) {
-        let offset = sample_index % ANCHOR_SAMPLES;
-        let anchor_index = sample_index - offset;
-        let (cos_m, sin_m) = match self.anchor {
+    /// The `(cos, sin)` of the anchor at absolute index `anchor_index` (a multiple of
+    /// [`ANCHOR_SAMPLES`]), from the cache when it is the last one used.
+    fn anchor(&mut self, anchor_index: u64) -> (f64, f64) {
+        match self.anchor {
             Some((index, cos, sin)) if index == anchor_index => (cos, sin),
             _ => {
                 let (sin, cos) = self.clock.angle_rad(anchor_index).sin_cos();
                 self.anchor = Some((anchor_index, cos, sin));
                 (cos, sin)
             }
-        };
-        // The index is below ANCHOR_SAMPLES, so the table always has it.
-        let (cos_k, sin_k) = self.offsets[offset as usize];
-        (
-            cos_m.mul_add(cos_k, -(sin_m * sin_k)),
-            sin_m.mul_add(cos_k, cos_m * sin_k),
-        )
-    }
-
-    /// Fills `cos` and `sin` with the basis of the consecutive samples from `first_sample`.
-    fn fill(&mut self, first_sample: u64, cos: &mut [f64], sin: &mut [f64]) {
-        for (i, (c, s)) in cos.iter_mut().zip(sin.iter_mut()).enumerate() {
-            (*c, *s) = self.cos_sin(first_sample + i as u64);
         }
     }
+
+    /// Returns `(cos θ(n), sin θ(n))` of absolute sample `n`.
+    fn cos_sin(&mut self, sample_index: u64) -> (f64, f64) {
+        let offset = sample_index % ANCHOR_SAMPLES;
+        let (cos_m, sin_m) = self.anchor(sample_index - offset);
+        // The index is below ANCHOR_SAMPLES, so the table always has it.
+        let (cos_k, sin_k) = self.offsets[offset as usize];
+        rotate(cos_m, sin_m, cos_k, sin_k)
+    }
+
+    /// Fills `cos` and `sin` with the basis of the consecutive samples from `first_sample`: the
+    /// values of [`Self::cos_sin`], one anchor per run of samples that share it.
+    fn fill(&mut self, first_sample: u64, cos: &mut [f64], sin: &mut [f64]) {
+        let len = cos.len().min(sin.len());
+        let mut i = 0;
+        while i < len {
+            let index = first_sample + i as u64;
+            // Below ANCHOR_SAMPLES, so it fits and indexes the table.
+            let offset = (index % ANCHOR_SAMPLES) as usize;
+            let (cos_m, sin_m) = self.anchor(index - offset as u64);
+            let run = (ANCHOR_SAMPLES as usize - offset).min(len - i);
+            let table = &self.offsets[offset..offset + run];
+            for ((c, s), &(cos_k, sin_k)) in cos[i..i + run]
+                .iter_mut()
+                .zip(&mut sin[i..i + run])
+                .zip(table)
+            {
+                (*c, *s) = rotate(cos_m, sin_m, cos_k, sin_k);
+            }
+            i += run;
+        }
+    }
+}
+
+/// `e^{j(θm + θk)}` from `e^{jθm}` and `e^{jθk}` (their complex product, each component fused).
+#[inline(always)]
+fn rotate(cos_m: f64, sin_m: f64, cos_k: f64, sin_k: f64) -> (f64, f64) {
+    (
+        cos_m.mul_add(cos_k, -(sin_m * sin_k)),
+        sin_m.mul_add(cos_k, cos_m * sin_k),
+    )
 }
 
 /// A synchronous least-squares fit on several channels that share one time basis.
