@@ -142,6 +142,19 @@ pub fn commands(model: &RigModel, seed: u64) -> Vec<CommandKind> {
     out
 }
 
+/// The benchmark's model with the force-free levitation (`control.rejection = "force-free"`,
+/// see [`crate::rejection`]) in place of the rig profile's rejection: `alc bench` and `cargo
+/// bench` measure that levitation too, at the same test point.
+pub fn force_free(model: &RigModel) -> Result<Arc<RigModel>, SimError> {
+    let mut rig = model.rig.clone();
+    rig.control.rejection = crate::profile::Rejection::ForceFree;
+    Ok(Arc::new(RigModel::new(
+        rig,
+        model.bearing.clone(),
+        model.errors.clone(),
+    )?))
+}
+
 /// Runs `simulated_s` of the plant at 650 rad/s with 350 N excitation on the design preload, a
 /// cancellation and an error realization drawn with `seed` (if the model has an error model),
 /// `repeats` times, and returns the fastest repeat (the least disturbed by other load).
@@ -184,6 +197,51 @@ pub fn plant<S: Stepper>(
         simulated_s: sim_s,
         cpu_ns_per_step: best_cpu_ns.map(|ns| ns as f64 / steps),
     })
+}
+
+/// A digest of the bits of every sample, flag and state of `simulated_s` of the plant at the
+/// benchmark's test point (see [`commands`]): two runs give the same digest exactly when they
+/// give the same bits, so an optimization of the step that must keep the bits can be checked
+/// against the code before it (`ALC_BENCH_DIGEST=1 cargo bench -p alc-sim`).
+pub fn digest<S: Stepper>(
+    model: &Arc<RigModel>,
+    simulated_s: f64,
+    seed: u64,
+) -> Result<u64, SimError> {
+    use std::hash::{DefaultHasher, Hasher};
+
+    let blocks =
+        (simulated_s * model.rig.sample_rate_hz / alc_plant::BLOCK_LEN as f64).ceil() as usize;
+    let mut rig: SimRig<S> = SimRig::new(Arc::clone(model), "digest", Start::Levitating)?;
+    for (id, kind) in commands(model, seed).into_iter().enumerate() {
+        let _ = rig.command(Command {
+            id: id as u64 + 1,
+            kind,
+        });
+    }
+    let mut h = DefaultHasher::new();
+    let mut out = SampleBlock::empty();
+    for _ in 0..blocks {
+        rig.run_block(&mut out);
+        h.write_u32(out.header.flags.0);
+        let channels = out
+            .accel_m_s2
+            .iter()
+            .chain(&out.gap_m)
+            .chain(&out.coil_current_a)
+            .chain(&out.rel_disp_m)
+            .chain(&out.shaker_force_n)
+            .chain([&out.truth_bearing_force_n, &out.truth_housing_accel_m_s2]);
+        for ch in channels {
+            for x in ch {
+                h.write_u64(x.to_bits());
+            }
+        }
+        for i in 0..crate::model::STATES {
+            h.write_u64(rig.state(i).to_bits());
+        }
+    }
+    Ok(h.finish())
 }
 
 #[cfg(test)]
