@@ -15,7 +15,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::rejection::{ForceFree, ForceFreeDesign, REJECTION_STATES};
+use crate::rejection::{ForceFree, ForceFreeDesign, ForceFreeLanes, REJECTION_STATES};
 
 /// PID with a first-order filtered derivative, discretized with the bilinear transform.
 #[derive(Debug, Clone, PartialEq)]
@@ -364,16 +364,18 @@ pub(crate) fn clamp_ordered(x: f64, lo: f64, hi: f64) -> f64 {
     }
 }
 
-/// [`PairControllers`] without a rejection, laid out lane by lane (each quantity of the four
-/// pairs side by side) so that a step of all four compiles to packed instructions: the rig's
-/// step loop runs a block of samples on a bank taken from its controllers and puts the state
-/// back at the end of the block (issue 17: the four pairs one after the other took about 180
-/// instructions a step, the bank about a third of that).
+/// [`PairControllers`] laid out lane by lane (each quantity of the four pairs side by side) so
+/// that a step of all four compiles to packed instructions: the rig's step loop runs a block of
+/// samples on a bank taken from its controllers and puts the state back at the end of the block
+/// (issue 17: the four pairs one after the other took about 180 instructions a step, the bank
+/// about a third of that). The force-free rejection, if the controllers have one, steps inside
+/// the bank, inlined (it was a call of its own, 12 % of a force-free campaign's CPU time).
 ///
 /// [`PairBank::step`] does the arithmetic of [`PairControllers::step`] operation for operation,
-/// so it gives the same bits (`tests::the_bank_steps_as_the_pair_controllers_do`).
+/// so it gives the same bits (`tests::the_bank_steps_as_the_pair_controllers_do`, with and
+/// without a rejection).
 #[derive(Debug, Clone, Copy)]
-pub struct PairBank {
+pub struct PairBank<R: Rejector = ()> {
     twist: [f64; 4],
     kp_a_m: [f64; 4],
     ki_dt: [f64; 4],
@@ -388,16 +390,49 @@ pub struct PairBank {
     gain: [f64; 4],
     max_step_a: [f64; 4],
     output_a: [f64; 4],
+    rejection: R,
 }
 
-impl PairBank {
-    /// The bank of `c`, or `None` if `c` has a rejection (its step reads the pairs' state).
-    pub fn take(c: &PairControllers) -> Option<Self> {
-        if c.rejection.is_some() {
-            return None;
+/// The rejection a [`PairBank`] steps: none (`()`, the notch variant) or the force-free loop.
+/// The bank's step is compiled once for each, so that neither tests for the other.
+pub trait Rejector: Clone {
+    /// The currents to add to the four notch outputs this sample, from the last gap errors
+    /// (twist removed) and delivered control currents; `None` without a rejection.
+    fn currents(&mut self, prev_error_m: &[f64; 4], current_a: &[f64; 4]) -> Option<[f64; 4]>;
+    /// Puts this rejection (its state) back into the controllers it was taken from.
+    fn put(&self, c: &mut PairControllers);
+}
+
+impl Rejector for () {
+    #[inline(always)]
+    fn currents(&mut self, _: &[f64; 4], _: &[f64; 4]) -> Option<[f64; 4]> {
+        None
+    }
+
+    fn put(&self, c: &mut PairControllers) {
+        c.rejection = None;
+    }
+}
+
+impl Rejector for ForceFreeLanes {
+    #[inline(always)]
+    fn currents(&mut self, prev_error_m: &[f64; 4], current_a: &[f64; 4]) -> Option<[f64; 4]> {
+        Some(self.step(prev_error_m, current_a))
+    }
+
+    fn put(&self, c: &mut PairControllers) {
+        if let Some(r) = &mut c.rejection {
+            ForceFreeLanes::put(self, r);
         }
+    }
+}
+
+impl<R: Rejector> PairBank<R> {
+    /// The bank of `c` with the rejection `rejection`: `()` where `c` has none, the lanes of its
+    /// force-free loop ([`ForceFreeLanes::new`]) where it has one.
+    pub fn take(c: &PairControllers, rejection: R) -> Self {
         let (p, n, a) = (&c.pid, &c.notch, &c.amp);
-        Some(PairBank {
+        PairBank {
             twist: c.twist,
             kp_a_m: std::array::from_fn(|i| p[i].kp_a_m),
             ki_dt: std::array::from_fn(|i| p[i].ki_dt),
@@ -412,11 +447,12 @@ impl PairBank {
             gain: std::array::from_fn(|i| a[i].gain),
             max_step_a: std::array::from_fn(|i| a[i].max_step_a),
             output_a: std::array::from_fn(|i| a[i].output_a),
-        })
+            rejection,
+        }
     }
 
     /// Puts the bank's state (integrals, derivatives, last errors, notch states, amplifier
-    /// outputs) back into `c`, the controllers it was taken from.
+    /// outputs, the rejection's state) back into `c`, the controllers it was taken from.
     pub fn put(&self, c: &mut PairControllers) {
         for i in 0..4 {
             c.pid[i].integral_a = self.integral_a[i];
@@ -425,12 +461,15 @@ impl PairBank {
             c.notch[i].s = [self.ns[0][i], self.ns[1][i]];
             c.amp[i].output_a = self.output_a[i];
         }
+        self.rejection.put(c);
     }
 
     /// [`PairControllers::step`] of the four pairs at once.
     #[inline(always)]
     pub fn step(&mut self, error_m: [f64; 4]) -> ([f64; 4], bool) {
         let e = remove_component(error_m, self.twist);
+        // The rejection reads the last errors and delivered currents, before this sample's.
+        let inject = self.rejection.currents(&self.prev_error_m, &self.output_a);
         let mut slewed = false;
         for (i, &e) in e.iter().enumerate() {
             // Pid::step
@@ -440,9 +479,12 @@ impl PairBank {
             let u = self.kp_a_m[i] * e + self.integral_a[i] + self.derivative_a[i];
             self.integral_a[i] += self.ki_dt[i] * e;
             // Notch::step
-            let y = self.nb[0][i] * u + self.ns[0][i];
+            let mut y = self.nb[0][i] * u + self.ns[0][i];
             self.ns[0][i] = self.nb[1][i] * u - self.na[0][i] * y + self.ns[1][i];
             self.ns[1][i] = self.nb[2][i] * u - self.na[1][i] * y;
+            if let Some(a) = inject {
+                y += a[i];
+            }
             // Amplifier::step
             let delta = self.gain[i] * (y - self.output_a[i]);
             let m = self.max_step_a[i];
@@ -458,26 +500,53 @@ impl PairBank {
 mod tests {
     use super::*;
 
-    /// The bank against the pair controllers it was taken from, bit for bit, over errors that
-    /// drive the slew limit too, and its state put back equals theirs.
+    /// The force-free rejection the pre-flight designs at 650 rad/s for the shipped rig and the
+    /// soft bearing.
+    fn force_free_design() -> crate::rejection::ForceFreeDesign {
+        use crate::profile::{BearingConfig, Rejection, RigConfig, profiles_dir};
+        let dir = profiles_dir();
+        let mut rig = RigConfig::load(&dir.join("rig/alctr-2017.toml")).unwrap();
+        rig.control.rejection = Rejection::ForceFree;
+        let b = BearingConfig::load(&dir.join("bearings/soft.toml")).unwrap();
+        let m = crate::RigModel::new(rig, b, None).unwrap();
+        m.notch_for(650.0).unwrap().rejection.unwrap()
+    }
+
+    /// The bank against the pair controllers it was taken from, bit for bit, without and with
+    /// the force-free rejection, over errors that drive the slew limit too, and its state put
+    /// back equals theirs.
     #[test]
     fn the_bank_steps_as_the_pair_controllers_do() {
         let dt = 1e-4;
         let pid = Pid::new(2.75e4, 2.5e6, 35.0, 12566.0, dt);
         let notch = Notch::new(650.0, 0.3, 0.05, dt);
         let amp = Amplifier::new(12566.0, 2000.0, dt);
-        let mut c = PairControllers {
-            pid: [pid.clone(), pid.clone(), pid.clone(), pid],
-            notch: [notch.clone(), notch.clone(), notch.clone(), notch],
-            amp: [amp.clone(), amp.clone(), amp.clone(), amp],
-            twist: [0.5, -0.5, 0.5, -0.5],
-            rejection: None,
-        };
-        c.set_steady([1e-6, -2e-6, 3e-6, 0.0], [0.1, 0.2, -0.3, 0.4]);
-        let mut bank = match PairBank::take(&c) {
-            Some(b) => b,
-            None => panic!("no rejection, so a bank"),
-        };
+        for rejection in [None, Some(force_free_design())] {
+            let mut c = PairControllers {
+                pid: [pid.clone(), pid.clone(), pid.clone(), pid.clone()],
+                notch: [notch.clone(), notch.clone(), notch.clone(), notch.clone()],
+                amp: [amp.clone(), amp.clone(), amp.clone(), amp.clone()],
+                twist: [0.5, -0.5, 0.5, -0.5],
+                rejection: None,
+            };
+            c.set_steady([1e-6, -2e-6, 3e-6, 0.0], [0.1, 0.2, -0.3, 0.4]);
+            c.set_rejection(rejection);
+            match c.rejection.clone() {
+                None => {
+                    let bank = PairBank::take(&c, ());
+                    bank_follows(c, bank);
+                }
+                Some(r) => {
+                    let bank = PairBank::take(&c, ForceFreeLanes::new(&r));
+                    bank_follows(c, bank);
+                }
+            }
+        }
+    }
+
+    /// Steps `c` and `bank`, taken from it, side by side (see the test above).
+    fn bank_follows<R: Rejector>(mut c: PairControllers, mut bank: PairBank<R>) {
+        let dt = 1e-4;
         let mut slews = 0;
         for k in 0..3000 {
             let t = k as f64 * dt;
@@ -495,6 +564,10 @@ mod tests {
         back.reset();
         bank.put(&mut back);
         assert_eq!(back, c);
+        // The rejection acts: its state moved from the settled start.
+        if let Some(r) = &c.rejection {
+            assert!(r.state()[..6].iter().any(|x| *x != 0.0));
+        }
     }
 
     #[test]

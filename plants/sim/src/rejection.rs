@@ -168,7 +168,7 @@ impl ForceFreeDesign {
     }
 
     /// The estimated force of each rigid channel from the gap errors and delivered currents.
-    #[inline]
+    #[inline(always)]
     fn channel_forces(&self, error_m: &[f64; 4], current_a: &[f64; 4]) -> [f64; 3] {
         let mut out = [0.0; 3];
         for (p, ((map, basis), current)) in self
@@ -216,7 +216,7 @@ impl ForceFree {
 
     /// One sample: the currents to add to the four commands, from the previous sample's gap
     /// errors (twist removed) and delivered control currents.
-    #[inline]
+    #[inline(always)]
     pub fn step(&mut self, prev_error_m: &[f64; 4], current_a: &[f64; 4]) -> [f64; 4] {
         let d = &self.design;
         let rho = d.channel_forces(prev_error_m, current_a);
@@ -262,6 +262,117 @@ impl ForceFree {
             self.last_force_n[c] = s[6 + c];
             self.blocked_n[c] = s[9 + c];
         }
+    }
+}
+
+/// [`ForceFree`] laid out lane by lane for the rig's step loop (inside
+/// [`PairBank`](crate::control::PairBank)): the four pairs' estimate side by side, then the three
+/// channels side by side in four lanes (the fourth lane computes zeros that nothing reads), so
+/// that its step compiles to packed instructions and is inlined into the loop (issue 17:
+/// [`ForceFree::step`] was a call of its own, 12 % of a force-free campaign's CPU time). Its step
+/// does [`ForceFree::step`]'s arithmetic operation for operation, in the same order, so it gives
+/// the same bits (`control::tests::the_bank_steps_as_the_pair_controllers_do`).
+#[derive(Debug, Clone, Copy)]
+pub struct ForceFreeLanes {
+    /// `z_cols[j][p]`: pair `p`'s coefficient of gap error `j` in its actuator z.
+    z_cols: [[f64; 4]; 4],
+    k_i_n_a: [f64; 4],
+    k_z_n_m: [f64; 4],
+    /// `basis_rows[p][c]`: pair `p`'s share of channel `c`.
+    basis_rows: [[f64; 4]; 4],
+    /// `basis_cols[c][p]`, the same by channel.
+    basis_cols: [[f64; 4]; 3],
+    dc_pole: f64,
+    /// `gain_re[j][r]`, `gain_im[j][r]`: the gain from blocked force `j` to phasor `r`.
+    gain_re: [[f64; 4]; 3],
+    gain_im: [[f64; 4]; 3],
+    rotation: Complex<f64>,
+    phasor_re: [f64; 4],
+    phasor_im: [f64; 4],
+    last_force_n: [f64; 4],
+    blocked_n: [f64; 4],
+}
+
+impl ForceFreeLanes {
+    /// The lanes of `r`, in its present state.
+    pub fn new(r: &ForceFree) -> Self {
+        let d = &r.design;
+        let lane3 =
+            |f: &dyn Fn(usize) -> f64| std::array::from_fn(|c| if c < 3 { f(c) } else { 0.0 });
+        ForceFreeLanes {
+            z_cols: std::array::from_fn(|j| std::array::from_fn(|p| d.z_map[p][j])),
+            k_i_n_a: d.k_i_n_a,
+            k_z_n_m: d.k_z_n_m,
+            basis_rows: std::array::from_fn(|p| lane3(&|c| d.basis[p][c])),
+            basis_cols: std::array::from_fn(|c| std::array::from_fn(|p| d.basis[p][c])),
+            dc_pole: d.dc_pole,
+            gain_re: std::array::from_fn(|j| lane3(&|row| d.gain[row][j].re)),
+            gain_im: std::array::from_fn(|j| lane3(&|row| d.gain[row][j].im)),
+            rotation: d.rotation,
+            phasor_re: lane3(&|c| r.phasor[c].re),
+            phasor_im: lane3(&|c| r.phasor[c].im),
+            last_force_n: lane3(&|c| r.last_force_n[c]),
+            blocked_n: lane3(&|c| r.blocked_n[c]),
+        }
+    }
+
+    /// Puts the state back into `r`, the rejection the lanes were taken from.
+    pub fn put(&self, r: &mut ForceFree) {
+        for c in 0..3 {
+            r.phasor[c] = Complex::new(self.phasor_re[c], self.phasor_im[c]);
+            r.last_force_n[c] = self.last_force_n[c];
+            r.blocked_n[c] = self.blocked_n[c];
+        }
+    }
+
+    /// [`ForceFree::step`]. Indexed loops over fixed lanes: the iterator forms compiled to
+    /// about 100 more instructions a step (callgrind).
+    #[inline(always)]
+    #[allow(clippy::needless_range_loop)]
+    pub fn step(&mut self, prev_error_m: &[f64; 4], current_a: &[f64; 4]) -> [f64; 4] {
+        // ForceFreeDesign::channel_forces: each pair's z (a sum from its first term, as
+        // `Iterator::sum` adds to −0) and force, then the channels' sums from +0 in pair order.
+        let e = prev_error_m;
+        let mut z_m = [0.0; 4];
+        for (p, z) in z_m.iter_mut().enumerate() {
+            let mut acc = self.z_cols[0][p] * e[0];
+            for j in 1..4 {
+                acc += self.z_cols[j][p] * e[j];
+            }
+            *z = -acc;
+        }
+        let f: [f64; 4] =
+            std::array::from_fn(|p| self.k_i_n_a[p] * current_a[p] + self.k_z_n_m[p] * z_m[p]);
+        let mut rho = [0.0; 4];
+        for (row, fp) in self.basis_rows.iter().zip(f) {
+            for (r, b) in rho.iter_mut().zip(row) {
+                *r += b * fp;
+            }
+        }
+        // The currents from the phasors' real parts.
+        let mut out = [0.0; 4];
+        for (i, o) in out.iter_mut().enumerate() {
+            let mut acc = self.basis_cols[0][i] * self.phasor_re[0];
+            for c in 1..3 {
+                acc += self.basis_cols[c][i] * self.phasor_re[c];
+            }
+            *o = acc;
+        }
+        for c in 0..4 {
+            self.blocked_n[c] = self.dc_pole * self.blocked_n[c] + (rho[c] - self.last_force_n[c]);
+        }
+        let (rot_re, rot_im) = (self.rotation.re, self.rotation.im);
+        for r in 0..4 {
+            let (mut re, mut im) = (self.phasor_re[r], self.phasor_im[r]);
+            for j in 0..3 {
+                re += self.gain_re[j][r] * self.blocked_n[j];
+                im += self.gain_im[j][r] * self.blocked_n[j];
+            }
+            self.phasor_re[r] = rot_re * re - rot_im * im;
+            self.phasor_im[r] = rot_re * im + rot_im * re;
+        }
+        self.last_force_n = rho;
+        out
     }
 }
 

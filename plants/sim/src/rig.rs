@@ -18,10 +18,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::control::{Amplifier, Notch, PairBank, PairControllers, Pid, clamp_ordered};
+use crate::control::{Amplifier, Notch, PairBank, PairControllers, Pid, Rejector, clamp_ordered};
 use crate::magnet::{ForceTable, MagnetCircuit};
 use crate::model::{BlockStepper, INPUTS, Mechanics, STATES, Stepper, z_row};
 use crate::profile::{BearingConfig, ErrorModel, ProfileError, RigConfig};
+use crate::rejection::ForceFreeLanes;
 use crate::sensors::{Acquisition, accelerometer_row, gap_sensor, point_row, read_row};
 use crate::stability::{self, NotchChoice, OperatingPoint};
 
@@ -1084,6 +1085,20 @@ impl<S: Stepper> SimRig<S> {
     /// [`Self::run_block`] in the baseline instruction set (inlined into the AVX2 copy).
     #[inline(always)]
     pub(crate) fn run_block_portable(&mut self, out: &mut SampleBlock) {
+        // The step loop compiled once per rejection, so that the notch's has no test for one.
+        match &self.ctrl.rejection {
+            None => self.run_steps(out, PairBank::take(&self.ctrl, ())),
+            Some(r) => {
+                let lanes = ForceFreeLanes::new(r);
+                self.run_steps(out, PairBank::take(&self.ctrl, lanes));
+            }
+        }
+    }
+
+    /// The block's step loop, with the pair controllers lane by lane in `bank` (taken from
+    /// `self.ctrl`), put back at its end; the same bits as stepping them one by one.
+    #[inline(always)]
+    fn run_steps<R: Rejector>(&mut self, out: &mut SampleBlock, mut bank: PairBank<R>) {
         let m = Arc::clone(&self.model);
         let rig = &m.rig;
         let mut flags = StatusFlags::default();
@@ -1104,9 +1119,6 @@ impl<S: Stepper> SimRig<S> {
         // (the same values `Ramp::value` gives) for the whole block.
         let settled = self.ramps.iter().all(|r| r.settled(first));
         let mut lag_weights = LagWeights::default();
-        // The pair controllers lane by lane for the block (without a rejection), put back at
-        // its end; the same bits as stepping them one by one.
-        let mut bank = PairBank::take(&self.ctrl);
         // The actuator points' and the bar corners' z rows by column, for the block.
         let act_z = ZRows::of(&self.derived.act_rows);
         let bar_z = ZRows::of(&self.derived.bar_rows);
@@ -1131,10 +1143,7 @@ impl<S: Stepper> SimRig<S> {
             let ic = if self.levitating {
                 let r = self.gap_ref.value(k);
                 let e = std::array::from_fn(|i| r - gaps[i]);
-                let (ic, slewed) = match &mut bank {
-                    Some(b) => b.step(e),
-                    None => self.ctrl.step(e),
-                };
+                let (ic, slewed) = bank.step(e);
                 if slewed {
                     flags.set(StatusFlags::AMPLIFIER_SLEW_LIMITED);
                 }
@@ -1227,9 +1236,7 @@ impl<S: Stepper> SimRig<S> {
             self.k += 1;
             (s, c) = (s * step_c + c * step_s, c * step_c - s * step_s);
         }
-        if let Some(b) = &bank {
-            b.put(&mut self.ctrl);
-        }
+        bank.put(&mut self.ctrl);
         out.header = alc_plant::BlockHeader {
             protocol_version: alc_plant::PROTOCOL_VERSION,
             flags,
