@@ -1127,6 +1127,15 @@ impl<S: Stepper> SimRig<S> {
             *ch = [f64::NAN; BLOCK_LEN];
         }
         let targets = self.ramps.map(|r| r.to);
+        // The error values the loop reads, once a block (the same values each sample).
+        let gap_noise_m = self.errors.gap_noise_rms_m;
+        let accel_noise_m_s2 = self.errors.accel_noise_rms_m_s2;
+        let rel_noise_m = self.errors.rel_disp_noise_rms_m;
+        let rel_gain = self.errors.rel_disp_gain.map(|g| 1.0 + g);
+        // The noise generator as a local for the block, put back at its end: its refill is a
+        // call, and a call that may write into `self` makes the loop reload every field it
+        // reads from `self` after it (issue 17).
+        let mut rng = self.rng.clone();
         for n in 0..BLOCK_LEN {
             let k = self.k;
             let hq: [f64; 6] = std::array::from_fn(|i| self.stepper.get(6 + i));
@@ -1134,10 +1143,10 @@ impl<S: Stepper> SimRig<S> {
             let rq: [f64; 6] = std::array::from_fn(|i| self.stepper.get(i));
             // Gap sensors and the controllers.
             let mut gaps = self.gap_readings(&hq);
-            if self.errors.gap_noise_rms_m > 0.0 {
+            if gap_noise_m > 0.0 {
                 for g in &mut gaps {
-                    let z: f64 = StandardNormal.sample(&mut self.rng);
-                    *g += self.errors.gap_noise_rms_m * z;
+                    let z: f64 = StandardNormal.sample(&mut rng);
+                    *g += gap_noise_m * z;
                 }
             }
             let ic = if self.levitating {
@@ -1200,9 +1209,9 @@ impl<S: Stepper> SimRig<S> {
                     self.delay[(k as usize) % DELAY_LEN] = reading;
                     reading = self.delayed(k, &mut lag_weights);
                 }
-                if self.errors.accel_noise_rms_m_s2 > 0.0 {
-                    let z: f64 = StandardNormal.sample(&mut self.rng);
-                    reading += self.errors.accel_noise_rms_m_s2 * z;
+                if accel_noise_m_s2 > 0.0 {
+                    let z: f64 = StandardNormal.sample(&mut rng);
+                    reading += accel_noise_m_s2 * z;
                 }
                 if reading.abs() > range {
                     flags.set(StatusFlags::ACCEL_CLIPPED);
@@ -1218,10 +1227,10 @@ impl<S: Stepper> SimRig<S> {
             }
             for j in 0..2 {
                 let (t, p) = &self.derived.rel_rows[j];
-                let mut rel = (1.0 + self.errors.rel_disp_gain[j]) * (z_of(t, &rq) - z_of(p, &hq));
-                if self.errors.rel_disp_noise_rms_m > 0.0 {
-                    let z: f64 = StandardNormal.sample(&mut self.rng);
-                    rel += self.errors.rel_disp_noise_rms_m * z;
+                let mut rel = rel_gain[j] * (z_of(t, &rq) - z_of(p, &hq));
+                if rel_noise_m > 0.0 {
+                    let z: f64 = StandardNormal.sample(&mut rng);
+                    rel += rel_noise_m * z;
                 }
                 out.rel_disp_m[j][n] = rel;
             }
@@ -1237,6 +1246,7 @@ impl<S: Stepper> SimRig<S> {
             (s, c) = (s * step_c + c * step_s, c * step_c - s * step_s);
         }
         bank.put(&mut self.ctrl);
+        self.rng = rng;
         out.header = alc_plant::BlockHeader {
             protocol_version: alc_plant::PROTOCOL_VERSION,
             flags,
