@@ -873,10 +873,13 @@ impl<S: Stepper> SimRig<S> {
             return (f, touch);
         }
         let g0 = self.model.rig.magnets.nominal_gap_m;
-        // Far from every bar (the usual case while levitating): no contact to compute.
+        // Far from every bar (the usual case while levitating): no contact to compute. Each
+        // corner is compared on its own and the answers OR-ed without a branch (packed compares;
+        // the maximum of the four took `f64::max`'s NaN handling per corner). A NaN corner is
+        // not far, and in the full check below touches nothing, as it did before.
         let reach = g0 - t.clearance_m;
-        let z_max = bar_z.iter().map(|z| z.abs()).fold(0.0, f64::max);
-        if z_max < reach {
+        let near = bar_z.iter().fold(false, |a, z| a | !(z.abs() < reach));
+        if !near {
             return (f, touch);
         }
         for ((fi, row), &z) in f.iter_mut().zip(&self.derived.bar_rows).zip(bar_z) {
