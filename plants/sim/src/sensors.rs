@@ -238,16 +238,18 @@ impl Acquisition {
     /// `q` and velocity `v` at it; call once per sample.
     #[inline]
     pub fn step(&mut self, q: &[f64; 6], v: &[f64; 6]) -> [f64; 6] {
-        let src = if self.on_velocity { v } else { q };
-        let diff: [f64; 6] = std::array::from_fn(|j| src[j] - self.last[j]);
-        let out = if self.on_velocity {
+        // One branch for the filter (the same every sample), and `sinc1` keeps no difference.
+        if self.on_velocity {
+            let diff: [f64; 6] = std::array::from_fn(|j| v[j] - self.last[j]);
+            self.last = *v;
             diff.map(|d| d * self.scale)
         } else {
-            std::array::from_fn(|j| (diff[j] - self.last_diff[j]) * self.scale)
-        };
-        self.last = *src;
-        self.last_diff = diff;
-        out
+            let diff: [f64; 6] = std::array::from_fn(|j| q[j] - self.last[j]);
+            let out = std::array::from_fn(|j| (diff[j] - self.last_diff[j]) * self.scale);
+            self.last = *q;
+            self.last_diff = diff;
+            out
+        }
     }
 }
 
