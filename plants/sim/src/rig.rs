@@ -1206,21 +1206,16 @@ impl<S: Stepper> SimRig<S> {
             // each one's row; the truth channel is the CG's z through the same filter.
             let acc6 = self.acquisition.step(&hq, &hv);
             let truth_accel = acc6[2];
-            for (a, row) in self.derived.accel_rows.iter().enumerate() {
-                let mut reading = read_row(row, &acc6);
-                if a == 0 {
-                    self.delay[(k as usize) % DELAY_LEN] = reading;
-                    reading = self.delayed(k, &mut lag_weights);
-                }
-                if accel_noise_m_s2 > 0.0 {
-                    let z: f64 = StandardNormal.sample(&mut rng);
-                    reading += accel_noise_m_s2 * z;
-                }
-                if reading.abs() > range {
-                    flags.set(StatusFlags::ACCEL_CLIPPED);
-                    reading = reading.clamp(-range, range);
-                }
-                out.accel_m_s2[a][n] = reading;
+            // Accelerometer 0, the one with the phase lag, out of the loop over the others.
+            let mut rows = self.derived.accel_rows.iter().zip(&mut out.accel_m_s2);
+            if let Some((row, ch)) = rows.next() {
+                self.delay[(k as usize) % DELAY_LEN] = read_row(row, &acc6);
+                let reading = self.delayed(k, &mut lag_weights);
+                ch[n] = accel_reading(reading, accel_noise_m_s2, range, &mut rng, &mut flags);
+            }
+            for (row, ch) in rows {
+                let reading = read_row(row, &acc6);
+                ch[n] = accel_reading(reading, accel_noise_m_s2, range, &mut rng, &mut flags);
             }
             for (ch, g) in out.gap_m.iter_mut().zip(gaps) {
                 ch[n] = g;
@@ -1284,6 +1279,27 @@ impl<S: Stepper> SimRig<S> {
         let [w0, w1, w2, w3] = weights.at(f);
         w0 * p0 + w1 * p1 + w2 * p2 + w3 * p3
     }
+}
+
+/// An accelerometer's reading from its filtered (and delayed) value: its noise (drawn from
+/// `rng` if `noise_m_s2 > 0`), then its range, flagged in `flags` where it clips.
+#[inline(always)]
+fn accel_reading(
+    mut reading: f64,
+    noise_m_s2: f64,
+    range: f64,
+    rng: &mut ChaCha8Rng,
+    flags: &mut StatusFlags,
+) -> f64 {
+    if noise_m_s2 > 0.0 {
+        let z: f64 = StandardNormal.sample(rng);
+        reading += noise_m_s2 * z;
+    }
+    if reading.abs() > range {
+        flags.set(StatusFlags::ACCEL_CLIPPED);
+        reading = reading.clamp(-range, range);
+    }
+    reading
 }
 
 /// The cubic Lagrange weights of [`SimRig::delayed`] for the last offset they were asked for.
