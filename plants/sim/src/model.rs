@@ -343,16 +343,19 @@ impl<const N: usize> Fixed<N> {
         }
     }
 
+    /// Advances the block in place in `x`: it reads the whole of its own slice before it writes
+    /// it, and no other block reads that slice.
     #[inline(always)]
-    fn step(&self, x: &Buf, u: &[f64; INPUTS], out: &mut Buf) {
-        let (Some(xs), Some(ys)) = (
-            x.get(self.offset..self.offset + N),
-            out.get_mut(self.offset..self.offset + N),
-        ) else {
+    fn step(&self, x: &mut Buf, u: &[f64; INPUTS]) {
+        // The offset masked below `BUF` (it is, `BlockStepper::build`) and `N` at most 8, so the
+        // slice lies inside the buffer's `BUF + 8` entries without a bounds check.
+        let offset = self.offset & (BUF - 1);
+        let Some(ys) = x[offset..].first_chunk_mut::<N>() else {
             return;
         };
+        let xs = *ys;
         let mut y = [0.0; N];
-        for (col, xj) in self.phi.iter().zip(xs) {
+        for (col, xj) in self.phi.iter().zip(&xs) {
             for (yi, p) in y.iter_mut().zip(col) {
                 *yi += p * xj;
             }
@@ -402,8 +405,11 @@ impl Block {
         }
     }
 
-    fn step(&self, x: &Buf, u: &[f64; INPUTS], out: &mut Buf) {
-        let xs = &x[self.offset..self.offset + self.size];
+    fn step(&self, x: &mut Buf, u: &[f64; INPUTS]) {
+        // A copy of the block's states: the rows below overwrite them.
+        let mut old = [0.0; STATES];
+        old[..self.size].copy_from_slice(&x[self.offset..self.offset + self.size]);
+        let xs = &old[..self.size];
         let ni = self.inputs.len();
         for i in 0..self.size {
             let row = &self.phi[i * self.size..(i + 1) * self.size];
@@ -415,7 +421,7 @@ impl Block {
             for (g, &j) in grow.iter().zip(&self.inputs) {
                 acc += g * u[j];
             }
-            out[self.offset + i] = acc;
+            x[self.offset + i] = acc;
         }
     }
 }
@@ -444,17 +450,18 @@ pub struct BlockStepper {
     blocks: Kernels,
     /// The block sizes in state order.
     sizes: Vec<usize>,
-    /// Two state buffers; `cur` says which holds the state (in its first [`STATES`] entries).
-    x: [Buf; 2],
-    cur: usize,
+    /// The state, in its first [`STATES`] entries; each block advances its own part in place
+    /// (two buffers and the choice between them cost about 10 instructions a step).
+    x: Buf,
 }
 
-/// Entries of a state buffer of the fast stepper: [`STATES`] rounded up to a power of 2, so that
-/// a permuted index masked with `BUF − 1` needs no bounds check (the rig reads 18 states a step).
+/// [`STATES`] rounded up to a power of 2, so that a permuted index masked with `BUF − 1` needs
+/// no bounds check (the rig reads 18 states a step).
 const BUF: usize = 32;
 
-/// A state buffer of the fast stepper.
-type Buf = [f64; BUF];
+/// The state buffer of the fast stepper: `BUF` entries and 8 more, so that a fixed-size block
+/// (at most 8 states) at an offset masked below `BUF` lies inside it.
+type Buf = [f64; BUF + 8];
 
 /// Connected components of the coupling graph of `a` (and of the inputs' targets, which do not
 /// couple states). Each component is a sorted list of state indices.
@@ -523,8 +530,7 @@ impl BlockStepper {
             perm,
             blocks,
             sizes,
-            x: [[0.0; BUF]; 2],
-            cur: 0,
+            x: [0.0; BUF + 8],
         }
     }
 
@@ -542,13 +548,12 @@ impl Stepper for BlockStepper {
     fn set_frequency(&mut self, a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) {
         let x = *self.raw();
         *self = Self::build(a, b, freq_rad_s, dt_s);
-        self.x[0][..STATES].copy_from_slice(&x);
+        self.x[..STATES].copy_from_slice(&x);
     }
 
     #[inline]
     fn get(&self, i: usize) -> f64 {
-        // `& 1`: the compiler then knows the buffer index is in bounds (`cur` is 0 or 1).
-        self.x[self.cur & 1][usize::from(self.perm[i]) & (BUF - 1)]
+        self.x[usize::from(self.perm[i]) & (BUF - 1)]
     }
 
     fn index(&self, i: usize) -> usize {
@@ -557,40 +562,36 @@ impl Stepper for BlockStepper {
 
     #[inline]
     fn raw(&self) -> &[f64; STATES] {
-        self.x[self.cur & 1]
-            .first_chunk::<STATES>()
-            .unwrap_or(&[0.0; STATES])
+        self.x.first_chunk::<STATES>().unwrap_or(&[0.0; STATES])
     }
 
     fn set_state(&mut self, x: &[f64; STATES]) {
         for (i, v) in x.iter().enumerate() {
-            self.x[self.cur & 1][usize::from(self.perm[i]) & (BUF - 1)] = *v;
+            self.x[usize::from(self.perm[i]) & (BUF - 1)] = *v;
         }
     }
 
     #[inline(always)]
     fn step(&mut self, u: &[f64; INPUTS]) {
-        let [a, b] = &mut self.x;
-        let (from, to) = if self.cur == 0 { (&*a, b) } else { (&*b, a) };
+        let x = &mut self.x;
         let k = &self.blocks;
         // Plain loops, not `for_each`: its closure is a function of its own that is not inlined
         // into the AVX2 copy of the rig's step loop (`SimRig::run_block`).
         for f in &k.k2 {
-            f.step(from, u, to);
+            f.step(x, u);
         }
         for f in &k.k4 {
-            f.step(from, u, to);
+            f.step(x, u);
         }
         for f in &k.k6 {
-            f.step(from, u, to);
+            f.step(x, u);
         }
         for f in &k.k8 {
-            f.step(from, u, to);
+            f.step(x, u);
         }
         for b in &k.any {
-            b.step(from, u, to);
+            b.step(x, u);
         }
-        self.cur ^= 1;
     }
 }
 
