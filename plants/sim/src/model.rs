@@ -348,7 +348,7 @@ impl<const N: usize> Fixed<N> {
     #[inline(always)]
     fn step(&self, x: &mut Buf, u: &[f64; INPUTS]) {
         // The offset masked below `BUF` (it is, `BlockStepper::build`) and `N` at most 8, so the
-        // slice lies inside the buffer's `BUF + 8` entries without a bounds check.
+        // slice lies inside the buffer without a bounds check.
         let offset = self.offset & (BUF - 1);
         let Some(ys) = x[offset..].first_chunk_mut::<N>() else {
             return;
@@ -455,13 +455,14 @@ pub struct BlockStepper {
     x: Buf,
 }
 
-/// [`STATES`] rounded up to a power of 2, so that a permuted index masked with `BUF − 1` needs
-/// no bounds check (the rig reads 18 states a step).
+/// [`STATES`] rounded up to a power of 2: a fixed-size block's offset is masked with `BUF − 1`.
 const BUF: usize = 32;
 
-/// The state buffer of the fast stepper: `BUF` entries and 8 more, so that a fixed-size block
-/// (at most 8 states) at an offset masked below `BUF` lies inside it.
-type Buf = [f64; BUF + 8];
+/// The state buffer of the fast stepper, of 256 entries: a permuted index (a `u8`) then needs
+/// neither a bounds check nor a mask (the rig reads 18 states a step, about 18 instructions
+/// fewer), and a fixed-size block (at most 8 states) at an offset masked below `BUF` lies
+/// inside it. The state is in the first [`STATES`].
+type Buf = [f64; 256];
 
 /// Connected components of the coupling graph of `a` (and of the inputs' targets, which do not
 /// couple states). Each component is a sorted list of state indices.
@@ -530,7 +531,7 @@ impl BlockStepper {
             perm,
             blocks,
             sizes,
-            x: [0.0; BUF + 8],
+            x: [0.0; 256],
         }
     }
 
@@ -553,7 +554,7 @@ impl Stepper for BlockStepper {
 
     #[inline]
     fn get(&self, i: usize) -> f64 {
-        self.x[usize::from(self.perm[i]) & (BUF - 1)]
+        self.x[usize::from(self.perm[i])]
     }
 
     fn index(&self, i: usize) -> usize {
@@ -567,7 +568,7 @@ impl Stepper for BlockStepper {
 
     fn set_state(&mut self, x: &[f64; STATES]) {
         for (i, v) in x.iter().enumerate() {
-            self.x[usize::from(self.perm[i]) & (BUF - 1)] = *v;
+            self.x[usize::from(self.perm[i])] = *v;
         }
     }
 
