@@ -30,6 +30,9 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     let m = model("alctr-2017", "soft", Some("thesis-table2"))?;
     let fast = alc_sim::bench::plant::<alc_sim::model::BlockStepper>(&m, a.seconds, 5, 1)?;
     outln!("{}", plant_line("plant (full, 10 kHz, one core)", &fast));
+    let ff = alc_sim::bench::force_free(&m)?;
+    let ff = alc_sim::bench::plant::<alc_sim::model::BlockStepper>(&ff, a.seconds, 5, 1)?;
+    outln!("{}", plant_line("plant with the force-free levitation", &ff));
     let dense = alc_sim::bench::plant::<alc_sim::model::DenseStepper>(&m, a.seconds, 3, 1)?;
     outln!(
         "{}",
