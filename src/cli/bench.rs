@@ -32,7 +32,10 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     outln!("{}", plant_line("plant (full, 10 kHz, one core)", &fast));
     let ff = alc_sim::bench::force_free(&m)?;
     let ff = alc_sim::bench::plant::<alc_sim::model::BlockStepper>(&ff, a.seconds, 5, 1)?;
-    outln!("{}", plant_line("plant with the force-free levitation", &ff));
+    outln!(
+        "{}",
+        plant_line("plant with the force-free levitation", &ff)
+    );
     let dense = alc_sim::bench::plant::<alc_sim::model::DenseStepper>(&m, a.seconds, 3, 1)?;
     outln!(
         "{}",

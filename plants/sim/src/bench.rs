@@ -13,9 +13,11 @@
 //! AVX-512), shared with another helper's builds and tests. Instructions: callgrind,
 //! `SimRig::run_block` inclusive over 10,000 steps (`ALC_BENCH_SECONDS=1 valgrind
 //! --tool=callgrind target/release/deps/plant-* block`; the guest has no hardware counters), which
-//! load does not change. Times: `alc bench`, whose first line is the wall figure; the thread's CPU
-//! time (`/proc/thread-self/schedstat`) advances in scheduler ticks of 4 ms on this guest, so at
-//! the default 10 s a repeat (10 to 15 ms) it is good to a tick only: use `--seconds 60`.
+//! load does not change (since the second session `... plant-* notch` and `... plant-* force-free`,
+//! one levitation each). Times: `alc bench`, whose first line is the wall figure (the second, since
+//! the second session, the force-free levitation's), and `cargo bench -p alc-sim -- block`; the
+//! thread's CPU time comes from `CLOCK_THREAD_CPUTIME_ID` (exact; it replaced schedstat's 4 ms
+//! ticks).
 //!
 //! | | instructions a step | `alc bench`, wall | load average |
 //! |---|---:|---:|---:|
@@ -26,6 +28,31 @@
 //! | branch-free floor in the lookup | 1,470 | 111–115 ns (60 s) | 1.6 |
 //! | pair controllers lane by lane (`PairBank`) | 1,318 | 95–98 ns = 1,020–1,050× (`cargo bench`); 101–102 ns = 976–994× (`alc bench --seconds 60`) | 1.7–3.7 |
 //! | actuator and bar z motions side by side (`ZRows`) | 1,303 | 104–161 ns (10 s), 105–111 ns (60 s) | 3.2–3.4 |
+//!
+//! The second session (issue 17, item 4 again: ≥ 1000× reliably, and the force-free levitation
+//! as fast). Instructions for the notch and the force-free levitation; times from `cargo bench -p
+//! alc-sim -- block` (10 s a repeat, best of 5), the start's binary (commit c5ba76c: 7d7bd8b's
+//! step, the same digest, and the bench with both levitations) run alternately with the new one,
+//! eight pairs in a row:
+//!
+//! | | notch | force-free | `cargo bench`, best of the pairs | load average |
+//! |---|---:|---:|---:|---:|
+//! | start (commit 7d7bd8b) | 1,303 | 1,679 (`ForceFree::step` a call of its own, no `PairBank`) | notch 101.9–103.8 ns = 964–981× (7 of 8 runs); force-free 135.2–139.2 ns = 718–740× (7 of 8) | 3.4 |
+//! | force-free in the bank, its rejection lane by lane and inlined (`ForceFreeLanes`) | 1,318 | 1,423 | | |
+//! | noise generator and noise levels as locals of the block | 1,307 | 1,412 | | |
+//! | contact check's far test as packed compares | 1,290 | 1,392 | | |
+//! | `sinc1` stores no difference | 1,269 | 1,374 | | |
+//! | accelerometer 0 out of the loop | 1,260 | 1,367 | | |
+//! | one state buffer, blocks in place, no slice checks | 1,237 | 1,348 | | |
+//! | state buffer of 256, reads without mask | 1,222 | 1,334 | notch 95.5–96.5 ns = 1,036–1,047× (6 of 8); force-free 97.8–101.1 ns = 989–1,022× (8 of 8) | 3.4 |
+//!
+//! The other runs of the eight pairs were slowed by the other load (old notch 119.7 ns, new
+//! 112.4 and 178.4 ns); at load 1.4–2.4 minutes earlier the same binaries took 98–157 ns (new)
+//! and 102–164 ns (old) in five pairs: the guest's speed moves by half from one 50 ms run to the
+//! next, so only the best of many runs compares two steps (here about 6 % apart for the notch,
+//! as the instructions are, and 28 % for the force-free levitation). The target of 85 ns a step
+//! at an idle moment was not reached: at best about 96 ns = 1,040×, so 1000× holds at the good
+//! moments only, for both levitations.
 //!
 //! The wall figures move with the other load far more than the instruction counts do: when the
 //! other helper's campaign ran on both vCPUs (load 3 to 5) the thread's CPU time rose with the
@@ -50,21 +77,42 @@
 //!   step), and each point is interpolated where its 32-byte cell record is loaded. Same bits as
 //!   the scalar lookup (`magnet::tests::the_batch_lookup_gives_the_scalar_bits`).
 //! - The four PID + notch + amplifier loops step lane by lane
-//!   ([`PairBank`](crate::control::PairBank), taken for a block and put back at its end; not
-//!   with a force-free rejection). Same bits (`control::tests::the_bank_steps_as_the_pair_controllers_do`).
+//!   ([`PairBank`](crate::control::PairBank), taken for a block and put back at its end), with
+//!   the force-free rejection, if the rig has one, lane by lane inside it
+//!   ([`ForceFreeLanes`](crate::rejection::ForceFreeLanes)); the step loop is compiled once per
+//!   rejection (`PairBank<()>`, `PairBank<ForceFreeLanes>`). Same bits
+//!   (`control::tests::the_bank_steps_as_the_pair_controllers_do`, with and without the
+//!   rejection).
 //! - Smaller: the accelerometer delay's Lagrange weights computed once per block (their offset
 //!   changes only where `k − d` crosses a power of 2), `f64::clamp`'s bounds check out of the
 //!   slew limit and the coil clamps, the fast stepper's state reads masked instead of
 //!   bounds-checked (buffers of 32), the NaN channels of missing accelerometers filled once a
-//!   block.
+//!   block. In the second session: the fast stepper's one state buffer of 256 entries, each
+//!   block advanced in place (a `u8` index needs no check, a block's slice none either), the
+//!   noise generator a local of the block (its refill is a call, after which the loop reloaded
+//!   what it reads from the rig), the contact check's far test as packed compares, `sinc1`
+//!   without the difference only `sinc2` reads, accelerometer 0 out of the loop over the others.
+//!   Every change kept the bits: `ALC_BENCH_DIGEST=1 cargo bench -p alc-sim` prints a digest of
+//!   3 s of both levitations' samples, flags and states ([`digest`]), the same before and after
+//!   each (`38d6b5a8f55b0bb1` notch, `0742ef3c0a7963c5` force-free, on this machine).
+//! - Tried in the second session and left out, each no better or a few instructions worse
+//!   (callgrind): the input columns of Γ held dense (unrolled, zeros included; 1,319 against
+//!   1,318), the table records' bounds checks dropped through a clamped index (+20), the records
+//!   gathered into lane arrays before interpolating (+27), the gap readings over their three
+//!   non-zero columns only (+13), the sample index as a local (+10), the iterator forms of
+//!   [`ForceFreeLanes`](crate::rejection::ForceFreeLanes)'s loops (+98). The compiler's register
+//!   allocation moves a step by ±10 instructions with such changes.
 //!
-//! Where the 1,303 instructions of a step go now (callgrind's attribution of inlined code to
-//! source files, so approximate): the Gaussian noise about 170 (three normals a step: ChaCha's
-//! block refill and the ziggurat; the stream is pinned by the golden campaign), the force-table
-//! batch about 190 plus 30 for its gaps and currents, the block kernels and state reads about
-//! 150, the pair controllers about 60, the accelerometer filter and delay about 70, and the rest
-//! (sensor rows, shaker phase and inputs, contact check, the 20 stores of a sample, loop and
-//! bounds code) about 600. The state update is already block-diagonal in physical coordinates
+//! Where the 1,222 instructions of a step go now (callgrind's attribution of inlined code to
+//! source files, so approximate): the Gaussian noise about 100 (three normals a step: ChaCha's
+//! block refill about 30, the block buffer's index about 30, the ziggurat about 35; the stream is
+//! pinned by the golden campaign), the force-table batch about 190 plus 30 for its gaps and
+//! currents, the block kernels and state reads about 125, the pair controllers about 60, the
+//! accelerometer filter and delay about 60, and the rest (sensor rows, shaker phase and inputs,
+//! the bearing's truth row, contact check, the 20 stores of a sample, loop and bounds code)
+//! about 600; the force-free rejection adds about 110. The instruction mix has about 130 stack
+//! loads and stores a step (the loop's arrays live on the stack) and about 100 compares and
+//! branches. The state update is already block-diagonal in physical coordinates
 //! (z, x–β, y–α, γ: 4 + 8 + 8 + 4 states); the modal form of `guides/performance.md` would make
 //! every sensor and force output a row over whole blocks of modal states, and computing the
 //! next gaps ahead pays only with FMA (guides/performance.md), which this build does not use.

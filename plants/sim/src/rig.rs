@@ -878,6 +878,7 @@ impl<S: Stepper> SimRig<S> {
         // the maximum of the four took `f64::max`'s NaN handling per corner). A NaN corner is
         // not far, and in the full check below touches nothing, as it did before.
         let reach = g0 - t.clearance_m;
+        #[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(|z| < reach)` is true for a NaN too
         let near = bar_z.iter().fold(false, |a, z| a | !(z.abs() < reach));
         if !near {
             return (f, touch);
@@ -1223,6 +1224,8 @@ impl<S: Stepper> SimRig<S> {
             for (ch, i) in out.coil_current_a.iter_mut().zip(cur) {
                 ch[n] = i;
             }
+            // Indexed: the zipped form compiled to about 50 more instructions a step.
+            #[allow(clippy::needless_range_loop)]
             for j in 0..2 {
                 let (t, p) = &self.derived.rel_rows[j];
                 let mut rel = rel_gain[j] * (z_of(t, &rq) - z_of(p, &hq));
