@@ -168,7 +168,7 @@ impl ForceFreeDesign {
     }
 
     /// The estimated force of each rigid channel from the gap errors and delivered currents.
-    #[inline(always)]
+    #[inline]
     fn channel_forces(&self, error_m: &[f64; 4], current_a: &[f64; 4]) -> [f64; 3] {
         let mut out = [0.0; 3];
         for (p, ((map, basis), current)) in self
@@ -216,7 +216,7 @@ impl ForceFree {
 
     /// One sample: the currents to add to the four commands, from the previous sample's gap
     /// errors (twist removed) and delivered control currents.
-    #[inline(always)]
+    #[inline]
     pub fn step(&mut self, prev_error_m: &[f64; 4], current_a: &[f64; 4]) -> [f64; 4] {
         let d = &self.design;
         let rho = d.channel_forces(prev_error_m, current_a);
