@@ -52,7 +52,12 @@
 //! next, so only the best of many runs compares two steps (here about 6 % apart for the notch,
 //! as the instructions are, and 28 % for the force-free levitation). The target of 85 ns a step
 //! at an idle moment was not reached: at best about 96 ns = 1,040×, so 1000× holds at the good
-//! moments only, for both levitations.
+//! moments only, for both levitations. At the end (load 0.3–0.5, the other helpers idle) `alc
+//! bench --seconds 60`, six runs, gave 101.4–209.1 ns = 478–986× for the notch and
+//! 108.2–239.4 ns = 418–924× for the force-free levitation (its second line), and `--seconds 10`
+//! 100.5–204.4 ns: the guest ran at half speed for minutes at a time with nothing else running.
+//! The `alc` binary's copy of the step (compiled in the root crate) was 5–7 % slower than `cargo
+//! bench`'s in the same minutes.
 //!
 //! The wall figures move with the other load far more than the instruction counts do: when the
 //! other helper's campaign ran on both vCPUs (load 3 to 5) the thread's CPU time rose with the
