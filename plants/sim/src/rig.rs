@@ -18,10 +18,11 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, StandardNormal};
 
-use crate::control::{Amplifier, Notch, PairBank, PairControllers, Pid, clamp_ordered};
+use crate::control::{Amplifier, Notch, PairBank, PairControllers, Pid, Rejector, clamp_ordered};
 use crate::magnet::{ForceTable, MagnetCircuit};
 use crate::model::{BlockStepper, INPUTS, Mechanics, STATES, Stepper, z_row};
 use crate::profile::{BearingConfig, ErrorModel, ProfileError, RigConfig};
+use crate::rejection::ForceFreeLanes;
 use crate::sensors::{Acquisition, accelerometer_row, gap_sensor, point_row, read_row};
 use crate::stability::{self, NotchChoice, OperatingPoint};
 
@@ -872,10 +873,14 @@ impl<S: Stepper> SimRig<S> {
             return (f, touch);
         }
         let g0 = self.model.rig.magnets.nominal_gap_m;
-        // Far from every bar (the usual case while levitating): no contact to compute.
+        // Far from every bar (the usual case while levitating): no contact to compute. Each
+        // corner is compared on its own and the answers OR-ed without a branch (packed compares;
+        // the maximum of the four took `f64::max`'s NaN handling per corner). A NaN corner is
+        // not far, and in the full check below touches nothing, as it did before.
         let reach = g0 - t.clearance_m;
-        let z_max = bar_z.iter().map(|z| z.abs()).fold(0.0, f64::max);
-        if z_max < reach {
+        #[allow(clippy::neg_cmp_op_on_partial_ord)] // `!(|z| < reach)` is true for a NaN too
+        let near = bar_z.iter().fold(false, |a, z| a | !(z.abs() < reach));
+        if !near {
             return (f, touch);
         }
         for ((fi, row), &z) in f.iter_mut().zip(&self.derived.bar_rows).zip(bar_z) {
@@ -1084,6 +1089,20 @@ impl<S: Stepper> SimRig<S> {
     /// [`Self::run_block`] in the baseline instruction set (inlined into the AVX2 copy).
     #[inline(always)]
     pub(crate) fn run_block_portable(&mut self, out: &mut SampleBlock) {
+        // The step loop compiled once per rejection, so that the notch's has no test for one.
+        match &self.ctrl.rejection {
+            None => self.run_steps(out, PairBank::take(&self.ctrl, ())),
+            Some(r) => {
+                let lanes = ForceFreeLanes::new(r);
+                self.run_steps(out, PairBank::take(&self.ctrl, lanes));
+            }
+        }
+    }
+
+    /// The block's step loop, with the pair controllers lane by lane in `bank` (taken from
+    /// `self.ctrl`), put back at its end; the same bits as stepping them one by one.
+    #[inline(always)]
+    fn run_steps<R: Rejector>(&mut self, out: &mut SampleBlock, mut bank: PairBank<R>) {
         let m = Arc::clone(&self.model);
         let rig = &m.rig;
         let mut flags = StatusFlags::default();
@@ -1104,9 +1123,6 @@ impl<S: Stepper> SimRig<S> {
         // (the same values `Ramp::value` gives) for the whole block.
         let settled = self.ramps.iter().all(|r| r.settled(first));
         let mut lag_weights = LagWeights::default();
-        // The pair controllers lane by lane for the block (without a rejection), put back at
-        // its end; the same bits as stepping them one by one.
-        let mut bank = PairBank::take(&self.ctrl);
         // The actuator points' and the bar corners' z rows by column, for the block.
         let act_z = ZRows::of(&self.derived.act_rows);
         let bar_z = ZRows::of(&self.derived.bar_rows);
@@ -1115,6 +1131,15 @@ impl<S: Stepper> SimRig<S> {
             *ch = [f64::NAN; BLOCK_LEN];
         }
         let targets = self.ramps.map(|r| r.to);
+        // The error values the loop reads, once a block (the same values each sample).
+        let gap_noise_m = self.errors.gap_noise_rms_m;
+        let accel_noise_m_s2 = self.errors.accel_noise_rms_m_s2;
+        let rel_noise_m = self.errors.rel_disp_noise_rms_m;
+        let rel_gain = self.errors.rel_disp_gain.map(|g| 1.0 + g);
+        // The noise generator as a local for the block, put back at its end: its refill is a
+        // call, and a call that may write into `self` makes the loop reload every field it
+        // reads from `self` after it (issue 17).
+        let mut rng = self.rng.clone();
         for n in 0..BLOCK_LEN {
             let k = self.k;
             let hq: [f64; 6] = std::array::from_fn(|i| self.stepper.get(6 + i));
@@ -1122,19 +1147,16 @@ impl<S: Stepper> SimRig<S> {
             let rq: [f64; 6] = std::array::from_fn(|i| self.stepper.get(i));
             // Gap sensors and the controllers.
             let mut gaps = self.gap_readings(&hq);
-            if self.errors.gap_noise_rms_m > 0.0 {
+            if gap_noise_m > 0.0 {
                 for g in &mut gaps {
-                    let z: f64 = StandardNormal.sample(&mut self.rng);
-                    *g += self.errors.gap_noise_rms_m * z;
+                    let z: f64 = StandardNormal.sample(&mut rng);
+                    *g += gap_noise_m * z;
                 }
             }
             let ic = if self.levitating {
                 let r = self.gap_ref.value(k);
                 let e = std::array::from_fn(|i| r - gaps[i]);
-                let (ic, slewed) = match &mut bank {
-                    Some(b) => b.step(e),
-                    None => self.ctrl.step(e),
-                };
+                let (ic, slewed) = bank.step(e);
                 if slewed {
                     flags.set(StatusFlags::AMPLIFIER_SLEW_LIMITED);
                 }
@@ -1185,21 +1207,16 @@ impl<S: Stepper> SimRig<S> {
             // each one's row; the truth channel is the CG's z through the same filter.
             let acc6 = self.acquisition.step(&hq, &hv);
             let truth_accel = acc6[2];
-            for (a, row) in self.derived.accel_rows.iter().enumerate() {
-                let mut reading = read_row(row, &acc6);
-                if a == 0 {
-                    self.delay[(k as usize) % DELAY_LEN] = reading;
-                    reading = self.delayed(k, &mut lag_weights);
-                }
-                if self.errors.accel_noise_rms_m_s2 > 0.0 {
-                    let z: f64 = StandardNormal.sample(&mut self.rng);
-                    reading += self.errors.accel_noise_rms_m_s2 * z;
-                }
-                if reading.abs() > range {
-                    flags.set(StatusFlags::ACCEL_CLIPPED);
-                    reading = reading.clamp(-range, range);
-                }
-                out.accel_m_s2[a][n] = reading;
+            // Accelerometer 0, the one with the phase lag, out of the loop over the others.
+            let mut rows = self.derived.accel_rows.iter().zip(&mut out.accel_m_s2);
+            if let Some((row, ch)) = rows.next() {
+                self.delay[(k as usize) % DELAY_LEN] = read_row(row, &acc6);
+                let reading = self.delayed(k, &mut lag_weights);
+                ch[n] = accel_reading(reading, accel_noise_m_s2, range, &mut rng, &mut flags);
+            }
+            for (row, ch) in rows {
+                let reading = read_row(row, &acc6);
+                ch[n] = accel_reading(reading, accel_noise_m_s2, range, &mut rng, &mut flags);
             }
             for (ch, g) in out.gap_m.iter_mut().zip(gaps) {
                 ch[n] = g;
@@ -1207,12 +1224,14 @@ impl<S: Stepper> SimRig<S> {
             for (ch, i) in out.coil_current_a.iter_mut().zip(cur) {
                 ch[n] = i;
             }
+            // Indexed: the zipped form compiled to about 50 more instructions a step.
+            #[allow(clippy::needless_range_loop)]
             for j in 0..2 {
                 let (t, p) = &self.derived.rel_rows[j];
-                let mut rel = (1.0 + self.errors.rel_disp_gain[j]) * (z_of(t, &rq) - z_of(p, &hq));
-                if self.errors.rel_disp_noise_rms_m > 0.0 {
-                    let z: f64 = StandardNormal.sample(&mut self.rng);
-                    rel += self.errors.rel_disp_noise_rms_m * z;
+                let mut rel = rel_gain[j] * (z_of(t, &rq) - z_of(p, &hq));
+                if rel_noise_m > 0.0 {
+                    let z: f64 = StandardNormal.sample(&mut rng);
+                    rel += rel_noise_m * z;
                 }
                 out.rel_disp_m[j][n] = rel;
             }
@@ -1227,9 +1246,8 @@ impl<S: Stepper> SimRig<S> {
             self.k += 1;
             (s, c) = (s * step_c + c * step_s, c * step_c - s * step_s);
         }
-        if let Some(b) = &bank {
-            b.put(&mut self.ctrl);
-        }
+        bank.put(&mut self.ctrl);
+        self.rng = rng;
         out.header = alc_plant::BlockHeader {
             protocol_version: alc_plant::PROTOCOL_VERSION,
             flags,
@@ -1264,6 +1282,27 @@ impl<S: Stepper> SimRig<S> {
         let [w0, w1, w2, w3] = weights.at(f);
         w0 * p0 + w1 * p1 + w2 * p2 + w3 * p3
     }
+}
+
+/// An accelerometer's reading from its filtered (and delayed) value: its noise (drawn from
+/// `rng` if `noise_m_s2 > 0`), then its range, flagged in `flags` where it clips.
+#[inline(always)]
+fn accel_reading(
+    mut reading: f64,
+    noise_m_s2: f64,
+    range: f64,
+    rng: &mut ChaCha8Rng,
+    flags: &mut StatusFlags,
+) -> f64 {
+    if noise_m_s2 > 0.0 {
+        let z: f64 = StandardNormal.sample(rng);
+        reading += noise_m_s2 * z;
+    }
+    if reading.abs() > range {
+        flags.set(StatusFlags::ACCEL_CLIPPED);
+        reading = reading.clamp(-range, range);
+    }
+    reading
 }
 
 /// The cubic Lagrange weights of [`SimRig::delayed`] for the last offset they were asked for.
