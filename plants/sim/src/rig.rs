@@ -23,7 +23,7 @@ use crate::magnet::{ForceTable, MagnetCircuit};
 use crate::model::{BlockStepper, INPUTS, Mechanics, STATES, Stepper, z_row};
 use crate::profile::{BearingConfig, ErrorModel, ProfileError, RigConfig};
 use crate::rejection::ForceFreeLanes;
-use crate::sensors::{Acquisition, accelerometer_row, gap_sensor, point_row, read_row};
+use crate::sensors::{Acquisition, accelerometer_row, gap_sensor, point_row};
 use crate::stability::{self, NotchChoice, OperatingPoint};
 
 /// Why a rig cannot be built or a setting cannot be used.
@@ -355,6 +355,10 @@ const CAN_B: usize = 4;
 /// Size of the accelerometer delay line, in samples.
 const DELAY_LEN: usize = 1024;
 
+/// The most normal draws a sample takes: its gap sensors', its accelerometers' and its two
+/// displacement probes'.
+const NORMALS_PER_SAMPLE: usize = alc_plant::GAP_CHANNELS + alc_plant::MAX_ACCELEROMETERS + 2;
+
 /// Quantities derived from an error realization.
 #[derive(Debug, Clone)]
 struct Derived {
@@ -531,6 +535,36 @@ pub struct SimRig<S: Stepper = BlockStepper> {
     /// channel: it filters the housing's 6-vector, which each row then reads.
     acquisition: Acquisition,
     delay: Box<[f64; DELAY_LEN]>,
+    /// The step loop's per-block buffers (taken for a block, put back at its end): kept rather
+    /// than made and zeroed for each block, which cost a memset of 26 kB a block.
+    scratch: Option<Box<BlockScratch>>,
+}
+
+/// What the step loop's first pass leaves for its second, sample by sample (see
+/// [`SimRig::run_block`]), and the block's normal draws.
+#[derive(Debug, Clone)]
+struct BlockScratch {
+    /// The block's normal draws, in the order the samples use them.
+    normals: [f64; BLOCK_LEN * NORMALS_PER_SAMPLE],
+    /// The housing's displacement and velocity, coordinate by coordinate.
+    hq: [[f64; BLOCK_LEN]; 6],
+    hv: [[f64; BLOCK_LEN]; 6],
+    /// The rotor's z, α and β.
+    rq: [[f64; BLOCK_LEN]; 3],
+    /// The housing's filtered acceleration, coordinate by coordinate.
+    acc: [[f64; BLOCK_LEN]; 6],
+}
+
+impl BlockScratch {
+    fn new() -> Box<Self> {
+        Box::new(BlockScratch {
+            normals: [0.0; BLOCK_LEN * NORMALS_PER_SAMPLE],
+            hq: [[0.0; BLOCK_LEN]; 6],
+            hv: [[0.0; BLOCK_LEN]; 6],
+            rq: [[0.0; BLOCK_LEN]; 3],
+            acc: [[0.0; BLOCK_LEN]; 6],
+        })
+    }
 }
 
 /// The z rows of four points by column, so that their four z motions are computed side by
@@ -599,6 +633,7 @@ impl<S: Stepper> SimRig<S> {
             last_command_id: 0,
             acquisition: Acquisition::new(model.rig.accel_filter, dt),
             delay: Box::new([0.0; DELAY_LEN]),
+            scratch: Some(BlockScratch::new()),
             model,
         };
         rig.reset_state()?;
@@ -1136,22 +1171,51 @@ impl<S: Stepper> SimRig<S> {
         let accel_noise_m_s2 = self.errors.accel_noise_rms_m_s2;
         let rel_noise_m = self.errors.rel_disp_noise_rms_m;
         let rel_gain = self.errors.rel_disp_gain.map(|g| 1.0 + g);
-        // The noise generator as a local for the block, put back at its end: its refill is a
-        // call, and a call that may write into `self` makes the loop reload every field it
-        // reads from `self` after it (issue 17).
-        let mut rng = self.rng.clone();
+        // The block's normals, drawn first in the order the samples use them: per sample the
+        // four gap sensors', then each accelerometer's, then the two displacement probes'
+        // (each group only where its noise is on). The same stream, in the same order, as
+        // drawing each where it is added; the draws leave the step loop, and with them the
+        // generator's refill call, which made the loop reload what it reads from `self`.
+        let gap_draws = if gap_noise_m > 0.0 {
+            alc_plant::GAP_CHANNELS
+        } else {
+            0
+        };
+        let accel_draws = if accel_noise_m_s2 > 0.0 { n_acc } else { 0 };
+        let rel_draws = if rel_noise_m > 0.0 { 2 } else { 0 };
+        let per_sample = gap_draws + accel_draws + rel_draws;
+        let mut scratch = self.scratch.take().unwrap_or_else(BlockScratch::new);
+        let BlockScratch {
+            normals,
+            hq: hq_b,
+            hv: hv_b,
+            rq: rq_b,
+            acc: acc_b,
+        } = &mut *scratch;
+        if per_sample > 0 {
+            let used = (BLOCK_LEN * per_sample).min(normals.len());
+            draw_normals(&mut self.rng, &mut normals[..used]);
+        }
+        let normal = |n: usize, j: usize| normals.get(n * per_sample + j).copied().unwrap_or(0.0);
+        // What the second pass reads of each sample: the housing's displacement and velocity,
+        // the rotor's z, α and β.
+        // The first pass: the loop around the state (gaps, controllers, magnets, contact,
+        // shakers, the state update), sample by sample.
         for n in 0..BLOCK_LEN {
             let k = self.k;
             let hq: [f64; 6] = std::array::from_fn(|i| self.stepper.get(6 + i));
             let hv: [f64; 6] = std::array::from_fn(|i| self.stepper.get(18 + i));
-            let rq: [f64; 6] = std::array::from_fn(|i| self.stepper.get(i));
+            for i in 0..6 {
+                hq_b[i][n] = hq[i];
+                hv_b[i][n] = hv[i];
+            }
+            for (i, r) in rq_b.iter_mut().enumerate() {
+                r[n] = self.stepper.get(2 + i);
+            }
             // Gap sensors and the controllers.
             let mut gaps = self.gap_readings(&hq);
-            if gap_noise_m > 0.0 {
-                for g in &mut gaps {
-                    let z: f64 = StandardNormal.sample(&mut rng);
-                    *g += gap_noise_m * z;
-                }
+            for (j, g) in gaps.iter_mut().enumerate().take(gap_draws) {
+                *g += gap_noise_m * normal(n, j);
             }
             let ic = if self.levitating {
                 let r = self.gap_ref.value(k);
@@ -1201,53 +1265,78 @@ impl<S: Stepper> SimRig<S> {
                 can_gain * can_now,
                 can_gain * (cb * c - ca * s),
             ];
-            let truth_force = self.derived.bearing_out.at(self.stepper.raw(), &u);
-            // The accelerometers: the housing's continuous acceleration through the anti-alias
-            // filter, exact from the displacement and velocity at this sample instant, then
-            // each one's row; the truth channel is the CG's z through the same filter.
-            let acc6 = self.acquisition.step(&hq, &hv);
-            let truth_accel = acc6[2];
-            // Accelerometer 0, the one with the phase lag, out of the loop over the others.
-            let mut rows = self.derived.accel_rows.iter().zip(&mut out.accel_m_s2);
-            if let Some((row, ch)) = rows.next() {
-                self.delay[(k as usize) % DELAY_LEN] = read_row(row, &acc6);
-                let reading = self.delayed(k, &mut lag_weights);
-                ch[n] = accel_reading(reading, accel_noise_m_s2, range, &mut rng, &mut flags);
-            }
-            for (row, ch) in rows {
-                let reading = read_row(row, &acc6);
-                ch[n] = accel_reading(reading, accel_noise_m_s2, range, &mut rng, &mut flags);
-            }
+            out.truth_bearing_force_n[n] = self.derived.bearing_out.at(self.stepper.raw(), &u);
             for (ch, g) in out.gap_m.iter_mut().zip(gaps) {
                 ch[n] = g;
             }
             for (ch, i) in out.coil_current_a.iter_mut().zip(cur) {
                 ch[n] = i;
             }
-            // Indexed: the zipped form compiled to about 50 more instructions a step.
-            #[allow(clippy::needless_range_loop)]
-            for j in 0..2 {
-                let (t, p) = &self.derived.rel_rows[j];
-                let mut rel = rel_gain[j] * (z_of(t, &rq) - z_of(p, &hq));
-                if rel_noise_m > 0.0 {
-                    let z: f64 = StandardNormal.sample(&mut rng);
-                    rel += rel_noise_m * z;
-                }
-                out.rel_disp_m[j][n] = rel;
-            }
             let [exc_cell, can_cell] = &self.derived.load_cells;
             out.shaker_force_n[alc_plant::EXCITATION][n] =
                 exc_cell.reading(est, exc_now, ea, eb, c, s);
             out.shaker_force_n[alc_plant::CANCELLATION][n] =
                 can_cell.reading(0.0, can_now, ca, cb, c, s);
-            out.truth_bearing_force_n[n] = truth_force;
-            out.truth_housing_accel_m_s2[n] = truth_accel;
             self.stepper.step(&u);
             self.k += 1;
             (s, c) = (s * step_c + c * step_s, c * step_c - s * step_s);
         }
+        // The second pass: the sensors that read the samples without feeding back, each over
+        // the whole block (the same arithmetic per sample as in the loop above, so the same
+        // bits). The accelerometers: the housing's continuous acceleration through the
+        // anti-alias filter, exact from the displacement and velocity at each sample instant,
+        // then each one's row; the truth channel is the CG's z through the same filter.
+        self.acquisition.block(hq_b, hv_b, acc_b);
+        out.truth_housing_accel_m_s2 = acc_b[2];
+        for (a, (row, ch)) in self
+            .derived
+            .accel_rows
+            .iter()
+            .zip(&mut out.accel_m_s2)
+            .enumerate()
+        {
+            // `row · acc`, summed in the order of `read_row`.
+            let mut reading = [0.0; BLOCK_LEN];
+            for (r, (x, y)) in reading.iter_mut().zip(acc_b[0].iter().zip(&acc_b[1])) {
+                *r = row[0] * x + row[1] * y;
+            }
+            for (j, acc) in acc_b.iter().enumerate().skip(2) {
+                for (r, x) in reading.iter_mut().zip(acc) {
+                    *r += row[j] * x;
+                }
+            }
+            if a == 0 {
+                // Accelerometer 0 has the phase lag.
+                for (n, r) in reading.iter_mut().enumerate() {
+                    let k = first + n as u64;
+                    self.delay[(k as usize) % DELAY_LEN] = *r;
+                    *r = self.delayed(k, &mut lag_weights);
+                }
+            }
+            for (n, (c, r)) in ch.iter_mut().zip(reading).enumerate() {
+                let noise = if accel_draws > 0 {
+                    accel_noise_m_s2 * normal(n, gap_draws + a)
+                } else {
+                    0.0
+                };
+                *c = accel_reading(r, accel_draws > 0, noise, range, &mut flags);
+            }
+        }
+        // The relative displacement probes: the rotor's target minus the housing's probe.
+        for (j, ch) in out.rel_disp_m.iter_mut().enumerate() {
+            let (t, p) = &self.derived.rel_rows[j];
+            for (n, x) in ch.iter_mut().enumerate() {
+                let rotor = rq_b[0][n] + t[3] * rq_b[1][n] + t[4] * rq_b[2][n];
+                let housing = hq_b[2][n] + p[3] * hq_b[3][n] + p[4] * hq_b[4][n];
+                let mut rel = rel_gain[j] * (rotor - housing);
+                if rel_draws > 0 {
+                    rel += rel_noise_m * normal(n, gap_draws + accel_draws + j);
+                }
+                *x = rel;
+            }
+        }
         bank.put(&mut self.ctrl);
-        self.rng = rng;
+        self.scratch = Some(scratch);
         out.header = alc_plant::BlockHeader {
             protocol_version: alc_plant::PROTOCOL_VERSION,
             flags,
@@ -1284,19 +1373,30 @@ impl<S: Stepper> SimRig<S> {
     }
 }
 
-/// An accelerometer's reading from its filtered (and delayed) value: its noise (drawn from
-/// `rng` if `noise_m_s2 > 0`), then its range, flagged in `flags` where it clips.
+/// Fills `out` with standard normal draws from `rng`, in order. Not inlined into the step
+/// loop on purpose: a function of its own keeps the generator's state and the ziggurat's
+/// tables in registers, which in the step loop's body were spilled to the stack (about 40
+/// instructions a draw there, issue 17).
+#[inline(never)]
+fn draw_normals(rng: &mut ChaCha8Rng, out: &mut [f64]) {
+    for z in out {
+        *z = StandardNormal.sample(rng);
+    }
+}
+
+/// An accelerometer's reading from its filtered (and delayed) value: its noise `noise_m_s2`
+/// added (this sample's draw times the RMS, where the noise is on), then its range, flagged in
+/// `flags` where it clips.
 #[inline(always)]
 fn accel_reading(
     mut reading: f64,
+    noisy: bool,
     noise_m_s2: f64,
     range: f64,
-    rng: &mut ChaCha8Rng,
     flags: &mut StatusFlags,
 ) -> f64 {
-    if noise_m_s2 > 0.0 {
-        let z: f64 = StandardNormal.sample(rng);
-        reading += noise_m_s2 * z;
+    if noisy {
+        reading += noise_m_s2;
     }
     if reading.abs() > range {
         flags.set(StatusFlags::ACCEL_CLIPPED);

@@ -253,6 +253,49 @@ impl Acquisition {
     }
 }
 
+impl Acquisition {
+    /// [`Self::step`] for the samples of a block at once: `q[j][n]` and `v[j][n]` are coordinate
+    /// `j` of sample `n`, and `out[j][n]` gets the filtered acceleration. The same arithmetic in
+    /// the same order as a call of [`Self::step`] per sample (so the same bits), written over the
+    /// samples of one coordinate at a time so that it vectorizes across samples.
+    #[inline(always)]
+    pub fn block<const N: usize>(
+        &mut self,
+        q: &[[f64; N]; 6],
+        v: &[[f64; N]; 6],
+        out: &mut [[f64; N]; 6],
+    ) {
+        if N == 0 {
+            return;
+        }
+        let scale = self.scale;
+        if self.on_velocity {
+            for j in 0..6 {
+                let (src, o) = (&v[j], &mut out[j]);
+                o[0] = (src[0] - self.last[j]) * scale;
+                for n in 1..N {
+                    o[n] = (src[n] - src[n - 1]) * scale;
+                }
+                self.last[j] = src[N - 1];
+            }
+        } else {
+            for j in 0..6 {
+                let (src, o) = (&q[j], &mut out[j]);
+                let mut last_diff = self.last_diff[j];
+                let mut last = self.last[j];
+                for n in 0..N {
+                    let diff = src[n] - last;
+                    o[n] = (diff - last_diff) * scale;
+                    last = src[n];
+                    last_diff = diff;
+                }
+                self.last[j] = last;
+                self.last_diff[j] = last_diff;
+            }
+        }
+    }
+}
+
 /// `row · a`: a sensor's row on a body's 6-vector.
 #[inline(always)]
 pub fn read_row(row: &[f64; 6], a: &[f64; 6]) -> f64 {
