@@ -44,6 +44,7 @@ use crate::{CommandKind, Plant, PlantInfo, SampleBlock};
 
 mod client;
 mod discovery;
+mod poll;
 mod server;
 mod wire;
 

@@ -593,6 +593,52 @@ fn lockstep_blocks_written_in_place_are_exactly_the_plants_blocks() {
     served.stop();
 }
 
+/// The lockstep hand-off polls, then sleeps until woken (`ipc::poll`): a commander that pauses
+/// between steps for no time, for less than a poll, for longer than the plant's poll (300 µs,
+/// after which the plant sleeps) and for longer than its own, gets every block it asks for, in
+/// order, each the in-process plant's block of its `seq`, with no gap flagged, and the plant
+/// computes no block nobody asked for.
+#[test]
+fn lockstep_steps_after_pauses_of_every_length_lose_and_reorder_nothing() {
+    let pauses = [
+        Duration::ZERO,
+        Duration::from_micros(5),
+        Duration::from_micros(60),
+        Duration::from_micros(400),
+        Duration::from_millis(3),
+    ];
+    let name = unique("lockstep-pauses");
+    let served = serve_on_thread(&name, ramp(), Pace::Lockstep);
+    let mut client = connect(&name);
+    let mut local = ramp();
+    let mut block = SampleBlock::empty();
+    let mut want = SampleBlock::empty();
+    let steps = 400u64;
+    for k in 0..steps {
+        let pause = pauses[(k as usize / 3) % pauses.len()];
+        if pause > Duration::ZERO {
+            thread::sleep(pause);
+        }
+        local.next_block(&mut want, PATIENCE).unwrap();
+        client.next_block(&mut block, PATIENCE).unwrap();
+        assert_eq!(block.header.seq, k);
+        assert!(
+            !block.header.flags.has(StatusFlags::GAP_BEFORE),
+            "block {k}"
+        );
+        assert_eq!(block, want, "block {k}");
+    }
+    assert_eq!(client.stats().blocks, steps);
+    assert_eq!(client.stats().blocks_missed, 0);
+    drop(client);
+    let (plant, stats) = served.stop_with_stats();
+    assert_eq!(
+        plant.seq, steps,
+        "a block was computed that nobody asked for"
+    );
+    assert_eq!(stats.blocks, steps);
+}
+
 /// The block a served plant is given to fill is an empty one (every channel NaN), as an
 /// in-process caller's fresh block is, not the memory of an earlier block: a plant that leaves a
 /// channel untouched sends NaN there, block after block, while the chunks cycle.

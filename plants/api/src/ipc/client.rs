@@ -27,7 +27,8 @@ use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PublishSu
 use iceoryx2::service::port_factory::request_response::PortFactory as RequestResponse;
 
 use super::discovery::{PlantNode, plant_node};
-use super::server::{MIN_WAIT, TELEMETRY_BUFFER, yield_while_idle};
+use super::poll::{Manner, Poll};
+use super::server::{MIN_WAIT, TELEMETRY_BUFFER};
 use super::wire::{Reply, TelemetryHeader, WireAck, WireCommand, WireInfo, event};
 use super::{IpcError, Names, Pace, iox, iox_config, unix_ns};
 use crate::{
@@ -347,6 +348,8 @@ struct Connection {
     /// Lockstep: the token of the step request whose block has not arrived yet.
     step_token: Option<u64>,
     next_token: u64,
+    /// How the lockstep poll polls (see `poll`).
+    manner: Manner,
 }
 
 impl Connection {
@@ -486,6 +489,7 @@ impl Connection {
             last_seq: None,
             next_sample: 0,
             step_token: None,
+            manner: Manner::default(),
             next_token: (unix_ns() ^ (u64::from(std::process::id()) << 40)) | 1,
         };
         if !config.observe_only {
@@ -606,9 +610,12 @@ impl Connection {
             self.last_request = Instant::now();
             self.last_alive = self.last_request;
         }
-        let mut polling = stepping;
+        let mut poll = stepping.then(|| Poll::until(self.last_request + STEP_SPIN, self.manner));
         loop {
             if let Some(done) = self.receive(out, stepping, stats)? {
+                if let Some(p) = &poll {
+                    self.manner = p.manner();
+                }
                 return done;
             }
             if self.telemetry.dynamic_config().number_of_publishers() == 0 {
@@ -640,13 +647,15 @@ impl Connection {
             if now >= deadline {
                 return Err(Fault::Plant(PlantError::Timeout(timeout)));
             }
-            if polling && now < self.last_request + STEP_SPIN {
+            if let Some(p) = &mut poll {
                 // The block asked for takes the plant tens of microseconds: poll rather than
-                // pay a sleep and a wake-up across processes. Yield, not spin: on a busy machine
-                // the plant may be waiting for this very core; and once a yield shows the
-                // machine busy, sleep until the plant notifies (see `yield_while_idle`).
-                polling = yield_while_idle();
-                continue;
+                // pay a sleep and a wake-up across processes (see `poll`), then sleep until the
+                // plant notifies.
+                if p.pause() {
+                    continue;
+                }
+                self.manner = p.manner();
+                poll = None;
             }
             let check_at = (self.last_alive + self.suspicion).max(self.next_node_check);
             let wake = if check_at > now {

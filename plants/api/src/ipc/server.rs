@@ -23,6 +23,7 @@ use iceoryx2::service::port_factory::request_response::PortFactory as RequestRes
 use iceoryx2::waitset::WaitSetRunResult;
 
 use super::discovery::{AboutPublisher, LeaseHolder, PlantNode, holder_node, plant_node};
+use super::poll::{Manner, Poll};
 use super::wire::{Refusal, Request, TelemetryHeader, WireAck, WireCommand, WireInfo, event};
 use super::{IpcError, Names, Pace, WATCHDOG_COMMAND_ID, iox, iox_config, unix_ns};
 use crate::pace::Schedule;
@@ -44,35 +45,6 @@ const CLEANUP: Duration = Duration::from_secs(1);
 /// microseconds, while a sleep and a wake-up across processes cost tens of microseconds each
 /// (`alc bench --ipc` measures what this buys). Bounded so that an idle plant does not spin.
 pub(super) const LOCKSTEP_SPIN: Duration = Duration::from_micros(300);
-/// A yield that took longer than this gave the core to other work: the machine is busy.
-pub(super) const BUSY_YIELD: Duration = Duration::from_micros(20);
-
-/// Yields the core once, for a lockstep poll; `false` when other work ran meanwhile (the yield
-/// took longer than [`BUSY_YIELD`]): the sign to stop polling and sleep until woken.
-///
-/// On an idle machine a yield returns at once and polling saves a sleep and a wake-up across
-/// processes per block. On a busy one each yield lets every other runnable task take its slice
-/// first (milliseconds), and the poller, never asleep, gets no wake-up preference when the other
-/// side answers: `alc bench --ipc` at load 12-14 on 2 cores measured 1-3 % of the in-process pace
-/// in three runs of five with the polls of 500 µs and 300 µs (49-50 % in the other two), and
-/// 18-39 % in five of five when both sides slept at once. Polling while the yields come back
-/// quickly keeps the idle figure (the yields return at once there) and sleeps under load. At
-/// load 19-20 every policy measured 0-2 %: a wake-up then waits for the slices of the ~10
-/// runnable tasks of its core, milliseconds for a block the plant computes in ~25 µs.
-///
-/// Spinning with [`std::hint::spin_loop`] between checks for the first 50 µs of a poll, before
-/// yielding, was measured against this (issue 17, per-stage timestamps of the lockstep round
-/// trip with the ramp plant of the tests, 50,000 blocks a run): on the idle machine a hand-over
-/// took 0.35-0.55 µs from publish to receipt either way, since a yield returns at once there;
-/// with other builds running (load 3-6), in eight alternating pairs of runs, the spinning ones
-/// took 16-44 µs a step and the yielding ones 6-21 µs (equal in one pair, up to 4.7 times
-/// faster in the others), and the spinning side slowed the other's compute up to twofold (the
-/// two vCPUs of this VM do not run independently). So the loop yields.
-pub(super) fn yield_while_idle() -> bool {
-    let start = Instant::now();
-    std::thread::yield_now();
-    start.elapsed() < BUSY_YIELD
-}
 /// Shorter waits are polls (a zero socket timeout would mean "forever"), or are not worth a sleep.
 pub(super) const MIN_WAIT: Duration = Duration::from_micros(10);
 
@@ -177,6 +149,8 @@ pub struct Server<P: Plant> {
     next_cleanup: Instant,
     /// Lockstep: poll for the next step request until then (see [`LOCKSTEP_SPIN`]).
     spin_until: Option<Instant>,
+    /// How the lockstep poll polls (see `poll`).
+    manner: Manner,
 }
 
 /// A loaned telemetry chunk.
@@ -366,6 +340,7 @@ impl<P: Plant> Server<P> {
             next_housekeeping: now,
             next_cleanup: now + CLEANUP,
             spin_until: None,
+            manner: Manner::default(),
         })
     }
 
@@ -404,17 +379,14 @@ impl<P: Plant> Server<P> {
             wake = wake.min(s.due());
         }
         if let Some(until) = self.spin_until.take() {
-            // Lockstep, a block just went out: poll for the next request a moment.
+            // Lockstep, a block just went out: poll for the next request a moment (see
+            // `poll`), then sleep until woken.
             let served = self.stats.blocks;
-            while self.stats.blocks == served && Instant::now() < until.min(wake) {
-                // Yield, not spin: on a busy machine the commander may need this core; and
-                // once a yield shows the machine busy, sleep instead (see `yield_while_idle`).
-                let idle = yield_while_idle();
+            let mut poll = Poll::until(until.min(wake), self.manner);
+            while self.stats.blocks == served && poll.pause() {
                 self.handle_requests()?;
-                if !idle {
-                    break;
-                }
             }
+            self.manner = poll.manner();
             if self.stats.blocks != served {
                 return Ok(true);
             }
