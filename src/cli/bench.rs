@@ -155,10 +155,16 @@ fn bench_ipc(m: &std::sync::Arc<alc_sim::RigModel>) -> Result<()> {
     Ok(())
 }
 
-/// Rounds of the interleaved comparison, and blocks per round: 30 × 100 blocks = 30 s of plant
-/// time each way.
+/// Rounds of the interleaved comparison, and blocks per round: 30 × 1000 blocks = 300 s of plant
+/// time each way, about 0.4 s of wall time each way.
+///
+/// Rounds of 1000 blocks, not 100 as before: the plant process, idle through an in-process
+/// round, stops polling after the lockstep poll of `alc_plant::ipc` (300 µs) and sleeps, so
+/// each round's first block across processes wakes it (tens of microseconds, hundreds now and
+/// then): one block in 100 before, one in 1000 now. A commander that steps without pause (a
+/// run of the engine) never lets it sleep.
 const ROUNDS: usize = 30;
-const ROUND_BLOCKS: usize = 100;
+const ROUND_BLOCKS: usize = 1000;
 
 /// A block across processes this much slower than the median block is a slow one: the hand-off
 /// fell into a sleep and a wake-up, or a process lost its core for a moment.
@@ -261,7 +267,8 @@ impl Interleaved {
         let slow_us = slow.iter().sum::<f64>() / blocks * 1e6;
         format!(
             "alc-sim --pace max with one subscriber: {:.0} blocks/s = {ipc:.0}x real time; \
-             in-process in the same {rounds} alternating rounds {local:.0}x; ratio {:.0} % \
+             in-process in the same {rounds} alternating rounds of {ROUND_BLOCKS} blocks \
+             {local:.0}x; ratio {:.0} % \
              (median of the rounds {:.0} %); transport {:.1} us per block (median of the \
              rounds {transport_us:.1} us) beside {:.1} us of plant: {typical_us:.1} us in a \
              typical block, and {:.1} % of the blocks over {} us slower add {slow_us:.1} us \
