@@ -243,6 +243,20 @@ impl Interleaved {
     /// block, at load averages of 0.5-6 (other sessions built and tested on the same cores).
     /// Measured before on an idle machine, the sums gave 408x against 634x in-process: 8.7 µs
     /// of transport beside 15.8 µs of plant, so most of the transport is in the slow blocks.
+    ///
+    /// With the spinning hand-off of `alc_plant::ipc` (issue 17), sampling the CPU of both
+    /// processes during the rounds: with the plant and this client on two CPUs a typical block's
+    /// transport was 2.9 µs (of it about 1 µs the step request's send, 1 µs the copy of the
+    /// block out of the other CPU's cache, 1 µs the two hand-offs), with both on one CPU
+    /// (which the scheduler chose in most runs while another helper's builds held the other
+    /// CPU) 4.6 µs, two task switches a block. The slow blocks are then the other load taking a
+    /// CPU from one of the two sides. The in-process rounds run wherever this thread is and the
+    /// plant process wherever the scheduler puts it, and the guest's two vCPUs do not run at one
+    /// speed (`taskset -c 0 alc bench` gave 155 and 104 ns a step one minute apart): so the
+    /// ratio moves with the CPUs too, up to 112 % in one run, with the plant's block at 11 µs in
+    /// its process and 19 µs in-process. Pinning the two sides, swapped every round, was tried
+    /// and measured worse on both sides (each migration starts a round with cold caches, and a
+    /// pinned process cannot move away from other load): not kept.
     fn line(&self, rate_hz: f64, load: &str) -> String {
         let total = |v: &[f64]| v.iter().sum::<f64>();
         let (local_s, ipc_s) = (total(&self.in_process_s), total(&self.ipc_s));
