@@ -253,7 +253,7 @@ pub fn discretize(
 }
 
 /// A stepper of the discrete linear part: `x ← Φ x + Γ u`.
-pub trait Stepper: Clone + Send {
+pub trait Stepper: Clone + Send + 'static {
     /// Builds the stepper from the continuous model at a test frequency.
     fn new(a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) -> Self;
     /// Recomputes the sinusoidal input columns for a new test frequency (Φ is unchanged).

@@ -1104,7 +1104,23 @@ impl<S: Stepper> SimRig<S> {
     /// FMA here) and never reorders a floating-point sum, so AVX2 only packs the same IEEE
     /// operations into wider registers (`tests::the_avx2_step_loop_gives_the_baseline_bits`).
     /// It runs about 25 % fewer instructions a step (issue 17; see `bench`).
+    ///
+    /// The fast rig's block ([`BlockStepper`], the one every campaign, console and plant process
+    /// runs) goes through one copy of the loop compiled in this crate ([`run_fast_block`]), so
+    /// that every binary runs the same machine code, whichever crate calls it.
     pub fn run_block(&mut self, out: &mut SampleBlock) {
+        if let Some(fast) = (self as &mut dyn std::any::Any).downcast_mut::<SimRig<BlockStepper>>()
+        {
+            run_fast_block(fast, out);
+            return;
+        }
+        self.run_block_here(out);
+    }
+
+    /// [`Self::run_block`]'s choice between the AVX2 and the baseline copy of the step loop,
+    /// compiled in the crate that calls it.
+    #[inline(always)]
+    fn run_block_here(&mut self, out: &mut SampleBlock) {
         #[cfg(target_arch = "x86_64")]
         if std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: `run_block_avx2` needs AVX2, which the CPU has (detected just above).
@@ -1371,6 +1387,16 @@ impl<S: Stepper> SimRig<S> {
         let [w0, w1, w2, w3] = weights.at(f);
         w0 * p0 + w1 * p1 + w2 * p2 + w3 * p3
     }
+}
+
+/// [`SimRig::run_block`] of the fast rig, compiled once, in this crate. A generic function is
+/// compiled in each crate that calls it, with that crate's code generation: the `alc` binary's
+/// copy of the step loop, compiled in the root crate with the rest of the program, ran 5-7 %
+/// slower than the copy in `cargo bench`'s small crate (issue 17). Not inlined, so that no other
+/// crate compiles it again.
+#[inline(never)]
+fn run_fast_block(rig: &mut SimRig<BlockStepper>, out: &mut SampleBlock) {
+    rig.run_block_here(out);
 }
 
 /// Fills `out` with standard normal draws from `rng`, in order. Not inlined into the step
