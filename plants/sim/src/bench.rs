@@ -45,6 +45,8 @@
 //! | accelerometer 0 out of the loop | 1,260 | 1,367 | | |
 //! | one state buffer, blocks in place, no slice checks | 1,237 | 1,348 | | |
 //! | state buffer of 256, reads without mask | 1,222 | 1,334 | notch 95.5–96.5 ns = 1,036–1,047× (6 of 8); force-free 97.8–101.1 ns = 989–1,022× (8 of 8) | 3.4 |
+//! | two passes: the loop around the state, then the sensors that do not feed back over the block; the block's normals drawn first, by a function of their own; block buffers kept in the rig | 1,184 | 1,302 | | |
+//! | the fast rig's loop compiled once, in this crate ([`run_fast_block`](crate::rig::SimRig::run_block)) | 1,187 | 1,308 | `alc bench`: see below | 0.2 |
 //!
 //! The other runs of the eight pairs were slowed by the other load (old notch 119.7 ns, new
 //! 112.4 and 178.4 ns); at load 1.4–2.4 minutes earlier the same binaries took 98–157 ns (new)
@@ -58,6 +60,18 @@
 //! 100.5–204.4 ns: the guest ran at half speed for minutes at a time with nothing else running.
 //! The `alc` binary's copy of the step (compiled in the root crate) was 5–7 % slower than `cargo
 //! bench`'s in the same minutes.
+//!
+//! The two last rows. The draws had run inside the step loop at about 40 instructions each, most
+//! of them loads and stores of the generator's state and the loop's counters, spilled by the
+//! loop's register pressure; in a loop of their own, in the same order, they cost the same
+//! ziggurat and refill but the step loop keeps more in registers. A generic function is
+//! compiled in each crate that calls it, so the `alc` binary ran a copy of the step loop
+//! compiled in the root crate; the fast rig's block now always runs the copy compiled in this
+//! crate (`alc bench --seconds 1`: 796.9 to 782.2 million instructions, callgrind). The bits
+//! did not move (the digest, and 24 digests over both error profiles, both bearings, both
+//! levitations and both accelerometer filters). Then, on 2 idle cores (load 0.2), six runs of
+//! `alc bench` printed 1,016–1,041× (96.1–98.4 ns) for the notch in five and 723× (138.3 ns) in
+//! one, and 918–1,006× (99.4–108.9 ns) for the force-free levitation.
 //!
 //! The wall figures move with the other load far more than the instruction counts do: when the
 //! other helper's campaign ran on both vCPUs (load 3 to 5) the thread's CPU time rose with the

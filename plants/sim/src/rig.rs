@@ -1106,7 +1106,7 @@ impl<S: Stepper> SimRig<S> {
     /// It runs about 25 % fewer instructions a step (issue 17; see `bench`).
     ///
     /// The fast rig's block ([`BlockStepper`], the one every campaign, console and plant process
-    /// runs) goes through one copy of the loop compiled in this crate ([`run_fast_block`]), so
+    /// runs) goes through one copy of the loop compiled in this crate (`run_fast_block`), so
     /// that every binary runs the same machine code, whichever crate calls it.
     pub fn run_block(&mut self, out: &mut SampleBlock) {
         if let Some(fast) = (self as &mut dyn std::any::Any).downcast_mut::<SimRig<BlockStepper>>()
