@@ -134,8 +134,10 @@ mod tests {
 
     #[test]
     fn a_poll_ends_when_its_window_has_passed() {
-        let mut poll = Poll::until(Instant::now() + Duration::from_millis(2), Manner::default());
+        // The window from `start`, so that the poll cannot end before `start` + 2 ms (with the
+        // clock read after the window was set, it could, by the time between the two reads).
         let start = Instant::now();
+        let mut poll = Poll::until(start + Duration::from_millis(2), Manner::default());
         let mut pauses = 0u64;
         while poll.pause() {
             pauses += 1;
