@@ -143,7 +143,8 @@ fn bench_ipc(m: &std::sync::Arc<alc_sim::RigModel>) -> Result<()> {
     // Highest sustained pace: a lockstep plant at the in-process benchmark's test point,
     // stepped as fast as one client asks.
     let name = format!("bench-{pid}-max");
-    let _max = spawn_sim(&name, "max")?;
+    let max = spawn_sim(&name, "max")?;
+    let placement = Placement::of(&max.0);
     let mut p = alc_plant::ipc::IpcPlant::connect(&name, alc_plant::ipc::ClientConfig::default())?;
     if !p.holds_lease() && !p.take_lease() {
         bail!("no lease on the benchmark plant");
@@ -155,10 +156,85 @@ fn bench_ipc(m: &std::sync::Arc<alc_sim::RigModel>) -> Result<()> {
             bail!("the benchmark plant refused {kind:?}: {}", ack.reason());
         }
     }
-    let rounds = interleaved_rounds(m, &mut p, &mut b)?;
+    let rounds = interleaved_rounds(m, &mut p, &mut b, placement.as_ref());
+    if let Some(pl) = &placement {
+        pl.restore();
+    }
+    let rounds = rounds?;
     let rate_hz = p.describe().sample_rate_hz;
-    outln!("{}", rounds.line(rate_hz, &load_average()));
+    let placed = match &placement {
+        Some(pl) => format!(
+            "; the plant process and the in-process rounds on CPU {}, this client on CPU {}",
+            pl.plant_cpu, pl.client_cpu
+        ),
+        None => "; not placed on CPUs (fewer than two allowed, or the OS refused)".into(),
+    };
+    outln!("{}{placed}", rounds.line(rate_hz, &load_average()));
     Ok(())
+}
+
+/// Where the comparison runs: the lockstep plant process on one CPU, the in-process rounds on
+/// the same CPU (while the plant process waits), and this client on another.
+///
+/// Why: a woken process is put on its waker's CPU, so unplaced the plant and this client shared
+/// one CPU in most rounds (two task switches a block, 4–14 µs), and the two vCPUs of the guest
+/// this was measured on run at different speeds from one minute to the next, so an in-process
+/// round on one vCPU against a plant on the other compared the vCPUs as much as the transport
+/// (ratios 41–79 % in five runs on idle cores; with the plant and the client held on two CPUs
+/// and the in-process rounds on the client's, 95, 55 and 95 %). The plant gets the second CPU of
+/// those this process may use, this client the first. A rig PC would likewise hold its plant
+/// process on a CPU of its own.
+struct Placement {
+    plant_cpu: usize,
+    client_cpu: usize,
+    /// This thread's CPUs before, restored at the end.
+    original: rustix::thread::CpuSet,
+}
+
+impl Placement {
+    /// Puts every thread of the plant process `child` on a CPU of its own; `None` where this
+    /// process may use fewer than two CPUs or the OS refuses.
+    fn of(child: &std::process::Child) -> Option<Self> {
+        use rustix::thread::{CpuSet, Pid, sched_getaffinity, sched_setaffinity};
+        let original = sched_getaffinity(None).ok()?;
+        let mut cpus = (0..CpuSet::MAX_CPU).filter(|&c| original.is_set(c));
+        let (client_cpu, plant_cpu) = (cpus.next()?, cpus.next()?);
+        let plant = only(plant_cpu);
+        let tasks = std::fs::read_dir(format!("/proc/{}/task", child.id())).ok()?;
+        let mut placed = 0;
+        for task in tasks.flatten() {
+            let tid = task
+                .file_name()
+                .to_str()
+                .and_then(|t| t.parse::<i32>().ok());
+            if let Some(tid) = tid.and_then(Pid::from_raw) {
+                sched_setaffinity(Some(tid), &plant).ok()?;
+                placed += 1;
+            }
+        }
+        (placed > 0).then_some(Placement {
+            plant_cpu,
+            client_cpu,
+            original,
+        })
+    }
+
+    /// Moves this thread to `cpu` (before a round); a refusal leaves it where it is.
+    fn run_on(&self, cpu: usize) {
+        let _ = rustix::thread::sched_setaffinity(None, &only(cpu));
+    }
+
+    /// Gives this thread back the CPUs it had.
+    fn restore(&self) {
+        let _ = rustix::thread::sched_setaffinity(None, &self.original);
+    }
+}
+
+/// The set of the one CPU `cpu`.
+fn only(cpu: usize) -> rustix::thread::CpuSet {
+    let mut set = rustix::thread::CpuSet::new();
+    set.set(cpu);
+    set
 }
 
 /// Rounds of the interleaved comparison, and blocks per round: 30 × 1000 blocks = 300 s of plant
@@ -196,6 +272,7 @@ fn interleaved_rounds(
     m: &std::sync::Arc<alc_sim::RigModel>,
     p: &mut alc_plant::ipc::IpcPlant,
     b: &mut SampleBlock,
+    placement: Option<&Placement>,
 ) -> Result<Interleaved> {
     let mut rig: alc_sim::SimRig = alc_sim::SimRig::new(
         std::sync::Arc::clone(m),
@@ -211,6 +288,9 @@ fn interleaved_rounds(
     }
     let mut out = Interleaved::default();
     for _ in 0..ROUNDS {
+        if let Some(pl) = placement {
+            pl.run_on(pl.plant_cpu);
+        }
         let t0 = Instant::now();
         for _ in 0..ROUND_BLOCKS {
             let t = Instant::now();
@@ -218,6 +298,9 @@ fn interleaved_rounds(
             out.in_process_block_s.push(t.elapsed().as_secs_f64());
         }
         out.in_process_s.push(t0.elapsed().as_secs_f64());
+        if let Some(pl) = placement {
+            pl.run_on(pl.client_cpu);
+        }
         let t0 = Instant::now();
         for _ in 0..ROUND_BLOCKS {
             let t = Instant::now();
@@ -262,7 +345,10 @@ impl Interleaved {
     /// ratio moves with the CPUs too, up to 112 % in one run, with the plant's block at 11 µs in
     /// its process and 19 µs in-process. Pinning the two sides, swapped every round, was tried
     /// and measured worse on both sides (each migration starts a round with cold caches, and a
-    /// pinned process cannot move away from other load): not kept.
+    /// pinned process cannot move away from other load): not kept. Placed as [`Placement`] says
+    /// (the plant process and the in-process rounds on one CPU, this client on the other, never
+    /// swapped), five runs on 2 idle cores gave ratios of 66–79 % (transport 3.9–6.0 µs a block),
+    /// against 41–79 % unplaced in the same hour.
     fn line(&self, rate_hz: f64, load: &str) -> String {
         let total = |v: &[f64]| v.iter().sum::<f64>();
         let (local_s, ipc_s) = (total(&self.in_process_s), total(&self.ipc_s));
