@@ -215,26 +215,13 @@ impl ForceFree {
     }
 
     /// One sample: the currents to add to the four commands, from the previous sample's gap
-    /// errors (twist removed) and delivered control currents.
-    #[inline]
+    /// errors (twist removed) and delivered control currents. The arithmetic is
+    /// [`ForceFreeLanes::step`]'s, the one the rig's step loop runs, so the stability analysis,
+    /// which reads the closed loop off this step, sees exactly the loop the rig runs.
     pub fn step(&mut self, prev_error_m: &[f64; 4], current_a: &[f64; 4]) -> [f64; 4] {
-        let d = &self.design;
-        let rho = d.channel_forces(prev_error_m, current_a);
-        let mut out = [0.0; 4];
-        for (o, b) in out.iter_mut().zip(&d.basis) {
-            *o = (0..3).map(|c| b[c] * self.phasor[c].re).sum();
-        }
-        for ((y, r), last) in self.blocked_n.iter_mut().zip(&rho).zip(&self.last_force_n) {
-            *y = d.dc_pole * *y + (r - last);
-        }
-        for (p, g) in self.phasor.iter_mut().zip(&d.gain) {
-            let mut acc = *p;
-            for (gj, dj) in g.iter().zip(&self.blocked_n) {
-                acc += gj * *dj;
-            }
-            *p = d.rotation * acc;
-        }
-        self.last_force_n = rho;
+        let mut lanes = ForceFreeLanes::new(self);
+        let out = lanes.step(prev_error_m, current_a);
+        lanes.put(self);
         out
     }
 
@@ -268,10 +255,9 @@ impl ForceFree {
 /// [`ForceFree`] laid out lane by lane for the rig's step loop (inside
 /// [`PairBank`](crate::control::PairBank)): the four pairs' estimate side by side, then the three
 /// channels side by side in four lanes (the fourth lane computes zeros that nothing reads), so
-/// that its step compiles to packed instructions and is inlined into the loop (issue 17:
-/// [`ForceFree::step`] was a call of its own, 12 % of a force-free campaign's CPU time). Its step
-/// does [`ForceFree::step`]'s arithmetic operation for operation, in the same order, so it gives
-/// the same bits (`control::tests::the_bank_steps_as_the_pair_controllers_do`).
+/// that its step compiles to packed instructions and is inlined into the loop (issue 17: the
+/// rejection's step had been a call of its own, 12 % of a force-free campaign's CPU time). It is
+/// the one implementation of the step: [`ForceFree::step`] runs it on lanes taken from its state.
 #[derive(Debug, Clone, Copy)]
 pub struct ForceFreeLanes {
     /// `z_cols[j][p]`: pair `p`'s coefficient of gap error `j` in its actuator z.
@@ -325,7 +311,7 @@ impl ForceFreeLanes {
         }
     }
 
-    /// [`ForceFree::step`]. Indexed loops over fixed lanes: the iterator forms compiled to
+    /// One sample of the rejection (see [`ForceFree::step`]). Indexed loops over fixed lanes: the iterator forms compiled to
     /// about 100 more instructions a step (callgrind).
     #[inline(always)]
     #[allow(clippy::needless_range_loop)]
