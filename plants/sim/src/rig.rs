@@ -594,7 +594,13 @@ impl ZRows {
 /// The z motion of a point from its z row `[0, 0, 1, y, −x, 0]` (see `model::z_row`).
 #[inline(always)]
 fn z_of(row: &[f64; 6], u: &[f64; 6]) -> f64 {
-    u[2] + row[3] * u[3] + row[4] * u[4]
+    z_at(row, u[2], u[3], u[4])
+}
+
+/// [`z_of`] from a body's z, α and β.
+#[inline(always)]
+fn z_at(row: &[f64; 6], z: f64, alpha: f64, beta: f64) -> f64 {
+    z + row[3] * alpha + row[4] * beta
 }
 
 impl<S: Stepper> SimRig<S> {
@@ -1213,8 +1219,6 @@ impl<S: Stepper> SimRig<S> {
             draw_normals(&mut self.rng, &mut normals[..used]);
         }
         let normal = |n: usize, j: usize| normals.get(n * per_sample + j).copied().unwrap_or(0.0);
-        // What the second pass reads of each sample: the housing's displacement and velocity,
-        // the rotor's z, α and β.
         // The first pass: the loop around the state (gaps, controllers, magnets, contact,
         // shakers, the state update), sample by sample.
         for n in 0..BLOCK_LEN {
@@ -1311,7 +1315,7 @@ impl<S: Stepper> SimRig<S> {
             .zip(&mut out.accel_m_s2)
             .enumerate()
         {
-            // `row · acc`, summed in the order of `read_row`.
+            // `row · acc`, summed from the first term in row order.
             let mut reading = [0.0; BLOCK_LEN];
             for (r, (x, y)) in reading.iter_mut().zip(acc_b[0].iter().zip(&acc_b[1])) {
                 *r = row[0] * x + row[1] * y;
@@ -1330,20 +1334,16 @@ impl<S: Stepper> SimRig<S> {
                 }
             }
             for (n, (c, r)) in ch.iter_mut().zip(reading).enumerate() {
-                let noise = if accel_draws > 0 {
-                    accel_noise_m_s2 * normal(n, gap_draws + a)
-                } else {
-                    0.0
-                };
-                *c = accel_reading(r, accel_draws > 0, noise, range, &mut flags);
+                let noise = (accel_draws > 0).then(|| accel_noise_m_s2 * normal(n, gap_draws + a));
+                *c = accel_reading(r, noise, range, &mut flags);
             }
         }
         // The relative displacement probes: the rotor's target minus the housing's probe.
         for (j, ch) in out.rel_disp_m.iter_mut().enumerate() {
             let (t, p) = &self.derived.rel_rows[j];
             for (n, x) in ch.iter_mut().enumerate() {
-                let rotor = rq_b[0][n] + t[3] * rq_b[1][n] + t[4] * rq_b[2][n];
-                let housing = hq_b[2][n] + p[3] * hq_b[3][n] + p[4] * hq_b[4][n];
+                let rotor = z_at(t, rq_b[0][n], rq_b[1][n], rq_b[2][n]);
+                let housing = z_at(p, hq_b[2][n], hq_b[3][n], hq_b[4][n]);
                 let mut rel = rel_gain[j] * (rotor - housing);
                 if rel_draws > 0 {
                     rel += rel_noise_m * normal(n, gap_draws + accel_draws + j);
@@ -1411,18 +1411,17 @@ fn draw_normals(rng: &mut ChaCha8Rng, out: &mut [f64]) {
 }
 
 /// An accelerometer's reading from its filtered (and delayed) value: its noise `noise_m_s2`
-/// added (this sample's draw times the RMS, where the noise is on), then its range, flagged in
-/// `flags` where it clips.
+/// added (this sample's draw times the RMS; `None` where the noise is off), then its range,
+/// flagged in `flags` where it clips.
 #[inline(always)]
 fn accel_reading(
     mut reading: f64,
-    noisy: bool,
-    noise_m_s2: f64,
+    noise_m_s2: Option<f64>,
     range: f64,
     flags: &mut StatusFlags,
 ) -> f64 {
-    if noisy {
-        reading += noise_m_s2;
+    if let Some(noise) = noise_m_s2 {
+        reading += noise;
     }
     if reading.abs() > range {
         flags.set(StatusFlags::ACCEL_CLIPPED);

@@ -200,7 +200,7 @@ impl AccelFilter {
 /// 6-vector. [`AccelFilter::response`] gives `H(ω)` in closed form.
 ///
 /// The state is the housing's source 6-vector (velocity for `sinc1`, displacement for `sinc2`)
-/// at the last sample and its last first difference; the step costs a dozen flops.
+/// at the last sample and its last first difference; a sample costs a dozen flops.
 #[derive(Debug, Clone, Copy)]
 pub struct Acquisition {
     /// Whether the source is the velocity (`sinc1`) or the displacement (`sinc2`).
@@ -234,30 +234,22 @@ impl Acquisition {
         self.last_diff = [0.0; 6];
     }
 
-    /// The filtered acceleration 6-vector at this sample instant, from the exact displacement
-    /// `q` and velocity `v` at it; call once per sample.
-    #[inline]
-    pub fn step(&mut self, q: &[f64; 6], v: &[f64; 6]) -> [f64; 6] {
-        // One branch for the filter (the same every sample), and `sinc1` keeps no difference.
-        if self.on_velocity {
-            let diff: [f64; 6] = std::array::from_fn(|j| v[j] - self.last[j]);
-            self.last = *v;
-            diff.map(|d| d * self.scale)
-        } else {
-            let diff: [f64; 6] = std::array::from_fn(|j| q[j] - self.last[j]);
-            let out = std::array::from_fn(|j| (diff[j] - self.last_diff[j]) * self.scale);
-            self.last = *q;
-            self.last_diff = diff;
-            out
-        }
+    /// The filtered acceleration 6-vector at one sample instant, from the exact displacement
+    /// `q` and velocity `v` at it: [`Self::block`] of one sample (for the tests, which check the
+    /// filter one sample at a time against closed forms).
+    #[cfg(test)]
+    fn step(&mut self, q: &[f64; 6], v: &[f64; 6]) -> [f64; 6] {
+        let mut out = [[0.0; 1]; 6];
+        self.block(&q.map(|x| [x]), &v.map(|x| [x]), &mut out);
+        out.map(|[a]| a)
     }
-}
 
-impl Acquisition {
-    /// [`Self::step`] for the samples of a block at once: `q[j][n]` and `v[j][n]` are coordinate
-    /// `j` of sample `n`, and `out[j][n]` gets the filtered acceleration. The same arithmetic in
-    /// the same order as a call of [`Self::step`] per sample (so the same bits), written over the
-    /// samples of one coordinate at a time so that it vectorizes across samples.
+    /// The filtered acceleration 6-vector at each sample instant of a block, from the exact
+    /// displacement and velocity at it: `q[j][n]` and `v[j][n]` are coordinate `j` of sample
+    /// `n`, and `out[j][n]` gets the filtered acceleration. Each sample's arithmetic depends only
+    /// on it and the one before, so a block gives the bits of its samples fed one by one
+    /// (`tests::a_block_reads_as_its_samples_one_by_one`); it is written over the samples of one
+    /// coordinate at a time so that it vectorizes across samples.
     #[inline(always)]
     pub fn block<const N: usize>(
         &mut self,
@@ -296,12 +288,6 @@ impl Acquisition {
     }
 }
 
-/// `row · a`: a sensor's row on a body's 6-vector.
-#[inline(always)]
-pub fn read_row(row: &[f64; 6], a: &[f64; 6]) -> f64 {
-    row.iter().zip(a).map(|(r, x)| r * x).sum()
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -333,6 +319,40 @@ mod tests {
             worst = worst.max((a[3] - 0.3 * expect).abs() / scale);
         }
         worst
+    }
+
+    /// Blocks of any length, one after the other, give the bits of the same samples fed one by
+    /// one: the state a block leaves is the state its last sample leaves.
+    #[test]
+    fn a_block_reads_as_its_samples_one_by_one() {
+        const N: usize = 100;
+        let motion = |k: usize, deriv: usize| -> [f64; 6] {
+            std::array::from_fn(|j| {
+                let t = k as f64 * DT_S;
+                let w = 300.0 + 170.0 * j as f64;
+                1e-5 * (w * t + j as f64 + 0.7 * deriv as f64).sin() * (1.0 + 0.1 * j as f64)
+            })
+        };
+        for filter in [AccelFilter::Sinc1, AccelFilter::Sinc2] {
+            let mut one = Acquisition::new(filter, DT_S);
+            let mut blocks = one;
+            one.reset(&motion(0, 0), &motion(0, 1));
+            blocks.reset(&motion(0, 0), &motion(0, 1));
+            for b in 0..3 {
+                let cols = |deriv: usize| -> [[f64; N]; 6] {
+                    std::array::from_fn(|j| std::array::from_fn(|n| motion(b * N + n, deriv)[j]))
+                };
+                let mut out = [[0.0; N]; 6];
+                blocks.block(&cols(0), &cols(1), &mut out);
+                for n in 0..N {
+                    let a = one.step(&motion(b * N + n, 0), &motion(b * N + n, 1));
+                    for (j, (a, col)) in a.iter().zip(&out).enumerate() {
+                        assert_eq!(a.to_bits(), col[n].to_bits(), "{filter:?} {b} {n} {j}");
+                    }
+                }
+                assert!(out[2].iter().any(|x| *x != 0.0));
+            }
+        }
     }
 
     #[test]
