@@ -163,9 +163,13 @@ fn bench_ipc(m: &std::sync::Arc<alc_sim::RigModel>) -> Result<()> {
     let rounds = rounds?;
     let rate_hz = p.describe().sample_rate_hz;
     let placed = match &placement {
-        Some(pl) => format!(
+        Some(pl) if !pl.refused.get() => format!(
             "; the plant process and the in-process rounds on CPU {}, this client on CPU {}",
             pl.plant_cpu, pl.client_cpu
+        ),
+        Some(pl) => format!(
+            "; the plant process on CPU {}, but the OS refused to move this client before some rounds",
+            pl.plant_cpu
         ),
         None => "; not placed on CPUs (fewer than two allowed, or the OS refused)".into(),
     };
@@ -189,6 +193,8 @@ struct Placement {
     client_cpu: usize,
     /// This thread's CPUs before, restored at the end.
     original: rustix::thread::CpuSet,
+    /// Whether the OS refused to move this thread before a round (then the line says so).
+    refused: std::cell::Cell<bool>,
 }
 
 impl Placement {
@@ -216,12 +222,16 @@ impl Placement {
             plant_cpu,
             client_cpu,
             original,
+            refused: std::cell::Cell::new(false),
         })
     }
 
-    /// Moves this thread to `cpu` (before a round); a refusal leaves it where it is.
+    /// Moves this thread to `cpu` (before a round); a refusal leaves it where it is, and is
+    /// remembered for the line.
     fn run_on(&self, cpu: usize) {
-        let _ = rustix::thread::sched_setaffinity(None, &only(cpu));
+        if rustix::thread::sched_setaffinity(None, &only(cpu)).is_err() {
+            self.refused.set(true);
+        }
     }
 
     /// Gives this thread back the CPUs it had.
