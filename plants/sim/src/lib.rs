@@ -9,7 +9,7 @@
 //! Map: [`profile`] (TOML in, validated configs out) · [`model`] (mechanics, exact
 //! discretization, steppers) · [`magnet`] (circuit model, force table, design equations) ·
 //! [`control`] (PID, notch, amplifier) · [`rejection`] (force-free rejection of the test
-//! frequency) · [`sensors`] (readings and error draws) ·
+//! frequency) · [`sensors`] (readings and error draws) · [`normal`] (the noise's normal draws) ·
 //! [`equilibrium`] (static start) · [`stability`] (closed-loop poles, notch choice) ·
 //! [`rig`] (the running rig).
 
@@ -18,6 +18,7 @@ pub mod control;
 pub mod equilibrium;
 pub mod magnet;
 pub mod model;
+pub mod normal;
 pub mod profile;
 pub mod rejection;
 pub mod rig;

@@ -16,7 +16,6 @@ use alc_plant::{
 use nalgebra::DMatrix;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
-use rand_distr::{Distribution, StandardNormal};
 
 use crate::control::{Amplifier, Notch, PairBank, PairControllers, Pid, Rejector, clamp_ordered};
 use crate::magnet::{ForceTable, MagnetCircuit};
@@ -1399,15 +1398,13 @@ fn run_fast_block(rig: &mut SimRig<BlockStepper>, out: &mut SampleBlock) {
     rig.run_block_here(out);
 }
 
-/// Fills `out` with standard normal draws from `rng`, in order. Not inlined into the step
-/// loop on purpose: a function of its own keeps the generator's state and the ziggurat's
-/// tables in registers, which in the step loop's body were spilled to the stack (about 40
-/// instructions a draw there, issue 17).
+/// Fills `out` with standard normal draws from `rng`, in order ([`crate::normal::fill`]: the
+/// bits of `rand_distr::StandardNormal`). Not inlined into the step loop on purpose: a function
+/// of its own keeps the generator's state and the ziggurat's tables in registers, which in the
+/// step loop's body were spilled to the stack (about 40 instructions a draw there, issue 17).
 #[inline(never)]
 fn draw_normals(rng: &mut ChaCha8Rng, out: &mut [f64]) {
-    for z in out {
-        *z = StandardNormal.sample(rng);
-    }
+    crate::normal::fill(rng, out);
 }
 
 /// An accelerometer's reading from its filtered (and delayed) value: its noise `noise_m_s2`
