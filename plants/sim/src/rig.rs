@@ -19,7 +19,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::control::{Amplifier, Notch, PairBank, PairControllers, Pid, Rejector, clamp_ordered};
 use crate::magnet::{ForceTable, MagnetCircuit};
-use crate::model::{BlockStepper, INPUTS, Mechanics, STATES, Stepper, z_row};
+use crate::model::{BlockStepper, Mechanics, STATES, Stepper, z_row};
 use crate::profile::{BearingConfig, ErrorModel, ProfileError, RigConfig};
 use crate::rejection::ForceFreeLanes;
 use crate::sensors::{Acquisition, accelerometer_row, gap_sensor, point_row};
@@ -425,63 +425,68 @@ impl LoadCell {
     }
 }
 
-/// One output of the linear part, `c · x + d · u`, with `c` over the stepper's own state order.
+/// One output of the linear part, `c · x`, with `c` over the stepper's own state order.
 ///
 /// The zeros are dropped where most of the row is zero: the bearing's z force reaches only the
-/// 4 states of the z block, and the dense 24-term product cost
-/// about 80 instructions a row, 8 % of a step (issue 17). The input coefficients are sparse too.
-/// Dropping a zero term changes no sum; the sparse sum runs in index order, the dense one as
-/// [`dot_state`] does.
+/// 4 states of the z block, and the dense 24-term product cost about 80 instructions a row, 8 %
+/// of a step (issue 17). The sparse entries sit in fixed arrays (a `Vec` of pairs cost about 50
+/// instructions for 4 terms, with a bounds check and a zero per term). Dropping a zero term
+/// changes no sum; the sparse sum runs in index order from −0.0, as `Iterator::sum` does, the
+/// dense one as [`dot_state`] does.
 #[derive(Debug, Clone)]
 struct OutRow {
     /// The whole row, when more than [`OutRow::SPARSE_MAX`] entries are non-zero.
     dense: Option<[f64; STATES]>,
-    /// The non-zero entries `(state index, coefficient)`, when the row is sparse.
-    sparse: Vec<(usize, f64)>,
-    /// The non-zero input coefficients `(input index, coefficient)`.
-    inputs: Vec<(usize, f64)>,
+    /// The state indices of the non-zero entries, the first `len`, when the row is sparse.
+    state: [usize; Self::SPARSE_MAX],
+    /// Their coefficients.
+    coef: [f64; Self::SPARSE_MAX],
+    len: usize,
 }
 
 impl OutRow {
     /// Rows with at most this many non-zero entries are summed sparsely.
     const SPARSE_MAX: usize = 8;
 
-    fn new(row: &[f64; STATES], inputs: &[f64; INPUTS]) -> Self {
-        let nonzero = |v: &[f64]| -> Vec<(usize, f64)> {
-            v.iter()
-                .enumerate()
-                .filter(|(_, c)| **c != 0.0)
-                .map(|(i, c)| (i, *c))
-                .collect()
+    fn new(row: &[f64; STATES]) -> Self {
+        let nonzero: Vec<(usize, f64)> = row
+            .iter()
+            .enumerate()
+            .filter(|(_, c)| **c != 0.0)
+            .map(|(i, c)| (i, *c))
+            .collect();
+        let mut out = OutRow {
+            dense: None,
+            state: [0; Self::SPARSE_MAX],
+            coef: [0.0; Self::SPARSE_MAX],
+            len: 0,
         };
-        let sparse = nonzero(row);
-        let (dense, sparse) = if sparse.len() > Self::SPARSE_MAX {
-            (Some(*row), Vec::new())
+        if nonzero.len() > Self::SPARSE_MAX {
+            out.dense = Some(*row);
         } else {
-            (None, sparse)
-        };
-        OutRow {
-            dense,
-            sparse,
-            inputs: nonzero(inputs),
+            for (k, (i, c)) in nonzero.into_iter().enumerate() {
+                out.state[k] = i;
+                out.coef[k] = c;
+                out.len = k + 1;
+            }
         }
+        out
     }
 
-    /// The output at state `x` (stepper order) and inputs `u`.
+    /// The output at state `x` (stepper order).
     #[inline(always)]
-    fn at(&self, x: &[f64; STATES], u: &[f64; INPUTS]) -> f64 {
-        let mut v = match &self.dense {
+    fn at(&self, x: &[f64; STATES]) -> f64 {
+        match &self.dense {
             Some(row) => dot_state(row, x),
-            None => self
-                .sparse
-                .iter()
-                .map(|&(i, c)| c * x.get(i).copied().unwrap_or(0.0))
-                .sum(),
-        };
-        for &(q, c) in &self.inputs {
-            v += c * u.get(q).copied().unwrap_or(0.0);
+            None => {
+                let mut v = -0.0;
+                for (&i, &c) in self.state.iter().zip(&self.coef).take(self.len) {
+                    // `i` is an index of `row`, below `STATES`.
+                    v += c * x[i];
+                }
+                v
+            }
         }
-        v
     }
 }
 
@@ -728,7 +733,7 @@ impl<S: Stepper> SimRig<S> {
             }
             out
         };
-        let bearing_out = OutRow::new(&permute(&model.bearing_row), &[0.0; INPUTS]);
+        let bearing_out = OutRow::new(&permute(&model.bearing_row));
         Derived {
             act_rows,
             bar_rows,
@@ -1284,7 +1289,7 @@ impl<S: Stepper> SimRig<S> {
                 can_gain * can_now,
                 can_gain * (cb * c - ca * s),
             ];
-            out.truth_bearing_force_n[n] = self.derived.bearing_out.at(self.stepper.raw(), &u);
+            out.truth_bearing_force_n[n] = self.derived.bearing_out.at(self.stepper.raw());
             for (ch, g) in out.gap_m.iter_mut().zip(gaps) {
                 ch[n] = g;
             }
