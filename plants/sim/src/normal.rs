@@ -193,10 +193,12 @@ pub fn fill(rng: &mut ChaCha8Rng, out: &mut [f64]) {
             } else {
                 let mut more = More {
                     words,
-                    used: &mut used,
+                    used,
                     rng: &mut *rng,
                 };
-                slow(&mut more, i, u, x)
+                let z = slow(&mut more, i, u, x);
+                used = more.used;
+                z
             };
         }
     }
@@ -214,15 +216,15 @@ fn rectangle(bits: u64) -> (usize, f64, f64) {
 /// The words after a draw's first: the rest of the chunk, then the generator's next.
 struct More<'a> {
     words: &'a [u64],
-    used: &'a mut usize,
+    used: usize,
     rng: &'a mut ChaCha8Rng,
 }
 
 impl More<'_> {
     fn next(&mut self) -> u64 {
-        match self.words.get(*self.used) {
+        match self.words.get(self.used) {
             Some(&w) => {
-                *self.used += 1;
+                self.used += 1;
                 w
             }
             None => self.rng.next_u64(),
