@@ -632,6 +632,39 @@ mod tests {
     }
 
     #[test]
+    fn a_cached_stepper_steps_as_a_freshly_built_one() {
+        let p = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../profiles");
+        let model = crate::load_model(
+            &p.join("rig/alctr-2017.toml"),
+            &p.join("bearings/soft.toml"),
+            None,
+        )
+        .unwrap();
+        let dt = model.rig.dt_s();
+        let first: BlockStepper = model.stepper(650.0);
+        let mut cached: BlockStepper = model.stepper(650.0);
+        let mut fresh = BlockStepper::new(&model.a, &model.b, 650.0, dt);
+        let mut moved = BlockStepper::new(&model.a, &model.b, 0.0, dt);
+        moved.set_frequency(&model.a, &model.b, 650.0, dt);
+        let mut other: BlockStepper = model.stepper(120.0);
+        let x0: [f64; STATES] = std::array::from_fn(|i| (i as f64 * 0.37).sin() * 1e-5);
+        let u: [f64; INPUTS] = std::array::from_fn(|q| (q as f64 * 0.11).cos());
+        for s in [&mut cached, &mut fresh, &mut moved, &mut other] {
+            s.set_state(&x0);
+            for _ in 0..100 {
+                s.step(&u);
+            }
+        }
+        for i in 0..STATES {
+            assert_eq!(first.get(i), 0.0, "a cached stepper starts at rest");
+            assert_eq!(cached.get(i).to_bits(), fresh.get(i).to_bits(), "state {i}");
+            assert_eq!(moved.get(i).to_bits(), fresh.get(i).to_bits(), "state {i}");
+        }
+        // Another frequency is another stepper (its sinusoidal inputs differ).
+        assert!((0..STATES).any(|i| other.get(i).to_bits() != fresh.get(i).to_bits()));
+    }
+
+    #[test]
     fn the_fast_stepper_follows_the_dense_oracle_over_an_identification() {
         use alc_plant::SampleBlock;
 

@@ -4,6 +4,7 @@
 //! [`RigModel`] is everything fixed by the profiles (it is shared between the runs of a
 //! campaign); [`SimRig`] is one running rig. The step loop allocates nothing.
 
+use std::any::{Any, TypeId};
 use std::collections::HashMap;
 use std::path::PathBuf;
 use std::sync::{Arc, Mutex};
@@ -92,6 +93,9 @@ pub struct RigModel {
     /// The bearing's z force on the housing, over the state.
     bearing_row: [f64; STATES],
     notch_cache: Mutex<HashMap<u64, NotchChoice>>,
+    /// The steppers built from this model, per stepper type and test frequency
+    /// ([`Self::stepper`]).
+    stepper_cache: Mutex<HashMap<(TypeId, u64), Box<dyn Any + Send>>>,
 }
 
 /// The unit vector orthogonal to the three rigid-body patterns of the four gap readings.
@@ -228,6 +232,7 @@ impl RigModel {
             twist,
             bearing_row,
             notch_cache: Mutex::new(HashMap::new()),
+            stepper_cache: Mutex::new(HashMap::new()),
         })
     }
 
@@ -245,6 +250,32 @@ impl RigModel {
             cache.insert(key, choice);
         }
         Ok(choice)
+    }
+
+    /// Most steppers [`Self::stepper`] keeps; past it the cache starts again (a console left
+    /// open all day may try many frequencies).
+    const STEPPER_CACHE_MAX: usize = 64;
+
+    /// The stepper of this model at `freq_rad_s`, in its initial state: `S::new(a, b,
+    /// freq_rad_s, dt)`, built once per stepper type and frequency and cloned after. Every run
+    /// of a campaign builds a rig at 0 rad/s and moves it to its cell's frequency, and the
+    /// block-diagonal discretization (a matrix exponential per block) was about 3 % of a
+    /// campaign's CPU (`perf`, issue 17); a clone has the same bits.
+    pub fn stepper<S: Stepper>(&self, freq_rad_s: f64) -> S {
+        let key = (TypeId::of::<S>(), freq_rad_s.to_bits());
+        if let Ok(cache) = self.stepper_cache.lock()
+            && let Some(s) = cache.get(&key).and_then(|b| b.downcast_ref::<S>())
+        {
+            return s.clone();
+        }
+        let s = S::new(&self.a, &self.b, freq_rad_s, self.rig.dt_s());
+        if let Ok(mut cache) = self.stepper_cache.lock() {
+            if cache.len() >= Self::STEPPER_CACHE_MAX {
+                cache.clear();
+            }
+            cache.insert(key, Box::new(s.clone()));
+        }
+        s
     }
 
     /// A fresh set of pair controllers with a notch of `depth` at `freq_rad_s`, with the rig
@@ -611,7 +642,7 @@ impl<S: Stepper> SimRig<S> {
     /// A rig named `name`, started as `start`.
     pub fn new(model: Arc<RigModel>, name: &str, start: Start) -> Result<Self, SimError> {
         let dt = model.rig.dt_s();
-        let stepper = S::new(&model.a, &model.b, 0.0, dt);
+        let stepper = model.stepper::<S>(0.0);
         let info = PlantInfo {
             name: name.to_string(),
             kind: PlantKind::Sim,
@@ -979,8 +1010,11 @@ impl<S: Stepper> SimRig<S> {
             NotchChoice::none()
         };
         let dt = self.model.rig.dt_s();
-        self.stepper
-            .set_frequency(&self.model.a, &self.model.b, freq_rad_s, dt);
+        // `Stepper::set_frequency` with the model's stepper at the new frequency: the state
+        // carried over, Φ and Γ from the cache.
+        let state: [f64; STATES] = std::array::from_fn(|i| self.stepper.get(i));
+        self.stepper = self.model.stepper::<S>(freq_rad_s);
+        self.stepper.set_state(&state);
         self.freq_rad_s = freq_rad_s;
         self.notch = notch;
         self.clock = PhaseClock::new(freq_rad_s, self.model.rig.sample_rate_hz);
