@@ -82,13 +82,15 @@
 //! from one minute to the next, and at the best moment (load 1.7) the same code took 95–98 ns.
 //!
 //! What changed, in order of the instructions it saved:
-//! - The step loop runs in a copy compiled for AVX2, chosen at run time
-//!   (`is_x86_feature_detected!`, [`SimRig::run_block`](crate::rig::SimRig::run_block)), with
-//!   the hot callees inlined into it. No FMA: Rust never contracts `a * b + c` on its own and
-//!   never reorders a sum, so the copy gives the baseline copy's bits
-//!   (`model::tests::the_avx2_step_loop_gives_the_baseline_bits`), and a run is the same on
-//!   every x86-64 machine and thread count. (FMA would change the rounding, and the explicit
-//!   `mul_add` it needs is a libm call on a CPU without it.)
+//! - The step loop runs in a copy compiled for AVX2 (and, since the third session, FMA),
+//!   chosen at run time (`is_x86_feature_detected!`,
+//!   [`SimRig::run_block`](crate::rig::SimRig::run_block)), with the hot callees inlined into
+//!   it. Rust never contracts `a * b + c` on its own and never reorders a sum; the stepper's
+//!   kernels ask for fused multiply-adds explicitly (`f64::mul_add`), which are correctly
+//!   rounded as an instruction or as libm's `fma` in the baseline copy, so the copy gives the
+//!   baseline copy's bits (`model::tests::the_avx2_step_loop_gives_the_baseline_bits`), and a
+//!   run is the same on every machine and thread count (on an x86-64 without FMA the baseline
+//!   copy's `fma` calls make it slow, not different).
 //! - The eight force-table lookups run as one batch
 //!   ([`ForceTable::forces_n_in_current_range`](crate::magnet::ForceTable::forces_n_in_current_range)):
 //!   the cell indices are found with exact float arithmetic instead of saturating `f64 → i32`
@@ -113,7 +115,10 @@
 //!   without the difference only `sinc2` reads, accelerometer 0 out of the loop over the others.
 //!   Every change kept the bits: `ALC_BENCH_DIGEST=1 cargo bench -p alc-sim` prints a digest of
 //!   3 s of both levitations' samples, flags and states ([`digest`]), the same before and after
-//!   each (`38d6b5a8f55b0bb1` notch, `0742ef3c0a7963c5` force-free, on this machine).
+//!   each (`38d6b5a8f55b0bb1` notch, `0742ef3c0a7963c5` force-free, on this machine), until
+//!   the third session's fused multiply-adds in the stepper's kernels changed the rounding
+//!   (`e4b22bc42f56d9c3` and `f22efb90a0e22a57` since; every other change of that session kept
+//!   the bits, before and after it).
 //! - Tried in the second session and left out, each no better or a few instructions worse
 //!   (callgrind): the input columns of Γ held dense (unrolled, zeros included; 1,319 against
 //!   1,318), the table records' bounds checks dropped through a clamped index (+20), the records
@@ -134,7 +139,8 @@
 //! branches. The state update is already block-diagonal in physical coordinates
 //! (z, x–β, y–α, γ: 4 + 8 + 8 + 4 states); the modal form of `guides/performance.md` would make
 //! every sensor and force output a row over whole blocks of modal states, and computing the
-//! next gaps ahead pays only with FMA (guides/performance.md), which this build does not use.
+//! next gaps ahead pays only with FMA (guides/performance.md), which this build uses only in
+//! the stepper's kernels (since the third session).
 //! The dense stepper stays the oracle: the fast one follows it to 3.5e-11 of each state's range
 //! and 1.5e-12 of each output's over an identification
 //! (`model::tests::the_fast_stepper_follows_the_dense_oracle_over_an_identification`).

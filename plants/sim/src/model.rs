@@ -357,13 +357,13 @@ impl<const N: usize> Fixed<N> {
         let mut y = [0.0; N];
         for (col, xj) in self.phi.iter().zip(&xs) {
             for (yi, p) in y.iter_mut().zip(col) {
-                *yi += p * xj;
+                *yi = p.mul_add(*xj, *yi);
             }
         }
         for (q, col) in &self.gam {
             let uq = u[*q];
             for (yi, g) in y.iter_mut().zip(col) {
-                *yi += g * uq;
+                *yi = g.mul_add(uq, *yi);
             }
         }
         ys.copy_from_slice(&y);
@@ -415,11 +415,11 @@ impl Block {
             let row = &self.phi[i * self.size..(i + 1) * self.size];
             let mut acc = 0.0;
             for (p, x) in row.iter().zip(xs) {
-                acc += p * x;
+                acc = p.mul_add(*x, acc);
             }
             let grow = &self.gam[i * ni..(i + 1) * ni];
             for (g, &j) in grow.iter().zip(&self.inputs) {
-                acc += g * u[j];
+                acc = g.mul_add(u[j], acc);
             }
             x[self.offset + i] = acc;
         }

@@ -1142,12 +1142,15 @@ impl<S: Stepper> SimRig<S> {
     /// channel `truth_housing_accel_m_s2` is the housing CG's z acceleration through the same
     /// filter, with no error, delay, noise or range: what an ideal accelerometer at the CG reads.
     ///
-    /// On an x86-64 CPU with AVX2 the block runs in a copy of the step loop compiled for AVX2
-    /// (chosen at run time, so the default build keeps running on any x86-64). It gives the
-    /// same bits as the baseline copy: Rust never fuses a multiply and an add on its own (no
-    /// FMA here) and never reorders a floating-point sum, so AVX2 only packs the same IEEE
-    /// operations into wider registers (`tests::the_avx2_step_loop_gives_the_baseline_bits`).
-    /// It runs about 25 % fewer instructions a step (issue 17; see `bench`).
+    /// On an x86-64 CPU with AVX2 and FMA the block runs in a copy of the step loop compiled
+    /// for them (chosen at run time, so the default build keeps running on any x86-64). It
+    /// gives the same bits as the baseline copy: Rust never fuses a multiply and an add on its
+    /// own and never reorders a floating-point sum, and the fused multiply-adds the stepper's
+    /// kernels ask for (`f64::mul_add`, one rounding) are correctly rounded whether they run as
+    /// an instruction or, in the baseline copy on a CPU without FMA, as libm's `fma`: the
+    /// copy only packs the same IEEE operations into wider registers
+    /// (`tests::the_avx2_step_loop_gives_the_baseline_bits`). It runs about 25 % fewer
+    /// instructions a step (issue 17; see `bench`).
     ///
     /// The fast rig's block ([`BlockStepper`], the one every campaign, console and plant process
     /// runs) goes through one copy of the loop compiled in this crate (`run_fast_block`), so
@@ -1166,17 +1169,19 @@ impl<S: Stepper> SimRig<S> {
     #[inline(always)]
     fn run_block_here(&mut self, out: &mut SampleBlock) {
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
-            // SAFETY: `run_block_avx2` needs AVX2, which the CPU has (detected just above).
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: `run_block_avx2` needs AVX2 and FMA, which the CPU has (detected just
+            // above).
             unsafe { self.run_block_avx2(out) };
             return;
         }
         self.run_block_portable(out);
     }
 
-    /// [`Self::run_block`]'s step loop compiled for AVX2.
+    /// [`Self::run_block`]'s step loop compiled for AVX2 and FMA.
     #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
+    #[target_feature(enable = "avx2,fma")]
     fn run_block_avx2(&mut self, out: &mut SampleBlock) {
         self.run_block_portable(out);
     }
