@@ -27,13 +27,17 @@
 //!   force-free rejection at soft 440 rad/s); the profile says what it was measured to do.
 //!
 //! Every profile may set the settle test (`[settle]`, `tolerance` and `noise_factor`, the
-//! engine's `SettleConfig` defaults where left out).
+//! engine's `SettleConfig` defaults where left out), and may stage the excitation (`[staging]`,
+//! `probe_fraction` and `uncontrolled_travel_m`, both required in the section; left out, every
+//! stage runs at the full excitation): the uncontrolled and identification stages then run at a
+//! reduced excitation that keeps a free housing within its travel (`alc_engine::sequence::
+//! Staging`; `alc-strict` stages, for the force-free rejection).
 
 use std::path::{Path, PathBuf};
 
 use alc_engine::adaptive::{InfluenceUpdate, StopRule};
 use alc_engine::run::{ClassRule, Procedure, TestPlan};
-use alc_engine::sequence::SettleConfig;
+use alc_engine::sequence::{SettleConfig, Staging};
 use alc_sim::profile::{ErrorModel, ProfileError, profiles_dir};
 use serde::Deserialize;
 
@@ -82,6 +86,14 @@ struct RawProcedure {
     classes: String,
     stop: RawStop,
     settle: Option<RawSettle>,
+    staging: Option<RawStaging>,
+}
+
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawStaging {
+    probe_fraction: f64,
+    uncontrolled_travel_m: f64,
 }
 
 #[derive(Debug, Deserialize)]
@@ -122,6 +134,8 @@ pub struct ProcedureProfile {
     /// The settle test of every stage's windows (section `[settle]`, the engine's defaults
     /// where left out).
     pub settle: SettleSpec,
+    /// The staged excitation (section `[staging]`; `None` where left out).
+    pub staging: Option<Staging>,
 }
 
 /// When a stage's window counts as settled: it differs from the one before by at most
@@ -317,6 +331,7 @@ impl ProcedureProfile {
             max_attempts: in_range(path, "max_attempts", raw.max_attempts, 10)?,
             classes,
             settle: settle_spec(path, raw.settle)?,
+            staging: staging_spec(path, raw.staging)?,
         })
     }
 
@@ -336,6 +351,7 @@ impl ProcedureProfile {
             max_iterations: self.max_iterations,
             max_attempts: self.max_attempts,
             classes: self.classes,
+            staging: self.staging,
         }
     }
 
@@ -388,6 +404,33 @@ impl ProcedureProfile {
     }
 }
 
+/// The `[staging]` section: the probe fraction in (0, 1], the travel finite and positive.
+fn staging_spec(path: &Path, raw: Option<RawStaging>) -> Result<Option<Staging>, ProcedureError> {
+    let Some(raw) = raw else {
+        return Ok(None);
+    };
+    let p = raw.probe_fraction;
+    if !(p.is_finite() && p > 0.0 && p <= 1.0) {
+        return Err(invalid(
+            path,
+            "staging.probe_fraction",
+            format!("'{p}' must be a fraction in (0, 1]"),
+        ));
+    }
+    let t = raw.uncontrolled_travel_m;
+    if !(t.is_finite() && t > 0.0) {
+        return Err(invalid(
+            path,
+            "staging.uncontrolled_travel_m",
+            format!("'{t}' must be a finite positive number"),
+        ));
+    }
+    Ok(Some(Staging {
+        probe_fraction: p,
+        uncontrolled_travel_m: t,
+    }))
+}
+
 /// The `[settle]` section: each figure finite and positive (a zero tolerance with a zero noise
 /// factor could never settle on a noisy rig; the stage would fail after its window cap).
 fn settle_spec(path: &Path, raw: Option<RawSettle>) -> Result<SettleSpec, ProcedureError> {
@@ -425,14 +468,23 @@ mod tests {
         assert_eq!(p.test_plan(None, 1.0), TestPlan::default());
     }
 
-    /// `alc-strict` is `alc` with the stricter settle test, and that test reaches the plan.
+    /// `alc-strict` is `alc` with the stricter settle test and the staged excitation, and both
+    /// reach the plan.
     #[test]
-    fn the_strict_profile_differs_from_alc_only_in_its_settle_test() {
+    fn the_strict_profile_differs_from_alc_only_in_its_settle_test_and_staging() {
         let alc = ProcedureProfile::by_name("alc").unwrap();
         let strict = ProcedureProfile::by_name("alc-strict").unwrap();
         let mut p = strict.procedure(None);
         p.name = "alc".into();
+        let staging = Staging {
+            probe_fraction: 0.05,
+            uncontrolled_travel_m: 5e-5,
+        };
+        assert_eq!(p.staging, Some(staging));
+        assert_eq!(alc.procedure(None).staging, None);
+        p.staging = None;
         assert_eq!(p, alc.procedure(None));
+        assert_eq!(strict.test_plan(None, 1.0).procedure.staging, Some(staging));
         assert_eq!(
             strict.settle,
             SettleSpec {
@@ -540,6 +592,23 @@ rule = "accelerometer_noise_rms"
                 "rule = \"accelerometer_noise_rms\"",
                 "rule = \"accelerometer_noise_rms\"\n[settle]\ntolerance = 0.0",
                 "key 'settle.tolerance': '0' must be a finite positive number",
+            ),
+            (
+                "rule = \"accelerometer_noise_rms\"",
+                "rule = \"accelerometer_noise_rms\"\n[staging]\nprobe_fraction = 1.5\n\
+                 uncontrolled_travel_m = 5e-5",
+                "key 'staging.probe_fraction': '1.5' must be a fraction in (0, 1]",
+            ),
+            (
+                "rule = \"accelerometer_noise_rms\"",
+                "rule = \"accelerometer_noise_rms\"\n[staging]\nprobe_fraction = 0.05\n\
+                 uncontrolled_travel_m = 0.0",
+                "key 'staging.uncontrolled_travel_m': '0' must be a finite positive number",
+            ),
+            (
+                "rule = \"accelerometer_noise_rms\"",
+                "rule = \"accelerometer_noise_rms\"\n[staging]\nprobe_fraction = 0.05",
+                "missing field `uncontrolled_travel_m`",
             ),
             (
                 "rule = \"accelerometer_noise_rms\"",

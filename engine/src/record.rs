@@ -100,12 +100,29 @@ pub enum StageName {
 }
 
 /// One measured stage: the cancellation phasor applied (re, im, in newtons) and the
-/// accelerometer phasor measured (re, im, in m/s²).
+/// accelerometer phasor measured (re, im, in m/s²), both at the stage's excitation.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct StageRecord {
     pub stage: StageName,
     pub u: [f64; 2],
     pub x: [f64; 2],
+    /// The excitation the stage ran at, as a fraction of the run's: below 1 only for the
+    /// uncontrolled and identification stages of a staged procedure (issue 16 item 5), which
+    /// measured there and not at the full excitation. Absent in JSON when 1.
+    #[serde(
+        default = "full_excitation",
+        skip_serializing_if = "is_full_excitation"
+    )]
+    pub excitation_fraction: f64,
+}
+
+/// The full excitation, a fraction of 1.
+fn full_excitation() -> f64 {
+    1.0
+}
+
+fn is_full_excitation(f: &f64) -> bool {
+    *f == 1.0
 }
 
 /// The result of one run. A quantity the run did not measure (a refused test point, a failure

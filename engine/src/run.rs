@@ -17,7 +17,7 @@ use crate::record::{
 };
 use crate::sequence::{
     AbortCause, Action, Mode, Sequence, SequenceConfig, SequenceError, SequenceReport,
-    SettleConfig, TestPoint,
+    SettleConfig, Staging, TestPoint,
 };
 use crate::uncertainty::{self, CalibrationBounds};
 
@@ -66,6 +66,9 @@ pub struct Procedure {
     pub max_attempts: u32,
     /// How a finished run is classed.
     pub classes: ClassRule,
+    /// The staged excitation that keeps a free housing within its travel (`None`: every stage
+    /// at the full excitation; see [`Staging`]).
+    pub staging: Option<Staging>,
 }
 
 impl Procedure {
@@ -80,6 +83,7 @@ impl Procedure {
             max_iterations: 7,
             max_attempts: 2,
             classes: ClassRule::ThesisAndInterval,
+            staging: None,
         }
     }
 }
@@ -159,6 +163,7 @@ impl TestPlan {
             settle: self.settle,
             adaptive,
             mode,
+            staging: self.procedure.staging,
         }
     }
 }
@@ -300,24 +305,34 @@ pub fn record(
     let uncertainty = last
         .map(|m| uncertainty::of_measurement(m, residual_mass_kg, &plan.calibration))
         .unwrap_or_default();
+    // The controller's history is at the full excitation (a staged stage's measurement divided
+    // by its fraction); the record gives what was applied and measured, at the stage's fraction.
+    // Each measured stage is one entry of both, in order.
+    let fractions = seq
+        .stages()
+        .iter()
+        .map(|(_, m)| m.excitation_fraction)
+        .chain(std::iter::repeat(1.0));
     let stages = seq
         .controller()
         .history()
         .iter()
-        .map(|s| StageRecord {
+        .zip(fractions)
+        .map(|(s, f)| StageRecord {
             stage: match (s.kind, s.step) {
                 (StageKind::Identify, 0) => StageName::Uncontrolled,
                 (StageKind::Identify, _) => StageName::Identify,
                 (StageKind::Adapt, _) => StageName::Adapt,
             },
             u: [
-                s.u.get(0).copied().unwrap_or(0.0),
-                s.u.get(1).copied().unwrap_or(0.0),
+                s.u.get(0).copied().unwrap_or(0.0) * f,
+                s.u.get(1).copied().unwrap_or(0.0) * f,
             ],
             x: [
-                s.x.get(0).copied().unwrap_or(0.0),
-                s.x.get(1).copied().unwrap_or(0.0),
+                s.x.get(0).copied().unwrap_or(0.0) * f,
+                s.x.get(1).copied().unwrap_or(0.0) * f,
             ],
+            excitation_fraction: f,
         })
         .collect();
     let outcome = report.outcome.as_ref();

@@ -10,6 +10,12 @@
 //! On a plant that is landed at the start, `Settle` begins with its lift-off part: levitate,
 //! wait until the housing floats, then excite.
 //!
+//! A procedure may stage the excitation ([`Staging`], issue 16 item 5): `Settle` first runs at a
+//! small probe fraction of the test point's excitation and measures the housing's motion at ω;
+//! the uncontrolled and identification stages are measured at the largest fraction that keeps it
+//! within the procedure's travel, and every adaptive iteration runs at the full excitation, its
+//! cancellation scaled up with it (see [`Staging`]).
+//!
 //! Every stage ends with a measurement: consecutive windows of whole periods are fitted
 //! synchronously (see `measure`), and the stage's measurement is the first window that agrees
 //! with the one before it within the settle tolerance. So the wait after each change is as long
@@ -124,6 +130,84 @@ pub struct SequenceConfig {
     pub settle: SettleConfig,
     pub adaptive: AdaptiveConfig,
     pub mode: Mode,
+    /// The staged excitation, if the procedure asks for it (`None`: every stage at the full
+    /// excitation, the engine's default).
+    pub staging: Option<Staging>,
+}
+
+/// The staged excitation (issue 16 item 5): how a sequence keeps a free housing within its travel
+/// while it measures without cancellation.
+///
+/// Why: with the magnets exerting no force at ω (the force-free rejection) the housing is free
+/// there, and the uncontrolled stage at the full excitation can move it beyond its travel to the
+/// touchdown bars (350 N at 120 rad/s: rotor and housing move as one free body, about 0.56 mm
+/// against 0.35 mm of travel). A rig's operator would not excite that: the uncontrolled response
+/// and the influence are measured at a reduced excitation, and the full excitation is applied
+/// only together with the cancellation predicted for it.
+///
+/// How: `Settle` first runs at `probe_fraction` of the excitation. Its settled window (the
+/// probe) gives the housing's excursion at ω, the larger of the largest gap-sensor phasor amplitude and the
+/// accelerometers' `|x|/ω²` (see [`Measurement::excursion_m`]). The stages that measure without
+/// the converged cancellation (uncontrolled and identification, of every attempt) then run at the
+/// fraction [`Staging::fraction`] chooses, the largest that keeps the uncontrolled excursion at or
+/// below `uncontrolled_travel_m` (1 if the full excitation does); the uncontrolled stage begins
+/// with that change of excitation and measures once its windows agree, as any stage after a
+/// change. The
+/// adaptive controller is fed every measurement divided by its fraction, which is exact for a
+/// linear rig (`x = T u + f x0` gives `x/f = T (u/f) + x0`), and asks for cancellations at the full
+/// excitation; a stage at fraction f applies f times that. Every adaptive iteration runs at the
+/// full excitation: the step into adaptation sends the full excitation and the predicted
+/// cancellation in one batch, so the plant ramps both together and the housing sees only the
+/// prediction's error; a retry's identification ramps both down again. The converged result is
+/// measured at the full excitation, so the identified force carries no bias from the staging.
+/// Every stage's measurement says its fraction ([`Measurement::excitation_fraction`]), and the
+/// run record gives it per stage with what was applied and measured there, unscaled. No shaker
+/// is asked for more than without staging: the excitation never exceeds the test point's, a
+/// staged stage's cancellation is the fraction of one the controller checked against the
+/// shaker limit, and the adaptive stages are as without staging.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Staging {
+    /// The excitation of the first settle (the probe), as a fraction of the test point's, in
+    /// (0, 1].
+    pub probe_fraction: f64,
+    /// The largest excursion at ω allowed for the housing in the uncontrolled stage, in metres,
+    /// finite and positive. The identification's test forces move it by up to the adaptive
+    /// controller's test force factor (0.5, and 0.75 on the second attempt) of that again.
+    pub uncontrolled_travel_m: f64,
+}
+
+impl Staging {
+    /// The excitation fraction for the stages measured without the converged cancellation,
+    /// given the housing's excursion at ω measured at `probe_fraction`, in metres: the largest
+    /// that keeps the excursion (proportional to the excitation) at or below
+    /// `uncontrolled_travel_m`, and 1 when the full excitation does. An excursion that is not a
+    /// finite number keeps the probe's fraction, the only one known to be safe.
+    pub fn fraction(&self, probe_excursion_m: f64) -> f64 {
+        if !(probe_excursion_m.is_finite() && probe_excursion_m >= 0.0) {
+            return self.probe_fraction;
+        }
+        let full_m = probe_excursion_m / self.probe_fraction;
+        if full_m <= self.uncontrolled_travel_m {
+            1.0
+        } else {
+            self.uncontrolled_travel_m / full_m
+        }
+    }
+
+    /// Checks both figures, naming the first bad one.
+    fn validate(&self) -> Result<(), SequenceError> {
+        let bad = |key: &'static str, value: f64| Err(SequenceError::Staging { key, value });
+        if !(self.probe_fraction.is_finite()
+            && self.probe_fraction > 0.0
+            && self.probe_fraction <= 1.0)
+        {
+            return bad("probe_fraction", self.probe_fraction);
+        }
+        if !(self.uncontrolled_travel_m.is_finite() && self.uncontrolled_travel_m > 0.0) {
+            return bad("uncontrolled_travel_m", self.uncontrolled_travel_m);
+        }
+        Ok(())
+    }
 }
 
 /// A stage of the sequence.
@@ -222,6 +306,25 @@ pub struct Measurement {
     pub first_sample: u64,
     /// Samples in the window.
     pub samples: u64,
+    /// The excitation the window was measured at, as a fraction of the test point's (1 but in
+    /// a staged procedure's probe, uncontrolled and identification stages; see [`Staging`]).
+    pub excitation_fraction: f64,
+    /// The largest amplitude at ω of the gap sensors' phasors, in metres: the housing's motion
+    /// at the sensors. Fitted only under a staged procedure (`None` otherwise, or where the
+    /// plant gives no gap readings).
+    pub gap_amplitude_m: Option<f64>,
+}
+
+impl Measurement {
+    /// The housing's excursion at ω at the test frequency `freq_rad_s`, in metres: the larger of
+    /// the gap sensors' largest amplitude and the accelerometers' `|x|/ω²` (the motion at the
+    /// accelerometers), so that a plant without gap readings is still measured.
+    pub fn excursion_m(&self, freq_rad_s: f64) -> f64 {
+        let accel_m_s2: f64 = self.accel.iter().map(|a| a.norm_sqr()).sum::<f64>().sqrt();
+        let at_accel_m = accel_m_s2 / (freq_rad_s * freq_rad_s);
+        self.gap_amplitude_m
+            .map_or(at_accel_m, |g| g.max(at_accel_m))
+    }
 }
 
 /// The result of a finished sequence.
@@ -265,6 +368,11 @@ pub enum SequenceError {
     /// The test point is outside the plant's limits (`PlantLimits::check_test_point`).
     #[error(transparent)]
     Limits(#[from] LimitError),
+    /// A staged excitation's figure is out of range (see [`Staging`]).
+    #[error(
+        "staging '{key}' is '{value}': the probe fraction must be in (0, 1] and the travel finite and positive"
+    )]
+    Staging { key: &'static str, value: f64 },
 }
 
 /// Channels fed to the window fit: accelerometers, then these.
@@ -273,6 +381,14 @@ const CH_EXC: usize = 1;
 const CH_REL: usize = 2;
 const CH_TRUTH: usize = 3;
 const EXTRA: usize = 4;
+/// The settle tolerance of a staged run's probe (see [`Staging`]), or the procedure's if larger:
+/// the fraction is chosen from the probe's excursion, which this leaves uncertain by about a
+/// percent (more while a slow transient decays: a pole decaying at σ changes by 1 − e^(−σT)
+/// from one window of length T to the next), instead of waiting for the uncontrolled stage's
+/// figure (1e-6 under `alc-strict`), which took 3 s of plant time at soft 440 rad/s.
+const PROBE_SETTLE_TOLERANCE: f64 = 1e-2;
+/// Under a staged procedure, the gap sensors follow: [`EXTRA`] plus this many channels.
+const GAPS: usize = alc_plant::GAP_CHANNELS;
 
 /// The state machine.
 #[derive(Debug, Clone)]
@@ -322,6 +438,13 @@ pub struct Sequence {
     run_from: u64,
     /// `Start` was acted on and its commands' effective sample is not known yet.
     start_effective_pending: bool,
+    /// The excitation commanded now, as a fraction of the test point's (1 without staging).
+    fraction: f64,
+    /// The fraction of the stages measured without the converged cancellation (uncontrolled,
+    /// identification): the probe's until the probe has been measured, then the chosen one.
+    staged_fraction: f64,
+    /// A staged run's first settle, at the probe fraction, is under way.
+    probing: bool,
 }
 
 /// The lift-off part of `Settle` on a plant that was landed at the start.
@@ -409,6 +532,9 @@ impl Sequence {
     /// refused here, before anything moves.
     pub fn new(cfg: SequenceConfig, info: &PlantInfo) -> Result<Self, SequenceError> {
         check_point(&info.limits, &cfg.point)?;
+        if let Some(staging) = &cfg.staging {
+            staging.validate()?;
+        }
         let ctrl = AdaptiveController::try_new(cfg.adaptive.clone())?;
         let n = cfg.adaptive.sensors;
         if n == 0 || n > info.accelerometers {
@@ -451,6 +577,9 @@ impl Sequence {
             lift_off: None,
             run_from: 0,
             start_effective_pending: false,
+            fraction: 1.0,
+            staged_fraction: 1.0,
+            probing: false,
             cfg,
         })
     }
@@ -585,10 +714,13 @@ impl Sequence {
                 self.start_effective_pending = true;
                 self.begin_stage(Stage::Settle, f64::INFINITY);
                 self.changed();
+                self.fraction = self.cfg.staging.map_or(1.0, |s| s.probe_fraction);
+                self.staged_fraction = self.fraction;
+                self.probing = self.cfg.staging.is_some();
                 let p = self.cfg.point;
                 self.commanded = ShakerSettings {
                     freq_rad_s: p.freq_rad_s,
-                    excitation_amplitude_n: p.excitation_n,
+                    excitation_amplitude_n: self.excitation_n(),
                     excitation_phase_deg: p.excitation_phase_deg,
                     static_n: p.static_n,
                     cancellation_amplitude_n: 0.0,
@@ -670,11 +802,17 @@ impl Sequence {
         }
     }
 
-    /// The excitation of the test point.
+    /// The excitation amplitude commanded now: the test point's times the current fraction, in
+    /// newtons.
+    fn excitation_n(&self) -> f64 {
+        self.cfg.point.excitation_n * self.fraction
+    }
+
+    /// The excitation of the test point at the current fraction.
     fn excitation_command(&self) -> CommandKind {
         let p = self.cfg.point;
         CommandKind::Excitation {
-            amplitude_n: p.excitation_n,
+            amplitude_n: self.excitation_n(),
             phase_deg: p.excitation_phase_deg,
             static_n: p.static_n,
         }
@@ -848,7 +986,7 @@ impl Sequence {
                 match SyncBank::try_new(
                     self.cfg.point.freq_rad_s,
                     self.sample_rate_hz,
-                    self.accelerometers + EXTRA,
+                    self.channels(),
                 ) {
                     Ok(bank) => self.bank = Some(bank),
                     Err(e) => return self.fail_measure(e.into()),
@@ -874,6 +1012,9 @@ impl Sequence {
             chans.push(&b.shaker_force_n[EXCITATION][o..t]);
             chans.push(&rel);
             chans.push(truth);
+            if self.cfg.staging.is_some() {
+                chans.extend(b.gap_m.iter().map(|g| &g[o..t]));
+            }
             if let Some(bank) = self.bank.as_mut()
                 && let Err(e) = bank.feed_block(start, &chans)
             {
@@ -921,6 +1062,13 @@ impl Sequence {
             floating_since: since,
         });
         vec![]
+    }
+
+    /// Channels fitted in a window: the accelerometers, [`EXTRA`], and under a staged
+    /// procedure the gap sensors.
+    fn channels(&self) -> usize {
+        let gaps = if self.cfg.staging.is_some() { GAPS } else { 0 };
+        self.accelerometers + EXTRA + gaps
     }
 
     fn fail_measure(&mut self, e: SequenceError) -> Vec<CommandKind> {
@@ -982,6 +1130,15 @@ impl Sequence {
             truth_force: truth,
             first_sample: self.window_start,
             samples: fits[0].samples,
+            excitation_fraction: self.fraction,
+            gap_amplitude_m: fits
+                .get(n + EXTRA..n + EXTRA + GAPS)
+                .map(|gaps| {
+                    gaps.iter()
+                        .map(|f| f.phasor.norm())
+                        .fold(f64::NAN, f64::max)
+                })
+                .filter(|g| g.is_finite()),
         };
         self.windows_in_stage += 1;
         // A whole window came through: what spoiled the ones before did not persist.
@@ -1000,7 +1157,13 @@ impl Sequence {
                 let floor = self.cfg.settle.noise_factor
                     * std::f64::consts::SQRT_2
                     * m.accel_noise_m_s2.max(prev.accel_noise_m_s2);
-                diff <= self.cfg.settle.tolerance * scale + floor
+                // The probe needs the excursion only to about a percent.
+                let tolerance = if self.probing {
+                    self.cfg.settle.tolerance.max(PROBE_SETTLE_TOLERANCE)
+                } else {
+                    self.cfg.settle.tolerance
+                };
+                diff <= tolerance * scale + floor
             }
             None => false,
         };
@@ -1028,25 +1191,43 @@ impl Sequence {
     /// The current stage has its measurement.
     fn stage_measured(&mut self, m: Measurement) -> Result<Vec<CommandKind>, SequenceError> {
         let stage = self.stage;
+        // The controller sees every measurement at the full excitation: divided by the fraction
+        // it was made at (exact for a linear rig; 1 without staging).
+        let f = m.excitation_fraction;
         match stage {
             Stage::Settle => {
                 self.pending_step = None;
+                if let Some(staging) = self.cfg.staging.filter(|_| self.probing) {
+                    self.probing = false;
+                    let chosen = staging.fraction(m.excursion_m(self.cfg.point.freq_rad_s));
+                    self.staged_fraction = chosen;
+                    if chosen != self.fraction {
+                        // The uncontrolled stage runs at the chosen fraction: it measures on
+                        // the first window that agrees with the one before after the change,
+                        // as every stage after a change does.
+                        self.fraction = chosen;
+                        self.commanded.excitation_amplitude_n = self.excitation_n();
+                        self.begin_stage(Stage::Uncontrolled, f64::INFINITY);
+                        self.changed();
+                        return Ok(vec![self.excitation_command()]);
+                    }
+                }
             }
             Stage::Uncontrolled => {
                 self.stages.push((stage, m.clone()));
                 self.uncontrolled = Some(m.clone());
-                let x0 = phasors_to_real(&m.accel);
-                let step = self.ctrl.start(&x0, m.accel_noise_m_s2)?;
+                let x0 = phasors_to_real(&m.accel) / f;
+                let step = self.ctrl.start(&x0, m.accel_noise_m_s2 / f)?;
                 self.pending_step = Some(step);
             }
             Stage::Identify { .. } | Stage::Adapt { .. } => {
                 self.stages.push((stage, m.clone()));
-                let x = phasors_to_real(&m.accel);
+                let x = phasors_to_real(&m.accel) / f;
                 // A settled window may still hold up to the tolerance of the change's transient.
                 let margin_m_s2 = self.cfg.settle.tolerance * self.settle_scale(&m);
-                let step = self
-                    .ctrl
-                    .measured_within(&x, m.accel_noise_m_s2, margin_m_s2)?;
+                let step =
+                    self.ctrl
+                        .measured_within(&x, m.accel_noise_m_s2 / f, margin_m_s2 / f)?;
                 self.pending_step = Some(step);
             }
             Stage::Idle | Stage::Report | Stage::Aborted => return Ok(vec![]),
@@ -1100,14 +1281,28 @@ impl Sequence {
                 };
                 self.begin_stage(next, scale);
                 self.changed();
-                let phasors = real_to_phasors(&u);
+                // Identification at the staged fraction, adaptation at the full excitation: a
+                // change of fraction sends the excitation with the cancellation, in one batch,
+                // so that both ramp together.
+                let fraction = match next {
+                    Stage::Identify { .. } => self.staged_fraction,
+                    _ => 1.0,
+                };
+                let mut cmds = Vec::with_capacity(2);
+                if fraction != self.fraction {
+                    self.fraction = fraction;
+                    self.commanded.excitation_amplitude_n = self.excitation_n();
+                    cmds.push(self.excitation_command());
+                }
+                let phasors = real_to_phasors(&(u * fraction));
                 let (amp, ph) = phasor_to_polar(phasors.first().copied().unwrap_or_default());
                 self.commanded.cancellation_amplitude_n = amp;
                 self.commanded.cancellation_phase_deg = ph;
-                vec![CommandKind::Cancellation {
+                cmds.push(CommandKind::Cancellation {
                     amplitude_n: amp,
                     phase_deg: ph,
-                }]
+                });
+                cmds
             }
         }
     }
@@ -1126,5 +1321,97 @@ impl Sequence {
             start_sample: self.start_sample,
             plant_fault: false,
         });
+    }
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used, clippy::expect_used)]
+mod tests {
+    use super::*;
+
+    const STAGING: Staging = Staging {
+        probe_fraction: 0.05,
+        uncontrolled_travel_m: 50e-6,
+    };
+
+    /// The fraction is the travel over the excursion at the full excitation (the probe's
+    /// excursion over the probe's fraction), 1 where the full excitation stays within it, and
+    /// the probe's own where the excursion is not a number.
+    #[test]
+    fn the_staged_fraction_keeps_the_uncontrolled_excursion_within_the_travel() {
+        // 350 N at 120 rad/s, free body: 28.2 um at the probe's 17.5 N, 564 um at 350 N.
+        let f = STAGING.fraction(28.2e-6);
+        assert!((f - 50.0 / 564.0).abs() < 1e-12, "{f}");
+        assert!((f * 28.2e-6 / 0.05 - 50e-6).abs() < 1e-15);
+        // Exactly at the travel, below it and no motion at all: the full excitation.
+        assert_eq!(STAGING.fraction(2.5e-6), 1.0);
+        assert_eq!(STAGING.fraction(1e-6), 1.0);
+        assert_eq!(STAGING.fraction(0.0), 1.0);
+        // Just above the travel: just below 1.
+        let f = STAGING.fraction(2.6e-6);
+        assert!(f < 1.0 && (f - 2.5 / 2.6).abs() < 1e-12, "{f}");
+        // A probe that already exceeds the travel: below the probe's fraction.
+        assert!(STAGING.fraction(100e-6) < STAGING.probe_fraction);
+        for bad in [f64::NAN, f64::INFINITY, -1e-6] {
+            assert_eq!(STAGING.fraction(bad), STAGING.probe_fraction, "{bad}");
+        }
+    }
+
+    #[test]
+    fn staging_figures_out_of_range_are_refused_by_name() {
+        assert!(STAGING.validate().is_ok());
+        for (s, key) in [
+            (
+                Staging {
+                    probe_fraction: 0.0,
+                    ..STAGING
+                },
+                "probe_fraction",
+            ),
+            (
+                Staging {
+                    probe_fraction: 1.5,
+                    ..STAGING
+                },
+                "probe_fraction",
+            ),
+            (
+                Staging {
+                    uncontrolled_travel_m: f64::NAN,
+                    ..STAGING
+                },
+                "uncontrolled_travel_m",
+            ),
+        ] {
+            let e = s.validate().unwrap_err();
+            assert!(
+                matches!(e, SequenceError::Staging { key: k, .. } if k == key),
+                "{e}"
+            );
+        }
+    }
+
+    /// The excursion is the larger of the gap sensors' and the accelerometers' `|x|/ω²`, and
+    /// the accelerometers' alone without gap readings.
+    #[test]
+    fn the_excursion_is_the_larger_of_the_gap_and_the_accelerometer_figures() {
+        let m = |gap: Option<f64>| Measurement {
+            accel: vec![Complex::new(3.0, 4.0)],
+            accel_noise_m_s2: 0.0,
+            cancellation: Complex::new(0.0, 0.0),
+            cancellation_noise_n: 0.0,
+            excitation: Complex::new(0.0, 0.0),
+            rel_disp: Complex::new(0.0, 0.0),
+            rel_disp_noise_m: 0.0,
+            truth_force: Complex::new(0.0, 0.0),
+            first_sample: 0,
+            samples: 1,
+            excitation_fraction: 1.0,
+            gap_amplitude_m: gap,
+        };
+        // |x| = 5 m/s2 at 100 rad/s: 500 um.
+        assert!((m(None).excursion_m(100.0) - 5e-4).abs() < 1e-15);
+        assert!((m(Some(6e-4)).excursion_m(100.0) - 6e-4).abs() < 1e-15);
+        assert!((m(Some(1e-4)).excursion_m(100.0) - 5e-4).abs() < 1e-15);
     }
 }

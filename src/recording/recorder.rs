@@ -1238,6 +1238,7 @@ mod tests {
             stage: alc_engine::record::StageName::Uncontrolled,
             u: [0.0, 0.0],
             x: [1.0, 2.0],
+            excitation_fraction: 1.0,
         });
         let first = rec.record_run(1, &run, 101.0).unwrap();
         run.freq_rad_s = 700.0;

@@ -219,6 +219,7 @@ fn fake_runner(req: &RunRequest) -> Result<RunRecord, RunnerError> {
             },
             u: [0.0, 0.0],
             x: [10.0 * 0.1f64.powi(i as i32), 0.0],
+            excitation_fraction: 1.0,
         })
         .collect();
     Ok(RunRecord {

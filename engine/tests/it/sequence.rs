@@ -1548,6 +1548,7 @@ fn thesis_procedure(stop_m_s2: f64) -> Procedure {
         max_iterations: 7,
         max_attempts: 2,
         classes: ClassRule::Thesis,
+        staging: None,
     }
 }
 
