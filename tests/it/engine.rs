@@ -125,6 +125,142 @@ fn the_force_free_rejection_at_the_operating_point_survives_the_gap_sensor_offse
     }
 }
 
+/// A simulated rig that keeps, per gap sensor, the smallest and largest reading of a run.
+struct Watched {
+    rig: alc_sim::SimRig,
+    low_m: [f64; 4],
+    high_m: [f64; 4],
+}
+
+impl Plant for Watched {
+    fn describe(&self) -> &alc_plant::PlantInfo {
+        self.rig.describe()
+    }
+    fn command(&mut self, command: Command) -> Result<alc_plant::Ack, alc_plant::PlantError> {
+        self.rig.command(command)
+    }
+    fn next_block(
+        &mut self,
+        out: &mut SampleBlock,
+        timeout: Duration,
+    ) -> Result<(), alc_plant::PlantError> {
+        self.rig.next_block(out, timeout)?;
+        for (i, gap) in out.gap_m.iter().enumerate() {
+            for &g in gap {
+                self.low_m[i] = self.low_m[i].min(g);
+                self.high_m[i] = self.high_m[i].max(g);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// One run on a fresh in-process rig, and the largest half peak-to-peak of a gap sensor's
+/// readings over it (the housing's largest excursion at a sensor), in metres.
+fn watched_run(
+    m: &std::sync::Arc<alc_sim::RigModel>,
+    s: &RunSpec,
+    plan: &TestPlan,
+) -> (RunRecord, f64) {
+    let mut plant = Watched {
+        rig: alc::in_process::new_rig(m).unwrap(),
+        low_m: [f64::INFINITY; 4],
+        high_m: [f64::NEG_INFINITY; 4],
+    };
+    let mut link = alc_engine::link::CommandLink::new();
+    alc_engine::run::apply_errors(&mut plant, s, &mut link).unwrap();
+    let r =
+        alc_engine::run::run_on_plant(&mut plant, s, plan, &mut link, std::time::Instant::now())
+            .unwrap();
+    let swing_m = (0..4)
+        .map(|i| 0.5 * (plant.high_m[i] - plant.low_m[i]))
+        .fold(0.0, f64::max);
+    (r, swing_m)
+}
+
+/// `alc-strict` as shipped (staged) and without its `[staging]` section.
+fn strict_plans() -> (TestPlan, TestPlan) {
+    let staged = alc::procedure::ProcedureProfile::by_name("alc-strict")
+        .unwrap()
+        .test_plan(None, 1.0);
+    let mut unstaged = staged.clone();
+    unstaged.procedure.staging = None;
+    (staged, unstaged)
+}
+
+/// Issue 16 item 5, the drill: with the force-free rejection the housing is free at ω, and at
+/// 350 N and 120 rad/s rotor and housing move as one free body, 0.56 mm against 0.35 mm of
+/// travel to the bars: every run of the force-free campaign's cell touched down in the settle
+/// stage (this one, seed 14345103645500629673, is its run 0 on the stiff bearing). Staged, the
+/// uncontrolled and identification stages run at the fraction that keeps the uncontrolled
+/// excursion within the procedure's 50 um, the adaptive iterations at the full 350 N with the
+/// cancellation predicted for it, and the run is strong: no gap sensor swings by more than the
+/// travel budget with the test forces' half (75 um), and the force error is the campaign's
+/// (0.0007 % here).
+#[test]
+fn a_staged_run_keeps_the_free_housing_within_its_travel_and_identifies_the_force() {
+    let m = model_with("stiff", true, alc_sim::profile::Rejection::ForceFree);
+    let (staged, unstaged) = strict_plans();
+    let budget_m = staged.procedure.staging.unwrap().uncontrolled_travel_m;
+    let s = spec("stiff", 120.0, 350.0, Some(14345103645500629673));
+    let (before, swing_before_m) = watched_run(&m, &s, &unstaged);
+    assert_eq!(before.result, ResultClass::Failure);
+    let reason = before.reason.unwrap_or_default();
+    assert!(reason.contains("touched down at stage settle"), "{reason}");
+    let travel_m = m.rig.magnets.nominal_gap_m - m.rig.touchdown.clearance_m;
+    assert!(swing_before_m > travel_m, "{swing_before_m}");
+    let (after, swing_m) = watched_run(&m, &s, &staged);
+    assert_eq!(after.result, ResultClass::Strong, "{:?}", after.reason);
+    println!("swing unstaged {swing_before_m:e} m, staged {swing_m:e} m");
+    assert!(swing_m < 1.5 * budget_m, "{swing_m}");
+    let e = after.error.unwrap();
+    assert!(
+        e.amplitude_pct.abs() < 0.01 && e.phase_deg.abs() < 0.01,
+        "{e:?}"
+    );
+    // The record says at which excitation each stage ran: the uncontrolled and identification
+    // stages at the staged fraction, measured there (|x| about the budget times ω²), the
+    // adaptive ones at the full excitation.
+    let f = after.stages[0].excitation_fraction;
+    assert!(f > 0.05 && f < 0.1, "{f}");
+    for st in &after.stages {
+        let want = match st.stage {
+            alc_engine::record::StageName::Adapt => 1.0,
+            _ => f,
+        };
+        assert_eq!(st.excitation_fraction, want, "{st:?}");
+    }
+    let x0 = after.stages[0].x[0].hypot(after.stages[0].x[1]);
+    assert!(x0 / (120.0 * 120.0) < budget_m, "{x0}");
+}
+
+/// The staging is exact in the linear sense: on ideal sensors, stiff at 205 rad/s and 350 N
+/// (a free-body excursion of 0.19 mm, within the travel without Table 2's offsets) the staged
+/// run, whose uncontrolled and identification stages ran at about a quarter of the excitation,
+/// identifies the force as exactly as the run at the full excitation throughout.
+#[test]
+fn a_staged_run_identifies_the_force_as_exactly_as_an_unstaged_one() {
+    let m = model_with("stiff", false, alc_sim::profile::Rejection::ForceFree);
+    let (staged, unstaged) = strict_plans();
+    let s = spec("stiff", 205.0, 350.0, None);
+    let (full, _) = watched_run(&m, &s, &unstaged);
+    let (part, _) = watched_run(&m, &s, &staged);
+    for r in [&full, &part] {
+        assert_eq!(r.result, ResultClass::Strong, "{:?}", r.reason);
+    }
+    let f = part.stages[0].excitation_fraction;
+    assert!(f < 0.5, "{f}");
+    assert!(full.stages.iter().all(|s| s.excitation_fraction == 1.0));
+    let (a, b) = (full.error.unwrap(), part.error.unwrap());
+    println!("unstaged {a:?}, staged at {f}: {b:?}");
+    for e in [a, b] {
+        assert!(
+            e.amplitude_pct.abs() < 1e-4 && e.phase_deg.abs() < 1e-4,
+            "{e:?}"
+        );
+    }
+}
+
 fn median(mut v: Vec<f64>) -> f64 {
     v.sort_by(f64::total_cmp);
     let n = v.len();
