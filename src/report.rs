@@ -1185,7 +1185,7 @@ fn convergence_run_figure(run: Option<&RunRow>) -> String {
             .y_axis(Axis::log("accelerometer amplitude |x| (m/s²)")),
         Some(r) => {
             let xs: Vec<f64> = (1..=r.stages.len()).map(|i| i as f64).collect();
-            let ys: Vec<f64> = r.stages.iter().map(|(_, x)| *x).collect();
+            let ys: Vec<f64> = r.stages.iter().map(|(_, x, _)| *x).collect();
             Figure::new(format!("Convergence of run {}", r.key), 640.0, 420.0)
                 .x_axis(Axis::linear("stage (uncontrolled, identify…, adapt…)"))
                 .y_axis(Axis::log("accelerometer amplitude |x| (m/s²)"))

@@ -8,7 +8,10 @@
 //! needs quoting and a row stays one line (a killed campaign is detected by its last line). The
 //! `stage_accel_m_s2` cell holds the accelerometer phasor magnitude of every stage of the run,
 //! `u=…;i=…;a=…` (u = uncontrolled, i = identify, a = adapt), in the order measured: enough for
-//! the convergence figure without storing the stages as JSON. Dimensionless values carry the
+//! the convergence figure without storing the stages as JSON. A stage measured at a reduced
+//! excitation (a staged procedure's uncontrolled and identification stages, issue 16 item 5)
+//! says so, its letter followed by `@` and the fraction: `u@0.085=0.70` is 0.70 m/s² measured at
+//! 8.5 % of the run's excitation. Dimensionless values carry the
 //! suffix `_frac` (a factor minus one, or a fraction); `run` counts from 0.
 //!
 //! The wall time of a run is deliberately not stored: it differs from run to run and would break
@@ -144,8 +147,9 @@ pub struct RunRow {
     pub rel_disp_phase_deg: f64,
     /// Simulated time of the run, in seconds.
     pub simulated_s: f64,
-    /// Accelerometer phasor magnitude of every stage, in m/s², with the stage.
-    pub stages: Vec<(StageName, f64)>,
+    /// Accelerometer phasor magnitude of every stage, in m/s², with the stage and the fraction
+    /// of the run's excitation it was measured at (1 but in a staged procedure).
+    pub stages: Vec<(StageName, f64, f64)>,
     /// The run's 95 % half-widths (`RunRecord::uncertainty`); the last four columns.
     pub uncertainty: Uncertainty,
 }
@@ -313,7 +317,7 @@ impl RunRow {
             stages: record
                 .stages
                 .iter()
-                .map(|s| (s.stage, s.x[0].hypot(s.x[1])))
+                .map(|s| (s.stage, s.x[0].hypot(s.x[1]), s.excitation_fraction))
                 .collect(),
             uncertainty: record.uncertainty,
         }
@@ -411,7 +415,13 @@ impl RunRow {
         c.push(
             self.stages
                 .iter()
-                .map(|(s, x)| format!("{}={x:?}", stage_letter(*s)))
+                .map(|(s, x, f)| {
+                    if *f == 1.0 {
+                        format!("{}={x:?}", stage_letter(*s))
+                    } else {
+                        format!("{}@{f:?}={x:?}", stage_letter(*s))
+                    }
+                })
                 .collect::<Vec<_>>()
                 .join(";"),
         );
@@ -567,6 +577,10 @@ impl RunRow {
                 column: name.to_string(),
                 part: part.to_string(),
             })?;
+            let (s, fraction) = match s.split_once('@') {
+                Some((s, f)) => (s, float((f, name))?),
+                None => (s, 1.0),
+            };
             let stage = match s {
                 "u" => StageName::Uncontrolled,
                 "i" => StageName::Identify,
@@ -578,7 +592,7 @@ impl RunRow {
                     });
                 }
             };
-            stages.push((stage, float((x, name))?));
+            stages.push((stage, float((x, name))?, fraction));
         }
         let uncertainty = Uncertainty {
             amplitude_pct: opt(next())?,
@@ -664,7 +678,11 @@ mod tests {
             rel_disp_amplitude_m: 5e-6,
             rel_disp_phase_deg: 12.0,
             simulated_s: 4.2,
-            stages: vec![(StageName::Uncontrolled, 10.0), (StageName::Adapt, 0.01)],
+            stages: vec![
+                (StageName::Uncontrolled, 0.5, 0.05),
+                (StageName::Identify, 0.4, 0.05),
+                (StageName::Adapt, 0.01, 1.0),
+            ],
             uncertainty: Uncertainty {
                 amplitude_pct: Some(1.5e-3),
                 phase_deg: Some(8.6e-4),
@@ -688,6 +706,7 @@ mod tests {
         assert_eq!(back.errors.gap_gain[3].to_bits(), (1.0f64 / 3.0).to_bits());
         assert_eq!(back.true_phase_deg, None);
         assert_eq!(back.stages, r.stages);
+        assert!(line.contains(",u@0.05=0.5;i@0.05=0.4;a=0.01,"), "{line}");
     }
 
     #[test]
