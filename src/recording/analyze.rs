@@ -138,24 +138,43 @@ pub fn analyze_recording(rec: &Recording, window: SyncWindow) -> Result<Analysis
             });
         }
     };
+    // A change of the excitation with no change of the cancellation at the same sample: a staged
+    // procedure's step from its probe to the uncontrolled stage's fraction (issue 16 item 5).
+    let excitation_alone = |at: u64| {
+        let here =
+            |want: fn(&CommandKind) -> bool| accepted.iter().any(|(c, s)| *s == at && want(c));
+        here(|c| matches!(c, CommandKind::Excitation { .. }))
+            && !here(|c| matches!(c, CommandKind::Cancellation { .. }))
+    };
+    let mut in_force = (0.0, 0.0);
     for (k, (kind, start)) in accepted.iter().enumerate() {
         if let CommandKind::SetFrequency { freq_rad_s } = kind {
             close(&mut stages, &mut runs, run_start);
             run_start = *start;
             freq = *freq_rad_s;
+            in_force = (0.0, 0.0);
         }
-        let CommandKind::Cancellation {
-            amplitude_n,
-            phase_deg,
-        } = *kind
-        else {
-            continue;
+        // A stage starts at each cancellation, and at an excitation changed alone (with the
+        // cancellation in force).
+        let (amplitude_n, phase_deg) = match *kind {
+            CommandKind::Cancellation {
+                amplitude_n,
+                phase_deg,
+            } => (amplitude_n, phase_deg),
+            CommandKind::Excitation { .. } if excitation_alone(*start) => in_force,
+            _ => continue,
         };
+        in_force = (amplitude_n, phase_deg);
         let end = accepted[k + 1..]
             .iter()
             .find(|(c, s)| is_change(c) && *s > *start)
             .map_or(end_of_recording, |(_, s)| *s)
             .min(end_of_recording);
+        if end < end_of_recording && excitation_alone(end) {
+            // What ends at an excitation changed alone was the staged procedure's probe, the
+            // settle before the uncontrolled stage, not a stage.
+            continue;
+        }
         let n = window
             .length(freq, rate)
             .map_err(|e| RecordError::Analyze(e.to_string()))?

@@ -508,6 +508,56 @@ fn analyze_reproduces_the_recorded_stages() {
     assert!(all.report().contains("identified force"));
 }
 
+/// `alc analyze` of a staged run (issue 16 item 5: `alc-strict` on the force-free rejection,
+/// stiff 350 N at 120 rad/s, whose uncontrolled and identification stages run at 8.5 % of the
+/// excitation): the probe before the uncontrolled stage is no stage, the uncontrolled stage
+/// begins at the change of the excitation alone, and every stage is the recorded one, measured
+/// at its fraction.
+#[test]
+fn analyze_of_a_staged_run_reproduces_the_recorded_stages() {
+    let root = scratch("analyze-staged");
+    let text =
+        std::fs::read_to_string(crate::common::profiles().join("rig/alctr-2017.toml")).unwrap();
+    let rig_text = text.replace("# rejection = \"force-free\"", "rejection = \"force-free\"");
+    assert_ne!(rig_text, text);
+    let rig = root.join("rig-ff.toml");
+    std::fs::write(&rig, rig_text).unwrap();
+    let dir = root.join("rec");
+    let out = alc(&[
+        "run",
+        "--rig",
+        rig.to_str().unwrap(),
+        "--bearing",
+        "stiff",
+        "--freq-rad-s",
+        "120",
+        "--force-n",
+        "350",
+        "--procedure",
+        "alc-strict",
+        "--json",
+        "--record",
+        dir.to_str().unwrap(),
+    ]);
+    let v = json(&out);
+    assert_eq!(v["result"], "strong", "{v}");
+    let record: RunRecord = serde_json::from_value(v).unwrap();
+    let f = record.stages[0].excitation_fraction;
+    assert!(f > 0.05 && f < 0.1, "{f}");
+    let all = analyze(&dir, TestPlan::default().window).unwrap();
+    let a = &all.runs[0];
+    assert_eq!(a.stages.len(), record.stages.len(), "{}", all.report());
+    for (k, (s, rec)) in a.stages.iter().zip(&record.stages).enumerate() {
+        let want = Phasor::new(rec.x[0], rec.x[1]);
+        assert!(
+            (s.accel[0] - want).norm() <= ANALYZE_TOLERANCE * want.norm(),
+            "stage {k}: analyzed {} recorded {want}",
+            s.accel[0]
+        );
+    }
+    let _ = std::fs::remove_dir_all(&root);
+}
+
 /// A recording cut short (here: its samples halved, as a full disk or a killed run leaves it)
 /// is analysed as far as it goes, but the cancellation of its last stage is not claimed as the
 /// identified force.
