@@ -146,17 +146,17 @@ pub struct SequenceConfig {
 /// only together with the cancellation predicted for it.
 ///
 /// How: `Settle` first runs at `probe_fraction` of the excitation. Its settled window (the
-/// probe) gives the housing's excursion at ω, the larger of the largest gap-sensor phasor amplitude and the
-/// accelerometers' `|x|/ω²` (see [`Measurement::excursion_m`]). The stages that measure without
-/// the converged cancellation (uncontrolled and identification, of every attempt) then run at the
-/// fraction [`Staging::fraction`] chooses, the largest that keeps the uncontrolled excursion at or
-/// below `uncontrolled_travel_m` (1 if the full excitation does); the uncontrolled stage begins
-/// with that change of excitation and measures once its windows agree, as any stage after a
-/// change. The
+/// probe) gives the housing's excursion at ω, the larger of the largest gap-sensor phasor
+/// amplitude and the accelerometers' `|x|/ω²` (see [`Measurement::excursion_m`]). The stages that
+/// measure without the converged cancellation (uncontrolled and identification, of every attempt)
+/// then run at the fraction [`Staging::fraction`] chooses, the largest that keeps the uncontrolled
+/// excursion at or below `uncontrolled_travel_m` (1 if the full excitation does); the uncontrolled
+/// stage begins with that change of excitation and measures once its windows agree, as any stage
+/// after a change (in manual mode too: the probe is no stage and does not hold for `Next`). The
 /// adaptive controller is fed every measurement divided by its fraction, which is exact for a
-/// linear rig (`x = T u + f x0` gives `x/f = T (u/f) + x0`), and asks for cancellations at the full
-/// excitation; a stage at fraction f applies f times that. Every adaptive iteration runs at the
-/// full excitation: the step into adaptation sends the full excitation and the predicted
+/// linear rig (`x = T u + f x0` gives `x/f = T (u/f) + x0`), and asks for cancellations at the
+/// full excitation; a stage at fraction f applies f times that. Every adaptive iteration runs at
+/// the full excitation: the step into adaptation sends the full excitation and the predicted
 /// cancellation in one batch, so the plant ramps both together and the housing sees only the
 /// prediction's error; a retry's identification ramps both down again. The converged result is
 /// measured at the full excitation, so the identified force carries no bias from the staging.
