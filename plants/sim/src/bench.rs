@@ -73,6 +73,31 @@
 //! `alc bench` printed 1,016–1,041× (96.1–98.4 ns) for the notch in five and 723× (138.3 ns) in
 //! one, and 918–1,006× (99.4–108.9 ns) for the force-free levitation.
 //!
+//! The third session (issue 17 item 4 again, and the force-free campaign's CPU time).
+//! Instructions a step as above (`run_block_avx2` inclusive, so the normals' function too):
+//!
+//! | | notch | force-free |
+//! |---|---:|---:|
+//! | start (commit 542dc2d) | 1,193 | 1,309 |
+//! | the normals through [`crate::normal::fill`] (`rand_distr`'s ziggurat on words taken from the stream in chunks; the same draws) | 1,148 | |
+//! | the bearing's truth row from fixed arrays | 1,128 | |
+//! | the normals' word count in a register | 1,125 | 1,257 |
+//! | the stepper's kernels as fused multiply-adds, the fast copy compiled for AVX2 + FMA | 1,078 | 1,232 |
+//!
+//! Every row but the last kept the bits (the digest); the last changed the rounding, nothing
+//! else (the golden campaign's rows hold at 1e-8). Tried and left out: `Γ u` as one dense
+//! product over the whole state (1,106), the inputs' loop unrolled for each block's count
+//! (1,119), a copy of the loop compiled for AVX-512 (the same bits, but 160 ns a step against
+//! 96 ns). The single thread's time did not follow the instructions: the best of 12 alternating
+//! runs of `cargo bench`'s binary (5 s simulated each, load 0.5) was 96.8–100.3 ns a step at
+//! the start and 98.8–101.9 ns at the end, within the guest's noise, and a run with the gap
+//! sensors and actuator gaps read one sample late (an experiment to shorten the serial chain
+//! state → gaps → controllers → forces → state, not kept) was no faster (98.4 ns); without the
+//! normal draws (another experiment) 88.7 ns. So the step is not bound by the instructions
+//! this session removed or by that chain alone, and 1000× still holds only at the guest's good
+//! moments. Whether the fewer instructions pay where two threads share the guest's two vCPUs
+//! (a campaign) was not measured apart from the session's other changes.
+//!
 //! The wall figures move with the other load far more than the instruction counts do: when the
 //! other helper's campaign ran on both vCPUs (load 3 to 5) the thread's CPU time rose with the
 //! wall time (from about 80 ns to 106–160 ns a step), as it does when the two vCPUs share a

@@ -169,7 +169,7 @@ const CHUNK: usize = 64;
 /// Fills `out` with standard normal draws from `rng`: the bits, and the generator's state after
 /// them, of `out.len()` calls of `rand_distr::StandardNormal.sample(rng)`.
 ///
-/// The words are taken in chunks of one per draw left (at most [`CHUNK`]): each draw takes at
+/// The words are taken in chunks of one per draw left (at most 64): each draw takes at
 /// least one word, so a chunk never holds a word the draws will not use, and the generator is
 /// left exactly after the words used. A draw outside its layer's rectangle (about 1 in 80)
 /// takes its further words from the rest of the chunk, then straight from the generator.
