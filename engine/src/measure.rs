@@ -332,30 +332,51 @@ fn chunk_runs(first_index: u64, len: usize) -> impl Iterator<Item = (usize, usiz
     })
 }
 
-/// The lanes of [`ChannelSums::moments`].
+/// The moments of [`ChannelGroup::moments`].
 const Y_COS: usize = 0;
 const Y_SIN: usize = 1;
 const Y: usize = 2;
 const Y_Y: usize = 3;
 
-/// The running sums of one channel, of the centred value `y − y_ref`.
+/// The channels whose sums one pass over the samples adds side by side: the `f64` lanes of a
+/// 256-bit vector register.
+///
+/// Why side by side: each sum is a chain of dependent adds in sample order, so a channel summed
+/// alone waits an add's latency (4 cycles) per sample and term. [`LANES`] channels summed
+/// together wait the same latency for all of them, and their terms are one vector operation
+/// each. Every lane does exactly the scalar arithmetic of its channel in sample order (no sum is
+/// reordered, split or fused), so the sums are the bits of summing each channel alone
+/// (`tests::channels_side_by_side_give_the_bits_of_one_channel_at_a_time`).
+const LANES: usize = 4;
+
+/// The running sums of [`LANES`] channels (the bank's channels `LANES·g` to `LANES·g + LANES − 1`
+/// of group `g`, lane `k` for channel `LANES·g + k`), of the centred values `y − y_ref`. A bank
+/// whose channel count is not a multiple of [`LANES`] sums zeros in the last group's spare lanes.
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
-struct ChannelSums {
-    /// The first value seen, subtracted from every value to avoid cancellation.
-    reference: Option<f64>,
-    /// The sums of `y cos ωt`, `y sin ωt`, `y` and `y²`, in lanes [`Y_COS`], [`Y_SIN`], [`Y`]
-    /// and [`Y_Y`].
-    moments: ChunkedSums<4>,
-    /// The last two centred values, for the second difference.
-    previous: [f64; 2],
+struct ChannelGroup {
+    /// The first value of each channel, subtracted from every value to avoid cancellation.
+    reference: [f64; LANES],
+    /// The sums of `y cos ωt`, `y sin ωt`, `y` and `y²`, in moments [`Y_COS`], [`Y_SIN`], [`Y`]
+    /// and [`Y_Y`], each lane a channel.
+    moments: [ChunkedSums<LANES>; 4],
+    /// The sums of squared second differences `(y_k − 2 y_{k−1} + y_{k−2})²` over consecutive
+    /// samples.
+    second_difference_sq: ChunkedSums<LANES>,
+    /// The centred value of each channel before the last one, for the second difference.
+    before: [f64; LANES],
+    /// The last centred value of each channel.
+    last: [f64; LANES],
+}
+
+/// What the channels of a bank share about the samples fed so far: they are always fed together.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+struct RunState {
     /// Consecutive samples seen in the current run (a gap in the indices restarts it).
     seen: u64,
     /// Index of the last sample seen.
     last_index: Option<u64>,
-    /// Second differences summed.
+    /// Second differences summed, per channel.
     second_difference_terms: u64,
-    /// Sum of squared second differences `(y_k − 2 y_{k−1} + y_{k−2})²` over consecutive samples.
-    second_difference_sq: ChunkedSums<1>,
 }
 
 /// The running sums of the shared basis `cos ωt`, `sin ωt`, 1.
@@ -433,17 +454,11 @@ impl Basis {
         }
     }
 
-    /// Returns `(cos θ(n), sin θ(n))` of absolute sample `n`.
-    fn cos_sin(&mut self, sample_index: u64) -> (f64, f64) {
-        let offset = sample_index % ANCHOR_SAMPLES;
-        let (cos_m, sin_m) = self.anchor(sample_index - offset);
-        // The index is below ANCHOR_SAMPLES, so the table always has it.
-        let (cos_k, sin_k) = self.offsets[offset as usize];
-        rotate(cos_m, sin_m, cos_k, sin_k)
-    }
-
-    /// Fills `cos` and `sin` with the basis of the consecutive samples from `first_sample`: the
-    /// values of [`Self::cos_sin`], one anchor per run of samples that share it.
+    /// Fills `cos` and `sin` with the basis of the consecutive samples from `first_sample`, one
+    /// anchor per run of samples that share it. Inlined, so that the FMA copy of
+    /// [`SyncBank::accumulate`] fuses [`rotate`]'s products in an instruction rather than calling
+    /// the library's `fma` (the same bits: a fused multiply-add is correctly rounded both ways).
+    #[inline(always)]
     fn fill(&mut self, first_sample: u64, cos: &mut [f64], sin: &mut [f64]) {
         let len = cos.len().min(sin.len());
         let mut i = 0;
@@ -483,8 +498,19 @@ pub struct SyncBank {
     /// `cos ωt` and `sin ωt` of the test frequency at each sample.
     basis_values: Basis,
     basis: BasisSums,
-    channels: Vec<ChannelSums>,
+    /// The number of channels.
+    channels: usize,
+    /// The channels' sums, [`LANES`] channels a group.
+    groups: Vec<ChannelGroup>,
+    run: RunState,
 }
+
+/// The samples of the basis computed at a time, on the stack, before the channels' sums read
+/// them.
+const BASIS_CHUNK: usize = 256;
+
+/// The samples of a spare lane of the last [`ChannelGroup`] (as many as a basis chunk holds).
+static SPARE_LANE: [f64; BASIS_CHUNK] = [0.0; BASIS_CHUNK];
 
 impl SyncBank {
     /// Creates an empty bank of `channels` channels at a test frequency in rad/s, sampled at a
@@ -500,7 +526,9 @@ impl SyncBank {
             sample_rate_hz,
             basis_values: Basis::new(PhaseClock::new(freq_rad_s, sample_rate_hz)),
             basis: BasisSums::default(),
-            channels: vec![ChannelSums::default(); channels],
+            channels,
+            groups: vec![ChannelGroup::default(); channels.div_ceil(LANES)],
+            run: RunState::default(),
         })
     }
 
@@ -516,7 +544,7 @@ impl SyncBank {
 
     /// Returns the number of channels.
     pub fn channels(&self) -> usize {
-        self.channels.len()
+        self.channels
     }
 
     /// Returns the number of samples accumulated per channel.
@@ -527,7 +555,8 @@ impl SyncBank {
     /// Forgets every sample, keeping the frequency, the sample rate and the channel count.
     pub fn reset(&mut self) {
         self.basis = BasisSums::default();
-        self.channels.fill(ChannelSums::default());
+        self.groups.fill(ChannelGroup::default());
+        self.run = RunState::default();
     }
 
     /// Returns the angle `ω n / fs` of absolute sample `n`, reduced to about [−π, π], in radians:
@@ -541,9 +570,9 @@ impl SyncBank {
 
     /// Accumulates one sample of every channel, taken at absolute sample index `sample_index`.
     pub fn feed_sample(&mut self, sample_index: u64, values: &[f64]) -> Result<(), MeasureError> {
-        if values.len() != self.channels.len() {
+        if values.len() != self.channels {
             return Err(MeasureError::ChannelCount {
-                expected: self.channels.len(),
+                expected: self.channels,
                 got: values.len(),
             });
         }
@@ -553,11 +582,9 @@ impl SyncBank {
                 sample_index,
             });
         }
-        let (cos, sin) = self.basis_values.cos_sin(sample_index);
-        self.add_basis(sample_index, &[cos], &[sin]);
-        for (sums, &value) in self.channels.iter_mut().zip(values) {
-            add_channel(sums, sample_index, &[value], &[cos], &[sin]);
-        }
+        self.accumulate(sample_index, 1, |channel| {
+            std::slice::from_ref(&values[channel])
+        });
         Ok(())
     }
 
@@ -568,9 +595,9 @@ impl SyncBank {
         first_sample: u64,
         channels: &[&[f64]],
     ) -> Result<(), MeasureError> {
-        if channels.len() != self.channels.len() {
+        if channels.len() != self.channels {
             return Err(MeasureError::ChannelCount {
-                expected: self.channels.len(),
+                expected: self.channels,
                 got: channels.len(),
             });
         }
@@ -590,34 +617,123 @@ impl SyncBank {
                 });
             }
         }
-        // The basis in chunks on the stack, then each channel's sums over a chunk: the order of
-        // the terms of every sum is the sample order, as in `feed_sample`.
-        const CHUNK: usize = 256;
-        let (mut cos, mut sin) = ([0.0; CHUNK], [0.0; CHUNK]);
-        for start in (0..len).step_by(CHUNK) {
-            let end = (start + CHUNK).min(len);
+        self.accumulate(first_sample, len, |channel| channels[channel]);
+        Ok(())
+    }
+
+    /// Adds `len` checked samples of every channel from absolute index `first_sample` to the sums;
+    /// `channel(k)` holds channel `k`'s samples (at least `len` of them).
+    ///
+    /// On an x86-64 CPU with AVX2 and FMA this runs a copy compiled for them, chosen at run time
+    /// (so the default build keeps running on any x86-64): the channel groups' lanes fill one
+    /// register, and [`rotate`]'s fused multiply-adds are instructions rather than calls of the
+    /// library's `fma`. The two copies give the same bits: Rust never fuses or reorders
+    /// floating-point operations on its own, and a fused multiply-add is correctly rounded in
+    /// software and hardware alike (`tests::the_avx2_copy_gives_the_baseline_bits`).
+    fn accumulate<'a>(
+        &mut self,
+        first_sample: u64,
+        len: usize,
+        channel: impl Fn(usize) -> &'a [f64] + Copy,
+    ) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") && std::arch::is_x86_feature_detected!("fma")
+        {
+            // SAFETY: `accumulate_avx2` needs AVX2 and FMA, which the CPU has (detected just above).
+            unsafe { self.accumulate_avx2(first_sample, len, channel) };
+            return;
+        }
+        self.accumulate_portable(first_sample, len, channel);
+    }
+
+    /// [`Self::accumulate`] compiled for AVX2 and FMA.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    fn accumulate_avx2<'a>(
+        &mut self,
+        first_sample: u64,
+        len: usize,
+        channel: impl Fn(usize) -> &'a [f64] + Copy,
+    ) {
+        self.accumulate_portable(first_sample, len, channel);
+    }
+
+    /// [`Self::accumulate`] in the baseline instruction set (inlined into the AVX2 copy).
+    ///
+    /// The basis is computed in chunks of [`BASIS_CHUNK`] samples on the stack, then added to the
+    /// shared sums and each channel group's, run by run of [`PARTIAL_SAMPLES`]: the order of the
+    /// terms of every sum is the sample order, however the samples arrive.
+    #[inline(always)]
+    fn accumulate_portable<'a>(
+        &mut self,
+        first_sample: u64,
+        len: usize,
+        channel: impl Fn(usize) -> &'a [f64] + Copy,
+    ) {
+        if len == 0 {
+            return;
+        }
+        if self.basis.count == 0 {
+            for (g, group) in self.groups.iter_mut().enumerate() {
+                for (lane, reference) in group.reference.iter_mut().enumerate() {
+                    let k = g * LANES + lane;
+                    *reference = if k < self.channels {
+                        channel(k)[0]
+                    } else {
+                        0.0
+                    };
+                }
+            }
+        }
+        // Lost samples (a gap in the indices) restart the chain of second differences; within
+        // the block the indices are consecutive.
+        let run = &mut self.run;
+        if run
+            .last_index
+            .is_some_and(|last| last.wrapping_add(1) != first_sample)
+        {
+            run.seen = 0;
+        }
+        run.last_index = Some(first_sample + len as u64 - 1);
+        let (mut cos, mut sin) = ([0.0; BASIS_CHUNK], [0.0; BASIS_CHUNK]);
+        for start in (0..len).step_by(BASIS_CHUNK) {
+            let end = (start + BASIS_CHUNK).min(len);
             let (cos, sin) = (&mut cos[..end - start], &mut sin[..end - start]);
             let first = first_sample + start as u64;
             self.basis_values.fill(first, cos, sin);
-            self.add_basis(first, cos, sin);
-            for (sums, samples) in self.channels.iter_mut().zip(channels) {
-                add_channel(sums, first, &samples[start..end], cos, sin);
+            for (run_start, run_end, ends_chunk) in chunk_runs(first, end - start) {
+                let (cos, sin) = (&cos[run_start..run_end], &sin[run_start..run_end]);
+                self.basis.add_run(cos, sin, ends_chunk);
+                // The first samples of a run of consecutive samples have no second difference.
+                let without_d2 = (2_u64.saturating_sub(self.run.seen) as usize).min(cos.len());
+                let (from, to) = (start + run_start, start + run_end);
+                for (g, group) in self.groups.iter_mut().enumerate() {
+                    let values = std::array::from_fn(|lane| {
+                        let k = g * LANES + lane;
+                        if k < self.channels {
+                            &channel(k)[from..to]
+                        } else {
+                            &SPARE_LANE[..to - from]
+                        }
+                    });
+                    group.add_run(values, cos, sin, without_d2, ends_chunk);
+                }
+                self.run.seen += cos.len() as u64;
+                self.run.second_difference_terms += (cos.len() - without_d2) as u64;
             }
         }
-        Ok(())
     }
 
     /// Fits channel `channel` from the samples accumulated so far.
     pub fn fit(&self, channel: usize) -> Result<SyncFit, MeasureError> {
-        let sums = self
-            .channels
-            .get(channel)
-            .ok_or(MeasureError::NoSuchChannel {
+        if channel >= self.channels {
+            return Err(MeasureError::NoSuchChannel {
                 channel,
-                channels: self.channels.len(),
-            })?;
+                channels: self.channels,
+            });
+        }
         let solver = self.solver()?;
-        Ok(solver.fit(sums, self.second_difference_gain()))
+        Ok(self.fit_with(&solver, channel, self.second_difference_gain()))
     }
 
     /// `(2 − 2 cos ωΔt)²`: how a sinusoid at ω shows in squared second differences.
@@ -630,33 +746,23 @@ impl SyncBank {
     pub fn fit_all(&self) -> Result<Vec<SyncFit>, MeasureError> {
         let solver = self.solver()?;
         let gain = self.second_difference_gain();
-        Ok(self
-            .channels
-            .iter()
-            .map(|sums| solver.fit(sums, gain))
+        Ok((0..self.channels)
+            .map(|channel| self.fit_with(&solver, channel, gain))
             .collect())
     }
 
-    /// Adds the basis of consecutive samples, the first at absolute index `first_index`, to the
-    /// shared sums.
-    fn add_basis(&mut self, first_index: u64, cos: &[f64], sin: &[f64]) {
-        let basis = &mut self.basis;
-        basis.count += cos.len() as u64;
-        for (start, end, ends_chunk) in chunk_runs(first_index, cos.len()) {
-            let mut p = basis.moments.partial;
-            for (&cos, &sin) in cos[start..end].iter().zip(&sin[start..end]) {
-                for (p, term) in p
-                    .iter_mut()
-                    .zip([cos * cos, sin * sin, cos * sin, cos, sin])
-                {
-                    *p += term;
-                }
-            }
-            basis.moments.partial = p;
-            if ends_chunk {
-                basis.moments.flush();
-            }
-        }
+    /// Fits channel `channel` (which exists) with the factored normal equations.
+    fn fit_with(&self, solver: &Solver, channel: usize, second_difference_gain: f64) -> SyncFit {
+        let (group, lane) = (&self.groups[channel / LANES], channel % LANES);
+        solver.fit(
+            ChannelTotals {
+                moments: group.moments.map(|moment| moment.value(lane)),
+                reference: group.reference[lane],
+                second_difference_sq: group.second_difference_sq.value(lane),
+                second_difference_terms: self.run.second_difference_terms,
+            },
+            second_difference_gain,
+        )
     }
 
     /// Factors the shared normal matrix once for all channels.
@@ -688,68 +794,138 @@ impl SyncBank {
     }
 }
 
-/// The index of the first value of `values` that is not finite. A NaN or an infinity times 0 is
-/// NaN and a finite value times 0 is 0, so the sum of `v · 0` says whether there is one in a loop
-/// without an early exit (which vectorizes); only then is it looked for.
+impl BasisSums {
+    /// Adds the basis of a run of consecutive samples within one chunk of [`PARTIAL_SAMPLES`] to
+    /// the shared sums, ending the chunk if `ends_chunk`.
+    #[inline(always)]
+    fn add_run(&mut self, cos: &[f64], sin: &[f64], ends_chunk: bool) {
+        self.count += cos.len() as u64;
+        let mut p = self.moments.partial;
+        for (&cos, &sin) in cos.iter().zip(sin) {
+            for (p, term) in p
+                .iter_mut()
+                .zip([cos * cos, sin * sin, cos * sin, cos, sin])
+            {
+                *p += term;
+            }
+        }
+        self.moments.partial = p;
+        if ends_chunk {
+            self.moments.flush();
+        }
+    }
+}
+
+impl ChannelGroup {
+    /// Adds a run of consecutive samples within one chunk of [`PARTIAL_SAMPLES`] to the group's
+    /// sums, `values[k]` of lane `k` with the basis `cos` and `sin` of the same samples (all of
+    /// one length), ending the chunk if `ends_chunk`. The first `without_d2` samples start a
+    /// run of consecutive samples and give no second difference.
+    #[inline(always)]
+    fn add_run(
+        &mut self,
+        values: [&[f64]; LANES],
+        cos: &[f64],
+        sin: &[f64],
+        without_d2: usize,
+        ends_chunk: bool,
+    ) {
+        // The partials in locals, so that they stay in registers through the run.
+        let mut lanes = RunLanes {
+            reference: self.reference,
+            moments: self.moments.map(|moment| moment.partial),
+            second_difference_sq: self.second_difference_sq.partial,
+            before: self.before,
+            last: self.last,
+        };
+        for i in 0..without_d2 {
+            lanes.add::<false>(values.map(|v| v[i]), cos[i], sin[i]);
+        }
+        for i in without_d2..cos.len() {
+            lanes.add::<true>(values.map(|v| v[i]), cos[i], sin[i]);
+        }
+        for (moment, partial) in self.moments.iter_mut().zip(lanes.moments) {
+            moment.partial = partial;
+        }
+        self.second_difference_sq.partial = lanes.second_difference_sq;
+        (self.before, self.last) = (lanes.before, lanes.last);
+        if ends_chunk {
+            for moment in &mut self.moments {
+                moment.flush();
+            }
+            self.second_difference_sq.flush();
+        }
+    }
+}
+
+/// The partial sums of a [`ChannelGroup`] through a run, lane by lane.
+struct RunLanes {
+    reference: [f64; LANES],
+    moments: [[f64; LANES]; 4],
+    second_difference_sq: [f64; LANES],
+    /// The centred values of the sample before the last, and of the last.
+    before: [f64; LANES],
+    last: [f64; LANES],
+}
+
+impl RunLanes {
+    /// Adds one sample of each lane, with the basis `cos` and `sin` of its index; with its
+    /// second difference if `D2`.
+    #[inline(always)]
+    fn add<const D2: bool>(&mut self, values: [f64; LANES], cos: f64, sin: f64) {
+        let centred: [f64; LANES] = std::array::from_fn(|k| values[k] - self.reference[k]);
+        for (k, &y) in centred.iter().enumerate() {
+            self.moments[Y_COS][k] += y * cos;
+            self.moments[Y_SIN][k] += y * sin;
+            self.moments[Y][k] += y;
+            self.moments[Y_Y][k] += y * y;
+            if D2 {
+                let d2 = y - 2.0 * self.last[k] + self.before[k];
+                self.second_difference_sq[k] += d2 * d2;
+            }
+        }
+        self.before = self.last;
+        self.last = centred;
+    }
+}
+
+/// The index of the first value of `values` that is not finite.
+///
+/// A sum that meets a NaN or an infinity is not finite (an infinity plus finite values stays
+/// infinite, and anything with a NaN or with infinities of both signs is NaN), so a plain sum
+/// of the values says in a loop without an early exit whether there may be one; only then is it
+/// looked for. A sum of finite values that overflows only costs that search, which then finds
+/// none. The values are summed in eight independent lanes (any order keeps the argument), so
+/// that the loop runs in vector registers without waiting on one chain of adds: one add per
+/// value.
 fn first_non_finite(values: &[f64]) -> Option<usize> {
-    let probe: f64 = values.iter().map(|v| v * 0.0).sum();
-    if probe == 0.0 {
+    const PROBES: usize = 8;
+    let mut probe = [0.0_f64; PROBES];
+    let mut blocks = values.chunks_exact(PROBES);
+    for block in &mut blocks {
+        for (p, v) in probe.iter_mut().zip(block) {
+            *p += v;
+        }
+    }
+    for (p, v) in probe.iter_mut().zip(blocks.remainder()) {
+        *p += v;
+    }
+    if probe.iter().all(|p| p.is_finite()) {
         return None;
     }
     values.iter().position(|value| !value.is_finite())
 }
 
-/// Adds consecutive centred samples, the first at absolute index `first_index`, to a channel's
-/// sums, with the basis `cos` and `sin` of the same samples.
-fn add_channel(sums: &mut ChannelSums, first_index: u64, values: &[f64], cos: &[f64], sin: &[f64]) {
-    let Some(&first) = values.first() else {
-        return;
-    };
-    let reference = *sums.reference.get_or_insert(first);
-    // Lost samples (a gap in the indices) restart the chain of second differences; within the
-    // run of values the indices are consecutive.
-    if sums
-        .last_index
-        .is_some_and(|last| last.wrapping_add(1) != first_index)
-    {
-        sums.seen = 0;
-    }
-    sums.last_index = Some(first_index + values.len() as u64 - 1);
-    let [mut before, mut last] = sums.previous;
-    for (start, end, ends_chunk) in chunk_runs(first_index, values.len()) {
-        // The partials in locals, so that they stay in registers through the run.
-        let mut p = sums.moments.partial;
-        let [mut p_d2] = sums.second_difference_sq.partial;
-        let mut seen = sums.seen;
-        let mut terms = sums.second_difference_terms;
-        let run = values[start..end]
-            .iter()
-            .zip(&cos[start..end])
-            .zip(&sin[start..end]);
-        for ((&value, &cos), &sin) in run {
-            let centred = value - reference;
-            let moments = [centred * cos, centred * sin, centred, centred * centred];
-            for (p, term) in p.iter_mut().zip(moments) {
-                *p += term;
-            }
-            if seen >= 2 {
-                let d2 = centred - 2.0 * last + before;
-                p_d2 += d2 * d2;
-                terms += 1;
-            }
-            (before, last) = (last, centred);
-            seen += 1;
-        }
-        sums.moments.partial = p;
-        sums.second_difference_sq.partial = [p_d2];
-        sums.seen = seen;
-        sums.second_difference_terms = terms;
-        if ends_chunk {
-            sums.moments.flush();
-            sums.second_difference_sq.flush();
-        }
-    }
-    sums.previous = [before, last];
+/// A channel's sums, as a fit reads them.
+struct ChannelTotals {
+    /// The sums of `y cos ωt`, `y sin ωt`, `y` and `y²` of the centred values.
+    moments: [f64; 4],
+    /// The value subtracted from every sample.
+    reference: f64,
+    /// The sum of squared second differences.
+    second_difference_sq: f64,
+    /// The number of second differences summed.
+    second_difference_terms: u64,
 }
 
 /// The factored normal equations of a bank.
@@ -759,26 +935,26 @@ struct Solver {
 }
 
 impl Solver {
-    fn fit(&self, sums: &ChannelSums, second_difference_gain: f64) -> SyncFit {
-        let moments = &sums.moments;
-        let rhs = Vector3::new(moments.value(Y_COS), moments.value(Y_SIN), moments.value(Y));
+    fn fit(&self, sums: ChannelTotals, second_difference_gain: f64) -> SyncFit {
+        let moments = sums.moments;
+        let rhs = Vector3::new(moments[Y_COS], moments[Y_SIN], moments[Y]);
         let coefficients = self.cholesky.solve(&rhs);
         let (a, b, c) = (coefficients[0], coefficients[1], coefficients[2]);
         // For the least-squares solution, RSS = yᵀy − βᵀXᵀy; rounding may make it slightly negative.
-        let rss = (moments.value(Y_Y) - coefficients.dot(&rhs)).max(0.0);
+        let rss = (moments[Y_Y] - coefficients.dot(&rhs)).max(0.0);
         let count = self.count as f64;
         let residual_std = (rss / (count - UNKNOWNS as f64)).sqrt();
         let sensor_noise_std = if sums.second_difference_terms > 0 {
             // The fitted sinusoid's own second differences are known: take them out.
             let terms = sums.second_difference_terms as f64;
             let synchronous = second_difference_gain * 0.5 * (a * a + b * b) * terms;
-            ((sums.second_difference_sq.value(0) - synchronous).max(0.0) / (6.0 * terms)).sqrt()
+            ((sums.second_difference_sq - synchronous).max(0.0) / (6.0 * terms)).sqrt()
         } else {
             0.0
         };
         SyncFit {
             phasor: Phasor::new(a, -b),
-            offset: c + sums.reference.unwrap_or(0.0),
+            offset: c + sums.reference,
             residual_std,
             phasor_noise_floor: residual_std * (2.0 / count).sqrt(),
             samples: self.count,
@@ -855,6 +1031,120 @@ mod tests {
             }
         }
         assert!(worst < TOLERANCE, "basis off by {worst:e}");
+    }
+
+    /// Channel `k`'s sample at absolute index `n` in the side-by-side tests: a sinusoid with an
+    /// offset and noise of its own, different on every channel.
+    fn lane_test_value(k: usize, n: u64) -> f64 {
+        let mut rng = ChaCha8Rng::seed_from_u64(n.wrapping_mul(31).wrapping_add(k as u64));
+        (k as f64 + 0.5) * (reference_angle_rad(n) + k as f64).cos()
+            + 10.0 * k as f64
+            + rng.sample(Normal::new(0.0, 0.01).unwrap())
+    }
+
+    /// The runs fed in the side-by-side tests, as `(first index, samples)`: uneven blocks that
+    /// start off the chunks of `PARTIAL_SAMPLES`, with two gaps (lost samples), one of them of a
+    /// single sample, and runs shorter than the two samples a second difference needs.
+    const LANE_TEST_RUNS: [(u64, usize); 8] = [
+        (START + 5, 1),
+        (START + 6, 70),
+        (START + 76, 100),
+        (START + 177, 1),
+        (START + 179, 300),
+        (START + 479, 64),
+        (START + 600, 2),
+        (START + 602, 333),
+    ];
+
+    /// The sums of one channel as the bank kept them before its channels were summed side by
+    /// side: the channel alone, sample after sample, its four moments and its squared second
+    /// differences as the five lanes of one `ChunkedSums`, and its second differences counted.
+    fn one_channel_at_a_time(k: usize) -> ([f64; 5], u64) {
+        let mut basis = Basis::new(PhaseClock::new(OMEGA_RAD_S, FS_HZ));
+        let mut sums = ChunkedSums::<5>::default();
+        let (mut reference, mut last_index) = (None, None::<u64>);
+        let (mut seen, mut terms, mut before, mut last) = (0_u64, 0_u64, 0.0, 0.0);
+        for (first, len) in LANE_TEST_RUNS {
+            if last_index.is_some_and(|l| l + 1 != first) {
+                seen = 0;
+            }
+            for n in first..first + len as u64 {
+                let (mut cos, mut sin) = ([0.0], [0.0]);
+                basis.fill(n, &mut cos, &mut sin);
+                let value = lane_test_value(k, n);
+                let y = value - *reference.get_or_insert(value);
+                let mut terms_of_sample = [y * cos[0], y * sin[0], y, y * y, 0.0];
+                if seen >= 2 {
+                    let d2 = y - 2.0 * last + before;
+                    terms_of_sample[4] = d2 * d2;
+                    terms += 1;
+                }
+                // A lane that adds no second difference adds nothing, not a zero.
+                let lanes = if seen >= 2 { 5 } else { 4 };
+                for (p, term) in sums.partial.iter_mut().zip(terms_of_sample).take(lanes) {
+                    *p += term;
+                }
+                (before, last, seen) = (last, y, seen + 1);
+                if n % PARTIAL_SAMPLES == PARTIAL_SAMPLES - 1 {
+                    sums.flush();
+                }
+            }
+            last_index = Some(first + len as u64 - 1);
+        }
+        (std::array::from_fn(|lane| sums.value(lane)), terms)
+    }
+
+    /// A bank of `channels` channels fed `LANE_TEST_RUNS`, by `feed`.
+    fn lane_test_bank(channels: usize, feed: impl Fn(&mut SyncBank, u64, &[&[f64]])) -> SyncBank {
+        let mut bank = SyncBank::try_new(OMEGA_RAD_S, FS_HZ, channels).unwrap();
+        for (first, len) in LANE_TEST_RUNS {
+            let data: Vec<Vec<f64>> = (0..channels)
+                .map(|k| {
+                    (first..first + len as u64)
+                        .map(|n| lane_test_value(k, n))
+                        .collect()
+                })
+                .collect();
+            let slices: Vec<&[f64]> = data.iter().map(Vec::as_slice).collect();
+            feed(&mut bank, first, &slices);
+        }
+        bank
+    }
+
+    #[test]
+    fn channels_side_by_side_give_the_bits_of_one_channel_at_a_time() {
+        // Fewer channels than a group, one group, and groups with one to three spare lanes.
+        for channels in [1, 2, 3, 4, 5, 7, 8, 9] {
+            let bank = lane_test_bank(channels, |bank, first, slices| {
+                bank.feed_block(first, slices).unwrap();
+            });
+            for k in 0..channels {
+                let (want, want_terms) = one_channel_at_a_time(k);
+                let (group, lane) = (&bank.groups[k / LANES], k % LANES);
+                let got: [f64; 5] = std::array::from_fn(|m| match m {
+                    4 => group.second_difference_sq.value(lane),
+                    _ => group.moments[m].value(lane),
+                });
+                assert_eq!(got.map(f64::to_bits), want.map(f64::to_bits), "channel {k}");
+                assert_eq!(bank.run.second_difference_terms, want_terms);
+            }
+        }
+    }
+
+    #[test]
+    fn the_avx2_copy_gives_the_baseline_bits() {
+        // `feed_block` runs the AVX2 copy where the CPU has it; `accumulate_portable` called
+        // here is the baseline copy. Debug output shows every bit of the sums, signs of zeros too.
+        for channels in [1, 5, 13] {
+            let best = lane_test_bank(channels, |bank, first, slices| {
+                bank.feed_block(first, slices).unwrap();
+            });
+            let baseline = lane_test_bank(channels, |bank, first, slices| {
+                bank.accumulate_portable(first, slices[0].len(), |k| slices[k]);
+            });
+            assert_eq!(format!("{best:?}"), format!("{baseline:?}"));
+            assert_eq!(best.fit_all().unwrap(), baseline.fit_all().unwrap());
+        }
     }
 
     #[test]
@@ -1102,17 +1392,30 @@ mod tests {
             }
         );
         // An infinity of either sign, or a NaN, anywhere in a long block, among huge finite values.
-        for bad in [f64::INFINITY, f64::NEG_INFINITY, f64::NAN] {
+        // The probe sums eight lanes and a remainder: the first sample, one in the lanes and the
+        // last, in the remainder.
+        for (bad, at) in [
+            (f64::INFINITY, 57),
+            (f64::NEG_INFINITY, 57),
+            (f64::NAN, 57),
+            (f64::NAN, 0),
+            (f64::NEG_INFINITY, 99),
+        ] {
             let mut long = vec![1e308; 100];
-            long[57] = bad;
+            long[at] = bad;
             let err = bank.feed_block(20, &[&[-0.0; 100], &long]).unwrap_err();
             let want = MeasureError::NonFiniteSample {
                 channel: 1,
-                sample_index: 77,
+                sample_index: 20 + at as u64,
             };
             assert_eq!(err, want, "{bad}");
         }
         assert_eq!(bank.samples(), 0);
+        // Finite values whose sum overflows are accepted: the probe only starts the search.
+        bank.feed_block(20, &[&[-0.0; 100], &[f64::MAX; 100]])
+            .unwrap();
+        assert_eq!(bank.samples(), 100);
+        bank.reset();
         assert!(matches!(
             bank.feed_sample(0, &[1.0]),
             Err(MeasureError::ChannelCount { .. })
