@@ -383,7 +383,8 @@ struct RunState {
 #[derive(Debug, Clone, Copy, Default, PartialEq)]
 struct BasisSums {
     count: u64,
-    /// The sums of `cos²`, `sin²`, `cos sin`, `cos` and `sin`, in that order.
+    /// The sums of `cos²`, `sin²`, `cos sin`, `cos` and `sin`, in that order, unless the bank sums
+    /// them in two spare lanes (see [`SyncBank::basis_in_lanes`]).
     moments: ChunkedSums<5>,
 }
 
@@ -503,6 +504,14 @@ pub struct SyncBank {
     /// The channels' sums, [`LANES`] channels a group.
     groups: Vec<ChannelGroup>,
     run: RunState,
+    /// Whether the basis is summed as two more channels, `cos ωt` in the lane after the last
+    /// channel and `sin ωt` in the next, rather than alone in [`BasisSums::moments`]: when the
+    /// last group has two spare lanes, which then cost nothing, while the basis alone is a pass
+    /// of its own (13 of about 100 instructions a sample for five channels, callgrind). A lane
+    /// holding `cos` has `cos − 0 = cos` as its centred value (its reference is 0), so it sums
+    /// `cos·cos`, `cos·sin` and `cos` with the arithmetic of [`BasisSums`], in the same order and
+    /// chunks: the same bits (`tests::the_basis_sums_give_the_same_bits_in_lanes_and_alone`).
+    basis_in_lanes: bool,
 }
 
 /// The samples of the basis computed at a time, on the stack, before the channels' sums read
@@ -527,8 +536,10 @@ impl SyncBank {
             basis_values: Basis::new(PhaseClock::new(freq_rad_s, sample_rate_hz)),
             basis: BasisSums::default(),
             channels,
+            // The basis goes into lanes only where they are spare.
             groups: vec![ChannelGroup::default(); channels.div_ceil(LANES)],
             run: RunState::default(),
+            basis_in_lanes: matches!(channels % LANES, 1 | 2),
         })
     }
 
@@ -703,17 +714,21 @@ impl SyncBank {
             self.basis_values.fill(first, cos, sin);
             for (run_start, run_end, ends_chunk) in chunk_runs(first, end - start) {
                 let (cos, sin) = (&cos[run_start..run_end], &sin[run_start..run_end]);
-                self.basis.add_run(cos, sin, ends_chunk);
+                self.basis.count += cos.len() as u64;
+                if !self.basis_in_lanes {
+                    self.basis.add_run(cos, sin, ends_chunk);
+                }
                 // The first samples of a run of consecutive samples have no second difference.
                 let without_d2 = (2_u64.saturating_sub(self.run.seen) as usize).min(cos.len());
                 let (from, to) = (start + run_start, start + run_end);
                 for (g, group) in self.groups.iter_mut().enumerate() {
                     let values = std::array::from_fn(|lane| {
                         let k = g * LANES + lane;
-                        if k < self.channels {
-                            &channel(k)[from..to]
-                        } else {
-                            &SPARE_LANE[..to - from]
+                        match k.checked_sub(self.channels) {
+                            None => &channel(k)[from..to],
+                            Some(0) if self.basis_in_lanes => cos,
+                            Some(1) if self.basis_in_lanes => sin,
+                            Some(_) => &SPARE_LANE[..to - from],
                         }
                     });
                     group.add_run(values, cos, sin, without_d2, ends_chunk);
@@ -765,6 +780,16 @@ impl SyncBank {
         )
     }
 
+    /// The sums of `cos²`, `sin²`, `cos sin`, `cos` and `sin`, from where the bank keeps them.
+    fn basis_moments(&self) -> [f64; 5] {
+        if !self.basis_in_lanes {
+            return std::array::from_fn(|moment| self.basis.moments.value(moment));
+        }
+        let lane = |k: usize| self.groups[k / LANES].moments.map(|m| m.value(k % LANES));
+        let (cos, sin) = (lane(self.channels), lane(self.channels + 1));
+        [cos[Y_COS], sin[Y_SIN], cos[Y_SIN], cos[Y], sin[Y]]
+    }
+
     /// Factors the shared normal matrix once for all channels.
     fn solver(&self) -> Result<Solver, MeasureError> {
         let basis = &self.basis;
@@ -776,7 +801,7 @@ impl SyncBank {
             });
         }
         let count = basis.count as f64;
-        let [cc, ss, cs, c, s] = std::array::from_fn(|lane| basis.moments.value(lane));
+        let [cc, ss, cs, c, s] = self.basis_moments();
         let normal = Matrix3::new(cc, cs, c, cs, ss, s, c, s, count);
         // The scaled matrix has eigenvalues near 1/2, 1/2 and 1 over whole periods.
         let eigen = (normal / count).symmetric_eigenvalues();
@@ -796,10 +821,9 @@ impl SyncBank {
 
 impl BasisSums {
     /// Adds the basis of a run of consecutive samples within one chunk of [`PARTIAL_SAMPLES`] to
-    /// the shared sums, ending the chunk if `ends_chunk`.
+    /// the moments (the caller counts the samples), ending the chunk if `ends_chunk`.
     #[inline(always)]
     fn add_run(&mut self, cos: &[f64], sin: &[f64], ends_chunk: bool) {
-        self.count += cos.len() as u64;
         let mut p = self.moments.partial;
         for (&cos, &sin) in cos.iter().zip(sin) {
             for (p, term) in p
@@ -838,10 +862,13 @@ impl ChannelGroup {
             before: self.before,
             last: self.last,
         };
+        // Every slice cut to the run's length, so that the loops index them without checks.
+        let len = cos.len();
+        let (values, sin) = (values.map(|v| &v[..len]), &sin[..len]);
         for i in 0..without_d2 {
             lanes.add::<false>(values.map(|v| v[i]), cos[i], sin[i]);
         }
-        for i in without_d2..cos.len() {
+        for i in without_d2..len {
             lanes.add::<true>(values.map(|v| v[i]), cos[i], sin[i]);
         }
         for (moment, partial) in self.moments.iter_mut().zip(lanes.moments) {
@@ -1128,6 +1155,25 @@ mod tests {
                 assert_eq!(got.map(f64::to_bits), want.map(f64::to_bits), "channel {k}");
                 assert_eq!(bank.run.second_difference_terms, want_terms);
             }
+        }
+    }
+
+    #[test]
+    fn the_basis_sums_give_the_same_bits_in_lanes_and_alone() {
+        // One to nine channels: the basis in the last group's spare lanes at 1, 2, 5, 6 and 9.
+        let moments: Vec<(bool, [u64; 5])> = (1..=9)
+            .map(|channels| {
+                let bank = lane_test_bank(channels, |bank, first, slices| {
+                    bank.feed_block(first, slices).unwrap();
+                });
+                (bank.basis_in_lanes, bank.basis_moments().map(f64::to_bits))
+            })
+            .collect();
+        let in_lanes: Vec<bool> = moments.iter().map(|(in_lanes, _)| *in_lanes).collect();
+        let want = [true, true, false, false, true, true, false, false, true];
+        assert_eq!(in_lanes, want);
+        for (channels, (_, bits)) in (1..).zip(&moments) {
+            assert_eq!(*bits, moments[3].1, "{channels} channels");
         }
     }
 
