@@ -347,6 +347,13 @@ const Y_Y: usize = 3;
 /// each. Every lane does exactly the scalar arithmetic of its channel in sample order (no sum is
 /// reordered, split or fused), so the sums are the bits of summing each channel alone
 /// (`tests::channels_side_by_side_give_the_bits_of_one_channel_at_a_time`).
+///
+/// Cost (issue 17, callgrind, `alc run --bearing soft --freq-rad-s 440 --force-n 350`, five
+/// channels, 35,700 samples fed): [`SyncBank::feed_block`] took 255 instructions a sample when
+/// each channel was summed alone, the basis rotation called the library's `fma` and the
+/// non-finite probe was one chain of adds; 95 with two groups side by side, the basis in the
+/// second group's spare lanes and the AVX2+FMA copy. `engine/examples/measure_cost.rs` runs the
+/// same feed alone.
 const LANES: usize = 4;
 
 /// The running sums of [`LANES`] channels (the bank's channels `LANES·g` to `LANES·g + LANES − 1`
