@@ -310,8 +310,8 @@ pub struct Measurement {
     /// a staged procedure's probe, uncontrolled and identification stages; see [`Staging`]).
     pub excitation_fraction: f64,
     /// The largest amplitude at ω of the gap sensors' phasors, in metres: the housing's motion
-    /// at the sensors. Fitted only under a staged procedure (`None` otherwise, or where the
-    /// plant gives no gap readings).
+    /// at the sensors. Fitted only in a staged procedure's probe (`None` otherwise, or where
+    /// the plant gives no gap readings).
     pub gap_amplitude_m: Option<f64>,
 }
 
@@ -1012,7 +1012,8 @@ impl Sequence {
             chans.push(&b.shaker_force_n[EXCITATION][o..t]);
             chans.push(&rel);
             chans.push(truth);
-            if self.cfg.staging.is_some() {
+            // The gap sensors where the window's bank fits them (a staged run's probe).
+            if self.bank.as_ref().map(SyncBank::channels) == Some(chans.len() + GAPS) {
                 chans.extend(b.gap_m.iter().map(|g| &g[o..t]));
             }
             if let Some(bank) = self.bank.as_mut()
@@ -1064,10 +1065,11 @@ impl Sequence {
         vec![]
     }
 
-    /// Channels fitted in a window: the accelerometers, [`EXTRA`], and under a staged
-    /// procedure the gap sensors.
+    /// Channels fitted in a window: the accelerometers, [`EXTRA`], and in a staged run's probe
+    /// the gap sensors (only the probe's excursion reads them; fitted in every stage they cost a
+    /// third group of four channels in every window, about 3 % of a staged campaign's CPU).
     fn channels(&self) -> usize {
-        let gaps = if self.cfg.staging.is_some() { GAPS } else { 0 };
+        let gaps = if self.probing { GAPS } else { 0 };
         self.accelerometers + EXTRA + gaps
     }
 
