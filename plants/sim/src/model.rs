@@ -256,8 +256,6 @@ pub fn discretize(
 pub trait Stepper: Clone + Send + 'static {
     /// Builds the stepper from the continuous model at a test frequency.
     fn new(a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) -> Self;
-    /// Recomputes the sinusoidal input columns for a new test frequency (Φ is unchanged).
-    fn set_frequency(&mut self, a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64);
     /// State `i` in physical order (see the module doc).
     fn get(&self, i: usize) -> f64;
     /// Where physical state `i` sits in [`Stepper::raw`].
@@ -287,12 +285,6 @@ impl Stepper for DenseStepper {
             gam: SMatrix::from_fn(|i, j| gam[(i, j)]),
             x: SMatrix::zeros(),
         }
-    }
-
-    fn set_frequency(&mut self, a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) {
-        let x = self.x;
-        *self = Self::new(a, b, freq_rad_s, dt_s);
-        self.x = x;
     }
 
     fn get(&self, i: usize) -> f64 {
@@ -546,12 +538,6 @@ impl Stepper for BlockStepper {
         Self::build(a, b, freq_rad_s, dt_s)
     }
 
-    fn set_frequency(&mut self, a: &DMatrix<f64>, b: &DMatrix<f64>, freq_rad_s: f64, dt_s: f64) {
-        let x = *self.raw();
-        *self = Self::build(a, b, freq_rad_s, dt_s);
-        self.x[..STATES].copy_from_slice(&x);
-    }
-
     #[inline]
     fn get(&self, i: usize) -> f64 {
         self.x[usize::from(self.perm[i])]
@@ -644,12 +630,10 @@ mod tests {
         let first: BlockStepper = model.stepper(650.0);
         let mut cached: BlockStepper = model.stepper(650.0);
         let mut fresh = BlockStepper::new(&model.a, &model.b, 650.0, dt);
-        let mut moved = BlockStepper::new(&model.a, &model.b, 0.0, dt);
-        moved.set_frequency(&model.a, &model.b, 650.0, dt);
         let mut other: BlockStepper = model.stepper(120.0);
         let x0: [f64; STATES] = std::array::from_fn(|i| (i as f64 * 0.37).sin() * 1e-5);
         let u: [f64; INPUTS] = std::array::from_fn(|q| (q as f64 * 0.11).cos());
-        for s in [&mut cached, &mut fresh, &mut moved, &mut other] {
+        for s in [&mut cached, &mut fresh, &mut other] {
             s.set_state(&x0);
             for _ in 0..100 {
                 s.step(&u);
@@ -658,7 +642,6 @@ mod tests {
         for i in 0..STATES {
             assert_eq!(first.get(i), 0.0, "a cached stepper starts at rest");
             assert_eq!(cached.get(i).to_bits(), fresh.get(i).to_bits(), "state {i}");
-            assert_eq!(moved.get(i).to_bits(), fresh.get(i).to_bits(), "state {i}");
         }
         // Another frequency is another stepper (its sinusoidal inputs differ).
         assert!((0..STATES).any(|i| other.get(i).to_bits() != fresh.get(i).to_bits()));

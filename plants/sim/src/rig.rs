@@ -1010,8 +1010,8 @@ impl<S: Stepper> SimRig<S> {
             NotchChoice::none()
         };
         let dt = self.model.rig.dt_s();
-        // `Stepper::set_frequency` with the model's stepper at the new frequency: the state
-        // carried over, Φ and Γ from the cache.
+        // The model's stepper at the new frequency (Φ and Γ from its cache), the state carried
+        // over.
         let state: [f64; STATES] = std::array::from_fn(|i| self.stepper.get(i));
         self.stepper = self.model.stepper::<S>(freq_rad_s);
         self.stepper.set_state(&state);
