@@ -259,6 +259,8 @@ pub fn run_budget(
             .collect();
         let flat: Vec<Outcome> = jobs
             .par_iter()
+            // One run a job, as in a campaign (see `campaign::run`).
+            .with_max_len(1)
             .map(|(s, p)| {
                 let model = &models[*s][p.bearing];
                 let spec = run_spec(&campaign, p, &tables, true);

@@ -658,7 +658,11 @@ where
             }
         }
         let ran = std::sync::atomic::AtomicUsize::new(0);
-        todo.par_iter().for_each(|p| {
+        // One run a job: rayon's default splitting leaves pieces of up to a quarter of the
+        // list to run one after another on one thread, which a thread that has run out of work
+        // cannot take a share of. Runs take 1-20 s of plant time each, so that piece left one
+        // of two cores idle for the last 15 s of a 50 s campaign.
+        todo.par_iter().with_max_len(1).for_each(|p| {
             if stop.load(Ordering::Relaxed) {
                 return;
             }
