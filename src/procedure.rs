@@ -35,7 +35,7 @@
 
 use std::path::{Path, PathBuf};
 
-use alc_engine::adaptive::{InfluenceUpdate, StopRule};
+use alc_engine::adaptive::{Identification, InfluenceUpdate, StopRule};
 use alc_engine::run::{ClassRule, Procedure, TestPlan};
 use alc_engine::sequence::{SettleConfig, Staging};
 use alc_sim::profile::{ErrorModel, ProfileError, profiles_dir};
@@ -81,6 +81,7 @@ pub enum ProcedureError {
 struct RawProcedure {
     name: String,
     influence_update: String,
+    identification: Option<String>,
     max_iterations: u32,
     max_attempts: u32,
     classes: String,
@@ -127,6 +128,8 @@ pub struct ProcedureProfile {
     /// Where the profile came from.
     pub source: PathBuf,
     pub influence_update: InfluenceUpdate,
+    /// How T̂ is identified (key `identification`, "real" where left out).
+    pub identification: Identification,
     pub stop: StopSpec,
     pub max_iterations: u32,
     pub max_attempts: u32,
@@ -276,6 +279,18 @@ impl ProcedureProfile {
                 ("secant", InfluenceUpdate::Secant),
             ],
         )?;
+        let identification = match &raw.identification {
+            None => Identification::Real,
+            Some(name) => one_of(
+                path,
+                "identification",
+                name,
+                &[
+                    ("real", Identification::Real),
+                    ("complex", Identification::Complex),
+                ],
+            )?,
+        };
         let classes = one_of(
             path,
             "classes",
@@ -326,6 +341,7 @@ impl ProcedureProfile {
             name: raw.name,
             source: path.to_path_buf(),
             influence_update,
+            identification,
             stop,
             max_iterations: in_range(path, "max_iterations", raw.max_iterations, 100)?,
             max_attempts: in_range(path, "max_attempts", raw.max_attempts, 10)?,
@@ -347,6 +363,7 @@ impl ProcedureProfile {
         Procedure {
             name: self.name.clone(),
             influence_update: self.influence_update,
+            identification: self.identification,
             stop,
             max_iterations: self.max_iterations,
             max_attempts: self.max_attempts,
@@ -471,7 +488,7 @@ mod tests {
     /// `alc-strict` is `alc` with the stricter settle test and the staged excitation, and both
     /// reach the plan.
     #[test]
-    fn the_strict_profile_differs_from_alc_only_in_its_settle_test_and_staging() {
+    fn the_strict_profile_differs_from_alc_only_in_its_settle_test_staging_and_identification() {
         let alc = ProcedureProfile::by_name("alc").unwrap();
         let strict = ProcedureProfile::by_name("alc-strict").unwrap();
         let mut p = strict.procedure(None);
@@ -483,6 +500,9 @@ mod tests {
         assert_eq!(p.staging, Some(staging));
         assert_eq!(alc.procedure(None).staging, None);
         p.staging = None;
+        assert_eq!(p.identification, Identification::Complex);
+        assert_eq!(alc.procedure(None).identification, Identification::Real);
+        p.identification = Identification::Real;
         assert_eq!(p, alc.procedure(None));
         assert_eq!(strict.test_plan(None, 1.0).procedure.staging, Some(staging));
         assert_eq!(
@@ -508,6 +528,8 @@ mod tests {
         let errors = alc_sim::profile::resolve("errors", "thesis-table2");
         let proc = p.procedure_with(Some(&errors)).unwrap();
         assert_eq!(proc.influence_update, InfluenceUpdate::Fixed);
+        // Eq. 4.24-4.27's two test forces: the key left out.
+        assert_eq!(proc.identification, Identification::Real);
         assert_eq!(proc.stop, StopRule::Absolute { accel_m_s2: 0.005 });
         assert_eq!((proc.max_iterations, proc.max_attempts), (7, 2));
         assert_eq!(proc.classes, ClassRule::Thesis);
@@ -541,6 +563,11 @@ rule = "accelerometer_noise_rms"
                 "\"fixed\"",
                 "\"broyden\"",
                 "key 'influence_update': 'broyden' is not one of 'fixed', 'secant'",
+            ),
+            (
+                "max_iterations = 7",
+                "identification = \"both\"\nmax_iterations = 7",
+                "key 'identification': 'both' is not one of 'real', 'complex'",
             ),
             (
                 "classes = \"thesis\"",

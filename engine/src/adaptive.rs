@@ -5,7 +5,9 @@
 //! 2n real vector of the n accelerometer phasors (real and imaginary part stacked per sensor, in
 //! m/s²) and `u` the 2m real vector of the m cancellation shaker phasors (in N). The influence
 //! matrix is identified by least squares from p ≥ 2m+1 measurements, `T̂ = ΔX ΔUᵀ (ΔU ΔUᵀ)⁻¹`
-//! (eq. 4.24–4.27), and the cancellation is iterated with the weighted least-squares law
+//! (eq. 4.24–4.27), or, with [`Identification::Complex`], from m test forces as the complex n×m
+//! matrix that an LTI rig's response at one frequency is (see [`identify_influence_complex`]),
+//! and the cancellation is iterated with the weighted least-squares law
 //! `u ← u − α (T̂ᵀ W T̂ + R)⁻¹ T̂ᵀ W x` (eq. 4.28–4.29), which is eq. 4.30 for α = 1, W = I, R = 0
 //! and n = m. Between iterations T̂ is refined by the secant (Broyden) update from the last
 //! `(Δu, Δx)` pair unless [`InfluenceUpdate::Fixed`] is chosen; that refinement is what makes a
@@ -156,6 +158,80 @@ pub fn identify_influence(
     Ok(delta_x * delta_u.transpose() * inverse)
 }
 
+/// Identifies the influence matrix as a complex n×m matrix `G` from p ≥ m + 1 measured pairs
+/// `(uᵢ, xᵢ)` (stacked real vectors, as [`identify_influence`] takes them):
+/// `G = ΔX ΔUᴴ (ΔU ΔUᴴ)⁻¹` over the phasor differences, returned as its real 2n×2m
+/// representation ([`real_representation`]).
+///
+/// A rig that is linear and time-invariant answers a cancellation phasor `U` at ω with `G U`
+/// for one complex `G` per sensor and shaker: turning `U` by a phase turns the response by the
+/// same phase. So one test force per shaker identifies what eq. 4.24–4.27 identifies from two
+/// (the second, `j` times the first, adds only that rotation), and an identification costs one
+/// settled stage less per shaker. A rig whose response is not complex-linear (the thesis's
+/// general real model allows it) is then identified only to its complex-linear part; the
+/// adaptation's secant update, which acts on the full real matrix, takes up the rest.
+pub fn identify_influence_complex(
+    controls: &[DVector<f64>],
+    responses: &[DVector<f64>],
+) -> Result<DMatrix<f64>, IdentError> {
+    let shape = |what, expected, got| IdentError::Shape {
+        what,
+        expected,
+        got,
+    };
+    if controls.len() != responses.len() {
+        return Err(shape(
+            "the list of responses",
+            controls.len(),
+            responses.len(),
+        ));
+    }
+    let (Some(first_u), Some(first_x)) = (controls.first(), responses.first()) else {
+        return Err(IdentError::RankDeficient { rank: 0, needed: 0 });
+    };
+    let (dim_u, dim_x) = (first_u.len(), first_x.len());
+    // Stacked phasors: an odd length cannot be one.
+    if dim_u % 2 != 0 {
+        return Err(shape("a control vector", dim_u + 1, dim_u));
+    }
+    if dim_x % 2 != 0 {
+        return Err(shape("a response vector", dim_x + 1, dim_x));
+    }
+    for (u, x) in controls.iter().zip(responses) {
+        if u.len() != dim_u {
+            return Err(shape("a control vector", dim_u, u.len()));
+        }
+        if x.len() != dim_x {
+            return Err(shape("a response vector", dim_x, x.len()));
+        }
+    }
+    let (m, n) = (dim_u / 2, dim_x / 2);
+    let phasor = |v: &DVector<f64>, i: usize| Complex::new(v[2 * i], v[2 * i + 1]);
+    let pairs = controls.len().saturating_sub(1);
+    let delta_u = DMatrix::from_fn(m, pairs, |r, c| {
+        phasor(&controls[c], r) - phasor(&controls[c + 1], r)
+    });
+    let delta_x = DMatrix::from_fn(n, pairs, |r, c| {
+        phasor(&responses[c], r) - phasor(&responses[c + 1], r)
+    });
+    let gram = &delta_u * delta_u.adjoint();
+    let singular = gram.clone().svd(false, false).singular_values;
+    let largest = singular.max();
+    let rank = singular
+        .iter()
+        .filter(|&&value| largest > 0.0 && value > RANK_TOLERANCE * largest)
+        .count();
+    if rank < m {
+        return Err(IdentError::RankDeficient { rank, needed: m });
+    }
+    let inverse = gram
+        .try_inverse()
+        .ok_or(IdentError::RankDeficient { rank, needed: m })?;
+    Ok(real_representation(
+        &(delta_x * delta_u.adjoint() * inverse),
+    ))
+}
+
 /// Returns the control gain `K = (T̂ᵀ W T̂ + R)⁻¹ T̂ᵀ W`, so that one step is `u ← u − α K x`.
 pub fn control_gain(
     influence: &DMatrix<f64>,
@@ -186,6 +262,28 @@ pub fn control_gain(
     }
     let inverse = normal.try_inverse().ok_or(IdentError::SingularControl)?;
     Ok(inverse * weighted)
+}
+
+/// How T̂ is identified from test forces.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Identification {
+    /// Eq. 4.24–4.27: two test forces per shaker (the second `j` times the first), T̂ any real
+    /// 2n×2m matrix (the thesis's).
+    #[default]
+    Real,
+    /// One test force per shaker, T̂ the real form of a complex n×m matrix
+    /// ([`identify_influence_complex`]).
+    Complex,
+}
+
+impl Identification {
+    /// The test forces of one identification with `shakers` shakers.
+    pub fn test_forces(self, shakers: usize) -> usize {
+        match self {
+            Identification::Real => 2 * shakers,
+            Identification::Complex => shakers,
+        }
+    }
 }
 
 /// How T̂ evolves between adaptation iterations.
@@ -259,6 +357,8 @@ pub struct AdaptiveConfig {
     pub retry_scale: f64,
     /// How T̂ evolves between iterations.
     pub influence_update: InfluenceUpdate,
+    /// How T̂ is identified: two test forces per shaker or one.
+    pub identification: Identification,
 }
 
 impl AdaptiveConfig {
@@ -282,6 +382,7 @@ impl AdaptiveConfig {
             retry_rotation_deg: 45.0,
             retry_scale: 1.5,
             influence_update: InfluenceUpdate::Secant,
+            identification: Identification::Real,
         }
     }
 
@@ -430,7 +531,8 @@ impl OutcomeClass {
 /// The kind of a measured stage.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum StageKind {
-    /// A point of an identification: its base (step 0) or a test force (steps 1..=2m).
+    /// A point of an identification: its base (step 0) or a test force (steps 1..=2m, or 1..=m
+    /// with [`Identification::Complex`]).
     Identify,
     /// An adaptation iteration (steps 1..); step 0 is the start point when T̂ was given.
     Adapt,
@@ -711,7 +813,11 @@ impl AdaptiveController {
                 controls.extend(probes);
                 let mut measured = vec![base_x.clone()];
                 measured.extend(responses);
-                match identify_influence(&controls, &measured) {
+                let identified = match self.config.identification {
+                    Identification::Real => identify_influence(&controls, &measured),
+                    Identification::Complex => identify_influence_complex(&controls, &measured),
+                };
+                match identified {
                     Ok(influence) => Ok(self.begin_adaptation(influence, base_u, base_x)),
                     Err(err) => Ok(self.finish(true, Some(format!("failure to identify: {err}")))),
                 }
@@ -840,9 +946,10 @@ impl AdaptiveController {
         // The second direction is the first times j, exactly, so the first set lies on the axes.
         let first_direction = Complex::from_polar(delta_n, rotation_rad);
         let directions = [first_direction, first_direction * Complex::i()];
-        let mut probes = Vec::with_capacity(2 * config.shakers);
+        let per_shaker = config.identification.test_forces(1);
+        let mut probes = Vec::with_capacity(config.identification.test_forces(config.shakers));
         for shaker in 0..config.shakers {
-            for direction in directions {
+            for &direction in &directions[..per_shaker] {
                 let mut probe = base_u.clone();
                 probe[2 * shaker] += direction.re;
                 probe[2 * shaker + 1] += direction.im;
@@ -1078,6 +1185,78 @@ mod tests {
         let want = -Complex::new(20.0, -15.0) / plant_gain();
         assert!((real_to_phasors(&outcome.u)[0] - want).norm() < 1e-10 * want.norm());
         assert_eq!(count(&outcome, StageKind::Identify), 0);
+    }
+
+    /// Two sensors, one shaker: a complex 2 × 1 influence, the free housing's at two points.
+    fn two_sensor_gain() -> DMatrix<Complex<f64>> {
+        DMatrix::from_column_slice(
+            2,
+            1,
+            &[
+                Complex::from_polar(0.08, -0.5),
+                Complex::from_polar(0.05, 2.0),
+            ],
+        )
+    }
+
+    #[test]
+    fn one_test_force_a_shaker_identifies_a_complex_influence() {
+        let g = two_sensor_gain();
+        let t = real_representation(&g);
+        let x0 = DVector::from_vec(vec![20.0, -15.0, 3.0, 7.0]);
+        let base = DVector::from_vec(vec![40.0, -10.0]);
+        let probe = DVector::from_vec(vec![40.0 + 25.0, -10.0 + 10.0]);
+        let controls = [base.clone(), probe.clone()];
+        let responses = [&t * &base + &x0, &t * &probe + &x0];
+        let found = identify_influence_complex(&controls, &responses).unwrap();
+        assert!((&found - &t).norm() < 1e-13 * t.norm(), "{found}");
+        // The real identification of eq. 4.24-4.27 cannot from one test force: it needs two.
+        assert_eq!(
+            identify_influence(&controls, &responses),
+            Err(IdentError::RankDeficient { rank: 1, needed: 2 })
+        );
+        // No test force at all, and phasors of odd length, are refused.
+        assert_eq!(
+            identify_influence_complex(&[base.clone(), base.clone()], &responses),
+            Err(IdentError::RankDeficient { rank: 0, needed: 1 })
+        );
+        let odd = DVector::from_vec(vec![1.0, 2.0, 3.0]);
+        assert!(matches!(
+            identify_influence_complex(&controls, &[odd.clone(), odd]),
+            Err(IdentError::Shape {
+                what: "a response vector",
+                expected: 4,
+                got: 3
+            })
+        ));
+    }
+
+    #[test]
+    fn the_complex_identification_takes_one_stage_and_converges_as_the_real_one() {
+        let t = real_representation(&two_sensor_gain());
+        // A response the shaker can cancel exactly (u = [-250, 125] N), so both stop at the floor.
+        let x0 = &t * DVector::from_vec(vec![250.0, -125.0]);
+        let mut results = Vec::new();
+        for identification in [Identification::Real, Identification::Complex] {
+            let mut config = AdaptiveConfig::new(2, 1, HOUSING_MASS_KG);
+            config.identification = identification;
+            let mut c = controller(config);
+            let step = c.start(&x0, 1e-6).unwrap();
+            let outcome = drive(&mut c, step, linear(t.clone(), x0.clone()), 1e-6);
+            assert_eq!(outcome.class, OutcomeClass::Strong, "{identification:?}");
+            assert_eq!(
+                // The base (step 0) and the test forces.
+                count(&outcome, StageKind::Identify),
+                1 + identification.test_forces(1),
+                "{identification:?}"
+            );
+            results.push(outcome.u);
+        }
+        // Both reach the cancellation.
+        let want = DVector::from_vec(vec![-250.0, 125.0]);
+        for u in &results {
+            assert!((u - &want).norm() < 1e-6 * want.norm(), "{u}");
+        }
     }
 
     #[test]

@@ -8,7 +8,9 @@ use std::time::{Duration, Instant};
 
 use alc_plant::{CommandKind, LimitError, Plant, PlantError, SampleBlock};
 
-use crate::adaptive::{AdaptiveConfig, InfluenceUpdate, OutcomeClass, StageKind, StopRule};
+use crate::adaptive::{
+    AdaptiveConfig, Identification, InfluenceUpdate, OutcomeClass, StageKind, StopRule,
+};
 use crate::link::CommandLink;
 use crate::measure::{Phasor, SyncWindow};
 use crate::record::{
@@ -58,6 +60,8 @@ pub struct Procedure {
     pub name: String,
     /// Fixed T̂ (eq. 4.30 as the thesis ran it) or the secant update.
     pub influence_update: InfluenceUpdate,
+    /// How T̂ is identified: two test forces per shaker (eq. 4.24–4.27) or one.
+    pub identification: Identification,
     /// When an attempt has converged.
     pub stop: StopRule,
     /// The most adaptation iterations per identification attempt.
@@ -79,6 +83,7 @@ impl Procedure {
         Procedure {
             name: "alc".into(),
             influence_update: InfluenceUpdate::Secant,
+            identification: Identification::Real,
             stop: StopRule::NoiseFloor { factor: 3.0 },
             max_iterations: 7,
             max_attempts: 2,
@@ -155,6 +160,7 @@ impl TestPlan {
         adaptive.max_iterations = self.procedure.max_iterations;
         adaptive.max_attempts = self.procedure.max_attempts;
         adaptive.influence_update = self.procedure.influence_update;
+        adaptive.identification = self.procedure.identification;
         adaptive.stop = self.procedure.stop;
         adaptive.shaker_limit_n = shaker_limit_n;
         SequenceConfig {

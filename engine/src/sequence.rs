@@ -7,6 +7,8 @@
 //!   └──── set test point ◀── Report / Aborted ◀── abort (all-stop) ◀──────┘
 //! ```
 //!
+//! (Identify 1..m with [`Identification::Complex`](crate::adaptive::Identification::Complex).)
+//!
 //! On a plant that is landed at the start, `Settle` begins with its lift-off part: levitate,
 //! wait until the housing floats, then excite.
 //!

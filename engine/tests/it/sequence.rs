@@ -12,7 +12,9 @@ use std::collections::VecDeque;
 use std::f64::consts::PI;
 use std::time::Duration;
 
-use alc_engine::adaptive::{InfluenceUpdate, OutcomeClass, StageKind, StopRule, real_to_phasors};
+use alc_engine::adaptive::{
+    Identification, InfluenceUpdate, OutcomeClass, StageKind, StopRule, real_to_phasors,
+};
 use alc_engine::link::CommandLink;
 use alc_engine::measure::{MeasureError, Phasor};
 use alc_engine::run::{self, ClassRule, EngineError, Procedure, TestPlan};
@@ -1542,6 +1544,7 @@ fn thesis_procedure(stop_m_s2: f64) -> Procedure {
     Procedure {
         name: "thesis".into(),
         influence_update: InfluenceUpdate::Fixed,
+        identification: Identification::Real,
         stop: StopRule::Absolute {
             accel_m_s2: stop_m_s2,
         },
