@@ -15,7 +15,9 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use crate::rejection::{ForceFree, ForceFreeDesign, ForceFreeLanes, REJECTION_STATES};
+use crate::rejection::{
+    ForceFree, ForceFreeDesign, ForceFreeLanes, REJECTION_STATES, SHAKER_INPUTS, ShakerInputs,
+};
 
 /// PID with a first-order filtered derivative, discretized with the bilinear transform.
 #[derive(Debug, Clone, PartialEq)]
@@ -243,12 +245,12 @@ pub const BASE_STATES: usize = 24;
 pub const CONTROLLER_STATES: usize = BASE_STATES + REJECTION_STATES;
 
 impl PairControllers {
-    /// Control currents for gap errors `error_m`; the second value says whether a slew limit
-    /// acted.
+    /// Control currents for gap errors `error_m`, with the shakers' commanded forces `shakers`
+    /// for the rejection's feedforward; the second value says whether a slew limit acted.
     #[inline(always)]
-    pub fn step(&mut self, error_m: [f64; 4]) -> ([f64; 4], bool) {
+    pub fn step(&mut self, error_m: [f64; 4], shakers: &ShakerInputs) -> ([f64; 4], bool) {
         let e = remove_component(error_m, self.twist);
-        let inject = self.rejection_step();
+        let inject = self.rejection_step(shakers);
         let mut out = [0.0; 4];
         let mut slewed = false;
         for i in 0..4 {
@@ -264,10 +266,11 @@ impl PairControllers {
         (out, slewed)
     }
 
-    /// The linear part of [`Self::step`].
+    /// The linear part of [`Self::step`], the shakers off (the stability analysis's loop: the
+    /// feedforward is an input of it, not a part).
     pub fn step_linear(&mut self, error_m: [f64; 4]) -> [f64; 4] {
         let e = remove_component(error_m, self.twist);
-        let inject = self.rejection_step();
+        let inject = self.rejection_step(&[0.0; SHAKER_INPUTS]);
         let mut out = [0.0; 4];
         for i in 0..4 {
             let u = self.pid[i].step(e[i], e[i]);
@@ -283,11 +286,11 @@ impl PairControllers {
     /// The rejection's currents for this sample, from the previous sample's gap errors and
     /// delivered currents (the force the magnets made over the last step).
     #[inline(always)]
-    fn rejection_step(&mut self) -> Option<[f64; 4]> {
+    fn rejection_step(&mut self, shakers: &ShakerInputs) -> Option<[f64; 4]> {
         let r = self.rejection.as_mut()?;
         let prev_error_m = std::array::from_fn(|i| self.pid[i].prev_error_m);
         let current_a = std::array::from_fn(|i| self.amp[i].output_a);
-        Some(r.step(&prev_error_m, &current_a))
+        Some(r.step(&prev_error_m, &current_a, shakers))
     }
 
     /// Installs the rejection `design` (or none), started from the present state: no current at
@@ -398,14 +401,20 @@ pub struct PairBank<R: Rejector = ()> {
 pub trait Rejector: Clone {
     /// The currents to add to the four notch outputs this sample, from the last gap errors
     /// (twist removed) and delivered control currents; `None` without a rejection.
-    fn currents(&mut self, prev_error_m: &[f64; 4], current_a: &[f64; 4]) -> Option<[f64; 4]>;
+    /// `shakers`: the shakers' commanded forces this sample, for the rejection's feedforward.
+    fn currents(
+        &mut self,
+        prev_error_m: &[f64; 4],
+        current_a: &[f64; 4],
+        shakers: &ShakerInputs,
+    ) -> Option<[f64; 4]>;
     /// Puts this rejection (its state) back into the controllers it was taken from.
     fn put(&self, c: &mut PairControllers);
 }
 
 impl Rejector for () {
     #[inline(always)]
-    fn currents(&mut self, _: &[f64; 4], _: &[f64; 4]) -> Option<[f64; 4]> {
+    fn currents(&mut self, _: &[f64; 4], _: &[f64; 4], _: &ShakerInputs) -> Option<[f64; 4]> {
         None
     }
 
@@ -416,8 +425,13 @@ impl Rejector for () {
 
 impl Rejector for ForceFreeLanes {
     #[inline(always)]
-    fn currents(&mut self, prev_error_m: &[f64; 4], current_a: &[f64; 4]) -> Option<[f64; 4]> {
-        Some(self.step(prev_error_m, current_a))
+    fn currents(
+        &mut self,
+        prev_error_m: &[f64; 4],
+        current_a: &[f64; 4],
+        shakers: &ShakerInputs,
+    ) -> Option<[f64; 4]> {
+        Some(self.step(prev_error_m, current_a, shakers))
     }
 
     fn put(&self, c: &mut PairControllers) {
@@ -466,10 +480,12 @@ impl<R: Rejector> PairBank<R> {
 
     /// [`PairControllers::step`] of the four pairs at once.
     #[inline(always)]
-    pub fn step(&mut self, error_m: [f64; 4]) -> ([f64; 4], bool) {
+    pub fn step(&mut self, error_m: [f64; 4], shakers: &ShakerInputs) -> ([f64; 4], bool) {
         let e = remove_component(error_m, self.twist);
         // The rejection reads the last errors and delivered currents, before this sample's.
-        let inject = self.rejection.currents(&self.prev_error_m, &self.output_a);
+        let inject = self
+            .rejection
+            .currents(&self.prev_error_m, &self.output_a, shakers);
         let mut slewed = false;
         for (i, &e) in e.iter().enumerate() {
             // Pid::step
@@ -509,7 +525,14 @@ mod tests {
         rig.control.rejection = Rejection::ForceFree;
         let b = BearingConfig::load(&dir.join("bearings/soft.toml")).unwrap();
         let m = crate::RigModel::new(rig, b, None).unwrap();
-        m.notch_for(650.0).unwrap().rejection.unwrap()
+        let d = m.notch_for(650.0).unwrap().rejection.unwrap();
+        // As the rig installs it, with its feedforward (the pre-flight's design has none).
+        let op = crate::stability::OperatingPoint::nominal(&m);
+        let d = crate::rejection::at_operating_point(&m, &d, &Default::default(), &op)
+            .unwrap()
+            .unwrap();
+        assert!(d.feedforward_a_n().iter().flatten().any(|k| *k != 0.0));
+        d
     }
 
     /// The bank against the pair controllers it was taken from, bit for bit, without and with
@@ -553,8 +576,11 @@ mod tests {
             let e = std::array::from_fn(|i| {
                 4e-5 * (650.0 * t + i as f64).sin() + if k % 700 < 5 { 2e-4 } else { 0.0 }
             });
-            let (a, sa) = c.step(e);
-            let (b, sb) = bank.step(e);
+            // Shakers at 650 rad/s, 300 N and 80 N, for the rejection's feedforward.
+            let (sn, cs) = (650.0 * t).sin_cos();
+            let shakers = [300.0 * cs, -300.0 * sn, 80.0 * cs, -80.0 * sn];
+            let (a, sa) = c.step(e, &shakers);
+            let (b, sb) = bank.step(e, &shakers);
             assert_eq!(a.map(f64::to_bits), b.map(f64::to_bits), "step {k}");
             assert_eq!(sa, sb, "step {k}");
             slews += usize::from(sa);

@@ -37,6 +37,23 @@
 //! (the soft bearing at 205–440 rad/s, where the housing's own mode near ω decays at 3.5 1/s);
 //! where none is stable, the profile is refused naming `control.rejection`.
 //!
+//! The loop also takes the shakers' commanded forces forward (issue 16 item 5, issue 17 item 6):
+//! the controller that generates the shakers' sinusoids knows them, and in steady state the
+//! added current at ω is a linear function of them, `I = −T⁻¹ T_s S` (`T_s`: the loop's response
+//! at ω from each shaker's force phasor to the estimated force, with the rejection open). The
+//! rig adds that current as the shakers' forces change, so the phasors `B` start each change at
+//! their steady state and only trim what the linearization misses. The steady state is the
+//! loop's own (the integrator at ω still drives the estimated force to zero); what changes is
+//! the transient. Beside the soft bearing's rocking modes (housing tilt about y with x, 284
+//! rad/s, and about x with y, 360 rad/s, decaying at 3.5 and 4.5 1/s with the PID alone) the
+//! rejection's own poles at 205–440 rad/s decay at only 1.6–3.3 1/s, and without the feedforward
+//! every change of the shakers' forces rang in those poles for seconds: a soft 300 rad/s run
+//! took 14.9 s of plant time, with it 8.4 s (the thesis campaign: 68,948 s to 52,811 s, the same
+//! failures). On a real rig `T_s` would be measured at each frequency as `T` would (the
+//! converged rejection current per newton of shaker force); here both are read off the
+//! linearized loop at the operating point, errors included ([`at_operating_point`]). The
+//! pre-flight's design has no feedforward: it acts as an input of the loop, not on its poles.
+//!
 //! The pre-flight designs at the nominal gaps and bias currents, the linearization of the
 //! stability analysis; on the nominal rig the residual at ω is below 0.001 N/µm (tests below).
 //! A rig whose gap sensors read off (Table 2's ±0.1 mm) is held elsewhere, where the slopes
@@ -50,6 +67,7 @@ use alc_plant::ErrorValues;
 use nalgebra::{Complex, DMatrix};
 
 use crate::control::rigid_basis;
+use crate::model::Input;
 use crate::rig::{RigModel, SimError};
 use crate::stability::{self, NotchChoice, OperatingPoint};
 
@@ -107,7 +125,20 @@ pub struct ForceFreeDesign {
     k_i_n_a: [f64; 4],
     /// Negative stiffness of each pair, in N/m, at that point.
     k_z_n_m: [f64; 4],
+    /// The feedforward from the shakers' commanded forces to the pairs' added currents, in A/N:
+    /// `feedforward[p][q]` for pair `p` and shaker input `q` (see [`ShakerInputs`]). Zero in an
+    /// open structure and in the pre-flight's design; [`at_operating_point`] sets it.
+    feedforward: [[f64; SHAKER_INPUTS]; 4],
 }
+
+/// Number of shaker inputs the rejection's feedforward reads (see [`ShakerInputs`]).
+pub const SHAKER_INPUTS: usize = 4;
+
+/// The shakers' commanded forces this sample, in newtons, as the rig's step uses them: for a
+/// shaker commanded `A cos ωt + B sin ωt`, its force `A cos ωt + B sin ωt` and its quadrature
+/// `B cos ωt − A sin ωt` (the force a quarter period later), excitation then cancellation. With
+/// the phasor `S = A − jB` the force is `Re(S e^{jωt})` and the quadrature `−Im(S e^{jωt})`.
+pub type ShakerInputs = [f64; SHAKER_INPUTS];
 
 impl ForceFreeDesign {
     /// The open structure at `freq_rad_s`: the estimate (linearized at the nominal gaps and bias
@@ -140,6 +171,7 @@ impl ForceFreeDesign {
             z_map: std::array::from_fn(|i| std::array::from_fn(|j| fit[(i, j)])),
             k_i_n_a: op.k_i_n_a,
             k_z_n_m: op.k_z_n_m,
+            feedforward: [[0.0; SHAKER_INPUTS]; 4],
         }
     }
 
@@ -165,6 +197,29 @@ impl ForceFreeDesign {
             gain: std::array::from_fn(|r| std::array::from_fn(|c| g[(r, c)])),
             ..*self
         })
+    }
+
+    /// This design with the feedforward `k`: `k[c][s]`, the added current phasor of rigid channel
+    /// `c` per newton of shaker `s`'s force phasor (excitation, cancellation), in A/N.
+    pub fn with_feedforward(&self, k: &[[Complex<f64>; 2]; 3]) -> Self {
+        // Channel c's current Re(Σ_s k[c][s] S_s e^{jωt}) = Σ_s Re k · force_s + Im k · quad_s.
+        let channel = |c: usize, q: usize| {
+            let g = k[c][q / 2];
+            if q.is_multiple_of(2) { g.re } else { g.im }
+        };
+        let feedforward = std::array::from_fn(|p| {
+            std::array::from_fn(|q| (0..3).map(|c| self.basis[p][c] * channel(c, q)).sum())
+        });
+        ForceFreeDesign {
+            feedforward,
+            ..*self
+        }
+    }
+
+    /// The feedforward, in A/N: pair `p`'s added current per newton of shaker input `q`
+    /// (`[p][q]`, see [`ShakerInputs`]).
+    pub fn feedforward_a_n(&self) -> &[[f64; SHAKER_INPUTS]; 4] {
+        &self.feedforward
     }
 
     /// The estimated force of each rigid channel from the gap errors and delivered currents.
@@ -218,9 +273,14 @@ impl ForceFree {
     /// errors (twist removed) and delivered control currents. The arithmetic is
     /// [`ForceFreeLanes::step`]'s, the one the rig's step loop runs, so the stability analysis,
     /// which reads the closed loop off this step, sees exactly the loop the rig runs.
-    pub fn step(&mut self, prev_error_m: &[f64; 4], current_a: &[f64; 4]) -> [f64; 4] {
+    pub fn step(
+        &mut self,
+        prev_error_m: &[f64; 4],
+        current_a: &[f64; 4],
+        shakers: &ShakerInputs,
+    ) -> [f64; 4] {
         let mut lanes = ForceFreeLanes::new(self);
-        let out = lanes.step(prev_error_m, current_a);
+        let out = lanes.step(prev_error_m, current_a, shakers);
         lanes.put(self);
         out
     }
@@ -273,6 +333,8 @@ pub struct ForceFreeLanes {
     gain_re: [[f64; 4]; 3],
     gain_im: [[f64; 4]; 3],
     rotation: Complex<f64>,
+    /// `feedforward_cols[q][p]`: pair `p`'s current per newton of shaker input `q`.
+    feedforward_cols: [[f64; 4]; SHAKER_INPUTS],
     phasor_re: [f64; 4],
     phasor_im: [f64; 4],
     last_force_n: [f64; 4],
@@ -295,6 +357,7 @@ impl ForceFreeLanes {
             gain_re: std::array::from_fn(|j| lane3(&|row| d.gain[row][j].re)),
             gain_im: std::array::from_fn(|j| lane3(&|row| d.gain[row][j].im)),
             rotation: d.rotation,
+            feedforward_cols: std::array::from_fn(|q| std::array::from_fn(|p| d.feedforward[p][q])),
             phasor_re: lane3(&|c| r.phasor[c].re),
             phasor_im: lane3(&|c| r.phasor[c].im),
             last_force_n: lane3(&|c| r.last_force_n[c]),
@@ -315,7 +378,12 @@ impl ForceFreeLanes {
     /// about 100 more instructions a step (callgrind).
     #[inline(always)]
     #[allow(clippy::needless_range_loop)]
-    pub fn step(&mut self, prev_error_m: &[f64; 4], current_a: &[f64; 4]) -> [f64; 4] {
+    pub fn step(
+        &mut self,
+        prev_error_m: &[f64; 4],
+        current_a: &[f64; 4],
+        shakers: &ShakerInputs,
+    ) -> [f64; 4] {
         // ForceFreeDesign::channel_forces: each pair's z (a sum from its first term, as
         // `Iterator::sum` adds to −0) and force, then the channels' sums from +0 in pair order.
         let e = prev_error_m;
@@ -341,6 +409,10 @@ impl ForceFreeLanes {
             let mut acc = self.basis_cols[0][i] * self.phasor_re[0];
             for c in 1..3 {
                 acc += self.basis_cols[c][i] * self.phasor_re[c];
+            }
+            // The feedforward of the shakers' forces.
+            for q in 0..SHAKER_INPUTS {
+                acc += self.feedforward_cols[q][i] * shakers[q];
             }
             *o = acc;
         }
@@ -385,24 +457,72 @@ pub fn loop_response(
     errors: &ErrorValues,
     op: &OperatingPoint,
 ) -> Result<Option<DMatrix<Complex<f64>>>, SimError> {
+    Ok(open_responses(model, open, errors, op, false)?.map(|(t, _)| t))
+}
+
+type ComplexMatrix = DMatrix<Complex<f64>>;
+
+/// [`loop_response`], and with `shakers` the response at ω from each shaker's commanded force
+/// phasor to the estimated channel forces (3 × 2: excitation, cancellation; the shakers'
+/// force gains of `errors` included, the sinusoid integrated over each step as the rig's
+/// stepper does).
+fn open_responses(
+    model: &RigModel,
+    open: &ForceFreeDesign,
+    errors: &ErrorValues,
+    op: &OperatingPoint,
+    shakers: bool,
+) -> Result<Option<(ComplexMatrix, ComplexMatrix)>, SimError> {
     let w = open.freq_rad_s;
+    let dt = model.rig.dt_s();
     let cl = closed_loop_with(model, open, errors, op)?;
     let n = cl.m.nrows();
     // The rejection's states are the last ones of the closed loop.
     let r0 = n - REJECTION_STATES;
     let phasor_states = r0..r0 + 6;
     let keep: Vec<usize> = (0..n).filter(|i| !phasor_states.contains(i)).collect();
-    let z = Complex::from_polar(1.0, w * model.rig.dt_s());
+    let z = Complex::from_polar(1.0, w * dt);
     let ns = keep.len();
     let a = DMatrix::from_fn(ns, ns, |i, j| {
         let d = if i == j { z } else { Complex::new(0.0, 0.0) };
         d - Complex::new(cl.m[(keep[i], keep[j])], 0.0)
     });
-    // The added current of channel c is the real part of its phasor.
-    let inputs = DMatrix::from_fn(ns, 3, |i, c| Complex::new(cl.m[(keep[i], r0 + 2 * c)], 0.0));
+    // The added current of channel c is the real part of its phasor; then the shakers' columns:
+    // a force Re(S e^{jωt}) enters the step as Γ_cos Re(S e^{jωt}) + Γ_sin Re(jS e^{jωt}).
+    let gam = shakers.then(|| crate::model::discretize(&model.a, &model.b, w, dt).1);
+    let columns = if shakers { 5 } else { 3 };
+    let inputs = DMatrix::from_fn(ns, columns, |i, c| {
+        let row = keep[i];
+        match (c, &gam) {
+            (0..3, _) => Complex::new(cl.m[(row, r0 + 2 * c)], 0.0),
+            (_, Some(g)) if row < cl.n_plant => {
+                let (cos, sin, gain) = if c == 3 {
+                    (
+                        Input::ExcitationCos,
+                        Input::ExcitationSin,
+                        errors.shaker_force_gain[0],
+                    )
+                } else {
+                    (
+                        Input::CancellationCos,
+                        Input::CancellationSin,
+                        errors.shaker_force_gain[1],
+                    )
+                };
+                Complex::new(g[(row, cos as usize)], g[(row, sin as usize)]) * (1.0 + gain)
+            }
+            _ => Complex::new(0.0, 0.0),
+        }
+    });
     // The last-force states take this sample's estimate: their rows are the estimate's rows.
     let outputs = DMatrix::from_fn(3, ns, |c, j| Complex::new(cl.m[(r0 + 6 + c, keep[j])], 0.0));
-    Ok(a.lu().solve(&inputs).map(|x| outputs * x))
+    Ok(a.lu().solve(&inputs).map(|x| {
+        let y = outputs * x;
+        (
+            y.columns(0, 3).into_owned(),
+            y.columns(3, columns - 3).into_owned(),
+        )
+    }))
 }
 
 /// How good a design's poles are: stable first, then the slower of its slowest pole and its
@@ -499,8 +619,9 @@ pub fn choose_force_free(model: &RigModel, freq_rad_s: f64) -> Result<NotchChoic
 
 /// The design `d`, chosen by the pre-flight at the nominal point, carried to a rig with
 /// `errors` that holds its housing at the operating point `op`: the force estimate linearized
-/// at `op`, and the gain inverted again against the loop's response there, with the same rate
-/// and phase. `None` if that response is singular.
+/// at `op`, the gain inverted again against the loop's response there, with the same rate
+/// and phase, and the shakers' feedforward from the loop's response to them there (see the
+/// module documentation). `None` if that response is singular.
 pub fn at_operating_point(
     model: &RigModel,
     d: &ForceFreeDesign,
@@ -508,8 +629,21 @@ pub fn at_operating_point(
     op: &OperatingPoint,
 ) -> Result<Option<ForceFreeDesign>, SimError> {
     let open = ForceFreeDesign::open_at(model, d.freq_rad_s, op);
-    Ok(loop_response(model, &open, errors, op)?
-        .and_then(|t| open.with_gain(&t, d.rate_1_s, d.phase_deg, model.rig.dt_s())))
+    let Some((t, shakers)) = open_responses(model, &open, errors, op, true)? else {
+        return Ok(None);
+    };
+    let Some(with_gain) = open.with_gain(&t, d.rate_1_s, d.phase_deg, model.rig.dt_s()) else {
+        return Ok(None);
+    };
+    // The added currents that hold the estimated force at ω at zero against the shakers'
+    // forces: T I + T_s S = 0.
+    let Some(inv) = t.try_inverse() else {
+        return Ok(None);
+    };
+    let k = -inv * shakers;
+    Ok(Some(with_gain.with_feedforward(&std::array::from_fn(
+        |c| std::array::from_fn(|sh| k[(c, sh)]),
+    ))))
 }
 
 #[cfg(test)]
@@ -674,6 +808,27 @@ mod tests {
     fn whole_periods(w: f64, seconds: f64) -> usize {
         let period = std::f64::consts::TAU / w / 1e-4;
         ((seconds * 1e4 / period).round() * period).round() as usize
+    }
+
+    /// The feedforward of the shakers' forces starts the rejection at its steady state: beside
+    /// the soft bearing's rocking modes, where the rejection's own poles decay at 1.6–2.3 1/s
+    /// (300 and 440 rad/s), the magnets' force at ω 0.3 s after the cancellation shaker comes
+    /// on is already under 2 % of the force today's notch loop makes there (the force the
+    /// rejection has to remove: without the feedforward, 0.3 s leaves e^{-0.3 · 1.6} ≈ 60 % of
+    /// it).
+    #[test]
+    fn the_feedforward_starts_the_rejection_at_its_steady_state() {
+        for w in [300.0, 440.0] {
+            let k0 = 3000;
+            let n = whole_periods(w, 0.2);
+            let at_w = |v: Rejection| {
+                let (force, _) = shaken(model("soft", v), w, 200.0, 0.55);
+                phasor(&force[k0..k0 + n], k0, w).norm()
+            };
+            let (free, notch) = (at_w(Rejection::ForceFree), at_w(Rejection::Notch));
+            assert!(notch > 100.0, "{w} rad/s: the notch loop's force {notch} N");
+            assert!(free < 0.02 * notch, "{w} rad/s: {free} N against {notch} N");
+        }
     }
 
     /// Issue 16 item 7 (a): the magnets' force per µm from the linearized loop's frequency

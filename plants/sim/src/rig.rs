@@ -1280,10 +1280,21 @@ impl<S: Stepper> SimRig<S> {
             for (j, g) in gaps.iter_mut().enumerate().take(gap_draws) {
                 *g += gap_noise_m * normal(n, j);
             }
+            // Shakers (ramped quadrature amplitudes), in the order of `EXC_A` to `CAN_B`: their
+            // commanded forces and quadratures feed the force-free rejection forward.
+            let [ea, eb, est, ca, cb] = if settled {
+                targets
+            } else {
+                self.ramps.map(|r| r.value(k))
+            };
+            let exc_now = ea * c + eb * s;
+            let can_now = ca * c + cb * s;
+            let exc_quad = eb * c - ea * s;
+            let can_quad = cb * c - ca * s;
             let ic = if self.levitating {
                 let r = self.gap_ref.value(k);
                 let e = std::array::from_fn(|i| r - gaps[i]);
-                let (ic, slewed) = bank.step(e);
+                let (ic, slewed) = bank.step(e, &[exc_now, exc_quad, can_now, can_quad]);
                 if slewed {
                     flags.set(StatusFlags::AMPLIFIER_SLEW_LIMITED);
                 }
@@ -1309,14 +1320,6 @@ impl<S: Stepper> SimRig<S> {
             } else {
                 self.generalized_magnets(&fm)
             };
-            // Shakers (ramped quadrature amplitudes), in the order of `EXC_A` to `CAN_B`.
-            let [ea, eb, est, ca, cb] = if settled {
-                targets
-            } else {
-                self.ramps.map(|r| r.value(k))
-            };
-            let exc_now = ea * c + eb * s;
-            let can_now = ca * c + cb * s;
             let u = [
                 1.0,
                 exc_gain * est,
@@ -1324,9 +1327,9 @@ impl<S: Stepper> SimRig<S> {
                 g[1],
                 g[2],
                 exc_gain * exc_now,
-                exc_gain * (eb * c - ea * s),
+                exc_gain * exc_quad,
                 can_gain * can_now,
-                can_gain * (cb * c - ca * s),
+                can_gain * can_quad,
             ];
             out.truth_bearing_force_n[n] = self.derived.bearing_out.at(self.stepper.raw());
             for (ch, g) in out.gap_m.iter_mut().zip(gaps) {
