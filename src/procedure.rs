@@ -101,6 +101,7 @@ struct RawStaging {
 #[serde(deny_unknown_fields)]
 struct RawSettle {
     tolerance: Option<f64>,
+    identification_tolerance: Option<f64>,
     noise_factor: Option<f64>,
 }
 
@@ -150,6 +151,8 @@ pub struct SettleSpec {
     pub tolerance: f64,
     /// Noise floors of the windows' difference, dimensionless.
     pub noise_factor: f64,
+    /// The uncontrolled and identification stages' tolerance, if other than `tolerance`.
+    pub identification_tolerance: Option<f64>,
 }
 
 impl Default for SettleSpec {
@@ -158,6 +161,7 @@ impl Default for SettleSpec {
         SettleSpec {
             tolerance: d.tolerance,
             noise_factor: d.noise_factor,
+            identification_tolerance: d.identification_tolerance,
         }
     }
 }
@@ -377,6 +381,7 @@ impl ProcedureProfile {
         SettleConfig {
             tolerance: self.settle.tolerance,
             noise_factor: self.settle.noise_factor,
+            identification_tolerance: self.settle.identification_tolerance,
             ..SettleConfig::default()
         }
     }
@@ -467,6 +472,10 @@ fn settle_spec(path: &Path, raw: Option<RawSettle>) -> Result<SettleSpec, Proced
     Ok(SettleSpec {
         tolerance: positive("settle.tolerance", raw.tolerance, d.tolerance)?,
         noise_factor: positive("settle.noise_factor", raw.noise_factor, d.noise_factor)?,
+        identification_tolerance: raw
+            .identification_tolerance
+            .map(|v| positive("settle.identification_tolerance", Some(v), v))
+            .transpose()?,
     })
 }
 
@@ -509,13 +518,19 @@ mod tests {
             strict.settle,
             SettleSpec {
                 tolerance: 1e-6,
-                noise_factor: 1.5
+                noise_factor: 1.5,
+                identification_tolerance: Some(1e-3),
             }
         );
         let plan = strict.test_plan(None, 1.0);
         assert_eq!(
             (plan.settle.tolerance, plan.settle.noise_factor),
             (1e-6, 1.5)
+        );
+        assert_eq!(plan.settle.identification_tolerance, Some(1e-3));
+        assert_eq!(
+            alc.test_plan(None, 1.0).settle.identification_tolerance,
+            None
         );
         assert_eq!(plan.settle.max_windows, SettleConfig::default().max_windows);
     }
@@ -568,6 +583,11 @@ rule = "accelerometer_noise_rms"
                 "max_iterations = 7",
                 "identification = \"both\"\nmax_iterations = 7",
                 "key 'identification': 'both' is not one of 'real', 'complex'",
+            ),
+            (
+                "[stop]",
+                "[settle]\nidentification_tolerance = -1.0\n[stop]",
+                "key 'settle.identification_tolerance': '-1' must be a finite positive number",
             ),
             (
                 "classes = \"thesis\"",

@@ -80,6 +80,10 @@ pub struct SettleConfig {
     pub tolerance: f64,
     /// … or by at most this many noise floors of the difference.
     pub noise_factor: f64,
+    /// The tolerance of the uncontrolled and identification stages, if other than `tolerance`.
+    /// Their measurements give T̂, whose error the adaptation's secant update corrects; only the
+    /// adaptive stages' measurements are the result.
+    pub identification_tolerance: Option<f64>,
     /// Windows after which a stage that has not settled fails.
     pub max_windows: u32,
     /// Plant time allowed for the housing to lift off and float after `Start` (counted from the
@@ -107,6 +111,7 @@ impl Default for SettleConfig {
         SettleConfig {
             tolerance: 1e-4,
             noise_factor: 3.0,
+            identification_tolerance: None,
             max_windows: 200,
             lift_off_s: 3.0,
             float_before_excitation_s: 0.5,
@@ -1162,10 +1167,14 @@ impl Sequence {
                     * std::f64::consts::SQRT_2
                     * m.accel_noise_m_s2.max(prev.accel_noise_m_s2);
                 // The probe needs the excursion only to about a percent.
-                let tolerance = if self.probing {
-                    self.cfg.settle.tolerance.max(PROBE_SETTLE_TOLERANCE)
-                } else {
-                    self.cfg.settle.tolerance
+                let tolerance = match self.stage {
+                    _ if self.probing => self.cfg.settle.tolerance.max(PROBE_SETTLE_TOLERANCE),
+                    Stage::Uncontrolled | Stage::Identify { .. } => self
+                        .cfg
+                        .settle
+                        .identification_tolerance
+                        .unwrap_or(self.cfg.settle.tolerance),
+                    _ => self.cfg.settle.tolerance,
                 };
                 diff <= tolerance * scale + floor
             }
@@ -1278,7 +1287,12 @@ impl Sequence {
                 let next = match self.ctrl.pending() {
                     Some((StageKind::Identify, k)) => Stage::Identify {
                         step: k,
-                        of: 2 * self.cfg.adaptive.shakers as u32,
+                        of: self
+                            .cfg
+                            .adaptive
+                            .identification
+                            .test_forces(self.cfg.adaptive.shakers)
+                            as u32,
                     },
                     Some((StageKind::Adapt, k)) => Stage::Adapt { iteration: k },
                     None => Stage::Adapt { iteration: 0 },

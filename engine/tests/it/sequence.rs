@@ -19,7 +19,8 @@ use alc_engine::link::CommandLink;
 use alc_engine::measure::{MeasureError, Phasor};
 use alc_engine::run::{self, ClassRule, EngineError, Procedure, TestPlan};
 use alc_engine::sequence::{
-    AbortCause, Action, Mode, Sequence, SequenceError, SequenceReport, Stage, TestPoint,
+    AbortCause, Action, Mode, Sequence, SequenceError, SequenceReport, SettleConfig, Stage,
+    TestPoint,
 };
 use alc_plant::{BLOCK_LEN, Command, CommandKind, LimitError, Plant, SampleBlock, StatusFlags};
 
@@ -402,6 +403,89 @@ fn first_test_force_sample() -> u64 {
         .map(|r| r.ack.effective_sample)
         .next()
         .expect("a test force")
+}
+
+#[test]
+fn the_identification_tolerance_shortens_only_the_uncontrolled_and_identification_stages() {
+    // τ = 0.2 s: with the default 1e-4 each stage waits for its transient; with 1e-2 for the
+    // uncontrolled and identification stages those are measured sooner and within 1e-2 of the
+    // closed form, the adaptive stages as before within 1e-4, and the run cancels as before.
+    let run = |identification_tolerance: Option<f64>| {
+        check(&Scenario {
+            model: Model {
+                transient_s: 0.2,
+                noise_rms_m_s2: 0.0,
+                ..Model::default()
+            },
+            plan: TestPlan {
+                settle: SettleConfig {
+                    identification_tolerance,
+                    ..SettleConfig::default()
+                },
+                ..TestPlan::default()
+            },
+            ..Scenario::default()
+        })
+    };
+    // Samples from each stage's change to its measurement, and its error against the closed form
+    // relative to the stage's scale (as in the test below).
+    let waits = |t: &Trace| -> Vec<(Stage, u64, f64)> {
+        let r = t.report();
+        let lifted_off = t.plant.lifted_off_at().unwrap();
+        let changes: Vec<_> = t
+            .plant
+            .log
+            .iter()
+            .filter(|r| matches!(r.command.kind, CommandKind::Cancellation { .. }))
+            .collect();
+        let mut previous_m_s2 = f64::INFINITY;
+        r.stages
+            .iter()
+            .enumerate()
+            .map(|(i, (stage, m))| {
+                let CommandKind::Cancellation {
+                    amplitude_n,
+                    phase_deg,
+                } = changes[i].command.kind
+                else {
+                    unreachable!()
+                };
+                let u = Phasor::from_polar(amplitude_n, phase_deg.to_radians());
+                let want = t.plant.steady_at(u)[0];
+                let size = m.accel[0].norm();
+                let scale = size.max(if previous_m_s2.is_finite() {
+                    previous_m_s2
+                } else {
+                    size
+                });
+                previous_m_s2 = size;
+                let from = changes[i].ack.effective_sample.max(lifted_off);
+                (
+                    *stage,
+                    m.first_sample - from,
+                    (m.accel[0] - want).norm() / scale,
+                )
+            })
+            .collect()
+    };
+    let (strict, loose) = (run(None), run(Some(1e-2)));
+    assert_cancels(&strict, 1e-6, "default tolerance");
+    assert_cancels(&loose, 1e-6, "identification tolerance 1e-2");
+    let (strict, loose) = (waits(&strict), waits(&loose));
+    let mut shortened = 0;
+    for ((stage, wait, err), (loose_stage, loose_wait, loose_err)) in strict.iter().zip(&loose) {
+        assert_eq!(stage, loose_stage);
+        assert!(*err <= 1e-4, "{stage:?}: {err:e}");
+        match stage {
+            Stage::Uncontrolled | Stage::Identify { .. } => {
+                assert!(loose_wait <= wait, "{stage:?}: {loose_wait} > {wait}");
+                shortened += usize::from(loose_wait < wait);
+                assert!(*loose_err <= 1e-2, "{stage:?}: {loose_err:e}");
+            }
+            _ => assert!(*loose_err <= 1e-4, "{stage:?}: {loose_err:e}"),
+        }
+    }
+    assert!(shortened >= 2, "{strict:?} against {loose:?}");
 }
 
 #[test]
@@ -1590,6 +1674,43 @@ fn the_thesis_procedure_with_an_exact_influence_converges_in_one_step() {
     assert_eq!(outcome.reason, None);
     assert!(outcome.accel_m_s2 <= 0.005, "{}", outcome.accel_m_s2);
     assert_cancels(&t, 1e-6, "thesis procedure, exact T̂");
+}
+
+#[test]
+fn the_complex_identification_measures_one_test_force_and_converges_in_one_step() {
+    // The synthetic plant is complex-linear (x = G u + x0 per phasor), so one test force
+    // identifies T̂ = T exactly, and the first step cancels x0 as the two of eq. 4.24-4.27 do.
+    for identification in [Identification::Real, Identification::Complex] {
+        let mut procedure = thesis_procedure(0.005);
+        procedure.identification = identification;
+        let t = check(&Scenario {
+            model: Model {
+                noise_rms_m_s2: 0.0,
+                transient_s: 0.02,
+                ..Model::default()
+            },
+            plan: TestPlan {
+                procedure,
+                ..TestPlan::default()
+            },
+            ..Scenario::default()
+        });
+        let r = t.report();
+        assert_eq!(r.class, OutcomeClass::Strong, "{:?}", r.reason);
+        let tests = identification.test_forces(1) as u32;
+        let identify: Vec<Stage> = r
+            .stages
+            .iter()
+            .map(|(s, _)| *s)
+            .filter(|s| matches!(s, Stage::Identify { .. }))
+            .collect();
+        let want: Vec<Stage> = (1..=tests)
+            .map(|step| Stage::Identify { step, of: tests })
+            .collect();
+        assert_eq!(identify, want, "{identification:?}");
+        assert_eq!(r.outcome.as_ref().unwrap().iterations, 1);
+        assert_cancels(&t, 1e-6, "complex identification");
+    }
 }
 
 #[test]
