@@ -680,15 +680,32 @@ rule = "accelerometer_noise_rms"
         let err = ProcedureProfile::by_name("nope").unwrap_err();
         assert_eq!(
             err.to_string(),
-            "unknown procedure 'nope': the valid ones are 'alc', 'alc-strict', 'thesis'"
+            "unknown procedure 'nope': the valid ones are 'alc', 'alc-strict', 'thesis', \
+             'thesis-staged'"
         );
+    }
+
+    /// `thesis-staged` is the thesis's procedure with alc-strict's staged excitation, nothing else.
+    #[test]
+    fn the_staged_thesis_profile_is_the_thesis_procedure_with_the_staging() {
+        let errors = alc_sim::profile::resolve("errors", "thesis-table2");
+        let thesis = ProcedureProfile::by_name("thesis").unwrap();
+        let staged = ProcedureProfile::by_name("thesis-staged").unwrap();
+        let strict = ProcedureProfile::by_name("alc-strict").unwrap();
+        let mut p = staged.procedure_with(Some(&errors)).unwrap();
+        assert_eq!(p.staging, strict.procedure(None).staging);
+        assert!(p.staging.is_some());
+        p.staging = None;
+        p.name = "thesis".into();
+        assert_eq!(p, thesis.procedure_with(Some(&errors)).unwrap());
+        assert_eq!(staged.settle, thesis.settle);
     }
 
     /// A campaign's `procedure` key: default `alc`, a name, and an unknown name refused with
     /// the campaign file, the key and the valid names.
     #[test]
     fn the_campaign_key_selects_the_procedure() {
-        let path = alc_sim::profile::resolve("campaigns", "thesis");
+        let path = alc_sim::profile::resolve("campaigns", "thesis-notch");
         let text = std::fs::read_to_string(&path).unwrap();
         let load = |t: &str| crate::campaign::CampaignProfile::from_toml_str(t, &path);
         let default = load(&text).unwrap();
@@ -715,18 +732,26 @@ rule = "accelerometer_noise_rms"
             err,
             format!(
                 "{}: key 'procedure': unknown procedure 'nope': the valid ones are 'alc', \
-                 'alc-strict', 'thesis'",
+                 'alc-strict', 'thesis', 'thesis-staged'",
                 path.display()
             )
         );
         // The shipped thesis-procedure campaign is the thesis campaign under the thesis's
-        // procedure, with the same runs.
+        // procedure (staged, on the same force-free levitation), with the same runs.
         let shipped = crate::campaign::CampaignProfile::load(&alc_sim::profile::resolve(
             "campaigns",
             "thesis-procedure",
         ))
         .unwrap();
-        assert_eq!(shipped.procedure.name, "thesis");
+        let thesis = crate::campaign::CampaignProfile::load(&alc_sim::profile::resolve(
+            "campaigns",
+            "thesis",
+        ))
+        .unwrap();
+        assert_eq!(shipped.procedure.name, "thesis-staged");
+        assert_eq!(thesis.procedure.name, "alc-strict");
+        assert_eq!(shipped.rejection, thesis.rejection);
+        assert_eq!(shipped.total_runs(), thesis.total_runs());
         assert_eq!(shipped.total_runs(), default.total_runs());
         assert_eq!(shipped.freqs_rad_s, default.freqs_rad_s);
         assert_eq!(shipped.loads, default.loads);

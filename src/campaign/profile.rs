@@ -411,19 +411,19 @@ impl CampaignProfile {
 mod tests {
     use super::*;
 
-    /// The campaign's `rejection` key replaces the rig's: the shipped force-free campaign builds
-    /// force-free models; left out, the rig's notch; a bad name is refused naming the file and
-    /// the key.
+    /// The campaign's `rejection` key replaces the rig's: the shipped thesis campaign builds
+    /// force-free models (issue 16 item 5); left out, as in `thesis-notch`, the rig's notch; a
+    /// bad name is refused naming the file and the key.
     #[test]
     fn the_rejection_key_replaces_the_rigs() {
-        let ff_path = alc_sim::profile::resolve("campaigns", "thesis-force-free");
+        let ff_path = alc_sim::profile::resolve("campaigns", "thesis");
         let ff = CampaignProfile::load(&ff_path).unwrap();
         assert_eq!(ff.rejection, Some(Rejection::ForceFree));
         let m = ff.model(&ff.bearings[0]).unwrap();
         assert_eq!(m.rig.control.rejection, Rejection::ForceFree);
         assert!(m.notch_for(650.0).unwrap().rejection.is_some());
         assert_eq!(ff.test_plan().unwrap().settle.tolerance, 1e-6);
-        let thesis = CampaignProfile::load(&alc_sim::profile::resolve("campaigns", "thesis"));
+        let thesis = CampaignProfile::load(&alc_sim::profile::resolve("campaigns", "thesis-notch"));
         let thesis = thesis.unwrap();
         assert_eq!(thesis.rejection, None);
         let m = thesis.model(&thesis.bearings[0]).unwrap();

@@ -92,6 +92,11 @@ const COMMANDS: &[Entry] = &[
         how: How::Run(&[0]),
     },
     Entry {
+        readme: "alc campaign thesis-notch --out campn/ --shard 1/4",
+        subs: &[("1/4", "1/500")],
+        how: How::Run(&[0]),
+    },
+    Entry {
         readme: "alc campaign quick --out q1/ --shard 1/2; alc campaign quick --out q2/ --shard 2/2",
         subs: &[],
         how: How::Run(&[0]),

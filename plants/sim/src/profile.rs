@@ -525,12 +525,12 @@ impl Rejection {
 /// The rejection used when a rig profile leaves out `control.rejection`: still the notch. The
 /// force-free loop makes the magnets exert no force at the test frequency, as the thesis requires
 /// (§4.4.3), and carried to each rig's operating point it survives Table 2's gap-sensor offsets;
-/// but with the housing free at ω the thesis campaign fails 1,712 of its 13,500 runs against the
-/// notch's 751 (the 350 N cells at 120 and 205 rad/s reach the bars; soft 440 rad/s, where the
-/// loop's pole beside ω decays at 2.3 1/s, fails a fifth of its identifications), and 64 of them
-/// in compensated cells against none (README, "The campaign with the force-free rejection").
-/// Since the cancellation holds the housing still at convergence, the magnets' force at ω is
-/// zero there with either.
+/// but with the housing free at ω, under the default procedure `alc` (unstaged) the thesis
+/// campaign failed 1,712 of its 13,500 runs against the notch's 751 (the 350 N cells at 120 and
+/// 205 rad/s reach the bars). The thesis campaign sets it with the staged procedure `alc-strict`
+/// (750 failures, all beyond the shaker; README, "Compensated forces and failures"). Since the
+/// cancellation holds the housing still at convergence, the magnets' force at ω is zero there
+/// with either.
 pub const DEFAULT_REJECTION: Rejection = Rejection::Notch;
 
 /// Depths tried by [`NotchDepth::Auto`], deepest last. 1 means no notch.
