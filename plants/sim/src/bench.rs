@@ -166,6 +166,14 @@
 //! every sensor and force output a row over whole blocks of modal states, and computing the
 //! next gaps ahead pays only with FMA (guides/performance.md), which this build uses only in
 //! the stepper's kernels (since the third session).
+//!
+//! The fourth session added the force-free rejection's feedforward of the shakers' forces
+//! (16 multiply-adds a step, `rejection`): 1,229 instructions a step for the force-free
+//! levitation (1,232 before), 1,076 for the notch (1,078), with the shakers' forces computed for
+//! the feedforward only where the rejection reads them (`Rejector::FEEDS_FORWARD`: computed once
+//! and kept live across the magnets and the contact they cost the notch's loop 40 instructions in
+//! spills). The notch's digest is unchanged; the force-free levitation's is `80546e8c657128ef`.
+//!
 //! The dense stepper stays the oracle: the fast one follows it to 3.5e-11 of each state's range
 //! and 1.5e-12 of each output's over an identification
 //! (`model::tests::the_fast_stepper_follows_the_dense_oracle_over_an_identification`).

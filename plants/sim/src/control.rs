@@ -399,6 +399,9 @@ pub struct PairBank<R: Rejector = ()> {
 /// The rejection a [`PairBank`] steps: none (`()`, the notch variant) or the force-free loop.
 /// The bank's step is compiled once for each, so that neither tests for the other.
 pub trait Rejector: Clone {
+    /// Whether [`Self::currents`] reads the shakers' forces (the rig's loop computes them only
+    /// then).
+    const FEEDS_FORWARD: bool;
     /// The currents to add to the four notch outputs this sample, from the last gap errors
     /// (twist removed) and delivered control currents; `None` without a rejection.
     /// `shakers`: the shakers' commanded forces this sample, for the rejection's feedforward.
@@ -413,6 +416,8 @@ pub trait Rejector: Clone {
 }
 
 impl Rejector for () {
+    const FEEDS_FORWARD: bool = false;
+
     #[inline(always)]
     fn currents(&mut self, _: &[f64; 4], _: &[f64; 4], _: &ShakerInputs) -> Option<[f64; 4]> {
         None
@@ -424,6 +429,8 @@ impl Rejector for () {
 }
 
 impl Rejector for ForceFreeLanes {
+    const FEEDS_FORWARD: bool = true;
+
     #[inline(always)]
     fn currents(
         &mut self,

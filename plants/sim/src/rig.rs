@@ -22,7 +22,7 @@ use crate::control::{Amplifier, Notch, PairBank, PairControllers, Pid, Rejector,
 use crate::magnet::{ForceTable, MagnetCircuit};
 use crate::model::{BlockStepper, Mechanics, STATES, Stepper, z_row};
 use crate::profile::{BearingConfig, ErrorModel, ProfileError, RigConfig};
-use crate::rejection::ForceFreeLanes;
+use crate::rejection::{ForceFreeLanes, SHAKER_INPUTS};
 use crate::sensors::{Acquisition, accelerometer_row, gap_sensor, point_row};
 use crate::stability::{self, NotchChoice, OperatingPoint};
 
@@ -1280,21 +1280,28 @@ impl<S: Stepper> SimRig<S> {
             for (j, g) in gaps.iter_mut().enumerate().take(gap_draws) {
                 *g += gap_noise_m * normal(n, j);
             }
-            // Shakers (ramped quadrature amplitudes), in the order of `EXC_A` to `CAN_B`: their
-            // commanded forces and quadratures feed the force-free rejection forward.
-            let [ea, eb, est, ca, cb] = if settled {
-                targets
-            } else {
-                self.ramps.map(|r| r.value(k))
-            };
-            let exc_now = ea * c + eb * s;
-            let can_now = ca * c + cb * s;
-            let exc_quad = eb * c - ea * s;
-            let can_quad = cb * c - ca * s;
             let ic = if self.levitating {
                 let r = self.gap_ref.value(k);
                 let e = std::array::from_fn(|i| r - gaps[i]);
-                let (ic, slewed) = bank.step(e, &[exc_now, exc_quad, can_now, can_quad]);
+                // The shakers' commanded forces and quadratures, for the force-free rejection's
+                // feedforward (computed again below for the step: kept live across the magnets
+                // and the contact, they cost the notch's loop 40 instructions a step in spills).
+                let shakers = if R::FEEDS_FORWARD {
+                    let [ea, eb, _, ca, cb] = if settled {
+                        targets
+                    } else {
+                        self.ramps.map(|r| r.value(k))
+                    };
+                    [
+                        ea * c + eb * s,
+                        eb * c - ea * s,
+                        ca * c + cb * s,
+                        cb * c - ca * s,
+                    ]
+                } else {
+                    [0.0; SHAKER_INPUTS]
+                };
+                let (ic, slewed) = bank.step(e, &shakers);
                 if slewed {
                     flags.set(StatusFlags::AMPLIFIER_SLEW_LIMITED);
                 }
@@ -1320,6 +1327,16 @@ impl<S: Stepper> SimRig<S> {
             } else {
                 self.generalized_magnets(&fm)
             };
+            // Shakers (ramped quadrature amplitudes), in the order of `EXC_A` to `CAN_B`.
+            let [ea, eb, est, ca, cb] = if settled {
+                targets
+            } else {
+                self.ramps.map(|r| r.value(k))
+            };
+            let exc_now = ea * c + eb * s;
+            let can_now = ca * c + cb * s;
+            let exc_quad = eb * c - ea * s;
+            let can_quad = cb * c - ca * s;
             let u = [
                 1.0,
                 exc_gain * est,
