@@ -139,12 +139,7 @@ pub fn identify_influence(
         delta_x.set_column(i, &(&responses[i] - &responses[i + 1]));
     }
     let gram = &delta_u * delta_u.transpose();
-    let singular = gram.clone().svd(false, false).singular_values;
-    let largest = singular.max();
-    let rank = singular
-        .iter()
-        .filter(|&&value| largest > 0.0 && value > RANK_TOLERANCE * largest)
-        .count();
+    let rank = numerical_rank(&gram.clone().svd(false, false).singular_values);
     if rank < dim_u {
         return Err(IdentError::RankDeficient {
             rank,
@@ -156,6 +151,15 @@ pub fn identify_influence(
         needed: dim_u,
     })?;
     Ok(delta_x * delta_u.transpose() * inverse)
+}
+
+/// The number of singular values above [`RANK_TOLERANCE`] of the largest.
+fn numerical_rank(singular: &DVector<f64>) -> usize {
+    let largest = singular.max();
+    singular
+        .iter()
+        .filter(|&&value| largest > 0.0 && value > RANK_TOLERANCE * largest)
+        .count()
 }
 
 /// Identifies the influence matrix as a complex n×m matrix `G` from p ≥ m + 1 measured pairs
@@ -215,12 +219,7 @@ pub fn identify_influence_complex(
         phasor(&responses[c], r) - phasor(&responses[c + 1], r)
     });
     let gram = &delta_u * delta_u.adjoint();
-    let singular = gram.clone().svd(false, false).singular_values;
-    let largest = singular.max();
-    let rank = singular
-        .iter()
-        .filter(|&&value| largest > 0.0 && value > RANK_TOLERANCE * largest)
-        .count();
+    let rank = numerical_rank(&gram.clone().svd(false, false).singular_values);
     if rank < m {
         return Err(IdentError::RankDeficient { rank, needed: m });
     }
