@@ -1,7 +1,9 @@
-//! `alc check`: validate profiles; for rig profiles, print at each test frequency the levitation's
-//! rejection of it (notch depth or force-free rate and phase), the magnets' force per µm of housing
-//! motion at it, and the slowest closed-loop pole. `--json` prints those figures as one JSON array
-//! (one object per rig profile, bearing and frequency) and validates the other profiles silently.
+//! `alc check`: validate profiles; for rig profiles (at the thesis's frequencies) and campaign
+//! profiles (at theirs, with the campaign's levitation), print at each test frequency the
+//! levitation's rejection of it (notch depth or force-free rate and phase), the magnets' force
+//! per µm of housing motion at it, and the slowest closed-loop pole. `--json` prints those
+//! figures as one JSON array (one object per profile, bearing and frequency) and validates the
+//! other profiles silently.
 
 use std::path::{Path, PathBuf};
 
@@ -20,7 +22,8 @@ pub struct CheckArgs {
     /// Bearings to pair rig profiles with.
     #[arg(long, default_values = ["soft", "stiff"])]
     bearing: Vec<String>,
-    /// Print the rig profiles' rejection figures as a JSON array instead of the tables.
+    /// Print the rig and campaign profiles' rejection figures as a JSON array instead of the
+    /// tables.
     #[arg(long)]
     json: bool,
 }
@@ -116,54 +119,75 @@ fn check_rig(
     for b in bearings {
         let bearing = BearingConfig::load(&super::profile_path("bearings", b)?)?;
         let m = RigModel::new(rig.clone(), bearing, None)?;
-        let rejection = m.rig.control.rejection.name();
-        if json.is_none() {
-            outln!(
-                "{}: rig '{}' with bearing '{b}': bias {:.3} A top, {:.3} A bottom; rejection '{rejection}'",
-                p.display(),
-                m.rig.name,
-                m.bias_top_a,
-                m.bias_bottom_a
-            );
-            outln!(
-                "  freq_rad_s  notch_depth  rate_1_s  phase_deg  magnet_n_per_um  slowest_pole_1_s  at_rad_s  near_w_pole_1_s"
-            );
-        }
-        for w in THESIS_FREQS {
-            let c = m.notch_for(w)?;
-            let f = RejectionFigures {
-                profile: p.display().to_string(),
-                bearing: b.clone(),
-                freq_rad_s: w,
-                rejection,
-                notch_depth: c.depth,
-                rate_1_s: c.rejection.map(|d| d.rate_1_s),
-                phase_deg: c.rejection.map(|d| d.phase_deg),
-                magnet_force_n_per_um: alc_sim::stability::magnet_force_n_per_um(&m, w, &c)?,
-                slowest_decay_1_s: c.slowest_decay_1_s,
-                slowest_freq_rad_s: c.slowest_freq_rad_s,
-                near_decay_1_s: c.near_decay_1_s,
-            };
-            if json.is_none() {
-                let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.0}"));
-                outln!(
-                    "  {w:>10.0}  {:>11.2}  {:>8}  {:>9}  {:>15.3}  {:>16.2}  {:>8.0}  {:>15.2}",
-                    f.notch_depth,
-                    opt(f.rate_1_s),
-                    opt(f.phase_deg),
-                    f.magnet_force_n_per_um,
-                    f.slowest_decay_1_s,
-                    f.slowest_freq_rad_s,
-                    f.near_decay_1_s
-                );
-            }
-            rows.push(f);
-        }
+        let head = format!("{}: rig '{}' with bearing '{b}'", p.display(), m.rig.name);
+        rows.extend(rejection_rows(
+            p,
+            &head,
+            b,
+            &m,
+            &THESIS_FREQS,
+            json.is_none(),
+        )?);
     }
     if let Some(out) = json {
         out.extend(rows);
     }
     Ok(())
+}
+
+/// The rejection figures of `model` (a rig with bearing `bearing`, from profile `p`) at each of
+/// `freqs_rad_s`, printed as a table under `head` if `print`.
+fn rejection_rows(
+    p: &Path,
+    head: &str,
+    bearing: &str,
+    m: &RigModel,
+    freqs_rad_s: &[f64],
+    print: bool,
+) -> Result<Vec<RejectionFigures>> {
+    let rejection = m.rig.control.rejection.name();
+    if print {
+        outln!(
+            "{head}: bias {:.3} A top, {:.3} A bottom; rejection '{rejection}'",
+            m.bias_top_a,
+            m.bias_bottom_a
+        );
+        outln!(
+            "  freq_rad_s  notch_depth  rate_1_s  phase_deg  magnet_n_per_um  slowest_pole_1_s  at_rad_s  near_w_pole_1_s"
+        );
+    }
+    let mut rows = Vec::with_capacity(freqs_rad_s.len());
+    for &w in freqs_rad_s {
+        let c = m.notch_for(w)?;
+        let f = RejectionFigures {
+            profile: p.display().to_string(),
+            bearing: bearing.to_string(),
+            freq_rad_s: w,
+            rejection,
+            notch_depth: c.depth,
+            rate_1_s: c.rejection.map(|d| d.rate_1_s),
+            phase_deg: c.rejection.map(|d| d.phase_deg),
+            magnet_force_n_per_um: alc_sim::stability::magnet_force_n_per_um(m, w, &c)?,
+            slowest_decay_1_s: c.slowest_decay_1_s,
+            slowest_freq_rad_s: c.slowest_freq_rad_s,
+            near_decay_1_s: c.near_decay_1_s,
+        };
+        if print {
+            let opt = |v: Option<f64>| v.map_or("-".to_string(), |v| format!("{v:.0}"));
+            outln!(
+                "  {w:>10.0}  {:>11.2}  {:>8}  {:>9}  {:>15.3}  {:>16.2}  {:>8.0}  {:>15.2}",
+                f.notch_depth,
+                opt(f.rate_1_s),
+                opt(f.phase_deg),
+                f.magnet_force_n_per_um,
+                f.slowest_decay_1_s,
+                f.slowest_freq_rad_s,
+                f.near_decay_1_s
+            );
+        }
+        rows.push(f);
+    }
+    Ok(rows)
 }
 
 /// Checks one profile of any kind and prints what it holds.
@@ -209,7 +233,7 @@ fn check_one(
             }
         }
         "budget" => check_budget(p, quiet)?,
-        _ => check_campaign(p, quiet)?,
+        _ => check_campaign(p, json)?,
     }
     Ok(())
 }
@@ -219,10 +243,31 @@ fn check_one(
 /// has a notch and lies within the plant's limits, and every load case (each fixed amplitude on
 /// the static preload, and the compensation's first probe) passes the plant's test-point check.
 /// The first problem found is the error, naming the file or the value.
-fn check_campaign(p: &Path, quiet: bool) -> Result<()> {
+fn check_campaign(p: &Path, json: Option<&mut Vec<RejectionFigures>>) -> Result<()> {
     let c = alc::campaign::CampaignProfile::load(p)?;
     check_campaign_parts(&c)?;
-    if quiet {
+    // The rejection figures of the campaign's own levitation (its `rejection` key, or its rig's),
+    // at its frequencies, with its nominal rig (the error model's realizations are its runs').
+    let mut rows = Vec::new();
+    for b in &c.bearings {
+        let m = c.model(b)?;
+        let head = format!(
+            "{}: campaign '{}' with bearing '{}'",
+            p.display(),
+            c.name,
+            b.name
+        );
+        rows.extend(rejection_rows(
+            p,
+            &head,
+            &b.name,
+            &m,
+            &c.freqs_rad_s,
+            json.is_none(),
+        )?);
+    }
+    if let Some(out) = json {
+        out.extend(rows);
         return Ok(());
     }
     outln!(

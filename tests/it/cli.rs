@@ -498,6 +498,33 @@ fn check_validates_procedure_profiles() {
     assert!(stderr(&o).contains(&want), "{}", stderr(&o));
 }
 
+/// Issue 16 items 4 and 5: `alc check --json` on a campaign prints its own levitation's figures
+/// at its frequencies: the thesis campaign's force-free loop keeps the magnets below 1 N/µm at ω
+/// with every pole decaying at 0.5 1/s or faster; `thesis-notch`'s notch pushes 6-74 N/µm.
+#[test]
+fn check_json_on_a_campaign_prints_its_levitations_rejection() {
+    let p = profiles();
+    for (name, rejection) in [("thesis", "force-free"), ("thesis-notch", "notch")] {
+        let path = p.join(format!("campaigns/{name}.toml"));
+        let o = run(&["check", "--json", path.to_str().unwrap()]);
+        assert_code(&o, 0, name);
+        let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+        let rows = v.as_array().unwrap();
+        assert_eq!(rows.len(), 18, "{name}: 2 bearings x 9 frequencies");
+        for r in rows {
+            assert_eq!(r["rejection"], rejection, "{name}: {r}");
+            let n_per_um = r["magnet_force_n_per_um"].as_f64().unwrap();
+            let decay = r["slowest_decay_1_s"].as_f64().unwrap();
+            assert!(decay >= 0.5, "{name}: {r}");
+            if rejection == "force-free" {
+                assert!(n_per_um < 1.0, "{name}: {r}");
+            } else {
+                assert!(n_per_um > 5.0, "{name}: {r}");
+            }
+        }
+    }
+}
+
 #[test]
 fn check_on_a_campaign_checks_every_file_and_value_it_names() {
     let root = scratch("check-campaign");
