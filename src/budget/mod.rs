@@ -55,6 +55,9 @@ pub struct BudgetOptions {
     pub sources: Option<Vec<String>>,
     /// The test procedure instead of the profile's.
     pub procedure: Option<crate::procedure::ProcedureProfile>,
+    /// The levitation's rejection of the test frequency instead of the profile's (every
+    /// source's rig, and the ideal rig the compensation is made on).
+    pub rejection: Option<alc_sim::profile::Rejection>,
 }
 
 /// The statistics of one error over a cell's counted runs.
@@ -177,26 +180,31 @@ pub fn run_budget(
     if let Some(p) = &opts.procedure {
         campaign.procedure = p.clone();
     }
+    // Every source's rig with the rejection asked for, if any.
+    let with_rejection = |s: &BudgetSource| {
+        let mut s = s.clone();
+        if let Some(r) = opts.rejection {
+            s.rig.control.rejection = r;
+        }
+        s
+    };
+    let all: Vec<BudgetSource> = profile.sources.iter().map(with_rejection).collect();
     let sources: Vec<&BudgetSource> = match &opts.sources {
-        None => profile.sources.iter().collect(),
+        None => all.iter().collect(),
         Some(names) => {
             let mut v = Vec::new();
             for n in names {
-                let s = profile
-                    .sources
-                    .iter()
-                    .find(|s| &s.name == n)
-                    .ok_or_else(|| {
-                        let known: Vec<&str> =
-                            profile.sources.iter().map(|s| s.name.as_str()).collect();
-                        BudgetError::Mismatch {
-                            path: campaign.source.clone(),
-                            reason: format!(
-                                "no source '{n}'; the budget's rows are: {}",
-                                known.join(", ")
-                            ),
-                        }
-                    })?;
+                let s = all.iter().find(|s| &s.name == n).ok_or_else(|| {
+                    let known: Vec<&str> =
+                        profile.sources.iter().map(|s| s.name.as_str()).collect();
+                    BudgetError::Mismatch {
+                        path: campaign.source.clone(),
+                        reason: format!(
+                            "no source '{n}'; the budget's rows are: {}",
+                            known.join(", ")
+                        ),
+                    }
+                })?;
                 v.push(s);
             }
             v
@@ -243,9 +251,9 @@ pub fn run_budget(
         let mut tables = Vec::new();
         for (b, entry) in campaign.bearings.iter().enumerate() {
             let base = RigModel::new(
-                profile.sources[0].rig.clone(),
+                all[0].rig.clone(),
                 bearings[b].clone(),
-                Some(profile.sources[0].errors.clone()),
+                Some(all[0].errors.clone()),
             )
             .map_err(|source| BudgetError::Model {
                 name: NONE.into(),
@@ -316,7 +324,14 @@ pub fn run_budget(
         rows.extend(cell_rows(&s.name, &runs, outs));
     }
     files.push(runs_dir);
-    let table = budget_table(&campaign.name, &rows);
+    // The title says what the rows were run under.
+    let title = format!(
+        "{}, procedure {}, {} levitation",
+        campaign.name,
+        campaign.procedure.name,
+        all[0].rig.control.rejection.name()
+    );
+    let table = budget_table(&title, &rows);
     for (name, content) in [
         (
             "budget.csv",
@@ -326,7 +341,7 @@ pub fn run_budget(
             })?,
         ),
         ("budget.md", table.markdown()),
-        ("budget.svg", budget_figure(&campaign.name, &rows)),
+        ("budget.svg", budget_figure(&title, &rows)),
     ] {
         let path = dir.join(name);
         std::fs::write(&path, content).map_err(io_err(&path))?;

@@ -33,6 +33,11 @@ pub struct BudgetArgs {
     /// Test procedure instead of the profile's: a name in profiles/procedures or a path.
     #[arg(long)]
     procedure: Option<String>,
+    /// The levitation's rejection of the test frequency instead of the profile's: notch or
+    /// force-free (with force-free, a staged procedure such as alc-strict keeps a free housing
+    /// within its travel).
+    #[arg(long)]
+    rejection: Option<String>,
 }
 
 /// A budget error, marked as bad input where the user can fix it (exit code 2).
@@ -68,6 +73,13 @@ pub fn budget(a: BudgetArgs) -> Result<()> {
         .as_deref()
         .map(alc::procedure::ProcedureProfile::by_name)
         .transpose()?;
+    let rejection = match a.rejection.as_deref() {
+        None => None,
+        Some(name) => match alc_sim::profile::Rejection::from_name(name) {
+            Ok(r) => Some(r),
+            Err(reason) => bad_input!("--rejection: {reason}"),
+        },
+    };
     let opts = BudgetOptions {
         out_dir: a.out,
         threads,
@@ -75,6 +87,7 @@ pub fn budget(a: BudgetArgs) -> Result<()> {
         freqs_rad_s: a.freqs,
         sources: a.sources,
         procedure,
+        rejection,
     };
     let s = alc::budget::run_budget(&profile, &opts).map_err(marked)?;
     for (source, e) in &s.errors {

@@ -293,6 +293,54 @@ fn the_shipped_budget_profile_is_valid_with_none_first_and_all_last() {
 
 /// A budget's campaign `rejection` reaches every source's rig, under the sources' own rig
 /// overlays.
+/// `--rejection` runs every row on the levitation asked for, and the table's title says which
+/// (and which procedure); a bad name is refused with exit 2.
+#[test]
+fn the_rejection_flag_runs_the_budget_on_that_levitation() {
+    let dir = scratch("budget-rejection-flag");
+    let path = tiny(&dir, TWO_SOURCES);
+    let small = [
+        "--seeds",
+        "1",
+        "--freqs",
+        "650",
+        "--sources",
+        "none,load-cell-plus",
+    ];
+    let out = dir.join("notch");
+    let o = budget(&path, &out, &small);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let md = std::fs::read_to_string(out.join("budget.md")).unwrap();
+    assert!(
+        md.contains("'tiny, procedure alc, notch levitation'"),
+        "{md}"
+    );
+    let out = dir.join("free");
+    let mut args = small.to_vec();
+    args.extend(["--rejection", "force-free", "--procedure", "alc-strict"]);
+    let o = budget(&path, &out, &args);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    let md = std::fs::read_to_string(out.join("budget.md")).unwrap();
+    assert!(
+        md.contains("'tiny, procedure alc-strict, force-free levitation'"),
+        "{md}"
+    );
+    // The +1 % load-cell gain gives its +1 % force error on the force-free levitation too.
+    let row = rows(&out)
+        .into_iter()
+        .find(|r| r["source"] == "load-cell-plus")
+        .unwrap();
+    let bias = num(&row, "amplitude_pct_bias");
+    assert!((bias - 1.0).abs() < 0.01, "{bias}");
+    let o = budget(&path, &dir.join("bad"), &["--rejection", "magic"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("--rejection: 'magic' is neither \"notch\" nor \"force-free\""),
+        "{}",
+        stderr(&o)
+    );
+}
+
 #[test]
 fn a_budgets_campaign_rejection_reaches_every_sources_rig() {
     use alc_sim::profile::Rejection;
