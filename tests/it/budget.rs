@@ -293,6 +293,37 @@ fn the_shipped_budget_profile_is_valid_with_none_first_and_all_last() {
 
 /// A budget's campaign `rejection` reaches every source's rig, under the sources' own rig
 /// overlays.
+/// The shipped budget's `all` row at soft 350 N 205 rad/s, seed index 4: its realization holds
+/// the housing where a full Newton step of the static solve overshot into a pair's saturated
+/// table, and the plant refused it ("the static equilibrium did not converge in 30 Newton
+/// iterations (residual '9.833e2')"). The solve's line search finds its equilibrium; every run
+/// of the cell is a result.
+#[test]
+fn every_realization_of_the_shipped_budget_at_205_rad_s_has_its_static_equilibrium() {
+    let dir = scratch("budget-equilibrium");
+    let out = dir.join("b");
+    let o = alc(&[
+        "budget",
+        "real-rig",
+        "--out",
+        out.to_str().unwrap(),
+        "--sources",
+        "all",
+        "--freqs",
+        "205",
+        "--seeds",
+        "5",
+    ]);
+    assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
+    assert!(
+        stdout(&o).contains("10 runs (0 failed or could not run)"),
+        "{}{}",
+        stdout(&o),
+        stderr(&o)
+    );
+    assert!(stderr(&o).is_empty(), "{}", stderr(&o));
+}
+
 /// `--rejection` runs every row on the levitation asked for, and the table's title says which
 /// (and which procedure); a bad name is refused with exit 2.
 #[test]

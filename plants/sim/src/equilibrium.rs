@@ -15,6 +15,10 @@ use crate::rig::{SimError, SimRig};
 /// under ten iterations, so 30 without convergence means there is no nearby solution.
 pub const NEWTON_MAX_ITERATIONS: usize = 30;
 
+/// The smallest fraction of a Newton step the solve's line search tries (2⁻²⁰); below it the
+/// step is taken as it is, and the iteration cap decides.
+const LINE_SEARCH_MIN_SCALE: f64 = 1e-6;
+
 /// A static solution: the state, the integral terms and the steady gap errors.
 pub(crate) type Statics = ([f64; STATES], [f64; 4], [f64; 4]);
 
@@ -116,8 +120,23 @@ pub(crate) fn solve<S: Stepper>(rig: &SimRig<S>, preload_n: f64) -> Result<Stati
                 "the statics are singular (is a degree of freedom unsupported?)".into(),
             )
         })?;
-        y += step;
-        r = residual(&y);
+        // Damped: halve the step until the residual falls. Near a solution the full step does,
+        // so a rig that converged before takes the same iterates; far from one (a realization
+        // whose sensor and actuator offsets hold the housing where a pair's table saturates) a
+        // full step can overshoot into the table's clamped corner, where Newton diverges
+        // (residual 983 N after 30 iterations, soft 350 N 205 rad/s, budget `real-rig` row `all`
+        // seed index 4, before this).
+        let mut scale = 1.0;
+        loop {
+            let tried = &y + &step * scale;
+            let r_tried = residual(&tried);
+            if r_tried.norm() < r.norm() || scale < LINE_SEARCH_MIN_SCALE {
+                y = tried;
+                r = r_tried;
+                break;
+            }
+            scale *= 0.5;
+        }
     }
     if r.norm().is_nan() || r.norm() >= 1e-6 {
         return Err(not_converged(NEWTON_MAX_ITERATIONS, r.norm()));
