@@ -50,6 +50,17 @@ reference = "thesis Table 2"
 gain = [0.95, 1.05]
 "#;
 
+/// One seed at 650 rad/s, the ideal row and the +1 % load cell: the smallest budget that shows a
+/// source's effect.
+const SMALL: [&str; 6] = [
+    "--seeds",
+    "1",
+    "--freqs",
+    "650",
+    "--sources",
+    "none,load-cell-plus",
+];
+
 /// `alc budget PROFILE --out OUT` with `extra` flags.
 fn budget(profile: &Path, out: &Path, extra: &[&str]) -> std::process::Output {
     let mut args = vec![
@@ -330,14 +341,7 @@ fn every_realization_of_the_shipped_budget_at_205_rad_s_has_its_static_equilibri
 fn the_rejection_flag_runs_the_budget_on_that_levitation() {
     let dir = scratch("budget-rejection-flag");
     let path = tiny(&dir, TWO_SOURCES);
-    let small = [
-        "--seeds",
-        "1",
-        "--freqs",
-        "650",
-        "--sources",
-        "none,load-cell-plus",
-    ];
+    let small = SMALL;
     let out = dir.join("notch");
     let o = budget(&path, &out, &small);
     assert_eq!(o.status.code(), Some(0), "{}", stderr(&o));
@@ -414,18 +418,7 @@ fn a_compensated_load_runs_at_the_table_made_once_per_bearing_on_the_ideal_rig()
         .replace("compensated = false", "compensated = true");
     std::fs::write(&profile, text).unwrap();
     let out_dir = dir.join("out");
-    let out = budget(
-        &profile,
-        &out_dir,
-        &[
-            "--seeds",
-            "1",
-            "--freqs",
-            "650",
-            "--sources",
-            "none,load-cell-plus",
-        ],
-    );
+    let out = budget(&profile, &out_dir, &SMALL);
     assert!(out.status.success(), "{}", stderr(&out));
     let table = std::fs::read_to_string(out_dir.join("compensation-soft.csv")).unwrap();
     assert!(

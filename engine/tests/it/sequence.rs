@@ -405,6 +405,15 @@ fn first_test_force_sample() -> u64 {
         .expect("a test force")
 }
 
+/// The cancellation commands the plant received, in order (the first is the start's zero).
+fn cancellations(t: &Trace) -> Vec<&crate::synthetic::Received> {
+    t.plant
+        .log
+        .iter()
+        .filter(|r| matches!(r.command.kind, CommandKind::Cancellation { .. }))
+        .collect()
+}
+
 #[test]
 fn the_identification_tolerance_shortens_only_the_uncontrolled_and_identification_stages() {
     // τ = 0.2 s: with the default 1e-4 each stage waits for its transient; with 1e-2 for the
@@ -432,12 +441,7 @@ fn the_identification_tolerance_shortens_only_the_uncontrolled_and_identificatio
     let waits = |t: &Trace| -> Vec<(Stage, u64, f64)> {
         let r = t.report();
         let lifted_off = t.plant.lifted_off_at().unwrap();
-        let changes: Vec<_> = t
-            .plant
-            .log
-            .iter()
-            .filter(|r| matches!(r.command.kind, CommandKind::Cancellation { .. }))
-            .collect();
+        let changes = cancellations(t);
         let mut previous_m_s2 = f64::INFINITY;
         r.stages
             .iter()
@@ -509,12 +513,7 @@ fn each_stage_is_measured_after_its_transient_at_the_closed_form_steady_state() 
         // Only the measurements matter here, not how the run ends (see the test below).
         let r = t.report();
         let lifted_off = t.plant.lifted_off_at().unwrap();
-        let cancellations: Vec<_> = t
-            .plant
-            .log
-            .iter()
-            .filter(|r| matches!(r.command.kind, CommandKind::Cancellation { .. }))
-            .collect();
+        let cancellations = cancellations(&t);
         // Stage i (0 = uncontrolled) is measured at the i-th cancellation (0 = the start's zero).
         let mut previous_m_s2 = f64::INFINITY;
         for (i, (stage, m)) in r.stages.iter().enumerate() {
