@@ -489,7 +489,8 @@ fn open_responses(
     });
     // The added current of channel c is the real part of its phasor; then the shakers' columns:
     // a force Re(S e^{jωt}) enters the step as Γ_cos Re(S e^{jωt}) + Γ_sin Re(jS e^{jωt}).
-    let gam = shakers.then(|| crate::model::discretize(&model.a, &model.b, w, dt).1);
+    let at_w = shakers.then(|| model.discretized(w));
+    let gam = at_w.as_ref().map(|d| &d.1);
     let columns = if shakers { 5 } else { 3 };
     let inputs = DMatrix::from_fn(ns, columns, |i, c| {
         let row = keep[i];

@@ -96,7 +96,13 @@ pub struct RigModel {
     /// The steppers built from this model, per stepper type and test frequency
     /// ([`Self::stepper`]).
     stepper_cache: Mutex<HashMap<(TypeId, u64), Box<dyn Any + Send>>>,
+    /// The exact discretizations `(Φ, Γ)` of this model, per test frequency
+    /// ([`Self::discretized`]).
+    discretized_cache: Mutex<HashMap<u64, Arc<Discretized>>>,
 }
+
+/// `(Φ, Γ)` of [`crate::model::discretize`].
+pub type Discretized = (DMatrix<f64>, DMatrix<f64>);
 
 /// The unit vector orthogonal to the three rigid-body patterns of the four gap readings.
 fn twist_vector(sensors: &[[f64; 3]; 4]) -> [f64; 4] {
@@ -233,6 +239,7 @@ impl RigModel {
             bearing_row,
             notch_cache: Mutex::new(HashMap::new()),
             stepper_cache: Mutex::new(HashMap::new()),
+            discretized_cache: Mutex::new(HashMap::new()),
         })
     }
 
@@ -276,6 +283,32 @@ impl RigModel {
             cache.insert(key, Box::new(s.clone()));
         }
         s
+    }
+
+    /// `discretize(a, b, freq_rad_s, dt)`, computed once per frequency. The stability analysis
+    /// reads it for every closed loop (the pre-flight's designs, and each run's rejection carried
+    /// to its operating point, with the shakers' response at ω): a matrix exponential of about
+    /// a million instructions each time, about 5 % of a force-free campaign's CPU.
+    pub fn discretized(&self, freq_rad_s: f64) -> Arc<Discretized> {
+        let key = freq_rad_s.to_bits();
+        if let Ok(cache) = self.discretized_cache.lock()
+            && let Some(d) = cache.get(&key)
+        {
+            return Arc::clone(d);
+        }
+        let d = Arc::new(crate::model::discretize(
+            &self.a,
+            &self.b,
+            freq_rad_s,
+            self.rig.dt_s(),
+        ));
+        if let Ok(mut cache) = self.discretized_cache.lock() {
+            if cache.len() >= Self::STEPPER_CACHE_MAX {
+                cache.clear();
+            }
+            cache.insert(key, Arc::clone(&d));
+        }
+        d
     }
 
     /// A fresh set of pair controllers with a notch of `depth` at `freq_rad_s`, with the rig

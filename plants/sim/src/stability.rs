@@ -12,7 +12,7 @@ use nalgebra::linalg::Schur;
 use nalgebra::{Complex, DMatrix};
 
 use crate::control::{BASE_STATES, CONTROLLER_STATES, PairControllers};
-use crate::model::{Input, discretize, z_row};
+use crate::model::{Input, z_row};
 use crate::profile::{NOTCH_LADDER, NotchDepth, Rejection};
 use crate::rejection::ForceFreeDesign;
 use crate::rig::{EigenvaluesError, RigModel, SimError};
@@ -284,7 +284,8 @@ pub fn closed_loop(
             },
         ));
     }
-    let (phi, gam) = discretize(&model.a, &model.b, 0.0, dt);
+    let held = model.discretized(0.0);
+    let (phi, gam) = (&held.0, &held.1);
     let n = phi.nrows();
     // Magnet linearization per pair at the operating point.
     let g0 = rig.magnets.nominal_gap_m;
@@ -378,7 +379,7 @@ pub fn closed_loop(
     let c_e = -&c_gap;
     let force_x = &k_z * &c_act + &k_i * (&dc * &c_e);
     let force_xi = &k_i * &cc;
-    let top_left = &phi + &p * &force_x;
+    let top_left = phi + &p * &force_x;
     let top_right = &p * &force_xi;
     let bottom_left = &bc * &c_e;
     let mut m = DMatrix::zeros(n + nc, n + nc);
