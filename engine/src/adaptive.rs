@@ -104,33 +104,7 @@ pub fn identify_influence(
     controls: &[DVector<f64>],
     responses: &[DVector<f64>],
 ) -> Result<DMatrix<f64>, IdentError> {
-    if controls.len() != responses.len() {
-        return Err(IdentError::Shape {
-            what: "the list of responses",
-            expected: controls.len(),
-            got: responses.len(),
-        });
-    }
-    let (Some(first_u), Some(first_x)) = (controls.first(), responses.first()) else {
-        return Err(IdentError::RankDeficient { rank: 0, needed: 0 });
-    };
-    let (dim_u, dim_x) = (first_u.len(), first_x.len());
-    for (u, x) in controls.iter().zip(responses) {
-        if u.len() != dim_u {
-            return Err(IdentError::Shape {
-                what: "a control vector",
-                expected: dim_u,
-                got: u.len(),
-            });
-        }
-        if x.len() != dim_x {
-            return Err(IdentError::Shape {
-                what: "a response vector",
-                expected: dim_x,
-                got: x.len(),
-            });
-        }
-    }
+    let (dim_u, dim_x) = pair_dims(controls, responses)?;
     let pairs = controls.len().saturating_sub(1);
     let mut delta_u = DMatrix::zeros(dim_u, pairs);
     let mut delta_x = DMatrix::zeros(dim_x, pairs);
@@ -151,6 +125,39 @@ pub fn identify_influence(
         needed: dim_u,
     })?;
     Ok(delta_x * delta_u.transpose() * inverse)
+}
+
+/// The lengths of the control and response vectors of the pairs `(uᵢ, xᵢ)`, checked: as many
+/// responses as controls, at least one pair, and every vector as long as the first of its kind.
+fn pair_dims(
+    controls: &[DVector<f64>],
+    responses: &[DVector<f64>],
+) -> Result<(usize, usize), IdentError> {
+    let shape = |what, expected, got| IdentError::Shape {
+        what,
+        expected,
+        got,
+    };
+    if controls.len() != responses.len() {
+        return Err(shape(
+            "the list of responses",
+            controls.len(),
+            responses.len(),
+        ));
+    }
+    let (Some(first_u), Some(first_x)) = (controls.first(), responses.first()) else {
+        return Err(IdentError::RankDeficient { rank: 0, needed: 0 });
+    };
+    let (dim_u, dim_x) = (first_u.len(), first_x.len());
+    for (u, x) in controls.iter().zip(responses) {
+        if u.len() != dim_u {
+            return Err(shape("a control vector", dim_u, u.len()));
+        }
+        if x.len() != dim_x {
+            return Err(shape("a response vector", dim_x, x.len()));
+        }
+    }
+    Ok((dim_u, dim_x))
 }
 
 /// The number of singular values above [`RANK_TOLERANCE`] of the largest.
@@ -178,36 +185,18 @@ pub fn identify_influence_complex(
     controls: &[DVector<f64>],
     responses: &[DVector<f64>],
 ) -> Result<DMatrix<f64>, IdentError> {
-    let shape = |what, expected, got| IdentError::Shape {
-        what,
-        expected,
-        got,
-    };
-    if controls.len() != responses.len() {
-        return Err(shape(
-            "the list of responses",
-            controls.len(),
-            responses.len(),
-        ));
-    }
-    let (Some(first_u), Some(first_x)) = (controls.first(), responses.first()) else {
-        return Err(IdentError::RankDeficient { rank: 0, needed: 0 });
-    };
-    let (dim_u, dim_x) = (first_u.len(), first_x.len());
+    let (dim_u, dim_x) = pair_dims(controls, responses)?;
     // Stacked phasors: an odd length cannot be one.
+    let odd = |what, dim| IdentError::Shape {
+        what,
+        expected: dim + 1,
+        got: dim,
+    };
     if dim_u % 2 != 0 {
-        return Err(shape("a control vector", dim_u + 1, dim_u));
+        return Err(odd("a control vector", dim_u));
     }
     if dim_x % 2 != 0 {
-        return Err(shape("a response vector", dim_x + 1, dim_x));
-    }
-    for (u, x) in controls.iter().zip(responses) {
-        if u.len() != dim_u {
-            return Err(shape("a control vector", dim_u, u.len()));
-        }
-        if x.len() != dim_x {
-            return Err(shape("a response vector", dim_x, x.len()));
-        }
+        return Err(odd("a response vector", dim_x));
     }
     let (m, n) = (dim_u / 2, dim_x / 2);
     let phasor = |v: &DVector<f64>, i: usize| Complex::new(v[2 * i], v[2 * i + 1]);
