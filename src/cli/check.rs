@@ -245,12 +245,11 @@ fn check_one(
 /// The first problem found is the error, naming the file or the value.
 fn check_campaign(p: &Path, json: Option<&mut Vec<RejectionFigures>>) -> Result<()> {
     let c = alc::campaign::CampaignProfile::load(p)?;
-    check_campaign_parts(&c)?;
+    let models = check_campaign_parts(&c)?;
     // The rejection figures of the campaign's own levitation (its `rejection` key, or its rig's),
-    // at its frequencies, with its nominal rig (the error model's realizations are its runs').
+    // at its frequencies, from the models the check built (their pre-flight choices cached).
     let mut rows = Vec::new();
-    for b in &c.bearings {
-        let m = c.model(b)?;
+    for (b, m) in c.bearings.iter().zip(&models) {
         let head = format!(
             "{}: campaign '{}' with bearing '{}'",
             p.display(),
@@ -261,7 +260,7 @@ fn check_campaign(p: &Path, json: Option<&mut Vec<RejectionFigures>>) -> Result<
             p,
             &head,
             &b.name,
-            &m,
+            m,
             &c.freqs_rad_s,
             json.is_none(),
         )?);
@@ -326,13 +325,17 @@ fn check_budget(p: &Path, quiet: bool) -> Result<()> {
     Ok(())
 }
 
-/// The checks of a campaign profile's parts, shared by campaign and budget profiles.
-fn check_campaign_parts(c: &alc::campaign::CampaignProfile) -> Result<()> {
+/// The checks of a campaign profile's parts, shared by campaign and budget profiles; the model
+/// of each bearing, in order.
+fn check_campaign_parts(
+    c: &alc::campaign::CampaignProfile,
+) -> Result<Vec<std::sync::Arc<RigModel>>> {
     let file = |what: &str, f: &Path| format!("campaign '{}': {what} '{}'", c.name, f.display());
     RigConfig::load(&c.rig).with_context(|| file("rig", &c.rig))?;
     if let Some(e) = &c.errors {
         ErrorModel::load(e).with_context(|| file("error model", e))?;
     }
+    let mut models = Vec::with_capacity(c.bearings.len());
     for b in &c.bearings {
         let what = format!("bearing '{}'", b.name);
         BearingConfig::load(&b.profile).with_context(|| file(&what, &b.profile))?;
@@ -356,8 +359,9 @@ fn check_campaign_parts(c: &alc::campaign::CampaignProfile) -> Result<()> {
                     .with_context(|| format!("{}, load '{}'", at(), load.label()))?;
             }
         }
+        models.push(m);
     }
-    Ok(())
+    Ok(models)
 }
 
 pub fn check(a: CheckArgs) -> Result<()> {
