@@ -25,6 +25,11 @@ pub struct RunArgs {
     /// Rig profile (in-process runs).
     #[arg(long, default_value = "alctr-2017")]
     rig: String,
+    /// The levitation's rejection of the test frequency instead of the rig profile's: notch or
+    /// force-free (in-process runs; the thesis campaign's is force-free, staged by a procedure
+    /// such as alc-strict or thesis-staged).
+    #[arg(long)]
+    rejection: Option<String>,
     /// Test frequency, in rad/s.
     #[arg(long)]
     freq_rad_s: f64,
@@ -222,6 +227,13 @@ fn recorder_for(
             .with_context(|| format!("cannot read '{}'", p.display()))?;
         profiles.push((p.display().to_string(), text));
     }
+    // What replaced the rig profile's rejection, so that the recording says what ran.
+    if let Some(r) = &a.rejection {
+        profiles.push((
+            "alc run --rejection".to_string(),
+            format!("[control]\nrejection = \"{r}\"\n"),
+        ));
+    }
     let limits = alc::recording::RecordLimits::with_max_mb(a.record_max_mb);
     Ok(alc::recording::Recorder::create_with(
         dir, info, &profiles, limits,
@@ -244,7 +256,25 @@ fn finish_recording(mut rec: alc::recording::Recorder, record: &RunRecord) {
 /// The run on a fresh in-process simulated rig.
 fn run_in_process(a: &RunArgs, plan: &TestPlan) -> Result<RunRecord> {
     let errors = (a.errors != "none").then_some(a.errors.as_str());
-    let m = model(&a.rig, &a.bearing, errors)?;
+    let m = match a.rejection.as_deref() {
+        None => model(&a.rig, &a.bearing, errors)?,
+        Some(name) => {
+            let rejection = match alc_sim::profile::Rejection::from_name(name) {
+                Ok(r) => r,
+                Err(reason) => bad_input!("--rejection: {reason}"),
+            };
+            let mut rig = alc_sim::profile::RigConfig::load(&super::profile_path("rig", &a.rig)?)?;
+            rig.control.rejection = rejection;
+            let errors = errors
+                .map(|e| super::profile_path("errors", e))
+                .transpose()?;
+            alc_sim::model_of(
+                rig,
+                &super::profile_path("bearings", &a.bearing)?,
+                errors.as_deref(),
+            )?
+        }
+    };
     let limits = alc::in_process::new_rig(&m)?.describe().limits;
     let spec = spec_of(a, &m.bearing.name, &limits)?;
     match &a.record {
@@ -308,6 +338,11 @@ pub fn run(a: RunArgs) -> Result<Exit> {
     let bound = a.strong_max_amplitude_pct;
     if !(bound.is_finite() && bound > 0.0) {
         bad_input!("--strong-max-amplitude-pct '{bound}' must be a positive number");
+    }
+    if a.plant.is_some() && a.rejection.is_some() {
+        bad_input!(
+            "--rejection applies to in-process runs; a plant process runs its own levitation"
+        );
     }
     let errors = match a.errors.as_str() {
         "none" => None,

@@ -498,6 +498,62 @@ fn check_validates_procedure_profiles() {
     assert!(stderr(&o).contains(&want), "{}", stderr(&o));
 }
 
+/// `alc run --rejection force-free` runs on the thesis campaign's levitation, and the JSON says
+/// what it identified; a bad name and a plant process (which has its own levitation) are refused
+/// with exit 2.
+#[test]
+fn run_rejection_selects_the_levitation_in_process_only() {
+    let o = run(&[
+        "run",
+        "--freq-rad-s",
+        "650",
+        "--force-n",
+        "350",
+        "--rejection",
+        "force-free",
+        "--procedure",
+        "alc-strict",
+        "--json",
+    ]);
+    assert_code(&o, 0, "alc run --rejection force-free");
+    let v: serde_json::Value = serde_json::from_str(&stdout(&o)).unwrap();
+    assert_eq!(v["result"], "strong", "{v}");
+    let err = v["error"]["amplitude_pct"].as_f64().unwrap();
+    assert!(err.abs() < 1e-4, "{v}");
+    let o = run(&[
+        "run",
+        "--freq-rad-s",
+        "650",
+        "--force-n",
+        "350",
+        "--rejection",
+        "magic",
+    ]);
+    assert_code(&o, 2, "a bad rejection");
+    assert!(
+        stderr(&o).contains("--rejection: 'magic' is neither \"notch\" nor \"force-free\""),
+        "{}",
+        stderr(&o)
+    );
+    let o = run(&[
+        "run",
+        "--plant",
+        "nope",
+        "--freq-rad-s",
+        "650",
+        "--force-n",
+        "350",
+        "--rejection",
+        "force-free",
+    ]);
+    assert_code(&o, 2, "--rejection with --plant");
+    assert!(
+        stderr(&o).contains("applies to in-process runs"),
+        "{}",
+        stderr(&o)
+    );
+}
+
 /// Issue 16 items 4 and 5: `alc check --json` on a campaign prints its own levitation's figures
 /// at its frequencies: the thesis campaign's force-free loop keeps the magnets below 1 N/µm at ω
 /// with every pole decaying at 0.5 1/s or faster; `thesis-notch`'s notch pushes 6-74 N/µm.
