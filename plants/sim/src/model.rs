@@ -252,6 +252,73 @@ pub fn discretize(
     (phi, gam)
 }
 
+/// The inputs of a step that do not feed back, for [`Stepper::step_driven`]: gravity
+/// (multiplier 1), the static preload and the two shakers' quadrature amplitudes, each with its
+/// force gain applied. While they hold (a block with no ramp in progress), they enter a step as
+/// three vectors per block, `r + c p + s q` (`c`, `s` the shakers' phase), instead of six input
+/// columns.
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Drive {
+    /// The excitation shaker's static preload, in newtons ([`Input::Preload`]).
+    pub preload_n: f64,
+    /// The excitation shaker's force `a cos ωt + b sin ωt` as `[a, b]`, in newtons.
+    pub excitation_n: [f64; 2],
+    /// The cancellation shaker's force, as [`Self::excitation_n`].
+    pub cancellation_n: [f64; 2],
+}
+
+impl Drive {
+    /// The full input vector of a step at shaker phase `(c, s) = (cos ωt_k, sin ωt_k)` with the
+    /// housing's generalized magnet and contact forces `g` ([`Input::HousingZ`] to
+    /// [`Input::HousingBeta`]).
+    pub fn inputs(&self, g: &[f64; 3], c: f64, s: f64) -> [f64; INPUTS] {
+        let [ea, eb] = self.excitation_n;
+        let [ca, cb] = self.cancellation_n;
+        [
+            1.0,
+            self.preload_n,
+            g[0],
+            g[1],
+            g[2],
+            ea * c + eb * s,
+            eb * c - ea * s,
+            ca * c + cb * s,
+            cb * c - ca * s,
+        ]
+    }
+
+    /// The three drive vectors of a block of states from its held and sinusoidal input columns
+    /// `held` (gravity, preload, excitation cos and sin, cancellation cos and sin): `r`, the
+    /// part held over the step, and `p` and `q`, which multiply `cos ωt_k` and `sin ωt_k`.
+    /// `Γ u` over those six inputs is `r + c p + s q` (see [`Self::inputs`]).
+    fn vectors<const N: usize>(&self, held: &[[f64; N]; 6]) -> [[f64; N]; 3] {
+        let [ea, eb] = self.excitation_n;
+        let [ca, cb] = self.cancellation_n;
+        let [grav, pre, ec, es, cc, cs] = held;
+        let r = std::array::from_fn(|i| pre[i].mul_add(self.preload_n, grav[i]));
+        let p = std::array::from_fn(|i| {
+            ec[i].mul_add(ea, es[i].mul_add(eb, cc[i].mul_add(ca, cs[i] * cb)))
+        });
+        let q = std::array::from_fn(|i| {
+            ec[i].mul_add(eb, (-es[i]).mul_add(ea, cc[i].mul_add(cb, -(cs[i] * ca))))
+        });
+        [r, p, q]
+    }
+}
+
+/// The input columns of [`Drive`], in the order of [`Drive::vectors`]'s `held`.
+const HELD: [Input; 6] = [
+    Input::Gravity,
+    Input::Preload,
+    Input::ExcitationCos,
+    Input::ExcitationSin,
+    Input::CancellationCos,
+    Input::CancellationSin,
+];
+
+/// The input columns of the housing's generalized forces, which feed back.
+const FED_BACK: [Input; 3] = [Input::HousingZ, Input::HousingAlpha, Input::HousingBeta];
+
 /// A stepper of the discrete linear part: `x ← Φ x + Γ u`.
 pub trait Stepper: Clone + Send + 'static {
     /// Builds the stepper from the continuous model at a test frequency.
@@ -266,6 +333,12 @@ pub trait Stepper: Clone + Send + 'static {
     fn set_state(&mut self, x: &[f64; STATES]);
     /// Advances one step.
     fn step(&mut self, u: &[f64; INPUTS]);
+    /// Sets the inputs that [`Stepper::step_driven`] holds.
+    fn set_drive(&mut self, drive: &Drive);
+    /// Advances one step with the inputs of the last [`Stepper::set_drive`] at shaker phase
+    /// `(c, s)` and the housing's generalized forces `g`: the step of
+    /// `drive.inputs(g, c, s)`, to rounding.
+    fn step_driven(&mut self, g: &[f64; 3], c: f64, s: f64);
 }
 
 /// The reference stepper: dense Φ and Γ in nalgebra's operator form. It is the test oracle for
@@ -275,6 +348,7 @@ pub struct DenseStepper {
     phi: SMatrix<f64, STATES, STATES>,
     gam: SMatrix<f64, STATES, INPUTS>,
     x: SMatrix<f64, STATES, 1>,
+    drive: Drive,
 }
 
 impl Stepper for DenseStepper {
@@ -284,6 +358,7 @@ impl Stepper for DenseStepper {
             phi: SMatrix::from_fn(|i, j| phi[(i, j)]),
             gam: SMatrix::from_fn(|i, j| gam[(i, j)]),
             x: SMatrix::zeros(),
+            drive: Drive::default(),
         }
     }
 
@@ -307,6 +382,16 @@ impl Stepper for DenseStepper {
         let u = SMatrix::<f64, INPUTS, 1>::from_column_slice(u);
         self.x = self.phi * self.x + self.gam * u;
     }
+
+    fn set_drive(&mut self, drive: &Drive) {
+        self.drive = *drive;
+    }
+
+    /// The oracle's driven step is its full step of the drive's input vector.
+    fn step_driven(&mut self, g: &[f64; 3], c: f64, s: f64) {
+        let u = self.drive.inputs(g, c, s);
+        self.step(&u);
+    }
 }
 
 /// One decoupled block of the fast stepper, of compile-time size `N` so that its column-major
@@ -319,20 +404,58 @@ struct Fixed<const N: usize> {
     phi: [[f64; N]; N],
     /// Inputs that reach the block, with their columns of Γ.
     gam: Vec<(usize, [f64; N])>,
+    /// The columns of Γ of the [`HELD`] inputs.
+    held: [[f64; N]; 6],
+    /// The columns of Γ of the [`FED_BACK`] inputs (zero where one does not reach the block:
+    /// fixed-length loops cost fewer instructions than skipping them).
+    fed_back: [[f64; N]; 3],
+    /// The drive vectors `r`, `p`, `q` of [`Drive::vectors`], set by [`Stepper::set_drive`].
+    drive: [[f64; N]; 3],
 }
 
 impl<const N: usize> Fixed<N> {
     fn new(offset: usize, phi: &DMatrix<f64>, gam: &DMatrix<f64>) -> Self {
         let cols = std::array::from_fn(|j| std::array::from_fn(|i| phi[(i, j)]));
-        let gam = (0..INPUTS)
+        let gam_cols = (0..INPUTS)
             .filter(|&q| gam.column(q).iter().any(|v| *v != 0.0))
             .map(|q| (q, std::array::from_fn(|i| gam[(i, q)])))
             .collect();
+        let column = |q: Input| std::array::from_fn(|i| gam[(i, q as usize)]);
         Fixed {
             offset,
             phi: cols,
-            gam,
+            gam: gam_cols,
+            held: HELD.map(column),
+            fed_back: FED_BACK.map(column),
+            drive: [[0.0; N]; 3],
         }
+    }
+
+    fn set_drive(&mut self, drive: &Drive) {
+        self.drive = drive.vectors(&self.held);
+    }
+
+    /// [`Self::step`] with the drive vectors in place of the held and sinusoidal columns.
+    #[inline(always)]
+    fn step_driven(&self, x: &mut Buf, g: &[f64; 3], c: f64, s: f64) {
+        let offset = self.offset & (BUF - 1);
+        let Some(ys) = x[offset..].first_chunk_mut::<N>() else {
+            return;
+        };
+        let xs = *ys;
+        let [r, p, q] = &self.drive;
+        let mut y: [f64; N] = std::array::from_fn(|i| p[i].mul_add(c, q[i].mul_add(s, r[i])));
+        for (col, xj) in self.phi.iter().zip(&xs) {
+            for (yi, p) in y.iter_mut().zip(col) {
+                *yi = p.mul_add(*xj, *yi);
+            }
+        }
+        for (col, gj) in self.fed_back.iter().zip(g) {
+            for (yi, b) in y.iter_mut().zip(col) {
+                *yi = b.mul_add(*gj, *yi);
+            }
+        }
+        ys.copy_from_slice(&y);
     }
 
     /// Advances the block in place in `x`: it reads the whole of its own slice before it writes
@@ -370,6 +493,10 @@ struct Block {
     phi: Vec<f64>,
     inputs: Vec<usize>,
     gam: Vec<f64>,
+    /// Γ of the block (row `i` of the block, column `q` at `i * INPUTS + q`), for the drive.
+    full_gam: Vec<f64>,
+    /// The drive vectors `r`, `p`, `q` ([`Drive::vectors`]) one after another.
+    drive: Vec<f64>,
 }
 
 impl Block {
@@ -394,6 +521,43 @@ impl Block {
             phi: phi_rows,
             inputs,
             gam: gam_rows,
+            full_gam: (0..size)
+                .flat_map(|i| (0..INPUTS).map(move |q| gam[(i, q)]))
+                .collect(),
+            drive: vec![0.0; 3 * size],
+        }
+    }
+
+    fn set_drive(&mut self, drive: &Drive) {
+        for i in 0..self.size {
+            let row = &self.full_gam[i * INPUTS..(i + 1) * INPUTS];
+            let [[r], [p], [q]] = drive.vectors(&HELD.map(|h| [row[h as usize]]));
+            self.drive[i] = r;
+            self.drive[self.size + i] = p;
+            self.drive[2 * self.size + i] = q;
+        }
+    }
+
+    fn step_driven(&self, x: &mut Buf, g: &[f64; 3], c: f64, s: f64) {
+        let mut old = [0.0; STATES];
+        old[..self.size].copy_from_slice(&x[self.offset..self.offset + self.size]);
+        let xs = &old[..self.size];
+        for i in 0..self.size {
+            let row = &self.phi[i * self.size..(i + 1) * self.size];
+            let (r, p, q) = (
+                self.drive[i],
+                self.drive[self.size + i],
+                self.drive[2 * self.size + i],
+            );
+            let mut acc = p.mul_add(c, q.mul_add(s, r));
+            for (p, x) in row.iter().zip(xs) {
+                acc = p.mul_add(*x, acc);
+            }
+            let grow = &self.full_gam[i * INPUTS..(i + 1) * INPUTS];
+            for (f, gj) in FED_BACK.iter().zip(g) {
+                acc = grow[*f as usize].mul_add(*gj, acc);
+            }
+            x[self.offset + i] = acc;
         }
     }
 
@@ -440,6 +604,12 @@ pub struct BlockStepper {
     /// `perm[i]` = position of physical state `i` in the permuted state.
     perm: [u8; STATES],
     blocks: Kernels,
+    /// The blocks no input reaches (for the nominal rig the rotor's and the housing's γ, 2 states
+    /// each): at rest they stay at rest, and they are stepped only while one of them is not
+    /// (about 25 instructions a step, issue 17).
+    free: Kernels,
+    /// Whether a state of a [`Self::free`] block is not zero.
+    free_moving: bool,
     /// The block sizes in state order.
     sizes: Vec<usize>,
     /// The state, in its first [`STATES`] entries; each block advances its own part in place
@@ -498,6 +668,7 @@ impl BlockStepper {
         let groups = components(a);
         let mut perm = [0u8; STATES];
         let mut blocks = Kernels::default();
+        let mut free = Kernels::default();
         let mut sizes = Vec::with_capacity(groups.len());
         let mut offset = 0;
         for g in &groups {
@@ -509,12 +680,14 @@ impl BlockStepper {
                 // Below `STATES`, so it fits.
                 perm[st] = (offset + k) as u8;
             }
+            let reached = gam.iter().any(|v| *v != 0.0);
+            let kernels = if reached { &mut blocks } else { &mut free };
             match size {
-                2 => blocks.k2.push(Fixed::new(offset, &phi, &gam)),
-                4 => blocks.k4.push(Fixed::new(offset, &phi, &gam)),
-                6 => blocks.k6.push(Fixed::new(offset, &phi, &gam)),
-                8 => blocks.k8.push(Fixed::new(offset, &phi, &gam)),
-                _ => blocks.any.push(Block::new(offset, &phi, &gam)),
+                2 => kernels.k2.push(Fixed::new(offset, &phi, &gam)),
+                4 => kernels.k4.push(Fixed::new(offset, &phi, &gam)),
+                6 => kernels.k6.push(Fixed::new(offset, &phi, &gam)),
+                8 => kernels.k8.push(Fixed::new(offset, &phi, &gam)),
+                _ => kernels.any.push(Block::new(offset, &phi, &gam)),
             }
             sizes.push(size);
             offset += size;
@@ -522,6 +695,8 @@ impl BlockStepper {
         BlockStepper {
             perm,
             blocks,
+            free,
+            free_moving: false,
             sizes,
             x: [0.0; 256],
         }
@@ -556,29 +731,90 @@ impl Stepper for BlockStepper {
         for (i, v) in x.iter().enumerate() {
             self.x[usize::from(self.perm[i])] = *v;
         }
+        self.free_moving = !self.free.at_rest(&self.x);
+    }
+
+    fn set_drive(&mut self, drive: &Drive) {
+        self.blocks.set_drive(drive);
+    }
+
+    #[inline(always)]
+    fn step_driven(&mut self, g: &[f64; 3], c: f64, s: f64) {
+        self.blocks.step_driven(&mut self.x, g, c, s);
+        if self.free_moving {
+            self.free.step_driven(&mut self.x, g, c, s);
+        }
     }
 
     #[inline(always)]
     fn step(&mut self, u: &[f64; INPUTS]) {
-        let x = &mut self.x;
-        let k = &self.blocks;
+        self.blocks.step(&mut self.x, u);
+        if self.free_moving {
+            self.free.step(&mut self.x, u);
+        }
+    }
+}
+
+impl Kernels {
+    fn set_drive(&mut self, drive: &Drive) {
+        self.k2.iter_mut().for_each(|f| f.set_drive(drive));
+        self.k4.iter_mut().for_each(|f| f.set_drive(drive));
+        self.k6.iter_mut().for_each(|f| f.set_drive(drive));
+        self.k8.iter_mut().for_each(|f| f.set_drive(drive));
+        self.any.iter_mut().for_each(|b| b.set_drive(drive));
+    }
+
+    /// Advances every block by [`Stepper::step_driven`], in place in `x`.
+    #[inline(always)]
+    fn step_driven(&self, x: &mut Buf, g: &[f64; 3], c: f64, s: f64) {
+        // Plain loops, as in `step`.
+        for f in &self.k2 {
+            f.step_driven(x, g, c, s);
+        }
+        for f in &self.k4 {
+            f.step_driven(x, g, c, s);
+        }
+        for f in &self.k6 {
+            f.step_driven(x, g, c, s);
+        }
+        for f in &self.k8 {
+            f.step_driven(x, g, c, s);
+        }
+        for b in &self.any {
+            b.step_driven(x, g, c, s);
+        }
+    }
+
+    /// Advances every block by [`Stepper::step`], in place in `x`.
+    #[inline(always)]
+    fn step(&self, x: &mut Buf, u: &[f64; INPUTS]) {
         // Plain loops, not `for_each`: its closure is a function of its own that is not inlined
         // into the AVX2 copy of the rig's step loop (`SimRig::run_block`).
-        for f in &k.k2 {
+        for f in &self.k2 {
             f.step(x, u);
         }
-        for f in &k.k4 {
+        for f in &self.k4 {
             f.step(x, u);
         }
-        for f in &k.k6 {
+        for f in &self.k6 {
             f.step(x, u);
         }
-        for f in &k.k8 {
+        for f in &self.k8 {
             f.step(x, u);
         }
-        for b in &k.any {
+        for b in &self.any {
             b.step(x, u);
         }
+    }
+
+    /// Whether every state of these blocks in `x` is zero.
+    fn at_rest(&self, x: &Buf) -> bool {
+        let zero = |offset: usize, n: usize| x[offset..offset + n].iter().all(|v| *v == 0.0);
+        self.k2.iter().all(|f| zero(f.offset, 2))
+            && self.k4.iter().all(|f| zero(f.offset, 4))
+            && self.k6.iter().all(|f| zero(f.offset, 6))
+            && self.k8.iter().all(|f| zero(f.offset, 8))
+            && self.any.iter().all(|b| zero(b.offset, b.size))
     }
 }
 
@@ -769,6 +1005,110 @@ mod tests {
         let rr = nalgebra::Vector3::new(r[0], r[1], r[2]);
         let expect = t + th.cross(&rr);
         assert!((d - expect).norm() < 1e-15);
+    }
+
+    /// The rig's continuous model at 650 rad/s, for the stepper tests below.
+    fn rig_model() -> std::sync::Arc<crate::RigModel> {
+        let p = std::path::PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../profiles");
+        crate::load_model(
+            &p.join("rig/alctr-2017.toml"),
+            &p.join("bearings/soft.toml"),
+            None,
+        )
+        .unwrap()
+    }
+
+    /// The largest difference between two steppers' states, over the larger state's size.
+    fn relative_gap<A: Stepper, B: Stepper>(a: &A, b: &B) -> f64 {
+        let size = (0..STATES).map(|i| b.get(i).abs()).fold(0.0, f64::max);
+        assert!(size > 0.0);
+        (0..STATES)
+            .map(|i| (a.get(i) - b.get(i)).abs())
+            .fold(0.0, f64::max)
+            / size
+    }
+
+    /// `step_driven` is the full step of the drive's inputs: the fast stepper's three drive
+    /// vectors against the dense oracle stepping the nine inputs, over 2,000 steps with both
+    /// shakers and the preload on and housing forces that change every step.
+    #[test]
+    fn a_driven_step_is_the_step_of_its_inputs() {
+        let model = rig_model();
+        let dt = model.rig.dt_s();
+        let mut fast = BlockStepper::new(&model.a, &model.b, 650.0, dt);
+        let mut full = fast.clone();
+        let mut dense = DenseStepper::new(&model.a, &model.b, 650.0, dt);
+        let drive = Drive {
+            preload_n: 480.0,
+            excitation_n: [350.0, -120.0],
+            cancellation_n: [-90.0, 200.0],
+        };
+        fast.set_drive(&drive);
+        let w_dt = 650.0 * dt;
+        for k in 0..2000 {
+            let (s, c) = (k as f64 * w_dt).sin_cos();
+            let t = k as f64 * 1e-3;
+            let g = [400.0 * t.sin(), 3.0 * t.cos(), -2.0 * (2.0 * t).sin()];
+            fast.step_driven(&g, c, s);
+            full.step(&drive.inputs(&g, c, s));
+            dense.step(&drive.inputs(&g, c, s));
+        }
+        // The same blocks stepped with the nine inputs: only the sums' order differs.
+        let gap = relative_gap(&fast, &full);
+        assert!(gap < 1e-13, "the driven step is '{gap:e}' of the state off");
+        // The dense oracle (a different product over the whole state).
+        let gap = relative_gap(&fast, &dense);
+        assert!(
+            gap < 1e-10,
+            "the fast stepper is '{gap:e}' of the state off the oracle"
+        );
+        // The comparison can fail: with another drive the states part.
+        let mut other = fast.clone();
+        other.set_drive(&Drive {
+            preload_n: 481.0,
+            ..drive
+        });
+        for _ in 0..100 {
+            other.step_driven(&[0.0; 3], 1.0, 0.0);
+            fast.step_driven(&[0.0; 3], 1.0, 0.0);
+        }
+        assert!(relative_gap(&other, &fast) > 1e-9);
+    }
+
+    /// The blocks no input reaches (the rotor's and the housing's γ) stay exactly at rest while
+    /// they are, and move as the dense oracle's once a state puts them in motion.
+    #[test]
+    fn a_block_no_input_reaches_rests_until_it_is_set_moving() {
+        let model = rig_model();
+        let dt = model.rig.dt_s();
+        let mut fast = BlockStepper::new(&model.a, &model.b, 650.0, dt);
+        let mut dense = DenseStepper::new(&model.a, &model.b, 650.0, dt);
+        let free = fast.free.k2.len() + fast.free.k4.len();
+        assert!(free >= 2, "the nominal rig's γ blocks are free");
+        let u: [f64; INPUTS] = std::array::from_fn(|q| 10.0 * (q as f64 * 0.7).cos());
+        for _ in 0..500 {
+            fast.step(&u);
+            dense.step(&u);
+        }
+        // γ is the last coordinate of each body: states 5 and 11, velocities 17 and 23.
+        for i in [5, 11, 17, 23] {
+            assert_eq!(fast.get(i), 0.0, "state {i}");
+            assert_eq!(dense.get(i), 0.0, "state {i}");
+        }
+        assert!(!fast.free_moving);
+        let mut x: [f64; STATES] = std::array::from_fn(|i| fast.get(i));
+        x[11] = 1e-4;
+        x[23] = -2e-3;
+        fast.set_state(&x);
+        dense.set_state(&x);
+        assert!(fast.free_moving);
+        for _ in 0..500 {
+            fast.step(&u);
+            dense.step(&u);
+        }
+        assert!(fast.get(11) != 1e-4, "the housing's γ moves");
+        let gap = relative_gap(&fast, &dense);
+        assert!(gap < 1e-12, "'{gap:e}' of the state off");
     }
 
     #[test]

@@ -20,7 +20,7 @@ use rand_chacha::ChaCha8Rng;
 
 use crate::control::{Amplifier, Notch, PairBank, PairControllers, Pid, Rejector, clamp_ordered};
 use crate::magnet::{ForceTable, MagnetCircuit};
-use crate::model::{BlockStepper, Mechanics, STATES, Stepper, z_row};
+use crate::model::{BlockStepper, Drive, Mechanics, STATES, Stepper, z_row};
 use crate::profile::{BearingConfig, ErrorModel, ProfileError, RigConfig};
 use crate::rejection::{ForceFreeLanes, SHAKER_INPUTS};
 use crate::sensors::{Acquisition, accelerometer_row, gap_sensor, point_row};
@@ -442,12 +442,101 @@ struct Derived {
     /// The accelerometers' rows (tilt, cross-talk, gain) on the housing's filtered acceleration
     /// 6-vector (see [`Acquisition`]).
     accel_rows: Vec<[f64; 6]>,
-    /// Accelerometer 0's delay, in samples.
-    accel_delay: f64,
+    /// Accelerometer 0's delay (`None`: no phase lag).
+    accel_lag: Option<Lag>,
     rel_rows: [([f64; 6], [f64; 6]); 2],
     /// The bearing's z force on the housing (the truth channel), over the stepper's own state
     /// order.
     bearing_out: OutRow,
+}
+
+/// Accelerometer 0's phase lag as a delay of `d` samples, read by cubic Lagrange interpolation
+/// through the samples `i − 1`, `i`, `i + 1` and `i + 2` (the last at most the current one),
+/// where `i = ⌊k − d⌋ = k − w` with `w = ⌈d⌉`: the interpolation's offset `w − d` and its
+/// weights are the same at every sample, so the delay is a fixed four-tap filter over the
+/// readings (issue 17: computed sample by sample from `k − d` in floats it cost about 45
+/// instructions a step). The first `w + 1` samples after a reset, for which `k − d < 1`,
+/// read 0.
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Lag {
+    /// `w = ⌈d⌉`, at least 1 and below [`DELAY_LEN`] − 3.
+    whole: usize,
+    /// The Lagrange weights at the offset `w − d` (nodes −1, 0, 1, 2).
+    weights: [f64; 4],
+}
+
+impl Lag {
+    /// The lag of a delay of `d` samples, `None` for none (`d ≤ 0`).
+    fn of(d: f64) -> Option<Lag> {
+        if d.is_nan() || d <= 0.0 {
+            return None;
+        }
+        let w = d.ceil();
+        // Exact: `w` and `d` are within a factor 2 of each other for `d ≥ 1` (Sterbenz), and
+        // below 1 `w` is 1.
+        let f = w - d;
+        Some(Lag {
+            whole: w as usize,
+            weights: [
+                -f * (f - 1.0) * (f - 2.0) / 6.0,
+                (f + 1.0) * (f - 1.0) * (f - 2.0) / 2.0,
+                -(f + 1.0) * f * (f - 2.0) / 2.0,
+                (f + 1.0) * f * (f - 1.0) / 6.0,
+            ],
+        })
+    }
+
+    /// Accelerometer 0's readings of the block from sample `first`, delayed in place; `ring`
+    /// keeps the readings of the last [`DELAY_LEN`] samples, `line` is the scratch line of
+    /// readings the taps read.
+    #[inline(always)]
+    fn delay_block(
+        &self,
+        ring: &mut [f64; DELAY_LEN],
+        first: u64,
+        reading: &mut [f64; BLOCK_LEN],
+        line: &mut [f64; DELAY_LEN + BLOCK_LEN],
+    ) {
+        // The line: the `w + 1` readings before the block (from the ring of past readings; 0
+        // before the first sample), then the block's, which the ring keeps for the next blocks.
+        let back = self.whole + 1;
+        for (j, x) in line.iter_mut().take(back).enumerate() {
+            let k = (first as usize + DELAY_LEN * 2 + j).wrapping_sub(back);
+            *x = ring[k % DELAY_LEN];
+        }
+        for (n, r) in reading.iter().enumerate() {
+            line[back + n] = *r;
+            ring[(first as usize + n) % DELAY_LEN] = *r;
+        }
+        // Sample `first + n` reads the line from `n` (its tap `i − 1`) to `n + last_tap`.
+        let [w0, w1, w2, w3] = self.weights;
+        let last = self.last_tap();
+        if let (Some(l0), Some(l3)) = (line.get(..BLOCK_LEN + 3), line.get(last..last + BLOCK_LEN))
+        {
+            for (n, (r, p3)) in reading.iter_mut().zip(l3).enumerate() {
+                *r = w0 * l0[n] + w1 * l0[n + 1] + w2 * l0[n + 2] + w3 * p3;
+            }
+        }
+        let silent = self.silent();
+        if first < silent {
+            for (n, r) in reading.iter_mut().enumerate() {
+                if first + (n as u64) < silent {
+                    *r = 0.0;
+                }
+            }
+        }
+    }
+
+    /// The samples before the first interpolated one (`k − d < 1`).
+    fn silent(&self) -> u64 {
+        self.whole as u64 + 1
+    }
+
+    /// The offset of the last tap from the first in a line of readings: `3`, or `2` where the
+    /// tap `i + 2` would be a future sample (`w = 1`) and the current one is read instead.
+    fn last_tap(&self) -> usize {
+        self.whole.min(2) + 1
+    }
 }
 
 /// A load cell between a shaker and the body it drives: it reports `gain` times the applied
@@ -621,6 +710,9 @@ struct BlockScratch {
     rq: [[f64; BLOCK_LEN]; 3],
     /// The housing's filtered acceleration, coordinate by coordinate.
     acc: [[f64; BLOCK_LEN]; 6],
+    /// Accelerometer 0's readings before its lag: the ones of earlier blocks its taps reach
+    /// back to, then the block's own.
+    lag_line: [f64; DELAY_LEN + BLOCK_LEN],
 }
 
 impl BlockScratch {
@@ -631,6 +723,7 @@ impl BlockScratch {
             hv: [[0.0; BLOCK_LEN]; 6],
             rq: [[0.0; BLOCK_LEN]; 3],
             acc: [[0.0; BLOCK_LEN]; 6],
+            lag_line: [0.0; DELAY_LEN + BLOCK_LEN],
         })
     }
 }
@@ -776,11 +869,11 @@ impl<S: Stepper> SimRig<S> {
                 }
             })
             .collect();
-        let accel_delay = if freq_rad_s > 0.0 {
+        let accel_lag = if freq_rad_s > 0.0 {
             let tau = e.accel_phase_lag_deg.to_radians() / freq_rad_s;
-            (tau * rig.sample_rate_hz).min((DELAY_LEN - 4) as f64)
+            Lag::of((tau * rig.sample_rate_hz).min((DELAY_LEN - 4) as f64))
         } else {
-            0.0
+            None
         };
         let z = [0.0, 0.0, 1.0];
         let rel_rows = std::array::from_fn(|j| {
@@ -806,7 +899,7 @@ impl<S: Stepper> SimRig<S> {
             gap_cols: std::array::from_fn(|j| std::array::from_fn(|i| gap_rows[i][j])),
             gap_consts,
             accel_rows,
-            accel_delay,
+            accel_lag,
             rel_rows,
             bearing_out,
         }
@@ -1255,7 +1348,6 @@ impl<S: Stepper> SimRig<S> {
         // Most blocks have no ramp in progress: then the shakers' amplitudes are their targets
         // (the same values `Ramp::value` gives) for the whole block.
         let settled = self.ramps.iter().all(|r| r.settled(first));
-        let mut lag_weights = LagWeights::default();
         // The actuator points' and the bar corners' z rows by column, for the block.
         let act_z = ZRows::of(&self.derived.act_rows);
         let bar_z = ZRows::of(&self.derived.bar_rows);
@@ -1264,6 +1356,16 @@ impl<S: Stepper> SimRig<S> {
             *ch = [f64::NAN; BLOCK_LEN];
         }
         let targets = self.ramps.map(|r| r.to);
+        // With no ramp in progress the held and sinusoidal inputs enter each step as three
+        // vectors set once a block (`Stepper::step_driven`), not as six input columns.
+        if settled {
+            let [ea, eb, est, ca, cb] = targets;
+            self.stepper.set_drive(&Drive {
+                preload_n: exc_gain * est,
+                excitation_n: [exc_gain * ea, exc_gain * eb],
+                cancellation_n: [can_gain * ca, can_gain * cb],
+            });
+        }
         // The error values the loop reads, once a block (the same values each sample).
         let gap_noise_m = self.errors.gap_noise_rms_m;
         let accel_noise_m_s2 = self.errors.accel_noise_rms_m_s2;
@@ -1289,6 +1391,7 @@ impl<S: Stepper> SimRig<S> {
             hv: hv_b,
             rq: rq_b,
             acc: acc_b,
+            lag_line,
         } = &mut *scratch;
         if per_sample > 0 {
             let used = (BLOCK_LEN * per_sample).min(normals.len());
@@ -1368,19 +1471,6 @@ impl<S: Stepper> SimRig<S> {
             };
             let exc_now = ea * c + eb * s;
             let can_now = ca * c + cb * s;
-            let exc_quad = eb * c - ea * s;
-            let can_quad = cb * c - ca * s;
-            let u = [
-                1.0,
-                exc_gain * est,
-                g[0],
-                g[1],
-                g[2],
-                exc_gain * exc_now,
-                exc_gain * exc_quad,
-                can_gain * can_now,
-                can_gain * can_quad,
-            ];
             out.truth_bearing_force_n[n] = self.derived.bearing_out.at(self.stepper.raw());
             for (ch, g) in out.gap_m.iter_mut().zip(gaps) {
                 ch[n] = g;
@@ -1393,7 +1483,24 @@ impl<S: Stepper> SimRig<S> {
                 exc_cell.reading(est, exc_now, ea, eb, c, s);
             out.shaker_force_n[alc_plant::CANCELLATION][n] =
                 can_cell.reading(0.0, can_now, ca, cb, c, s);
-            self.stepper.step(&u);
+            if settled {
+                self.stepper.step_driven(&g, c, s);
+            } else {
+                let exc_quad = eb * c - ea * s;
+                let can_quad = cb * c - ca * s;
+                let u = [
+                    1.0,
+                    exc_gain * est,
+                    g[0],
+                    g[1],
+                    g[2],
+                    exc_gain * exc_now,
+                    exc_gain * exc_quad,
+                    can_gain * can_now,
+                    can_gain * can_quad,
+                ];
+                self.stepper.step(&u);
+            }
             self.k += 1;
             (s, c) = (s * step_c + c * step_s, c * step_c - s * step_s);
         }
@@ -1423,10 +1530,8 @@ impl<S: Stepper> SimRig<S> {
             }
             if a == 0 {
                 // Accelerometer 0 has the phase lag.
-                for (n, r) in reading.iter_mut().enumerate() {
-                    let k = first + n as u64;
-                    self.delay[(k as usize) % DELAY_LEN] = *r;
-                    *r = self.delayed(k, &mut lag_weights);
+                if let Some(lag) = &self.derived.accel_lag {
+                    lag.delay_block(&mut self.delay, first, &mut reading, lag_line);
                 }
             }
             for (n, (c, r)) in ch.iter_mut().zip(reading).enumerate() {
@@ -1459,29 +1564,6 @@ impl<S: Stepper> SimRig<S> {
             settings: self.settings,
         };
         self.seq += 1;
-    }
-
-    /// Accelerometer 0's reading delayed by its phase lag (cubic Lagrange interpolation).
-    #[inline(always)]
-    fn delayed(&self, k: u64, weights: &mut LagWeights) -> f64 {
-        let d = self.derived.accel_delay;
-        if d <= 0.0 {
-            return self.delay[(k as usize) % DELAY_LEN];
-        }
-        // Through i64: baseline x86-64 converts i64 to f64 in one instruction, u64 in six.
-        let t = k as i64 as f64 - d;
-        if t < 1.0 {
-            return 0.0;
-        }
-        // `t ≥ 1` here, so truncation is the floor: the same bits as `t.floor()`, without the
-        // call into libm that `floor` is on baseline x86-64 (no SSE4.1).
-        let floor = t as i64;
-        let f = t - floor as f64;
-        let i1 = floor as u64;
-        let at = |j: u64| self.delay[(j as usize) % DELAY_LEN];
-        let (p0, p1, p2, p3) = (at(i1 - 1), at(i1), at(i1 + 1), at((i1 + 2).min(k)));
-        let [w0, w1, w2, w3] = weights.at(f);
-        w0 * p0 + w1 * p1 + w2 * p2 + w3 * p3
     }
 }
 
@@ -1522,36 +1604,6 @@ fn accel_reading(
         reading = reading.clamp(-range, range);
     }
     reading
-}
-
-/// The cubic Lagrange weights of [`SimRig::delayed`] for the last offset they were asked for.
-///
-/// The offset `f` is the fraction of `k − d` for a fixed delay `d`: within a binade of `k − d`
-/// the sample times lie on its float grid, so `f` has the same bits from one sample to the next
-/// and changes only where `k − d` crosses a power of 2. The weights (two divisions and a dozen
-/// other flops) are then computed once per block instead of once per sample, with the same bits.
-#[derive(Debug, Clone, Copy, Default)]
-struct LagWeights {
-    /// The bits of the offset the weights are for; `None` before the first.
-    offset_bits: Option<u64>,
-    weights: [f64; 4],
-}
-
-impl LagWeights {
-    /// The weights at offset `f` (Lagrange through nodes −1, 0, 1, 2).
-    #[inline(always)]
-    fn at(&mut self, f: f64) -> [f64; 4] {
-        if self.offset_bits != Some(f.to_bits()) {
-            self.weights = [
-                -f * (f - 1.0) * (f - 2.0) / 6.0,
-                (f + 1.0) * (f - 1.0) * (f - 2.0) / 2.0,
-                -(f + 1.0) * f * (f - 2.0) / 2.0,
-                (f + 1.0) * f * (f - 1.0) / 6.0,
-            ];
-            self.offset_bits = Some(f.to_bits());
-        }
-        self.weights
-    }
 }
 
 impl<S: Stepper> Plant for SimRig<S> {
@@ -1596,4 +1648,85 @@ pub fn model_of(
     let bearing = BearingConfig::load(bearing)?;
     let errors = errors.map(ErrorModel::load).transpose()?;
     Ok(Arc::new(RigModel::new(rig, bearing, errors)?))
+}
+
+#[cfg(test)]
+#[allow(clippy::unwrap_used)]
+mod tests {
+    use super::*;
+
+    /// Accelerometer 0's lag against an independent evaluation: block after block, each
+    /// delayed sample is the Lagrange cubic through the samples `i − 1` to `i + 2` (`i = ⌊k −
+    /// d⌋`; the last one no later than `k`), evaluated at `k − d` from its basis polynomials, and
+    /// 0 until `k − d ≥ 1`. Where no node is clamped (`d ≥ 2`) a sampled sine read so is the
+    /// sine at `k − d` to the cubic's error.
+    #[test]
+    fn the_accelerometer_lag_is_the_signal_at_k_minus_d() {
+        let theta = 2.0 * std::f64::consts::PI * 120.0 / 10_000.0;
+        let signal = |k: f64| (k * theta).sin();
+        for d in [0.3, 1.0, 1.5, 2.7, 17.25, 1019.6] {
+            let lag = Lag::of(d).unwrap();
+            let mut ring = [0.0; DELAY_LEN];
+            let mut line = [0.0; DELAY_LEN + BLOCK_LEN];
+            let (mut off_cubic, mut off_sine): (f64, f64) = (0.0, 0.0);
+            for block in 0..30u64 {
+                let first = block * BLOCK_LEN as u64;
+                let mut reading: [f64; BLOCK_LEN] =
+                    std::array::from_fn(|n| signal((first + n as u64) as f64));
+                lag.delay_block(&mut ring, first, &mut reading, &mut line);
+                for (n, r) in reading.iter().enumerate() {
+                    let k = (first + n as u64) as f64;
+                    let t = k - d;
+                    if t < 1.0 {
+                        assert_eq!(*r, 0.0, "d {d}, k {k}");
+                        continue;
+                    }
+                    let i = t.floor();
+                    let nodes = [i - 1.0, i, i + 1.0, i + 2.0];
+                    let cubic: f64 = (0..4)
+                        .map(|j| {
+                            let basis: f64 = (0..4)
+                                .filter(|m| *m != j)
+                                .map(|m| (t - nodes[m]) / (nodes[j] - nodes[m]))
+                                .product();
+                            basis * signal(nodes[j].min(k))
+                        })
+                        .sum();
+                    off_cubic = off_cubic.max((r - cubic).abs());
+                    off_sine = off_sine.max((r - signal(t)).abs());
+                }
+            }
+            assert!(off_cubic < 1e-13, "d {d}: '{off_cubic:e}' off the cubic");
+            if d >= 2.0 {
+                // The cubic's error at 120 Hz and 10 kHz: about θ⁴/24 ≈ 1.4e-6 at most.
+                assert!(
+                    off_sine < 5e-6,
+                    "d {d}: '{off_sine:e}' off the delayed sine"
+                );
+            }
+        }
+        assert_eq!(Lag::of(0.0), None);
+        assert_eq!(Lag::of(-1.0), None);
+        assert_eq!(Lag::of(f64::NAN), None);
+    }
+
+    /// The filter's weights are Lagrange's at the fraction `⌈d⌉ − d`: they sum to 1 and an
+    /// integer delay reads its sample exactly.
+    #[test]
+    fn an_integer_lag_reads_its_sample() {
+        let lag = Lag::of(3.0).unwrap();
+        assert_eq!(lag.weights, [0.0, 1.0, 0.0, 0.0]);
+        let lag = Lag::of(2.37).unwrap();
+        let sum: f64 = lag.weights.iter().sum();
+        assert!((sum - 1.0).abs() < 1e-15, "{sum}");
+        let mut ring = [0.0; DELAY_LEN];
+        let mut line = [0.0; DELAY_LEN + BLOCK_LEN];
+        let mut reading: [f64; BLOCK_LEN] = std::array::from_fn(|n| n as f64 * 0.5 - 3.0);
+        Lag::of(3.0)
+            .unwrap()
+            .delay_block(&mut ring, 0, &mut reading, &mut line);
+        for (n, r) in reading.iter().enumerate().skip(4) {
+            assert_eq!(*r, (n - 3) as f64 * 0.5 - 3.0, "sample {n}");
+        }
+    }
 }
