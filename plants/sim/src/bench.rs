@@ -174,13 +174,15 @@
 //! and kept live across the magnets and the contact they cost the notch's loop 40 instructions in
 //! spills). The notch's digest is unchanged; the force-free levitation's is `80546e8c657128ef`.
 //!
-//! The fifth session (issue 17 item 4 again). Instructions a step as above:
+//! The fifth session (issue 17 item 4 again). Instructions a step as above (`run_block_avx2`
+//! inclusive; since this session it calls one function per rejection, `run_steps_avx2`):
 //!
 //! | | notch | force-free |
 //! |---|---:|---:|
 //! | start (commit 777c4f4) | 1,076 | 1,229 |
 //! | held and sinusoidal inputs as three drive vectors a block ([`Drive`](crate::model::Drive), `Stepper::step_driven`) | 1,034 | 1,181 |
 //! | accelerometer 0's lag a fixed four-tap filter over the block; blocks no input reaches stepped only while they move | 960 | 1,110 |
+//! | the force-table batch in AVX2 intrinsics in the AVX2 copy; each rejection's step loop a function of its own | 865 | 1,016 |
 //!
 //! - While no ramp is in progress (nearly every block), gravity, the preload and the two
 //!   shakers' quadrature amplitudes are fixed, so their six input columns of Γ reduce to three
@@ -193,29 +195,42 @@
 //!   checks it against the Lagrange cubic evaluated from its basis polynomials.
 //! - The rotor's and the housing's γ blocks (2 states each) are reached by no input: at rest they
 //!   stay at rest and are skipped.
+//! - [`ForceTable::forces_n_in_current_range_avx2`](crate::magnet::ForceTable): the clamps as
+//!   packed min/max and blends, the cells by `floor` (one rounding instruction for the float
+//!   arithmetic of the portable batch), the record offsets converted four at a time, the records
+//!   loaded in halves and transposed into lanes; the same bits
+//!   (`magnet::tests::the_batch_lookup_gives_the_scalar_bits` checks it too). A copy of the
+//!   batch run twice a step had shown what the lookups cost: 22 ns of a 96 ns step.
+//! - The notch's and the force-free levitation's loops had been inlined into one function;
+//!   each in a function of its own, the compiler's code for both improved.
 //!
-//! The bits moved (the digests are now `3a15c367f02a477e` notch and `a85d2f9f5c918c91`
-//! force-free); the thesis campaign's 13,500 rows moved by at most 4.9e-11 percentage points of
-//! amplitude error and 1.3e-9 of damping error, with the same results, iterations and attempts and
-//! the same tables. The time, again, did not follow the instructions. Measured in alternation
-//! (ten processes each, 1,000 chunks of 2,000 steps, the guest in its fast state): the notch's
-//! fastest chunks took 94.0–94.9 ns a step against 92.9–93.4 ns at the start, the force-free
-//! levitation's 95.4–96.3 ns against 96.8–97.6 ns. The thesis campaign on 2 threads, where both
-//! vCPUs are busy, went from 80.0 s to 75.1 s of CPU (40.7 s to 38.1 s wall, back to back).
-//! Tried and left out: the table's records read by AVX2 gathers (829 instructions for the notch,
-//! but 99.5 ns against 95 ns, 108 ns against 98 ns for the force-free levitation: a gather is
-//! several micro-ops); the bearing's truth row dense (+35 instructions: it does not vectorize in
-//! the loop); and, as a probe only, the housing forces fed to the stepper a step late, which
-//! breaks the loop's longest chain (state, gaps, controllers, table, forces, state) and was no
-//! faster. So the step is bound neither by its instructions nor by that chain; what binds it
-//! this guest does not show (it has no hardware counters).
+//! The first two rows moved the bits (the digests are now `3a15c367f02a477e` notch and
+//! `a85d2f9f5c918c91` force-free; the last two kept them); the thesis campaign's 13,500 rows
+//! moved by at most 4.9e-11 percentage points of amplitude error and 1.3e-9 of damping error,
+//! with the same results, iterations and attempts and the same tables.
+//!
+//! The time. The first two rows did not move it: measured in alternation (processes of 1,000
+//! chunks of 2,000 steps each, the guest in its fast state), the notch's fastest chunks took
+//! 94.0–94.9 ns against 92.9–93.4 ns at the start, the force-free levitation's 95.4–96.3 ns
+//! against 96.8–97.6 ns, though the thesis campaign on 2 threads, where both vCPUs are busy,
+//! went from 80.0 s to 75.1 s of CPU. The AVX2 lookup, measured against the portable batch in
+//! one process (both loops compiled in one crate, alternating), took the notch's step from
+//! 97.2 to 90.5 ns; in this crate's copy it gained nothing until each rejection's loop had a
+//! function of its own. With all four rows, in alternation with the start's code: the notch
+//! 89.2–90.3 ns against 92.7–93.6 ns, the force-free levitation 92.7–94.1 ns against
+//! 96.9–97.5 ns. Tried and left out: the records read by AVX2 gathers (829 instructions for the
+//! notch but 99.5 ns against 95 ns, and 108 ns against 98 ns for the force-free levitation: a
+//! gather is several micro-ops); the bearing's truth row dense (+35 instructions: it does not
+//! vectorize in the loop); one codegen unit (97–100 ns, slower for the old code and the new);
+//! and, as a probe only, the housing forces fed to the stepper a step late, which breaks the
+//! loop's longest chain (state, gaps, controllers, table, forces, state) and was no faster. How
+//! much a change gains shows only in time measured in alternation: the instruction counts do not
+//! predict it, and this guest has no hardware counters.
 //!
 //! `alc bench` now runs its three plants in 30 interleaved rounds, one repeat each a round, so
-//! that each plant's repeats spread over about 2 s instead of 50 ms, and prints the fastest and
-//! the median repeat. Over seconds the guest runs at one of two speeds, about 1.5 apart, and
-//! the dense stepper moves with the fast one: `1044x real time, 95.8 ns/step (the fastest of 30
-//! repeats of 10.00 s over 1.3 s; median 1003x …)` with the dense stepper at 450×, and a minute
-//! earlier `708x …, 141.2 ns/step (… median 683x …)` with the dense stepper at 292×.
+//! that each plant's repeats spread over about 1.5 s instead of 50 ms, and prints the fastest and
+//! the median repeat. Over seconds the guest runs at one of two speeds, about 1.5 apart, with the
+//! dense stepper moving as the fast one does.
 //!
 //! The dense stepper stays the oracle: the fast one follows it to 3.5e-11 of each state's range
 //! and 1.5e-12 of each output's over an identification

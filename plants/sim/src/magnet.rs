@@ -646,6 +646,106 @@ impl ForceTable {
         (out, moved != 0)
     }
 
+    /// [`Self::forces_n_in_current_range`] of 8 points in AVX2 intrinsics, with the same bits:
+    /// the clamps as packed min/max and blends, the cell indices by `floor` (exact, as the batch
+    /// lookup's float arithmetic is), the records loaded in halves and transposed into lanes,
+    /// and the interpolation as the same multiplies and adds lane by lane.
+    ///
+    /// Not a `#[target_feature]` function, which the compiler would not inline into the step
+    /// loop: it is inlined into the loop's AVX2 copy, where its intrinsics compile to AVX2.
+    ///
+    /// # Safety
+    ///
+    /// The CPU must have AVX2.
+    #[cfg(target_arch = "x86_64")]
+    #[inline(always)]
+    pub(crate) unsafe fn forces_n_in_current_range_avx2(
+        &self,
+        gap_m: &[f64; 8],
+        current_a: &[f64; 8],
+    ) -> ([f64; 8], bool) {
+        use std::arch::x86_64::*;
+        let mut out = [0.0; 8];
+        let cells = self.cells.as_slice();
+        let Some(last) = cells.len().checked_sub(1) else {
+            return (out, false);
+        };
+        let mut moved = 0;
+        // SAFETY: the CPU has AVX2 (the caller's contract). The loads and stores read and write
+        // lanes `h..h + 4` of arrays of 8. Each record read is `cells[index]` with `index` at
+        // most `last` (the clamp below; the indices are inside the table anyway, see
+        // `forces_n_in_current_range`), 32 bytes of four f64 read as two halves.
+        unsafe {
+            let zero = _mm256_setzero_pd();
+            let (gap_lo, gap_hi) = (
+                _mm256_set1_pd(self.gap_min_m),
+                _mm256_set1_pd(self.gap_max_m),
+            );
+            let current_lo = _mm256_set1_pd(self.current_min_a);
+            let inv_gap = _mm256_set1_pd(self.inv_gap_step_per_m);
+            let inv_current = _mm256_set1_pd(self.inv_current_step_per_a);
+            let last_k = _mm256_set1_pd(self.last_cell_f[0]);
+            let last_j = _mm256_set1_pd(self.last_cell_f[1]);
+            let row = _mm256_set1_pd(self.row_cells_f);
+            // Below `cells.len()` ≤ 2³¹ (a table that fits in memory).
+            let last_index = _mm_set1_epi32(last as i32);
+            let base = cells.as_ptr().cast::<f64>();
+            for h in [0, 4] {
+                let x = _mm256_loadu_pd(gap_m[h..].as_ptr());
+                // `Self::clamp`: `x < hi ? x : hi`, then `x > lo ? that : lo` (a NaN lands on lo).
+                let below = _mm256_blendv_pd(gap_hi, x, _mm256_cmp_pd::<_CMP_LT_OQ>(x, gap_hi));
+                let g = _mm256_blendv_pd(gap_lo, below, _mm256_cmp_pd::<_CMP_GT_OQ>(x, gap_lo));
+                // Clamped: `g ≠ x`, a NaN gap included.
+                moved |= _mm256_movemask_pd(_mm256_cmp_pd::<_CMP_NEQ_UQ>(g, x));
+                let mut u = _mm256_mul_pd(_mm256_sub_pd(g, gap_lo), inv_gap);
+                let mut v = _mm256_mul_pd(
+                    _mm256_sub_pd(_mm256_loadu_pd(current_a[h..].as_ptr()), current_lo),
+                    inv_current,
+                );
+                // The cell: `x > 0 ? x : 0` (max returns its second operand for a NaN), then
+                // `x < hi ? x : hi`, then its floor.
+                let k = _mm256_floor_pd(_mm256_min_pd(_mm256_max_pd(u, zero), last_k));
+                let j = _mm256_floor_pd(_mm256_min_pd(_mm256_max_pd(v, zero), last_j));
+                u = _mm256_sub_pd(u, k);
+                v = _mm256_sub_pd(v, j);
+                // `k (n_current − 1) + j`, an exact integer below 2³¹.
+                let index = _mm_min_epi32(
+                    _mm256_cvttpd_epi32(_mm256_add_pd(_mm256_mul_pd(k, row), j)),
+                    last_index,
+                );
+                let at = |l: i32| base.add(4 * l as usize);
+                let [i0, i1, i2, i3] = [
+                    _mm_cvtsi128_si32(index),
+                    _mm_extract_epi32::<1>(index),
+                    _mm_extract_epi32::<2>(index),
+                    _mm_extract_epi32::<3>(index),
+                ];
+                // Lanes 0 and 2 in one register, 1 and 3 in the other: `[f00, f10]` halves,
+                // then `[d0, d1]` halves; the unpacks make each field a register of 4 lanes.
+                let load = |a: i32, b: i32, half: usize| {
+                    _mm256_insertf128_pd::<1>(
+                        _mm256_castpd128_pd256(_mm_loadu_pd(at(a).add(half))),
+                        _mm_loadu_pd(at(b).add(half)),
+                    )
+                };
+                let (a02, a13) = (load(i0, i2, 0), load(i1, i3, 0));
+                let (d02, d13) = (load(i0, i2, 2), load(i1, i3, 2));
+                let f00 = _mm256_unpacklo_pd(a02, a13);
+                let f10 = _mm256_unpackhi_pd(a02, a13);
+                let d0 = _mm256_unpacklo_pd(d02, d13);
+                let d1 = _mm256_unpackhi_pd(d02, d13);
+                let low_gap_n = _mm256_add_pd(f00, _mm256_mul_pd(d0, v));
+                let high_gap_n = _mm256_add_pd(f10, _mm256_mul_pd(d1, v));
+                let f = _mm256_add_pd(
+                    low_gap_n,
+                    _mm256_mul_pd(_mm256_sub_pd(high_gap_n, low_gap_n), u),
+                );
+                _mm256_storeu_pd(out[h..].as_mut_ptr(), f);
+            }
+        }
+        (out, moved != 0)
+    }
+
     /// Clamps `x` to `[lo, hi]` with plain comparisons (cheaper than `f64::clamp`'s NaN rules);
     /// a NaN fails `>` and lands on the lower edge. Written as two selects, each computed
     /// whatever the other gives, so that in the batch lookup it compiles to packed blends (the
@@ -1380,6 +1480,7 @@ mod tests {
     /// edges, on and beyond the table's edges, and NaNs, in every lane of a batch of 8.
     #[test]
     fn the_batch_lookup_gives_the_scalar_bits() {
+        // (Also its AVX2 copy, `forces_n_in_current_range_avx2`.)
         use rand::{RngExt, SeedableRng};
         let mut offset_csv = String::from("gap_m\\current_a,0.25,0.75,1.25,1.75\n");
         for gap_m in ["0.0001", "0.0003", "0.0005", "0.0007"] {
@@ -1444,6 +1545,25 @@ mod tests {
                     any |= c;
                 }
                 assert_eq!(clamped, any);
+                // The AVX2 copy of the batch, where the CPU has AVX2: the same bits and flag.
+                #[cfg(target_arch = "x86_64")]
+                if std::arch::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has AVX2 (detected just above).
+                    let (fast, fast_clamped) =
+                        unsafe { table.forces_n_in_current_range_avx2(&gaps, &currents) };
+                    for l in 0..8 {
+                        assert_eq!(
+                            fast[l].to_bits(),
+                            forces[l].to_bits(),
+                            "AVX2: gap {} current {}: {} against {}",
+                            gaps[l],
+                            currents[l],
+                            fast[l],
+                            forces[l]
+                        );
+                    }
+                    assert_eq!(fast_clamped, clamped);
+                }
             }
         }
     }

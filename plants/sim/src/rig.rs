@@ -1006,13 +1006,14 @@ impl<S: Stepper> SimRig<S> {
         ic: &[f64; 4],
         on: bool,
     ) -> ([f64; 4], [f64; 8], bool, bool) {
-        self.magnet_forces_at(&ZRows::of(&self.derived.act_rows).z(hq), ic, on)
+        self.magnet_forces_at::<false>(&ZRows::of(&self.derived.act_rows).z(hq), ic, on)
     }
 
     /// [`Self::magnet_forces`] from the z motions of the actuator points (`ZRows::z` of the
-    /// actuator rows), which the step loop computes side by side.
+    /// actuator rows), which the step loop computes side by side. `AVX2`: compiled into
+    /// [`Self::run_steps_avx2`].
     #[inline(always)]
-    fn magnet_forces_at(
+    fn magnet_forces_at<const AVX2: bool>(
         &self,
         act_z: &[f64; 4],
         ic: &[f64; 4],
@@ -1050,6 +1051,15 @@ impl<S: Stepper> SimRig<S> {
             cur[2 * i + 1] = bot;
         }
         // The currents lie in [0, imax], which the table covers (`RigModel::new`).
+        #[cfg(target_arch = "x86_64")]
+        let (forces, clamped) = if AVX2 {
+            // SAFETY: `AVX2` is true only in the step loop compiled into `run_steps_avx2`, which
+            // runs only where the CPU has AVX2 (`run_block_here`).
+            unsafe { m.table.forces_n_in_current_range_avx2(&gaps, &coils) }
+        } else {
+            m.table.forces_n_in_current_range(&gaps, &coils)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
         let (forces, clamped) = m.table.forces_n_in_current_range(&gaps, &coils);
         for i in 0..4 {
             f[i] = forces[i] - forces[4 + i];
@@ -1309,18 +1319,34 @@ impl<S: Stepper> SimRig<S> {
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     fn run_block_avx2(&mut self, out: &mut SampleBlock) {
-        self.run_block_portable(out);
-    }
-
-    /// [`Self::run_block`] in the baseline instruction set (inlined into the AVX2 copy).
-    #[inline(always)]
-    pub(crate) fn run_block_portable(&mut self, out: &mut SampleBlock) {
-        // The step loop compiled once per rejection, so that the notch's has no test for one.
+        // The step loop compiled once per rejection, so that the notch's has no test for one,
+        // each copy a function of its own (see `run_steps_avx2`).
         match &self.ctrl.rejection {
-            None => self.run_steps(out, PairBank::take(&self.ctrl, ())),
+            None => self.run_steps_avx2(out, PairBank::take(&self.ctrl, ())),
             Some(r) => {
                 let lanes = ForceFreeLanes::new(r);
-                self.run_steps(out, PairBank::take(&self.ctrl, lanes));
+                self.run_steps_avx2(out, PairBank::take(&self.ctrl, lanes));
+            }
+        }
+    }
+
+    /// The step loop for AVX2 and FMA, with the force table's AVX2 lookup, for one rejection.
+    /// A function of its own for each: with both loops inlined into one function the notch's
+    /// ran 1.5 % and the force-free levitation's 6 % slower (issue 17, fifth session).
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2,fma")]
+    #[inline(never)]
+    fn run_steps_avx2<R: Rejector>(&mut self, out: &mut SampleBlock, bank: PairBank<R>) {
+        self.run_steps::<R, true>(out, bank);
+    }
+
+    /// [`Self::run_block`] in the baseline instruction set.
+    pub(crate) fn run_block_portable(&mut self, out: &mut SampleBlock) {
+        match &self.ctrl.rejection {
+            None => self.run_steps::<(), false>(out, PairBank::take(&self.ctrl, ())),
+            Some(r) => {
+                let lanes = ForceFreeLanes::new(r);
+                self.run_steps::<_, false>(out, PairBank::take(&self.ctrl, lanes));
             }
         }
     }
@@ -1328,7 +1354,11 @@ impl<S: Stepper> SimRig<S> {
     /// The block's step loop, with the pair controllers lane by lane in `bank` (taken from
     /// `self.ctrl`), put back at its end; the same bits as stepping them one by one.
     #[inline(always)]
-    fn run_steps<R: Rejector>(&mut self, out: &mut SampleBlock, mut bank: PairBank<R>) {
+    fn run_steps<R: Rejector, const AVX2: bool>(
+        &mut self,
+        out: &mut SampleBlock,
+        mut bank: PairBank<R>,
+    ) {
         let m = Arc::clone(&self.model);
         let rig = &m.rig;
         let mut flags = StatusFlags::default();
@@ -1447,7 +1477,7 @@ impl<S: Stepper> SimRig<S> {
                 [0.0; 4]
             };
             let (fm, cur, sat, clamped) =
-                self.magnet_forces_at(&act_z.z(&hq), &ic, self.levitating);
+                self.magnet_forces_at::<AVX2>(&act_z.z(&hq), &ic, self.levitating);
             if sat {
                 flags.set(StatusFlags::CURRENT_SATURATED);
             }
