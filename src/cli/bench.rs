@@ -28,19 +28,29 @@ pub fn bench(a: BenchArgs) -> Result<()> {
         bad_input!("--seconds '{}' is outside (0, 60]", a.seconds);
     }
     let m = model("alctr-2017", "soft", Some("thesis-table2"))?;
-    let fast = alc_sim::bench::plant::<alc_sim::model::BlockStepper>(&m, a.seconds, 5, 1)?;
-    outln!("{}", plant_line("plant (full, 10 kHz, one core)", &fast));
     let ff = alc_sim::bench::force_free(&m)?;
-    let ff = alc_sim::bench::plant::<alc_sim::model::BlockStepper>(&ff, a.seconds, 5, 1)?;
-    outln!(
-        "{}",
-        plant_line("plant with the force-free levitation", &ff)
-    );
-    let dense = alc_sim::bench::plant::<alc_sim::model::DenseStepper>(&m, a.seconds, 3, 1)?;
-    outln!(
-        "{}",
-        plant_line("plant with the dense reference stepper", &dense)
-    );
+    // The three plants' repeats in interleaved rounds, so that each plant's are spread over the
+    // whole benchmark (about 2 s at the default 10 s a repeat) rather than run back to back
+    // within 50 ms: this guest's speed moves by up to half from one second to the next (the
+    // unchanged dense stepper with it), and a repeat that ran in a slow moment says what the
+    // host did, not what a step costs.
+    let mut runs: [Vec<alc_sim::bench::BenchResult>; 3] = Default::default();
+    let t0 = Instant::now();
+    for _ in 0..PLANT_ROUNDS {
+        use alc_sim::model::{BlockStepper, DenseStepper};
+        runs[0].push(alc_sim::bench::plant::<BlockStepper>(&m, a.seconds, 1, 1)?);
+        runs[1].push(alc_sim::bench::plant::<BlockStepper>(&ff, a.seconds, 1, 1)?);
+        runs[2].push(alc_sim::bench::plant::<DenseStepper>(&m, a.seconds, 1, 1)?);
+    }
+    let spread_s = t0.elapsed().as_secs_f64();
+    let names = [
+        "plant (full, 10 kHz, one core)",
+        "plant with the force-free levitation",
+        "plant with the dense reference stepper",
+    ];
+    for (what, r) in names.iter().zip(&runs) {
+        outln!("{}", plant_line(what, r, spread_s));
+    }
     let spec = RunSpec {
         bearing: "soft".into(),
         freq_rad_s: 650.0,
@@ -65,19 +75,38 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     Ok(())
 }
 
-/// One plant figure: wall-clock real-time factor and ns/step, and the same from the thread's CPU
-/// time where the OS gives it (other load on a shared machine inflates the wall figure).
-fn plant_line(what: &str, r: &alc_sim::bench::BenchResult) -> String {
+/// Rounds of repeats of each plant (see [`bench`]).
+const PLANT_ROUNDS: usize = 30;
+
+/// One plant's figures over its repeats: the fastest repeat's wall-clock real-time factor and
+/// ns/step (the least disturbed by the host and other load), the median repeat's, and the
+/// fastest repeat's from the thread's CPU time where the OS gives it.
+fn plant_line(what: &str, runs: &[alc_sim::bench::BenchResult], spread_s: f64) -> String {
+    let mut by_time: Vec<&alc_sim::bench::BenchResult> = runs.iter().collect();
+    by_time.sort_by(|a, b| a.ns_per_step.total_cmp(&b.ns_per_step));
+    let (Some(best), Some(median)) = (by_time.first(), by_time.get(by_time.len() / 2)) else {
+        return format!("{what}: no repeat ran");
+    };
     let mut s = format!(
-        "{what}: {:.0}x real time, {:.1} ns/step",
-        r.real_time_factor, r.ns_per_step
+        "{what}: {:.0}x real time, {:.1} ns/step (the fastest of {} repeats of {:.2} s over {spread_s:.1} s; median {:.0}x, {:.1} ns/step",
+        best.real_time_factor,
+        best.ns_per_step,
+        runs.len(),
+        best.simulated_s,
+        median.real_time_factor,
+        median.ns_per_step
     );
-    if let Some(cpu) = r.cpu_ns_per_step {
+    let cpu_best = runs
+        .iter()
+        .filter_map(|r| r.cpu_ns_per_step.map(|cpu| (cpu, r)))
+        .min_by(|a, b| a.0.total_cmp(&b.0));
+    if let Some((cpu, r)) = cpu_best {
         s.push_str(&format!(
-            " (CPU time: {:.0}x, {cpu:.1} ns/step)",
+            "; by CPU time at best {:.0}x, {cpu:.1} ns/step",
             r.real_time_factor * r.ns_per_step / cpu
         ));
     }
+    s.push(')');
     s
 }
 
