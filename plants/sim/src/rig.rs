@@ -472,8 +472,8 @@ impl Lag {
             return None;
         }
         let w = d.ceil();
-        // Exact: `w` and `d` are within a factor 2 of each other for `d ≥ 1` (Sterbenz), and
-        // below 1 `w` is 1.
+        // Exact for `d ≥ 0.5`, where `w` and `d` are within a factor 2 of each other
+        // (Sterbenz); below, `1 − d` is rounded once.
         let f = w - d;
         Some(Lag {
             whole: w as usize,
@@ -590,11 +590,13 @@ impl LoadCell {
 struct OutRow {
     /// The whole row, when more than [`OutRow::SPARSE_MAX`] entries are non-zero.
     dense: Option<[f64; STATES]>,
-    /// The state indices of the non-zero entries, the first `len`, when the row is sparse.
+    /// The state indices of the non-zero entries, then zeros, when the row is sparse.
     state: [usize; Self::SPARSE_MAX],
-    /// Their coefficients.
+    /// Their coefficients, then zeros.
     coef: [f64; Self::SPARSE_MAX],
-    len: usize,
+    /// The groups of four entries that hold the non-zero ones: each group is summed whole (a
+    /// zero term adds nothing), so that the sum has no count to test term by term.
+    groups: usize,
 }
 
 impl OutRow {
@@ -612,15 +614,17 @@ impl OutRow {
             dense: None,
             state: [0; Self::SPARSE_MAX],
             coef: [0.0; Self::SPARSE_MAX],
-            len: 0,
+            groups: nonzero.len().div_ceil(4),
         };
         if nonzero.len() > Self::SPARSE_MAX {
             out.dense = Some(*row);
         } else {
+            // Padding terms read a state the row reads anyway, so that a NaN state gives the NaN
+            // sum it gives without them.
+            out.state = [nonzero.first().map_or(0, |(i, _)| *i); Self::SPARSE_MAX];
             for (k, (i, c)) in nonzero.into_iter().enumerate() {
                 out.state[k] = i;
                 out.coef[k] = c;
-                out.len = k + 1;
             }
         }
         out
@@ -633,9 +637,13 @@ impl OutRow {
             Some(row) => dot_state(row, x),
             None => {
                 let mut v = -0.0;
-                for (&i, &c) in self.state.iter().zip(&self.coef).take(self.len) {
-                    // `i` is an index of `row`, below `STATES`.
-                    v += c * x[i];
+                let terms = self.state.chunks_exact(4).zip(self.coef.chunks_exact(4));
+                for (states, coefs) in terms.take(self.groups) {
+                    for t in 0..4 {
+                        // `states[t]` is an index of `row`, below `STATES`; a padding term is
+                        // `0 · x[i]` of a state `i` the row reads.
+                        v += coefs[t] * x[states[t]];
+                    }
                 }
                 v
             }
@@ -1331,8 +1339,9 @@ impl<S: Stepper> SimRig<S> {
     }
 
     /// The step loop for AVX2 and FMA, with the force table's AVX2 lookup, for one rejection.
-    /// A function of its own for each: with both loops inlined into one function the notch's
-    /// ran 1.5 % and the force-free levitation's 6 % slower (issue 17, fifth session).
+    /// A function of its own for each: with both loops inlined into one function, the notch's
+    /// step took 94–95 ns against 89–90 ns and the force-free levitation's 103 ns against
+    /// 93–94 ns, measured in alternation (issue 17, fifth session).
     #[cfg(target_arch = "x86_64")]
     #[target_feature(enable = "avx2,fma")]
     #[inline(never)]
