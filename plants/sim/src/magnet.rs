@@ -672,8 +672,9 @@ impl ForceTable {
         };
         let mut moved = 0;
         // SAFETY: the CPU has AVX2 (the caller's contract). The loads and stores read and write
-        // lanes `h..h + 4` of arrays of 8. Each record read is `cells[index]` with `index` at
-        // most `last` (the clamp below; the indices are inside the table anyway, see
+        // lanes `h..h + 4` of arrays of 8. Each record read is `cells[index]` with `index` in
+        // `0..=last` (the clamp below, which also catches the conversion's `i32::MIN` for a
+        // value it cannot convert; the indices are inside the table anyway, see
         // `forces_n_in_current_range`), 32 bytes of four f64 read as two halves.
         unsafe {
             let zero = _mm256_setzero_pd();
@@ -709,9 +710,12 @@ impl ForceTable {
                 u = _mm256_sub_pd(u, k);
                 v = _mm256_sub_pd(v, j);
                 // `k (n_current − 1) + j`, an exact integer below 2³¹.
-                let index = _mm_min_epi32(
-                    _mm256_cvttpd_epi32(_mm256_add_pd(_mm256_mul_pd(k, row), j)),
-                    last_index,
+                let index = _mm_max_epi32(
+                    _mm_min_epi32(
+                        _mm256_cvttpd_epi32(_mm256_add_pd(_mm256_mul_pd(k, row), j)),
+                        last_index,
+                    ),
+                    _mm_setzero_si128(),
                 );
                 let at = |l: i32| base.add(4 * l as usize);
                 let [i0, i1, i2, i3] = [
