@@ -491,10 +491,9 @@ struct Block {
     offset: usize,
     size: usize,
     phi: Vec<f64>,
-    inputs: Vec<usize>,
+    /// Γ of the block: row `i` of the block, column `q` at `i * INPUTS + q` (an input that does
+    /// not reach the block adds exact zeros).
     gam: Vec<f64>,
-    /// Γ of the block (row `i` of the block, column `q` at `i * INPUTS + q`), for the drive.
-    full_gam: Vec<f64>,
     /// The drive vectors `r`, `p`, `q` ([`Drive::vectors`]) one after another.
     drive: Vec<f64>,
 }
@@ -502,26 +501,13 @@ struct Block {
 impl Block {
     fn new(offset: usize, phi: &DMatrix<f64>, gam: &DMatrix<f64>) -> Self {
         let size = phi.nrows();
-        let inputs: Vec<usize> = (0..INPUTS)
-            .filter(|&j| gam.column(j).iter().any(|v| *v != 0.0))
-            .collect();
-        let mut gam_rows = Vec::with_capacity(size * inputs.len());
-        let mut phi_rows = Vec::with_capacity(size * size);
-        for i in 0..size {
-            for &j in &inputs {
-                gam_rows.push(gam[(i, j)]);
-            }
-            for j in 0..size {
-                phi_rows.push(phi[(i, j)]);
-            }
-        }
         Block {
             offset,
             size,
-            phi: phi_rows,
-            inputs,
-            gam: gam_rows,
-            full_gam: (0..size)
+            phi: (0..size)
+                .flat_map(|i| (0..size).map(move |j| phi[(i, j)]))
+                .collect(),
+            gam: (0..size)
                 .flat_map(|i| (0..INPUTS).map(move |q| gam[(i, q)]))
                 .collect(),
             drive: vec![0.0; 3 * size],
@@ -530,7 +516,7 @@ impl Block {
 
     fn set_drive(&mut self, drive: &Drive) {
         for i in 0..self.size {
-            let row = &self.full_gam[i * INPUTS..(i + 1) * INPUTS];
+            let row = &self.gam[i * INPUTS..(i + 1) * INPUTS];
             let [[r], [p], [q]] = drive.vectors(&HELD.map(|h| [row[h as usize]]));
             self.drive[i] = r;
             self.drive[self.size + i] = p;
@@ -553,7 +539,7 @@ impl Block {
             for (p, x) in row.iter().zip(xs) {
                 acc = p.mul_add(*x, acc);
             }
-            let grow = &self.full_gam[i * INPUTS..(i + 1) * INPUTS];
+            let grow = &self.gam[i * INPUTS..(i + 1) * INPUTS];
             for (f, gj) in FED_BACK.iter().zip(g) {
                 acc = grow[*f as usize].mul_add(*gj, acc);
             }
@@ -566,16 +552,15 @@ impl Block {
         let mut old = [0.0; STATES];
         old[..self.size].copy_from_slice(&x[self.offset..self.offset + self.size]);
         let xs = &old[..self.size];
-        let ni = self.inputs.len();
         for i in 0..self.size {
             let row = &self.phi[i * self.size..(i + 1) * self.size];
             let mut acc = 0.0;
             for (p, x) in row.iter().zip(xs) {
                 acc = p.mul_add(*x, acc);
             }
-            let grow = &self.gam[i * ni..(i + 1) * ni];
-            for (g, &j) in grow.iter().zip(&self.inputs) {
-                acc = g.mul_add(u[j], acc);
+            let grow = &self.gam[i * INPUTS..(i + 1) * INPUTS];
+            for (g, uq) in grow.iter().zip(u) {
+                acc = g.mul_add(*uq, acc);
             }
             x[self.offset + i] = acc;
         }
@@ -1073,6 +1058,46 @@ mod tests {
             fast.step_driven(&[0.0; 3], 1.0, 0.0);
         }
         assert!(relative_gap(&other, &fast) > 1e-9);
+    }
+
+    /// A block of any size (here all 24 states, coupled by a small cross-coupling the nominal
+    /// rig does not have) steps the full inputs and the drive as the dense oracle does.
+    #[test]
+    fn a_merged_block_steps_and_drives_as_the_oracle() {
+        let model = rig_model();
+        let dt = model.rig.dt_s();
+        let mut a = model.a.clone();
+        // Couple every decoupled subsystem into one: small velocity couplings into the first
+        // acceleration row from every velocity, and back.
+        for j in DOF..STATES {
+            a[(DOF, j)] += 1e-3;
+            a[(j, DOF)] += 1e-3;
+        }
+        let mut fast = BlockStepper::new(&a, &model.b, 650.0, dt);
+        assert_eq!(fast.block_sizes(), vec![STATES], "one merged block");
+        let mut dense = DenseStepper::new(&a, &model.b, 650.0, dt);
+        let drive = Drive {
+            preload_n: 480.0,
+            excitation_n: [350.0, -120.0],
+            cancellation_n: [-90.0, 200.0],
+        };
+        fast.set_drive(&drive);
+        let w_dt = 650.0 * dt;
+        for k in 0..1000 {
+            let (s, c) = (k as f64 * w_dt).sin_cos();
+            let g = [100.0 * (k as f64 * 1e-2).sin(), 1.0, -0.5];
+            if k % 2 == 0 {
+                fast.step_driven(&g, c, s);
+            } else {
+                fast.step(&drive.inputs(&g, c, s));
+            }
+            dense.step(&drive.inputs(&g, c, s));
+        }
+        let gap = relative_gap(&fast, &dense);
+        assert!(
+            gap < 1e-10,
+            "the merged block is '{gap:e}' of the state off the oracle"
+        );
     }
 
     /// The blocks no input reaches (the rotor's and the housing's γ) stay exactly at rest while
