@@ -1003,6 +1003,13 @@ mod tests {
         .unwrap()
     }
 
+    /// A drive with the preload and both shakers on, for the stepper tests.
+    const TEST_DRIVE: Drive = Drive {
+        preload_n: 480.0,
+        excitation_n: [350.0, -120.0],
+        cancellation_n: [-90.0, 200.0],
+    };
+
     /// The largest difference between two steppers' states, over the larger state's size.
     fn relative_gap<A: Stepper, B: Stepper>(a: &A, b: &B) -> f64 {
         let size = (0..STATES).map(|i| b.get(i).abs()).fold(0.0, f64::max);
@@ -1023,11 +1030,7 @@ mod tests {
         let mut fast = BlockStepper::new(&model.a, &model.b, 650.0, dt);
         let mut full = fast.clone();
         let mut dense = DenseStepper::new(&model.a, &model.b, 650.0, dt);
-        let drive = Drive {
-            preload_n: 480.0,
-            excitation_n: [350.0, -120.0],
-            cancellation_n: [-90.0, 200.0],
-        };
+        let drive = TEST_DRIVE;
         fast.set_drive(&drive);
         let w_dt = 650.0 * dt;
         for k in 0..2000 {
@@ -1076,11 +1079,7 @@ mod tests {
         let mut fast = BlockStepper::new(&a, &model.b, 650.0, dt);
         assert_eq!(fast.block_sizes(), vec![STATES], "one merged block");
         let mut dense = DenseStepper::new(&a, &model.b, 650.0, dt);
-        let drive = Drive {
-            preload_n: 480.0,
-            excitation_n: [350.0, -120.0],
-            cancellation_n: [-90.0, 200.0],
-        };
+        let drive = TEST_DRIVE;
         fast.set_drive(&drive);
         let w_dt = 650.0 * dt;
         for k in 0..1000 {
