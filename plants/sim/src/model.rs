@@ -597,6 +597,8 @@ pub struct BlockStepper {
     free_moving: bool,
     /// The block sizes in state order.
     sizes: Vec<usize>,
+    /// The drive the blocks' drive vectors were last set from ([`Stepper::set_drive`]).
+    drive: Option<Drive>,
     /// The state, in its first [`STATES`] entries; each block advances its own part in place
     /// (two buffers and the choice between them cost about 10 instructions a step).
     x: Buf,
@@ -683,6 +685,7 @@ impl BlockStepper {
             free,
             free_moving: false,
             sizes,
+            drive: None,
             x: [0.0; 256],
         }
     }
@@ -719,8 +722,15 @@ impl Stepper for BlockStepper {
         self.free_moving = !self.free.at_rest(&self.x);
     }
 
+    /// Sets the blocks' drive vectors, unless they already hold this drive's: most blocks of a
+    /// test hold the same amplitudes as the last, and setting them costs about 2,200
+    /// instructions, some 20 a step (issue 17).
     fn set_drive(&mut self, drive: &Drive) {
+        if self.drive == Some(*drive) {
+            return;
+        }
         self.blocks.set_drive(drive);
+        self.drive = Some(*drive);
     }
 
     #[inline(always)]
@@ -1061,6 +1071,39 @@ mod tests {
             fast.step_driven(&[0.0; 3], 1.0, 0.0);
         }
         assert!(relative_gap(&other, &fast) > 1e-9);
+    }
+
+    /// A drive set again is the drive stepped: [`BlockStepper::set_drive`] skips a drive equal
+    /// to the last one, and only that. Drives A, A (set again), B, A, B, each over a stretch of steps,
+    /// step as the dense oracle set to each in turn.
+    #[test]
+    fn a_changed_drive_is_stepped_and_a_repeated_one_kept() {
+        let model = rig_model();
+        let dt = model.rig.dt_s();
+        let mut fast = BlockStepper::new(&model.a, &model.b, 650.0, dt);
+        let mut dense = DenseStepper::new(&model.a, &model.b, 650.0, dt);
+        let other = Drive {
+            excitation_n: [-40.0, 310.0],
+            ..TEST_DRIVE
+        };
+        let w_dt = 650.0 * dt;
+        for (stretch, drive) in [TEST_DRIVE, TEST_DRIVE, other, TEST_DRIVE, other]
+            .iter()
+            .enumerate()
+        {
+            fast.set_drive(drive);
+            dense.set_drive(drive);
+            for k in 0..300 {
+                let (s, c) = ((stretch * 300 + k) as f64 * w_dt).sin_cos();
+                fast.step_driven(&[10.0, -1.0, 0.5], c, s);
+                dense.step_driven(&[10.0, -1.0, 0.5], c, s);
+            }
+            let gap = relative_gap(&fast, &dense);
+            assert!(
+                gap < 1e-10,
+                "after drive {stretch} the fast stepper is '{gap:e}' of the state off the oracle"
+            );
+        }
     }
 
     /// A block of any size (here all 24 states, coupled by a small cross-coupling the nominal
