@@ -1611,9 +1611,56 @@ impl<S: Stepper> SimRig<S> {
 /// copy of the step loop, compiled in the root crate with the rest of the program, ran 5-7 %
 /// slower than the copy in `cargo bench`'s small crate (issue 17). Not inlined, so that no other
 /// crate compiles it again.
+///
+/// Each block's loop runs at one of [`STACK_SHIFTS`] stack depths in turn, by the block's
+/// sequence number (see [`run_shifted`]).
 #[inline(never)]
 fn run_fast_block(rig: &mut SimRig<BlockStepper>, out: &mut SampleBlock) {
+    match rig.seq % STACK_SHIFTS {
+        0 => run_shifted::<0>(rig, out),
+        1 => run_shifted::<272>(rig, out),
+        2 => run_shifted::<544>(rig, out),
+        3 => run_shifted::<816>(rig, out),
+        4 => run_shifted::<1088>(rig, out),
+        5 => run_shifted::<1360>(rig, out),
+        6 => run_shifted::<1632>(rig, out),
+        7 => run_shifted::<1904>(rig, out),
+        8 => run_shifted::<2176>(rig, out),
+        9 => run_shifted::<2448>(rig, out),
+        10 => run_shifted::<2720>(rig, out),
+        11 => run_shifted::<2992>(rig, out),
+        12 => run_shifted::<3264>(rig, out),
+        13 => run_shifted::<3536>(rig, out),
+        14 => run_shifted::<3808>(rig, out),
+        _ => run_shifted::<4080>(rig, out),
+    }
+}
+
+/// The number of stack depths [`run_fast_block`] runs the loop at in turn.
+const STACK_SHIFTS: u64 = 16;
+
+/// The fast rig's block with the loop's stack frame `PAD` bytes deeper than at `PAD = 0`.
+///
+/// The step loop's speed depends on where its stack frame lies within a 4 KiB page. Measured in
+/// one process with the frame moved in 16-byte steps across a page (the rig held in place), 15
+/// to 18 of the 256 positions ran the step 5–24 % slower than the median (the notch 86.3 ns,
+/// slowest 107 ns; the force-free levitation 88.8 ns, slowest 107 ns), the same positions run
+/// after run; moving the rig, the model or the heap did not move them. It is what a load waiting
+/// on an earlier store whose address shares its low 12 bits looks like, the loop's stack against
+/// data that does not move with it (the binary's constants, say). The process's stack starts at
+/// a random position, so about one run of `alc bench` in ten came out that much slower.
+///
+/// The blocks take 16 depths in turn, 272 bytes apart: they cover the page, and 272 being 17 ×
+/// 16, they fall at every 16-byte offset within a cache line too. A process then runs at about
+/// the positions' average, whatever position it starts at: over the same scan, every position
+/// within 3 % of the median, the notch's median 86.5 ns and the force-free levitation's 89.6 ns.
+/// It changes no number, only where the loop's locals lie.
+#[inline(never)]
+fn run_shifted<const PAD: usize>(rig: &mut SimRig<BlockStepper>, out: &mut SampleBlock) {
+    let pad = std::mem::MaybeUninit::<[u8; PAD]>::uninit();
+    std::hint::black_box(&pad);
     rig.run_block_here(out);
+    std::hint::black_box(&pad);
 }
 
 /// Fills `out` with standard normal draws from `rng`, in order ([`crate::normal::fill`]: the
