@@ -238,29 +238,29 @@
 //! 1,014 to 998 for the force-free levitation; same bits). In alternation with the build before
 //! it (the fastest chunks of 2,000 steps, seven processes each): the notch 85.5–86.5 ns against
 //! 89.4–90.6 ns, the force-free levitation 88.0–89.0 ns against 92.0–92.5 ns, more than the
-//! instructions saved would say.
+//! instructions saved would say (any change moves the binary's code and constants, and with
+//! them where the loop's accesses meet, below).
 //!
-//! Where the step loop's memory lies matters as much. With a harness that moves the loop's stack
-//! frame (and the rig, which lives on the caller's stack) in 16-byte steps across a 4 KiB page
-//! (`sub rsp` before the call, the page itself aligned), about one position in eight ran the
-//! notch's or the force-free levitation's step 5–30 % slower than the rest, reproducibly at the
-//! same positions. Padding the heap before the model or before the rig was built did not move
-//! them. That is what a load waiting on a recent store whose address shares its low 12 bits looks
-//! like, against data whose place does not move with the heap (the force table, mapped on its
-//! own, or the binary's constants). The process's stack starts at a random position, so some runs
-//! of `alc bench` come out 5–10 % slower with the dense stepper unchanged: in twelve runs of this
-//! session's build, ten printed 1053–1092× for the notch and 1012–1099× for the force-free
-//! levitation, one 952× and 932×, and one 912× and 1012×, with the dense stepper at 435–472×
-//! throughout (377× once).
+//! Where the step loop's stack frame lies matters as much. A scan in one process (a scratch
+//! harness, not kept: the frame moved in 16-byte steps across a 4 KiB page by `sub rsp` before
+//! the call, the page itself aligned, the rig held in place, the fastest of 11 rounds of 10
+//! blocks at each position) found 15–18 of the 256 positions 5–24 % slower than the median
+//! (notch: median 86.3 ns, slowest 107 ns; force-free: 88.8 and 107 ns), the same positions run
+//! after run. Moving the rig across a page instead moved little (3 slow positions of 256), and
+//! padding the heap before the model or the rig was built did not move the slow frame
+//! positions, nor did putting the force table on the heap (`MALLOC_MMAP_THRESHOLD_`). That is
+//! what a load waiting on an earlier store whose address shares its low 12 bits looks like, the
+//! loop's stack against data that does not move with it (the binary's constants, say). The
+//! process's stack starts at a random position, so about one run of `alc bench` in ten came out
+//! 5–10 % slower with the dense stepper unchanged: of twelve runs of the build before the fix,
+//! ten printed 1053–1092× for the notch and 1012–1099× for the force-free levitation, one 952×
+//! and 932×, and one 912× and 1012×, with the dense stepper at 435–472× throughout (377× once).
 //!
-//! Over 15 processes per variant, each at its own random stack position (the lower two thirds of
-//! each set; the rest fell in the guest's slow spells): this build with the rig on the stack,
-//! notch 86–92 ns and force-free 89–94 ns; with the rig on the heap, 86–87 and 88–89 ns. Two fixes
-//! were tried and left out: each block's loop run at one of 16 stack depths in turn (272 bytes
-//! apart), which closed the notch's spread (86–88 ns) but put the force-free levitation at
-//! 90–92 ns on the stack and 93–95 ns on the heap, the average of the positions rather than the
-//! best; and the stepper moved onto the loop's own frame for the block, slower in every case
-//! (88–98 ns).
+//! The fix ([`run_fast_block`](crate::rig::SimRig::run_block)): block `k` runs its loop at depth
+//! `(k mod 16) · 272` bytes, so every process runs at the average of 16 positions spread over
+//! the page, whatever position its stack starts at. Over the same scan, every position is then
+//! within 3 % of the median (notch 86.5 ns, force-free 89.6 ns). Tried and left out: the
+//! stepper moved onto the loop's own frame for the block (slower in every case, 88–98 ns).
 //!
 //! The dense stepper stays the oracle: the fast one follows it to 3.5e-11 of each state's range
 //! and 1.5e-12 of each output's over an identification
