@@ -233,7 +233,7 @@ fn every_command_is_numbered_by_the_command_link() {
 
 /// `unsafe` only where an FFI call, a CPU feature or shared memory needs it, each file named
 /// here: the AVX2 copies of the step loop, of its force-table lookup and of the synchronous
-/// sums, the benchmark's thread
+/// sums, the AVX-512 kernel of the noise's ChaCha8 stream, the benchmark's thread
 /// clock, the recorder's `statvfs` and `SIGXFSZ`, and iceoryx2's `ZeroCopySend` of the
 /// hand-checked `repr(C)` wire types.
 #[test]
@@ -241,6 +241,7 @@ fn unsafe_code_is_confined_to_the_named_files() {
     let allowed = [
         "plants/sim/src/rig.rs",
         "plants/sim/src/magnet.rs",
+        "plants/sim/src/chacha.rs",
         "engine/src/measure.rs",
         "plants/sim/src/bench.rs",
         "src/recording/recorder.rs",

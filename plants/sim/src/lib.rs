@@ -10,10 +10,12 @@
 //! discretization, steppers) · [`magnet`] (circuit model, force table, design equations) ·
 //! [`control`] (PID, notch, amplifier) · [`rejection`] (force-free rejection of the test
 //! frequency) · [`sensors`] (readings and error draws) · [`normal`] (the noise's normal draws) ·
+//! [`chacha`] (their ChaCha8 word stream) ·
 //! [`equilibrium`] (static start) · [`stability`] (closed-loop poles, notch choice) ·
 //! [`rig`] (the running rig).
 
 pub mod bench;
+pub mod chacha;
 pub mod control;
 pub mod equilibrium;
 pub mod magnet;

@@ -15,9 +15,8 @@ use alc_plant::{
     PlantKind, PlantLimits, SampleBlock, ShakerSettings, StatusFlags,
 };
 use nalgebra::DMatrix;
-use rand::SeedableRng;
-use rand_chacha::ChaCha8Rng;
 
+use crate::chacha::NoiseStream;
 use crate::control::{Amplifier, Notch, PairBank, PairControllers, Pid, Rejector, clamp_ordered};
 use crate::magnet::{ForceTable, MagnetCircuit};
 use crate::model::{BlockStepper, Drive, Mechanics, STATES, Stepper, z_row};
@@ -683,7 +682,7 @@ pub struct SimRig<S: Stepper = BlockStepper> {
     ctrl: PairControllers,
     errors: ErrorValues,
     derived: Derived,
-    rng: ChaCha8Rng,
+    rng: NoiseStream,
     k: u64,
     seq: u64,
     freq_rad_s: f64,
@@ -793,7 +792,7 @@ impl<S: Stepper> SimRig<S> {
             start,
             stepper,
             ctrl,
-            rng: ChaCha8Rng::seed_from_u64(errors.noise_seed),
+            rng: NoiseStream::seed_from_u64(errors.noise_seed),
             errors,
             derived,
             k: 0,
@@ -918,7 +917,7 @@ impl<S: Stepper> SimRig<S> {
         self.k = 0;
         self.seq = 0;
         self.delay.fill(0.0);
-        self.rng = ChaCha8Rng::seed_from_u64(self.errors.noise_seed);
+        self.rng = NoiseStream::seed_from_u64(self.errors.noise_seed);
         let preload = match self.start {
             Start::Levitating => self.model.rig.design_preload_n,
             Start::Landed => 0.0,
@@ -1668,7 +1667,7 @@ fn run_shifted<const PAD: usize>(rig: &mut SimRig<BlockStepper>, out: &mut Sampl
 /// of its own keeps the generator's state and the ziggurat's tables in registers, which in the
 /// step loop's body were spilled to the stack (about 40 instructions a draw there, issue 17).
 #[inline(never)]
-fn draw_normals(rng: &mut ChaCha8Rng, out: &mut [f64]) {
+fn draw_normals(rng: &mut NoiseStream, out: &mut [f64]) {
     crate::normal::fill(rng, out);
 }
 
