@@ -262,6 +262,19 @@
 //! within 3 % of the median (notch 86.5 ns, force-free 89.6 ns). Tried and left out: the
 //! stepper moved onto the loop's own frame for the block (slower in every case, 88–98 ns).
 //!
+//! The noise's words ([`NoiseStream`](crate::chacha::NoiseStream)): `ChaCha8Rng`'s stream
+//! computed eight blocks side by side with AVX-512VL where the CPU has it (its rotations one
+//! instruction each, and 32 registers for the 16 state words): 0.89 ns a word against 2.04 ns
+//! through `ChaCha8Rng` (a scratch harness, 64-word chunks), and the step draws three. The same
+//! words, so the same bits. In one process over the 256 frame positions, against the build
+//! before it: the notch 84.0 ns against 87.6–88.4 ns, the force-free levitation 86.7–88.0 ns
+//! against 90.5–90.7 ns. (Valgrind has no AVX-512, so callgrind counts the fallback.)
+//!
+//! `alc bench`, five runs of the session's start (3382777) and of its end in alternation:
+//! notch 1085×, 1065×, 1074×, 1027×, 1074× against 1166×, 1134×, 1122×, 856× (the dense
+//! stepper at 325×: a slow spell of the guest) and 1141×; force-free 995×, 1020×, 1031×, 994×,
+//! 1042× against 1097×, 1080×, 1083×, 811× and 1117×.
+//!
 //! The dense stepper stays the oracle: the fast one follows it to 3.5e-11 of each state's range
 //! and 1.5e-12 of each output's over an identification
 //! (`model::tests::the_fast_stepper_follows_the_dense_oracle_over_an_identification`).
