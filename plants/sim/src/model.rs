@@ -1020,6 +1020,18 @@ mod tests {
         cancellation_n: [-90.0, 200.0],
     };
 
+    /// The fast stepper and the dense oracle of the shipped rig at 650 rad/s, at rest, and the
+    /// rig's sample period.
+    fn steppers_at_650() -> (BlockStepper, DenseStepper, f64) {
+        let model = rig_model();
+        let dt = model.rig.dt_s();
+        (
+            BlockStepper::new(&model.a, &model.b, 650.0, dt),
+            DenseStepper::new(&model.a, &model.b, 650.0, dt),
+            dt,
+        )
+    }
+
     /// The largest difference between two steppers' states, over the larger state's size.
     fn relative_gap<A: Stepper, B: Stepper>(a: &A, b: &B) -> f64 {
         let size = (0..STATES).map(|i| b.get(i).abs()).fold(0.0, f64::max);
@@ -1035,11 +1047,8 @@ mod tests {
     /// shakers and the preload on and housing forces that change every step.
     #[test]
     fn a_driven_step_is_the_step_of_its_inputs() {
-        let model = rig_model();
-        let dt = model.rig.dt_s();
-        let mut fast = BlockStepper::new(&model.a, &model.b, 650.0, dt);
+        let (mut fast, mut dense, dt) = steppers_at_650();
         let mut full = fast.clone();
-        let mut dense = DenseStepper::new(&model.a, &model.b, 650.0, dt);
         let drive = TEST_DRIVE;
         fast.set_drive(&drive);
         let w_dt = 650.0 * dt;
@@ -1078,10 +1087,7 @@ mod tests {
     /// step as the dense oracle set to each in turn.
     #[test]
     fn a_changed_drive_is_stepped_and_a_repeated_one_kept() {
-        let model = rig_model();
-        let dt = model.rig.dt_s();
-        let mut fast = BlockStepper::new(&model.a, &model.b, 650.0, dt);
-        let mut dense = DenseStepper::new(&model.a, &model.b, 650.0, dt);
+        let (mut fast, mut dense, dt) = steppers_at_650();
         let other = Drive {
             excitation_n: [-40.0, 310.0],
             ..TEST_DRIVE
@@ -1146,10 +1152,7 @@ mod tests {
     /// they are, and move as the dense oracle's once a state puts them in motion.
     #[test]
     fn a_block_no_input_reaches_rests_until_it_is_set_moving() {
-        let model = rig_model();
-        let dt = model.rig.dt_s();
-        let mut fast = BlockStepper::new(&model.a, &model.b, 650.0, dt);
-        let mut dense = DenseStepper::new(&model.a, &model.b, 650.0, dt);
+        let (mut fast, mut dense, _) = steppers_at_650();
         let free = fast.free.k2.len() + fast.free.k4.len();
         assert!(free >= 2, "the nominal rig's γ blocks are free");
         let u: [f64; INPUTS] = std::array::from_fn(|q| 10.0 * (q as f64 * 0.7).cos());
