@@ -1083,8 +1083,8 @@ mod tests {
     }
 
     /// A drive set again is the drive stepped: [`BlockStepper::set_drive`] skips a drive equal
-    /// to the last one, and only that. Drives A, A (set again), B, A, B, each over a stretch of steps,
-    /// step as the dense oracle set to each in turn.
+    /// to the last one, and only that. Drives A, A (set again), B, A, B, each over a stretch of
+    /// steps, step as the dense oracle set to each in turn.
     #[test]
     fn a_changed_drive_is_stepped_and_a_repeated_one_kept() {
         let (mut fast, mut dense, dt) = steppers_at_650();
