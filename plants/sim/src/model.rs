@@ -1032,6 +1032,16 @@ mod tests {
         )
     }
 
+    /// Asserts that the fast stepper's state is within 1e-10 of the state's size of the dense
+    /// oracle's; `what` names the case in the message.
+    fn assert_on_the_oracle(fast: &BlockStepper, dense: &DenseStepper, what: &str) {
+        let gap = relative_gap(fast, dense);
+        assert!(
+            gap < 1e-10,
+            "{what} is '{gap:e}' of the state off the oracle"
+        );
+    }
+
     /// The largest difference between two steppers' states, over the larger state's size.
     fn relative_gap<A: Stepper, B: Stepper>(a: &A, b: &B) -> f64 {
         let size = (0..STATES).map(|i| b.get(i).abs()).fold(0.0, f64::max);
@@ -1064,11 +1074,7 @@ mod tests {
         let gap = relative_gap(&fast, &full);
         assert!(gap < 1e-13, "the driven step is '{gap:e}' of the state off");
         // The dense oracle (a different product over the whole state).
-        let gap = relative_gap(&fast, &dense);
-        assert!(
-            gap < 1e-10,
-            "the fast stepper is '{gap:e}' of the state off the oracle"
-        );
+        assert_on_the_oracle(&fast, &dense, "the fast stepper");
         // The comparison can fail: with another drive the states part.
         let mut other = fast.clone();
         other.set_drive(&Drive {
@@ -1104,10 +1110,10 @@ mod tests {
                 fast.step_driven(&[10.0, -1.0, 0.5], c, s);
                 dense.step_driven(&[10.0, -1.0, 0.5], c, s);
             }
-            let gap = relative_gap(&fast, &dense);
-            assert!(
-                gap < 1e-10,
-                "after drive {stretch} the fast stepper is '{gap:e}' of the state off the oracle"
+            assert_on_the_oracle(
+                &fast,
+                &dense,
+                &format!("after drive {stretch} the fast stepper"),
             );
         }
     }
@@ -1141,11 +1147,7 @@ mod tests {
             }
             dense.step(&drive.inputs(&g, c, s));
         }
-        let gap = relative_gap(&fast, &dense);
-        assert!(
-            gap < 1e-10,
-            "the merged block is '{gap:e}' of the state off the oracle"
-        );
+        assert_on_the_oracle(&fast, &dense, "the merged block");
     }
 
     /// The blocks no input reaches (the rotor's and the housing's γ) stay exactly at rest while
