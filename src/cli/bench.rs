@@ -30,7 +30,7 @@ pub fn bench(a: BenchArgs) -> Result<()> {
     let m = model("alctr-2017", "soft", Some("thesis-table2"))?;
     let ff = alc_sim::bench::force_free(&m)?;
     // The three plants' repeats in interleaved rounds, so that each plant's are spread over the
-    // whole benchmark (about 2 s at the default 10 s a repeat) rather than run back to back
+    // whole benchmark (about 1.5 s at the default 10 s a repeat) rather than run back to back
     // within 50 ms: this guest's speed moves by up to half from one second to the next (the
     // unchanged dense stepper with it), and a repeat that ran in a slow moment says what the
     // host did, not what a step costs.

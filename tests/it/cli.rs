@@ -636,6 +636,36 @@ fn check_on_a_campaign_checks_every_file_and_value_it_names() {
     let _ = std::fs::remove_dir_all(&root);
 }
 
+/// A profile file that cannot be read is named with the OS's reason, and the reason is printed
+/// once (issue 17: the chain had printed `(os error 2): No such file or directory (os error 2)`),
+/// for a bearing given to `alc run` and a rig named by a campaign given to `alc check`.
+#[test]
+fn a_missing_profile_names_the_file_and_its_reason_once() {
+    let o = run(&[
+        "run",
+        "--bearing",
+        "/nonexistent/soft.toml",
+        "--freq-rad-s",
+        "650",
+        "--force-n",
+        "350",
+    ]);
+    assert_code(&o, 2, "a missing bearing file");
+    let err = stderr(&o);
+    assert!(err.contains("/nonexistent/soft.toml: cannot read"), "{err}");
+    assert_eq!(err.matches("os error 2").count(), 1, "{err}");
+    let root = scratch("missing-profile");
+    let text = std::fs::read_to_string(tiny_campaign(&root)).unwrap();
+    let rig = profiles().join("rig/alctr-2017.toml").display().to_string();
+    let f = root.join("case.toml");
+    std::fs::write(&f, text.replace(&rig, "/nonexistent/rig.toml")).unwrap();
+    let o = run(&["check", f.to_str().unwrap()]);
+    assert_code(&o, 2, "a campaign's missing rig file");
+    let err = stderr(&o);
+    assert_eq!(err.matches("os error 2").count(), 1, "{err}");
+    let _ = std::fs::remove_dir_all(&root);
+}
+
 /// `alc run --procedure thesis`, end to end: the thesis's fixed T̂ stops at the first
 /// adaptation at or below the accelerometer's RMS noise of Table 2 (0.005 m/s²), and its
 /// classes ignore the interval bound that makes the ALC procedure's run weak; an unknown

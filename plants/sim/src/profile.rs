@@ -10,10 +10,12 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Deserializer};
 
-/// A profile that cannot be used.
+/// A profile that cannot be used. As the project's other errors, a variant's message leaves out
+/// its source, which the chain prints after it (`{:#}`, `alc_plant::error_chain`): with the
+/// source in the message too, the OS's reason printed twice (issue 17).
 #[derive(Debug, thiserror::Error)]
 pub enum ProfileError {
-    #[error("{path}: cannot read: {source}")]
+    #[error("{path}: cannot read")]
     Io {
         path: PathBuf,
         #[source]
