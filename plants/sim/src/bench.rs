@@ -266,9 +266,10 @@
 //! computed eight blocks side by side with AVX-512VL where the CPU has it (its rotations one
 //! instruction each, and 32 registers for the 16 state words): 0.89 ns a word against 2.04 ns
 //! through `ChaCha8Rng` (a scratch harness, 64-word chunks), and the step draws three. The same
-//! words, so the same bits. In one process over the 256 frame positions, against the build
-//! before it: the notch 84.0 ns against 87.6–88.4 ns, the force-free levitation 86.7–88.0 ns
-//! against 90.5–90.7 ns. (Valgrind has no AVX-512, so callgrind counts the fallback.)
+//! words, so the same bits. In one process over the 256 frame positions, four scans each in
+//! alternation with the build before it (medians over the positions): the notch 84.0–85.2 ns
+//! against 87.6–90.6 ns, the force-free levitation 86.7–88.0 ns against 90.5–90.9 ns (the
+//! slowest of each in a round where the guest was busy). (Valgrind has no AVX-512, so callgrind counts the fallback.)
 //!
 //! `alc bench`, five runs of the session's start (3382777) and of its end in alternation:
 //! notch 1085×, 1065×, 1074×, 1027×, 1074× against 1166×, 1134×, 1122×, 856× (the dense
